@@ -1,0 +1,88 @@
+"""The registry of multi-task sets (SPEC section 2): source tasks for training, unseen
+tasks for zero-shot evaluation. Task sets only name maps; sizes come from
+:func:`hissd.envs.maps.get_map`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hissd.envs.maps import MapSpec, get_map
+
+
+class UnknownTaskSetError(ValueError):
+    """A task-set name that is not in :data:`TASK_SETS`."""
+
+
+@dataclass(frozen=True)
+class TaskSet:
+    """A named group of maps with the same unit types and different unit counts."""
+
+    name: str
+    source: tuple[str, ...]
+    unseen: tuple[str, ...]
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """Every task, source tasks first."""
+        return self.source + self.unseen
+
+    def maps(self) -> tuple[MapSpec, ...]:
+        return tuple(get_map(name) for name in self.tasks)
+
+    def is_source(self, task: str) -> bool:
+        return task in self.source
+
+    @property
+    def max_allies(self) -> int:
+        """Largest number of controlled agents over all tasks (the padded agent count)."""
+        return max(m.num_allies for m in self.maps())
+
+    @property
+    def max_enemies(self) -> int:
+        """Largest number of enemies over all tasks (the padded enemy count)."""
+        return max(m.num_enemies for m in self.maps())
+
+    def source_max_allies(self) -> int:
+        return max(get_map(name).num_allies for name in self.source)
+
+    def source_max_enemies(self) -> int:
+        return max(get_map(name).num_enemies for name in self.source)
+
+
+TASK_SETS: dict[str, TaskSet] = {
+    "marine-easy": TaskSet(
+        "marine-easy",
+        source=("3m", "5m", "10m"),
+        unseen=("4m", "6m", "7m", "8m", "9m", "11m", "12m"),
+    ),
+    "marine-hard": TaskSet(
+        "marine-hard",
+        source=("3m", "5m_vs_6m", "9m_vs_10m"),
+        unseen=(
+            "4m", "5m", "10m", "12m", "7m_vs_8m", "8m_vs_9m",
+            "10m_vs_11m", "10m_vs_12m", "13m_vs_15m",
+        ),
+    ),
+    "stalker-zealot": TaskSet(
+        "stalker-zealot",
+        source=("2s3z", "2s4z", "3s5z"),
+        unseen=(
+            "1s3z", "1s4z", "1s5z", "2s5z", "3s3z",
+            "3s4z", "4s3z", "4s4z", "4s5z", "4s6z",
+        ),
+    ),
+}  # fmt: skip
+
+
+def get_task_set(name: str) -> TaskSet:
+    """Return a registered task set.
+
+    Raises:
+        UnknownTaskSetError: naming the known task sets.
+    """
+    try:
+        return TASK_SETS[name]
+    except KeyError:
+        raise UnknownTaskSetError(
+            f"unknown task set {name!r}: expected one of {', '.join(TASK_SETS)}"
+        ) from None

@@ -1,0 +1,242 @@
+"""Vectorised, jit-compiled evaluation of any :class:`~hissd.policy.Policy` on SMAX tasks.
+
+All episodes of a task run in parallel: the environment and the policy are vmapped over
+episodes, and a ``lax.while_loop`` steps them until every episode is over (SMAX battles
+end far below the step limit, so stopping early beats scanning the full limit). Dead
+agents always take *stop*; an action the environment marks unavailable is replaced by
+stop and counted, so a policy bug shows up in ``invalid_actions`` instead of silently
+changing the battle. This module never trains anything.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hissd.envs.maps import STOP_ACTION, MapSpec, get_map
+from hissd.envs.smax import SmaxTask
+from hissd.envs.task_sets import TaskSet
+from hissd.envs.tokens import TokenLayout, observation_tokens, pad_avail_actions
+from hissd.policy import Params, Policy
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Outcome of ``episodes`` parallel episodes of one task (per-episode arrays included)."""
+
+    task: str
+    win_rate: float
+    mean_return: float
+    mean_length: float
+    won: np.ndarray  # [episodes] bool
+    returns: np.ndarray  # [episodes]
+    lengths: np.ndarray  # [episodes] env steps
+    invalid_actions: int  # unavailable actions the policy chose (replaced by stop)
+
+    @property
+    def episodes(self) -> int:
+        return len(self.won)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready scalars (no per-episode arrays)."""
+        d = asdict(self)
+        for key in ("won", "returns", "lengths"):
+            d.pop(key)
+        d["episodes"] = self.episodes
+        return d
+
+
+def make_evaluator(
+    policy: Policy,
+    task: SmaxTask,
+    episodes: int,
+    greedy: bool = True,
+    layout: TokenLayout | None = None,
+) -> Callable[[Params, jax.Array], dict[str, jax.Array]]:
+    """Build ``run(params, key) -> per-episode arrays``, jit-compiled once and reusable.
+
+    Args:
+        policy: any policy; ``act`` is vmapped over episodes.
+        task: the SMAX task to play.
+        episodes: parallel episodes per call.
+        greedy: passed to ``policy.act`` (the protocol of SPEC section 7 uses greedy).
+        layout: token padding (default: the task's own sizes, no padding).
+    """
+    layout = layout or task.layout()
+    k = task.num_agents
+
+    def tokens_and_avail(transitions, last_actions):
+        tokens = jax.vmap(observation_tokens, in_axes=(None, 0, 0))(
+            layout, transitions.obs, last_actions
+        )
+        avail = jax.vmap(pad_avail_actions, in_axes=(None, 0))(layout, transitions.avail_actions)
+        return tokens, avail
+
+    def run(params: Params, key: jax.Array) -> dict[str, jax.Array]:
+        key, reset_key = jax.random.split(key)
+        env_state, transition = jax.vmap(task.reset)(jax.random.split(reset_key, episodes))
+        carry = jax.vmap(lambda _: policy.initial_carry(layout))(jnp.arange(episodes))
+        zeros = jnp.zeros((episodes,))
+        loop_state = dict(
+            key=key,
+            step=jnp.zeros((), jnp.int32),
+            env_state=env_state,
+            transition=transition,
+            carry=carry,
+            last_actions=jnp.full((episodes, k), -1, jnp.int32),
+            done=jnp.zeros((episodes,), jnp.bool_),
+            won=jnp.zeros((episodes,), jnp.bool_),
+            returns=zeros,
+            lengths=jnp.zeros((episodes,), jnp.int32),
+            invalid=jnp.zeros((episodes,), jnp.int32),
+        )
+
+        def not_finished(s):
+            return (s["step"] <= task.episode_limit) & ~s["done"].all()
+
+        def step(s):
+            key, act_key, env_key = jax.random.split(s["key"], 3)
+            tokens, avail = tokens_and_avail(s["transition"], s["last_actions"])
+            actions, carry = jax.vmap(policy.act, in_axes=(None, 0, 0, 0, 0, None))(
+                params, s["carry"], tokens, avail, jax.random.split(act_key, episodes), greedy
+            )
+            actions = actions[:, :k].astype(jnp.int32)
+            alive = tokens.agent_alive[:, :k]
+            actions = jnp.where(alive, actions, STOP_ACTION)
+            env_avail = s["transition"].avail_actions
+            chosen_ok = jnp.take_along_axis(
+                env_avail, jnp.clip(actions, 0, env_avail.shape[-1] - 1)[..., None], axis=-1
+            )[..., 0] & (actions < env_avail.shape[-1]) & (actions >= 0)
+            actions = jnp.where(chosen_ok, actions, STOP_ACTION)
+            env_state, transition = jax.vmap(task.step)(
+                jax.random.split(env_key, episodes), s["env_state"], actions
+            )
+            running = ~s["done"]
+            return dict(
+                key=key,
+                step=s["step"] + 1,
+                env_state=env_state,
+                transition=transition,
+                carry=carry,
+                last_actions=actions,
+                done=s["done"] | transition.done,
+                won=jnp.where(running & transition.done, transition.won, s["won"]),
+                returns=s["returns"] + jnp.where(running, transition.reward, 0.0),
+                lengths=s["lengths"] + running.astype(jnp.int32),
+                invalid=s["invalid"] + jnp.where(running, (~chosen_ok).sum(-1), 0),
+            )
+
+        final = jax.lax.while_loop(not_finished, step, loop_state)
+        return {k_: final[k_] for k_ in ("won", "returns", "lengths", "invalid")}
+
+    return jax.jit(run)
+
+
+def _result(task: str, out: dict[str, jax.Array]) -> EvalResult:
+    out = jax.device_get(out)
+    return EvalResult(
+        task=task,
+        win_rate=float(np.mean(out["won"])),
+        mean_return=float(np.mean(out["returns"])),
+        mean_length=float(np.mean(out["lengths"])),
+        won=np.asarray(out["won"]),
+        returns=np.asarray(out["returns"]),
+        lengths=np.asarray(out["lengths"]),
+        invalid_actions=int(np.sum(out["invalid"])),
+    )
+
+
+def task_key(seed: int, task: str) -> jax.Array:
+    """The evaluation key of one task: depends on the seed and the task name only, so adding
+    a task to a set never changes the episodes of the others."""
+    return jax.random.fold_in(jax.random.PRNGKey(seed), zlib.crc32(task.encode()))
+
+
+def evaluate(
+    policy: Policy,
+    params: Params,
+    task: SmaxTask | MapSpec | str,
+    episodes: int = 32,
+    seed: int = 0,
+    greedy: bool = True,
+    layout: TokenLayout | None = None,
+) -> EvalResult:
+    """Play ``episodes`` episodes of ``task`` in parallel and return win rate and returns.
+
+    Same policy, parameters, task, episode count and seed give identical results.
+    """
+    if not isinstance(task, SmaxTask):
+        task = SmaxTask(task)
+    run = make_evaluator(policy, task, episodes, greedy, layout)
+    return _result(task.name, run(params, task_key(seed, task.name)))
+
+
+PolicyForTask = Policy | Callable[[MapSpec], Policy]
+
+
+def evaluate_tasks(
+    policy: PolicyForTask,
+    params: Params,
+    tasks: Sequence[str],
+    episodes: int = 32,
+    seed: int = 0,
+    greedy: bool = True,
+    pad_to: tuple[int, int] | None = None,
+    progress: bool = True,
+) -> dict[str, EvalResult]:
+    """Evaluate on several maps, one after another, with a progress bar.
+
+    Args:
+        policy: a policy, or a function from a map to a policy (for map-bound policies
+            such as the SMAX heuristic).
+        pad_to: ``(max_agents, max_enemies)`` token padding; default each task's own size.
+    """
+    from hissd.progress import progress_bar
+
+    results: dict[str, EvalResult] = {}
+    with progress_bar(enabled=progress) as bar:
+        job = bar.add_task("evaluating", total=len(tasks))
+        for name in tasks:
+            bar.update(job, description=f"evaluating {name}")
+            spec = get_map(name)
+            task_policy = policy if isinstance(policy, Policy) else policy(spec)
+            layout = None
+            if pad_to is not None:
+                layout = TokenLayout.for_map(
+                    spec, max(pad_to[0], spec.num_allies), max(pad_to[1], spec.num_enemies)
+                )
+            results[name] = evaluate(task_policy, params, spec, episodes, seed, greedy, layout)
+            bar.advance(job)
+    return results
+
+
+def evaluate_task_set(
+    policy: PolicyForTask,
+    params: Params,
+    task_set: TaskSet,
+    episodes: int = 32,
+    seed: int = 0,
+    greedy: bool = True,
+    progress: bool = True,
+) -> dict[str, EvalResult]:
+    """Evaluate on every source and unseen task of ``task_set`` (source tasks first)."""
+    return evaluate_tasks(
+        policy, params, task_set.tasks, episodes, seed, greedy, progress=progress
+    )
+
+
+def summarise(task_set: TaskSet | None, results: dict[str, EvalResult]) -> dict[str, Any]:
+    """Per-task scalars plus source and unseen averages of the win rate."""
+    out: dict[str, Any] = {"tasks": {name: r.summary() for name, r in results.items()}}
+    if task_set is not None:
+        for split, names in (("source", task_set.source), ("unseen", task_set.unseen)):
+            rates = [results[n].win_rate for n in names if n in results]
+            if rates:
+                out[f"{split}_win_rate"] = float(np.mean(rates))
+    return out
