@@ -43,7 +43,6 @@ def progress_bar(enabled: bool = True, unit: str = "it") -> Iterator[Progress]:
         TimeRemainingColumn(),
         disable=not enabled,
         transient=False,
-        console=None if enabled else None,
         redirect_stdout=False,
         redirect_stderr=False,
         expand=False,

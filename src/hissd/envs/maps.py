@@ -18,6 +18,8 @@ import re
 from dataclasses import dataclass
 from functools import cache
 
+from hissd.errors import HissdError
+
 # SMAX unit type ids (jaxmarl.environments.smax.SMAX.unit_type_names).
 MARINE, STALKER, ZEALOT = 0, 2, 3
 UNIT_TYPE_NAMES = ("marine", "marauder", "stalker", "zealot", "zergling", "hydralisk")
@@ -35,7 +37,7 @@ DEFAULT_EPISODE_LIMIT = 100
 ACCEPTED_FORMS = "Nm, Nm_vs_Mm, XsYz, XsYz_vs_AsBz (N, M, X, Y, A, B positive integers)"
 
 
-class UnknownMapError(ValueError):
+class UnknownMapError(HissdError):
     """A map name that is neither a SMAX built-in nor of an accepted form."""
 
 

@@ -7,9 +7,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from hissd.envs.maps import MapSpec, get_map
+from hissd.errors import HissdError
 
 
-class UnknownTaskSetError(ValueError):
+class UnknownTaskSetError(HissdError):
     """A task-set name that is not in :data:`TASK_SETS`."""
 
 

@@ -1,0 +1,160 @@
+"""The ``hissd`` command line: one subcommand per step of the workflow.
+
+Heavy imports (JAX, jaxmarl) happen inside the subcommands, so ``hissd --help`` is quick.
+Errors a user can fix (an unknown map, a bad file) end the program with one line on
+stderr and exit status 2, not a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from hissd.errors import HissdError
+
+
+class UserError(HissdError):
+    """A command-line usage error, reported as one line."""
+
+
+def _console():
+    from rich.console import Console
+
+    return Console()
+
+
+# ---------------------------------------------------------------------------------- tasks
+def cmd_tasks(args: argparse.Namespace) -> None:
+    from rich.table import Table
+
+    from hissd.envs import TASK_SETS, get_task_set
+
+    names = [args.task_set] if args.task_set else list(TASK_SETS)
+    console = _console()
+    for name in names:
+        task_set = get_task_set(name)
+        table = Table(title=f"task set {name}", title_justify="left")
+        for column in ("map", "split", "allies", "enemies", "obs size", "state size", "actions"):
+            table.add_column(column, justify="left" if column in ("map", "split") else "right")
+        for spec in task_set.maps():
+            table.add_row(
+                spec.name,
+                "source" if task_set.is_source(spec.name) else "unseen",
+                str(spec.num_allies),
+                str(spec.num_enemies),
+                str(spec.obs_size),
+                str(spec.state_size),
+                str(spec.num_actions),
+            )
+        console.print(table)
+
+
+# ------------------------------------------------------------------------------- evaluate
+def _results_table(title: str, results, task_set=None):
+    from rich.table import Table
+
+    table = Table(title=title, title_justify="left")
+    for column in ("map", "split", "win rate", "return", "length", "episodes"):
+        table.add_column(column, justify="left" if column in ("map", "split") else "right")
+    for name, r in results.items():
+        split = "" if task_set is None else ("source" if task_set.is_source(name) else "unseen")
+        table.add_row(
+            name, split, f"{r.win_rate:.3f}", f"{r.mean_return:.3f}",
+            f"{r.mean_length:.1f}", str(r.episodes),
+        )  # fmt: skip
+    return table
+
+
+def _results_markdown(title: str, summary: dict) -> str:
+    lines = [f"# {title}", "", "| map | win rate | return | length | episodes |"]
+    lines.append("|---|---|---|---|---|")
+    for name, r in summary["tasks"].items():
+        lines.append(
+            f"| {name} | {r['win_rate']:.3f} | {r['mean_return']:.3f} | "
+            f"{r['mean_length']:.1f} | {r['episodes']} |"
+        )
+    for split in ("source", "unseen"):
+        if f"{split}_win_rate" in summary:
+            lines.append(f"\n{split} average win rate: {summary[f'{split}_win_rate']:.3f}")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from hissd.envs import get_map, get_task_set
+    from hissd.evaluation import evaluate_tasks, summarise
+    from hissd.io import atomic_write_text, provenance, write_json
+    from hissd.policy import scripted_policy
+
+    task_set = get_task_set(args.task_set) if args.task_set else None
+    if args.maps:
+        tasks = [m.strip() for m in args.maps.split(",") if m.strip()]
+    elif task_set is not None:
+        tasks = list(task_set.tasks)
+    else:
+        raise UserError("evaluate: give --task-set NAME or --maps MAP[,MAP...]")
+    for name in tasks:
+        get_map(name)  # fail on an unknown name before compiling anything
+
+    def policy_for(spec):
+        return scripted_policy(args.policy, spec)
+
+    results = evaluate_tasks(policy_for, None, tasks, args.episodes, args.seed, greedy=True)
+    title = f"{args.policy} policy, {args.episodes} episodes per task, seed {args.seed}"
+    console = _console()
+    console.print(_results_table(title, results, task_set))
+    summary = summarise(task_set, results)
+    for split in ("source", "unseen"):
+        if f"{split}_win_rate" in summary:
+            console.print(f"{split} average win rate: {summary[f'{split}_win_rate']:.3f}")
+    if args.out:
+        out = Path(args.out)
+        record = {
+            "policy": args.policy,
+            "task_set": args.task_set,
+            "episodes": args.episodes,
+            "seed": args.seed,
+            **summary,
+            "provenance": provenance(),
+        }
+        write_json(out / "evaluation.json", record)
+        atomic_write_text(out / "evaluation.md", _results_markdown(title, summary))
+        console.print(f"wrote {out / 'evaluation.json'} and {out / 'evaluation.md'}")
+
+
+# ----------------------------------------------------------------------------------- main
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hissd",
+        description="Offline multi-task MARL with hierarchical skills (HiSSD) on SMAX.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("tasks", help="list the task sets: maps, sizes, source/unseen")
+    p.add_argument("--task-set", help="show only this task set")
+    p.set_defaults(func=cmd_tasks)
+
+    p = sub.add_parser("evaluate", help="evaluate a policy on a task set or on maps by name")
+    p.add_argument("--policy", choices=("heuristic", "random"), default="heuristic")
+    p.add_argument("--task-set", help="evaluate every source and unseen task of this set")
+    p.add_argument("--maps", help="comma-separated map names (any size, e.g. 20m_vs_22m)")
+    p.add_argument("--episodes", type=int, default=32, help="parallel episodes per task")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="directory for evaluation.json and evaluation.md")
+    p.set_defaults(func=cmd_evaluate)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except HissdError as e:
+        print(f"hissd: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,33 @@
+"""The command line: task listing, evaluation output files, one-line errors."""
+
+import json
+
+from hissd.cli import main
+
+
+def test_tasks_lists_every_map_with_sizes(capsys):
+    assert main(["tasks"]) == 0
+    out = capsys.readouterr().out
+    for name in ("3m", "13m_vs_15m", "4s6z", "marine-easy", "stalker-zealot"):
+        assert name in out
+    assert "obs size" in out and "actions" in out
+
+
+def test_unknown_names_exit_2_with_one_line(capsys):
+    assert main(["evaluate", "--maps", "3m,7x"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "unknown map '7x'" in err
+    assert main(["evaluate", "--task-set", "marine-medium"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown task set 'marine-medium'" in err
+
+
+def test_evaluate_writes_json_and_markdown(tmp_path, capsys):
+    code = main(["evaluate", "--policy", "random", "--maps", "3m", "--episodes", "4",
+                 "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    record = json.loads((tmp_path / "evaluation.json").read_text())
+    assert record["tasks"]["3m"]["episodes"] == 4
+    assert record["tasks"]["3m"]["win_rate"] == 0.0
+    assert "git_revision" in record["provenance"] and "jax" in record["provenance"]["versions"]
+    assert "| 3m |" in (tmp_path / "evaluation.md").read_text()
