@@ -123,6 +123,28 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         console.print(f"wrote {out / 'evaluation.json'} and {out / 'evaluation.md'}")
 
 
+# ------------------------------------------------------------------------------- behavior
+def cmd_behavior_train(args: argparse.Namespace) -> None:
+    from hissd.behavior.mappo import MappoConfig, train
+    from hissd.config import apply_overrides
+    from hissd.envs import get_map
+
+    get_map(args.map)
+    config = MappoConfig(
+        map=args.map, seed=args.seed, total_env_steps=args.steps, init_from=args.init_from,
+        target_win_rate=args.target,
+    )  # fmt: skip
+    config = apply_overrides(config, args.overrides)
+    out = Path(args.out or f"runs/behavior/{args.map}")
+    summary = train(config, out, resume=args.resume)
+    best = summary["best"]
+    _console().print(
+        f"{args.map}: {summary['updates']} updates, {summary['env_steps']:,} env steps, "
+        f"{summary['wall_s'] / 60:.1f} min; best sampled win rate {best['sampled_win_rate']:.3f} "
+        f"(greedy {best['greedy_win_rate']:.3f}) at update {best['update']}; wrote {out}"
+    )
+
+
 # ----------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -143,6 +165,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="directory for evaluation.json and evaluation.md")
     p.set_defaults(func=cmd_evaluate)
+
+    behavior = sub.add_parser("behavior", help="behaviour policies (the data makers)")
+    bsub = behavior.add_subparsers(dest="behavior_command", required=True, metavar="COMMAND")
+    p = bsub.add_parser("train", help="train a MAPPO behaviour policy on one map")
+    p.add_argument("--map", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=1_000_000, help="environment steps")
+    p.add_argument("--init-from", help="start from this checkpoint (curriculum, any map)")
+    p.add_argument("--target", type=float, help="stop once the sampled win rate reaches it")
+    p.add_argument("--out", help="run directory (default runs/behavior/MAP)")
+    p.add_argument("--no-resume", dest="resume", action="store_false",
+                   help="start afresh even if the run directory has a checkpoint")  # fmt: skip
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="MappoConfig overrides")
+    p.set_defaults(func=cmd_behavior_train)
     return parser
 
 

@@ -45,8 +45,14 @@ class Policy(Protocol):
 
 
 def masked_logits(logits: jax.Array, avail_actions: jax.Array) -> jax.Array:
-    """Logits with unavailable actions at ``-inf`` (so they have probability zero)."""
-    return jnp.where(avail_actions, logits, -jnp.inf)
+    """Logits with unavailable actions at ``-inf`` (so they have probability zero).
+
+    A row with no available action at all (an episode's padding) keeps *stop*, so that
+    log-probabilities stay finite where a loss multiplies them by a zero mask.
+    """
+    nothing = ~avail_actions.any(-1, keepdims=True)
+    stop = jnp.arange(avail_actions.shape[-1]) == STOP_ACTION
+    return jnp.where(avail_actions | (nothing & stop), logits, -jnp.inf)
 
 
 def select_actions(

@@ -29,6 +29,7 @@ class Transition:
     reward: jax.Array  # [] team reward
     done: jax.Array  # [] episode over (win, loss or time limit)
     won: jax.Array  # [] all enemies dead and an ally alive
+    battle_over: jax.Array  # [] one side is wiped out (a true terminal, not the time limit)
 
 
 class SmaxTask:
@@ -75,10 +76,11 @@ class SmaxTask:
     def _stack(self, per_agent: dict[str, jax.Array]) -> jax.Array:
         return jnp.stack([per_agent[a] for a in self.agents])
 
-    def _won(self, env_state: Any) -> jax.Array:
+    def _outcome(self, env_state: Any) -> tuple[jax.Array, jax.Array]:
         alive = env_state.state.unit_alive
         k = self.spec.num_allies
-        return ~alive[k:].any() & alive[:k].any()
+        allies_alive, enemies_alive = alive[:k].any(), alive[k:].any()
+        return ~enemies_alive & allies_alive, ~enemies_alive | ~allies_alive
 
     def reset(self, key: jax.Array) -> tuple[Any, Transition]:
         """Start an episode: ``(env_state, first transition)`` with zero reward."""
@@ -91,6 +93,7 @@ class SmaxTask:
             reward=jnp.zeros((), jnp.float32),
             done=jnp.zeros((), jnp.bool_),
             won=jnp.zeros((), jnp.bool_),
+            battle_over=jnp.zeros((), jnp.bool_),
         )
 
     def step(self, key: jax.Array, env_state: Any, actions: jax.Array) -> tuple[Any, Transition]:
@@ -98,13 +101,15 @@ class SmaxTask:
         action_dict = {a: actions[i] for i, a in enumerate(self.agents)}
         obs, env_state, rewards, dones, _ = self.env.step_env(key, env_state, action_dict)
         avail = self.env.get_avail_actions(env_state)
+        won, battle_over = self._outcome(env_state)
         return env_state, Transition(
             obs=self._stack(obs),
             world_state=obs["world_state"],
             avail_actions=self._stack(avail).astype(jnp.bool_),
             reward=rewards[self.agents[0]].astype(jnp.float32),
             done=dones["__all__"],
-            won=self._won(env_state),
+            won=won,
+            battle_over=battle_over,
         )
 
 

@@ -1,0 +1,1 @@
+"""Behaviour policies: the online learner that makes the offline data, and collection."""
