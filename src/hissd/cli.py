@@ -145,6 +145,89 @@ def cmd_behavior_train(args: argparse.Namespace) -> None:
     )
 
 
+def cmd_behavior_export(args: argparse.Namespace) -> None:
+    from hissd.behavior.collect import DEFAULT_POLICY_DIR, export_behavior, select_checkpoints
+
+    run = Path(args.run)
+    chosen = select_checkpoints(run)
+    out = export_behavior(run, Path(args.out) if args.out else DEFAULT_POLICY_DIR / chosen.map)
+    _console().print(
+        f"{chosen.map}: expert {chosen.expert.name} (win {chosen.expert_win_rate:.3f}), "
+        f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f}) -> {out}"
+    )
+
+
+# ----------------------------------------------------------------------------------- data
+QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all")
+
+
+def cmd_data_collect(args: argparse.Namespace) -> None:
+    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_quality
+    from hissd.data.format import QUALITIES
+    from hissd.envs import get_map, get_task_set
+
+    if args.maps:
+        tasks = [m.strip() for m in args.maps.split(",") if m.strip()]
+    elif args.task_set:
+        tasks = list(get_task_set(args.task_set).source)
+    else:
+        raise UserError("data collect: give --task-set NAME or --maps MAP[,MAP...]")
+    for name in tasks:
+        get_map(name)
+    qualities = QUALITIES if args.quality == "all" else (args.quality,)
+    console = _console()
+    for task in tasks:
+        for quality in qualities:
+            path = collect_quality(
+                task, quality, args.out, args.policies or DEFAULT_POLICY_DIR,
+                args.episodes, args.seed,
+            )  # fmt: skip
+            console.print(f"wrote {path}")
+
+
+def cmd_data_card(args: argparse.Namespace) -> None:
+    from hissd.data.cards import dataset_card, write_card
+    from hissd.data.format import read_dataset
+
+    data, info = read_dataset(args.path)
+    print(dataset_card(data, info, args.path))
+    if not args.no_write:
+        write_card(data, info, args.path)
+
+
+def cmd_data_list(args: argparse.Namespace) -> None:
+    import json
+
+    import h5py
+    from rich.table import Table
+
+    def number(value, spec):
+        return "n/a" if value is None else format(value, spec)
+
+    root = Path(args.dir)
+    table = Table(title=f"datasets under {root}", title_justify="left")
+    for column in ("file", "task", "quality", "episodes", "return", "win rate", "length"):
+        left = column in ("file", "task", "quality")
+        table.add_column(column, justify="left" if left else "right")
+    for path in sorted(root.rglob("*.h5")):
+        if "replay" in path.parts:
+            continue
+        name = str(path.relative_to(root))
+        try:
+            with h5py.File(path, "r") as f:
+                attrs = dict(f.attrs)
+            summary = json.loads(attrs.get("summary", "null")) or {}
+        except (OSError, ValueError):
+            table.add_row(name, "unreadable", "", "", "", "", "")
+            continue
+        table.add_row(
+            name, str(attrs.get("task", "?")), str(attrs.get("quality", "?")),
+            number(summary.get("num_episodes"), "d"), number(summary.get("return_mean"), ".3f"),
+            number(summary.get("win_rate"), ".3f"), number(summary.get("length_mean"), ".1f"),
+        )  # fmt: skip
+    _console().print(table)
+
+
 # ----------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -179,6 +262,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start afresh even if the run directory has a checkpoint")  # fmt: skip
     p.add_argument("overrides", nargs="*", metavar="key=value", help="MappoConfig overrides")
     p.set_defaults(func=cmd_behavior_train)
+    p = bsub.add_parser("export", help="copy a run's expert and medium checkpoints for collection")
+    p.add_argument("--run", required=True, help="training run directory")
+    p.add_argument("--out", help="default behavior_policies/MAP")
+    p.set_defaults(func=cmd_behavior_export)
+
+    data = sub.add_parser("data", help="offline datasets: collect, card, list")
+    dsub = data.add_subparsers(dest="data_command", required=True, metavar="COMMAND")
+    p = dsub.add_parser("collect", help="collect datasets of the source tasks of a task set")
+    p.add_argument("--task-set")
+    p.add_argument("--maps", help="comma-separated maps instead of a task set's sources")
+    p.add_argument("--quality", choices=QUALITY_CHOICES, default="expert")
+    p.add_argument("--episodes", type=int, default=2000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="data", help="dataset directory (default data/)")
+    p.add_argument("--policies", help="behaviour policy directory (default behavior_policies/)")
+    p.set_defaults(func=cmd_data_collect)
+    p = dsub.add_parser("card", help="print and write the Markdown card of a dataset")
+    p.add_argument("path")
+    p.add_argument("--no-write", action="store_true", help="print only")
+    p.set_defaults(func=cmd_data_card)
+    p = dsub.add_parser("list", help="list the datasets on disk")
+    p.add_argument("dir", nargs="?", default="data")
+    p.set_defaults(func=cmd_data_list)
     return parser
 
 

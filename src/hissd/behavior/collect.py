@@ -1,0 +1,249 @@
+"""Collection of the offline datasets from behaviour policies (SPEC section 3).
+
+- expert: 2000 episodes sampled from the behaviour run's best checkpoint;
+- medium: 2000 episodes from the checkpoint whose win rate is closest to half the
+  expert's (it must lie within 0.4 to 0.6 of it);
+- medium-expert: the union of the two;
+- medium-replay: the training episodes the learner kept until it reached the medium
+  checkpoint, subsampled to a recorded size.
+
+Collection is the episode-batch rollout of :mod:`hissd.behavior.rollout`, jit-compiled
+and vmapped over episodes, in chunks. The behaviour policies themselves live in
+``behavior_policies/<map>/`` (committed) or in a run directory of
+``hissd behavior train``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from hissd.behavior.mappo import load_actor
+from hissd.behavior.replay import read_replay
+from hissd.behavior.rollout import make_episode_rollout
+from hissd.data.format import DatasetInfo, EpisodeData, read_dataset, write_dataset
+from hissd.envs.maps import MapSpec, get_map
+from hissd.envs.smax import SmaxTask
+from hissd.errors import HissdError
+from hissd.io import write_json
+
+DEFAULT_EPISODES = 2000
+MEDIUM_BAND = (0.4, 0.6)  # medium win rate as a fraction of the expert's
+
+
+def repository_root() -> Path:
+    return Path(__file__).resolve().parents[3]
+
+
+DEFAULT_POLICY_DIR = repository_root() / "behavior_policies"
+
+
+def episodes_to_data(arrays: dict[str, np.ndarray]) -> EpisodeData:
+    """Rollout arrays (see :data:`hissd.behavior.rollout.EpisodeArrays`) as :class:`EpisodeData`."""
+    filled = arrays["filled"].astype(np.int64)
+    return EpisodeData(
+        obs=arrays["obs"],
+        state=arrays["state"],
+        actions=arrays["actions"][..., None].astype(np.int64) * filled[..., None, None],
+        avail_actions=arrays["avail_actions"].astype(np.int32),
+        reward=(arrays["reward"] * filled)[..., None],
+        terminated=(arrays["terminated"] & (filled > 0))[..., None].astype(np.uint8),
+        filled=filled[..., None],
+        won=arrays["won"],
+        episode_return=(arrays["reward"] * filled).sum(1),
+        episode_length=arrays["length"],
+    )
+
+
+def collect_episodes(
+    checkpoint: str | Path,
+    spec: MapSpec,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int = 0,
+    chunk: int = 500,
+    progress: bool = True,
+) -> EpisodeData:
+    """Sample ``episodes`` episodes of ``spec`` from a behaviour checkpoint (stochastic)."""
+    from hissd.progress import progress_bar
+
+    policy, params = load_actor(checkpoint)
+    task = SmaxTask(spec)
+    chunk = min(chunk, episodes)
+    rollout = jax.jit(make_episode_rollout(policy, task, chunk, greedy=False))
+    parts = []
+    key = jax.random.PRNGKey(seed)
+    with progress_bar(enabled=progress, unit="episodes") as bar:
+        job = bar.add_task(f"collecting {spec.name}", total=episodes)
+        done = 0
+        while done < episodes:
+            key, sub = jax.random.split(key)
+            out = jax.device_get(rollout(params, sub))
+            take = min(chunk, episodes - done)
+            parts.append({k: v[:take] for k, v in out.items()})
+            done += take
+            bar.update(job, completed=done)
+    return episodes_to_data({k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
+
+
+# --------------------------------------------------------------------- behaviour policies
+@dataclass(frozen=True)
+class BehaviorCheckpoints:
+    """The checkpoints a map's datasets come from, with their evaluated win rates."""
+
+    map: str
+    expert: Path
+    expert_win_rate: float
+    medium: Path
+    medium_win_rate: float
+    medium_update: int
+    replay: Path | None  # directory of replay chunks, if kept
+
+
+def select_checkpoints(run_dir: str | Path) -> BehaviorCheckpoints:
+    """Expert = highest sampled win rate; medium = closest to half of it (within the band).
+
+    Works on a training run directory and on an exported ``behavior_policies/<map>``.
+    """
+    run_dir = Path(run_dir)
+    exported = run_dir / "behavior.json"
+    if exported.exists():
+        meta = json.loads(exported.read_text())
+        return BehaviorCheckpoints(
+            map=meta["map"], expert=run_dir / "expert.msgpack",
+            expert_win_rate=meta["expert"]["sampled_win_rate"],
+            medium=run_dir / "medium.msgpack", medium_win_rate=meta["medium"]["sampled_win_rate"],
+            medium_update=meta["medium"]["update"],
+            replay=(run_dir / "replay") if (run_dir / "replay").exists() else None,
+        )  # fmt: skip
+    path = run_dir / "evaluations.jsonl"
+    if not path.exists():
+        raise HissdError(f"{path}: no behaviour evaluations (train with `hissd behavior train`)")
+    curve = [json.loads(line) for line in path.read_text().splitlines()]
+    expert = max(curve, key=lambda e: e["sampled_win_rate"])
+    target = expert["sampled_win_rate"] / 2
+    earlier = [e for e in curve if e["update"] <= expert["update"]]
+    medium = min(earlier, key=lambda e: abs(e["sampled_win_rate"] - target))
+    low, high = (f * expert["sampled_win_rate"] for f in MEDIUM_BAND)
+    if not low <= medium["sampled_win_rate"] <= high:
+        raise HissdError(
+            f"{path}: no checkpoint has a win rate within {MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of "
+            f"the expert's {expert['sampled_win_rate']:.3f} (closest "
+            f"{medium['sampled_win_rate']:.3f} at update {medium['update']}); "
+            "evaluate checkpoints more often"
+        )
+    config = json.loads((run_dir / "config.json").read_text())["config"]
+    return BehaviorCheckpoints(
+        map=config["map"], expert=run_dir / f"ckpt_{expert['update']:05d}.msgpack",
+        expert_win_rate=expert["sampled_win_rate"],
+        medium=run_dir / f"ckpt_{medium['update']:05d}.msgpack",
+        medium_win_rate=medium["sampled_win_rate"], medium_update=medium["update"],
+        replay=run_dir / "replay",
+    )  # fmt: skip
+
+
+def export_behavior(run_dir: str | Path, out_dir: str | Path) -> Path:
+    """Copy a run's expert and medium checkpoints, its learning curve and the replay
+    chunks up to the medium checkpoint (the medium-replay source) to ``out_dir``."""
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    chosen = select_checkpoints(run_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    curve = [json.loads(line) for line in (run_dir / "evaluations.jsonl").read_text().splitlines()]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    by_update = {e["update"]: e for e in curve}
+    meta = {"map": chosen.map}
+    for quality, ckpt in (("expert", chosen.expert), ("medium", chosen.medium)):
+        shutil.copyfile(ckpt, out_dir / f"{quality}.msgpack")
+        ckpt_meta = json.loads(ckpt.with_suffix(".json").read_text())
+        ckpt_meta["source"] = str(ckpt.name)
+        write_json(out_dir / f"{quality}.json", ckpt_meta)
+        meta[quality] = by_update[ckpt_meta["update"]]
+    if chosen.replay is not None and chosen.replay.exists():
+        (out_dir / "replay").mkdir(exist_ok=True)
+        for chunk in sorted(chosen.replay.glob("chunk_*.h5")):
+            if int(chunk.stem.split("_")[1]) <= chosen.medium_update:
+                shutil.copyfile(chunk, out_dir / "replay" / chunk.name)
+    meta["run"] = {k: summary[k] for k in ("updates", "env_steps", "wall_s")}
+    meta["curve"] = curve
+    write_json(out_dir / "behavior.json", meta)
+    return out_dir
+
+
+# ------------------------------------------------------------------------------ datasets
+def dataset_path(data_dir: str | Path, task: str, quality: str) -> Path:
+    return Path(data_dir) / task / f"{quality}.h5"
+
+
+def collect_quality(
+    task: str,
+    quality: str,
+    data_dir: str | Path,
+    policy_dir: str | Path = DEFAULT_POLICY_DIR,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int = 0,
+    progress: bool = True,
+) -> Path:
+    """Write ``<data_dir>/<task>/<quality>.h5`` and its card; returns the file."""
+    from hissd.data.cards import write_card
+
+    spec = get_map(task)
+    chosen = select_checkpoints(Path(policy_dir) / task)
+    path = dataset_path(data_dir, task, quality)
+    if quality in ("expert", "medium"):
+        ckpt = chosen.expert if quality == "expert" else chosen.medium
+        win = chosen.expert_win_rate if quality == "expert" else chosen.medium_win_rate
+        # distinct seeds so medium-expert never holds the same battle twice
+        data = collect_episodes(ckpt, spec, episodes, seed * 2 + (quality == "medium"),
+                                progress=progress)  # fmt: skip
+        info = DatasetInfo(
+            task=task, quality=quality,
+            behaviour_policy=f"MAPPO (hissd.behavior.mappo), sampled actions, "
+                             f"evaluated win rate {win:.3f}",
+            behaviour_checkpoint=str(ckpt.relative_to(repository_root()))
+            if ckpt.is_relative_to(repository_root()) else str(ckpt),
+            seed=seed,
+        )  # fmt: skip
+    elif quality == "medium-expert":
+        parts = []
+        for part in ("expert", "medium"):
+            part_path = dataset_path(data_dir, task, part)
+            if not part_path.exists():
+                collect_quality(task, part, data_dir, policy_dir, episodes, seed, progress)
+            parts.append(read_dataset(part_path, spec))
+        data = EpisodeData.concatenate([p[0] for p in parts])
+        info = DatasetInfo(
+            task=task, quality=quality,
+            behaviour_policy="union of the expert and medium datasets",
+            behaviour_checkpoint=f"{parts[0][1].behaviour_checkpoint} + "
+                                 f"{parts[1][1].behaviour_checkpoint}",
+            seed=seed, extras={"parts": [str(dataset_path(data_dir, task, q))
+                                         for q in ("expert", "medium")]},
+        )  # fmt: skip
+    elif quality == "medium-replay":
+        if chosen.replay is None or not chosen.replay.exists():
+            raise HissdError(f"{Path(policy_dir) / task}: no replay episodes kept for {task}")
+        arrays = read_replay(chosen.replay, chosen.medium_update)
+        if not arrays:
+            raise HissdError(f"{chosen.replay}: no replay episodes up to update "
+                             f"{chosen.medium_update}")  # fmt: skip
+        rng = np.random.default_rng(seed)
+        n = len(arrays["won"])
+        keep = np.sort(rng.choice(n, min(n, episodes), replace=False))
+        data = episodes_to_data({k: v[keep] for k, v in arrays.items() if k != "update"})
+        info = DatasetInfo(
+            task=task, quality=quality,
+            behaviour_policy="MAPPO training episodes up to the medium checkpoint",
+            behaviour_checkpoint=str(chosen.medium), seed=seed,
+            extras={"kept_episodes": n, "subsampled_to": len(keep),
+                    "up_to_update": chosen.medium_update},
+        )  # fmt: skip
+    else:
+        raise HissdError(f"unknown quality {quality!r}: expected expert, medium, "
+                         "medium-expert, medium-replay or all")  # fmt: skip
+    info = write_dataset(path, data, info)
+    write_card(data, info, path)
+    return path

@@ -1,0 +1,152 @@
+"""The multi-task sampler: the only path from offline data into a trainer.
+
+The episodes of every source task are held as device arrays (one pytree argument, not
+constants baked into the compiled program). One call of ``sample(data, key)`` draws
+``B`` episodes from each task, turns them into entity tokens padded to the task set's
+common sizes with :mod:`hissd.envs.tokens`, and stacks the tasks, so a batch of a task
+set always has one shape: ``[num_tasks, B, H, ...]`` with ``H`` the longest episode in
+any dataset plus the final observation (SMAX battles are far shorter than the step
+limit, so holding the full padded length would mostly move zeros).
+
+The sampler does not scale rewards or build method-specific targets; methods do.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from hissd.data.format import EpisodeData
+from hissd.envs.maps import STOP_ACTION, MapSpec
+from hissd.envs.tokens import (
+    ObservationTokens,
+    StateTokens,
+    TokenLayout,
+    observation_tokens,
+    pad_avail_actions,
+    state_tokens,
+)
+
+
+@struct.dataclass
+class Batch:
+    """``B`` episodes of each of ``N`` tasks, time-major within an episode.
+
+    Shapes use ``N`` tasks, ``B`` episodes per task, ``H`` steps, ``K`` padded agents,
+    ``E`` padded enemies, ``A = 5 + E`` padded actions. Step ``t`` holds the observation
+    before action ``t``; index ``H - 1`` of the longest episode holds only its final
+    observation.
+    """
+
+    tokens: ObservationTokens  # [N, B, H, K, ...]
+    states: StateTokens  # [N, B, H, ...]
+    avail_actions: jax.Array  # [N, B, H, K, A] bool
+    actions: jax.Array  # [N, B, H, K] int32 (stop where there is no real action)
+    reward: jax.Array  # [N, B, H] raw SMAX team reward
+    terminated: jax.Array  # [N, B, H] bool: the battle ended after this step
+    filled: jax.Array  # [N, B, H] bool: a real transition (the time-step mask)
+    agent_mask: jax.Array  # [N, B, H, K] bool: filled, agent exists and is alive
+    task_id: jax.Array  # [N, B] int32 index into the sampler's task list
+
+    @property
+    def num_tasks(self) -> int:
+        return self.filled.shape[0]
+
+
+def _task_arrays(data: EpisodeData, horizon: int) -> dict[str, jax.Array]:
+    return dict(
+        obs=jnp.asarray(data.obs[:, :horizon], jnp.float32),
+        state=jnp.asarray(data.state[:, :horizon], jnp.float32),
+        actions=jnp.asarray(data.actions[:, :horizon, :, 0], jnp.int32),
+        avail_actions=jnp.asarray(data.avail_actions[:, :horizon] > 0),
+        reward=jnp.asarray(data.reward[:, :horizon, 0], jnp.float32),
+        terminated=jnp.asarray(data.terminated[:, :horizon, 0] > 0),
+        filled=jnp.asarray(data.filled[:, :horizon, 0] > 0),
+    )
+
+
+class MultiTaskSampler:
+    """Draws equal numbers of episodes from every task and tokenises them.
+
+    Args:
+        datasets: ``(map spec, episodes)`` per source task, in task-id order.
+        max_agents, max_enemies: the task set's padding (default: the largest here).
+        batch_per_task: ``B``, episodes drawn from each task per call.
+        horizon: steps kept per episode (default: longest episode + 1, which loses
+            nothing).
+
+    ``data`` is the pytree of device arrays to pass to the jitted ``sample``.
+    """
+
+    def __init__(
+        self,
+        datasets: Sequence[tuple[MapSpec, EpisodeData]],
+        batch_per_task: int,
+        max_agents: int | None = None,
+        max_enemies: int | None = None,
+        horizon: int | None = None,
+    ):
+        if not datasets:
+            raise ValueError("the sampler needs at least one dataset")
+        self.specs = tuple(spec for spec, _ in datasets)
+        self.max_agents = max_agents or max(s.num_allies for s in self.specs)
+        self.max_enemies = max_enemies or max(s.num_enemies for s in self.specs)
+        longest = max(int(np.max(d.episode_length)) for _, d in datasets)
+        self.horizon = horizon or min(longest + 1, min(d.obs.shape[1] for _, d in datasets))
+        self.batch_per_task = batch_per_task
+        self.layouts = tuple(
+            TokenLayout.for_map(s, self.max_agents, self.max_enemies) for s in self.specs
+        )
+        self.data = tuple(_task_arrays(d, self.horizon) for _, d in datasets)
+        self.sizes = tuple(d.num_episodes for _, d in datasets)
+
+    @property
+    def task_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.specs)
+
+    def tokenise(self, task_index: int, episodes: dict[str, jax.Array]) -> dict:
+        """Tokens and padded fields of ``[B, H]`` raw episodes of one task."""
+        layout = self.layouts[task_index]
+        k = layout.num_agents
+        actions = episodes["actions"]
+        last = jnp.concatenate([jnp.full_like(actions[:, :1], -1), actions[:, :-1]], axis=1)
+        over_time = lambda f: jax.vmap(jax.vmap(f))
+        tokens = over_time(lambda o, a: observation_tokens(layout, o, a))(episodes["obs"], last)
+        states = over_time(lambda s: state_tokens(layout, s))(episodes["state"])
+        avail = over_time(lambda a: pad_avail_actions(layout, a))(episodes["avail_actions"])
+        filled = episodes["filled"]
+        agent_mask = filled[..., None] & tokens.agent_alive
+        real = jnp.pad(actions, ((0, 0), (0, 0), (0, self.max_agents - k)))
+        return dict(
+            tokens=tokens,
+            states=states,
+            avail_actions=avail,
+            actions=jnp.where(agent_mask, real, STOP_ACTION).astype(jnp.int32),
+            reward=episodes["reward"],
+            terminated=episodes["terminated"],
+            filled=filled,
+            agent_mask=agent_mask,
+        )
+
+    def sample(self, data: tuple[dict[str, jax.Array], ...], key: jax.Array) -> Batch:
+        """Draw ``B`` episodes (with replacement) from every task. Pure and jittable."""
+        parts = []
+        for i, (task_data, key_i) in enumerate(
+            zip(data, jax.random.split(key, len(data)), strict=True)
+        ):
+            n = task_data["obs"].shape[0]
+            idx = jax.random.randint(key_i, (self.batch_per_task,), 0, n)
+            episodes = jax.tree.map(lambda a, idx=idx: a[idx], task_data)
+            part = self.tokenise(i, episodes)
+            part["task_id"] = jnp.full((self.batch_per_task,), i, jnp.int32)
+            parts.append(part)
+        stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *parts)
+        return Batch(**stacked)
+
+    def sampler(self) -> Callable[[tuple, jax.Array], Batch]:
+        """``jax.jit``-compiled :meth:`sample`."""
+        return jax.jit(self.sample)

@@ -1,0 +1,75 @@
+"""Episode-batch rollouts and collection: format conventions, agreement with the evaluator."""
+
+import functools
+
+import jax
+import numpy as np
+import pytest
+
+from hissd.behavior.collect import episodes_to_data
+from hissd.behavior.rollout import make_episode_rollout
+from hissd.data.format import DatasetInfo, read_dataset, write_dataset
+from hissd.envs import SmaxTask, TokenLayout, get_map, observation_tokens
+from hissd.evaluation import evaluate
+from hissd.policy import HeuristicPolicy
+
+
+@functools.cache
+def heuristic_episodes(episodes: int = 256, seed: int = 3):
+    task = SmaxTask("3m")
+    rollout = jax.jit(make_episode_rollout(HeuristicPolicy(task.spec), task, episodes))
+    return jax.device_get(rollout(None, jax.random.PRNGKey(seed)))
+
+
+def test_rollout_follows_the_pymarl_episode_convention():
+    out = heuristic_episodes()
+    lengths, filled = out["length"], out["filled"]
+    n, t = filled.shape
+    assert t == 101
+    np.testing.assert_array_equal(filled.sum(1), lengths)
+    steps = np.arange(t)[None, :]
+    np.testing.assert_array_equal(filled, steps < lengths[:, None])
+    # the observation after the last step is stored at index len, nothing after it
+    final = out["obs"][np.arange(n), lengths]
+    assert (np.abs(final).sum((-1, -2)) > 0).any()
+    assert not out["obs"][steps > lengths[:, None]].any()
+    # a win ends the battle: terminated on the last step; time-outs are not terminated
+    last = out["terminated"][np.arange(n), lengths - 1]
+    assert last[out["won"]].all()
+    assert (out["terminated"].sum(1) <= 1).all()
+    assert not out["reward"][~filled].any()
+
+
+def test_stored_steps_rebuild_the_tokens_the_policy_saw():
+    out = heuristic_episodes()
+    layout = TokenLayout.for_map(get_map("3m"))
+    actions = out["actions"]
+    last = np.concatenate([np.full_like(actions[:, :1], -1), actions[:, :-1]], axis=1)
+    tokens = jax.vmap(jax.vmap(lambda o, a: observation_tokens(layout, o, a)))(out["obs"], last)
+    assert tokens.own.shape[:3] == (256, 101, 3)
+    # dead agents' stored action is stop
+    dead = out["filled"][..., None] & ~np.asarray(tokens.agent_alive)
+    assert (actions[dead] == 4).all()
+
+
+def test_collected_win_rate_agrees_with_the_evaluator(tmp_path):
+    data = episodes_to_data(heuristic_episodes())
+    path = tmp_path / "3m" / "expert.h5"
+    write_dataset(path, data, DatasetInfo(task="3m", quality="expert", seed=3))
+    loaded, info = read_dataset(path, get_map("3m"))
+    evaluated = evaluate(HeuristicPolicy(get_map("3m")), None, "3m", episodes=256, seed=0,
+                         greedy=False)  # fmt: skip
+    # two independent samples of 256 battles: 3.5 standard errors of the difference
+    tolerance = 3.5 * np.sqrt(2 * 0.25 / 256)
+    assert abs(info.summary.win_rate - evaluated.win_rate) < tolerance
+    assert abs(float(loaded.episode_return.mean()) - evaluated.mean_return) < 0.25
+    assert info.summary.num_episodes == 256
+
+
+@pytest.mark.parametrize("quality", ["expert", "medium"])
+def test_unknown_quality_is_refused(tmp_path, quality):
+    from hissd.behavior.collect import collect_quality
+    from hissd.errors import HissdError
+
+    with pytest.raises(HissdError, match="no behaviour evaluations|behavior.json"):
+        collect_quality("3m", quality, tmp_path / "data", policy_dir=tmp_path / "none")

@@ -1,0 +1,69 @@
+"""The multi-task sampler on a mixed Marine-Hard batch: shapes and masks."""
+
+import functools
+
+import jax
+import numpy as np
+
+from hissd.behavior.collect import episodes_to_data
+from hissd.behavior.rollout import make_episode_rollout
+from hissd.data.sampler import MultiTaskSampler
+from hissd.envs import SmaxTask, get_task_set
+from hissd.policy import RandomPolicy
+
+EPISODES = 6
+
+
+@functools.cache
+def random_data(name: str):
+    task = SmaxTask(name)
+    rollout = jax.jit(make_episode_rollout(RandomPolicy(), task, EPISODES))
+    return task.spec, episodes_to_data(jax.device_get(rollout(None, jax.random.PRNGKey(0))))
+
+
+def test_mixed_marine_hard_batch():
+    task_set = get_task_set("marine-hard")
+    datasets = [random_data(name) for name in task_set.source]
+    sampler = MultiTaskSampler(datasets, batch_per_task=4)
+    assert sampler.max_agents == 9 and sampler.max_enemies == 10
+    longest = max(int(d.episode_length.max()) for _, d in datasets)
+    assert sampler.horizon == longest + 1
+    batch = sampler.sampler()(sampler.data, jax.random.PRNGKey(1))
+    n, b, h, k, e = 3, 4, sampler.horizon, 9, 10
+    assert batch.tokens.own.shape[:4] == (n, b, h, k)
+    assert batch.tokens.allies.shape[:5] == (n, b, h, k, k - 1)
+    assert batch.tokens.enemies.shape[:5] == (n, b, h, k, e)
+    assert batch.states.allies.shape[:4] == (n, b, h, k)
+    assert batch.avail_actions.shape == (n, b, h, k, 5 + e)
+    assert batch.actions.shape == batch.agent_mask.shape == (n, b, h, k)
+    assert batch.filled.shape == batch.reward.shape == (n, b, h)
+    np.testing.assert_array_equal(batch.task_id, np.repeat(np.arange(3)[:, None], b, 1))
+
+    for i, (spec, data) in enumerate(datasets):
+        agents, enemies = spec.num_allies, spec.num_enemies
+        # padding agents and enemies are never real
+        assert not batch.agent_mask[i, :, :, agents:].any()
+        assert not batch.tokens.agent_mask[i, :, :, agents:].any()
+        assert batch.tokens.enemy_exists[i, :, :, :enemies].all()
+        assert not batch.tokens.enemy_exists[i, :, :, enemies:].any()
+        assert not batch.tokens.enemy_mask[i, ..., enemies:].any()
+        assert not batch.avail_actions[i, ..., 5 + enemies :].any()
+        # the time mask is the episode's filled mask; masked steps carry only stop
+        lengths = np.asarray(batch.filled[i]).sum(-1)
+        assert set(lengths) <= set(data.episode_length.tolist())
+        assert not batch.agent_mask[i][~np.asarray(batch.filled[i])].any()
+        assert (np.asarray(batch.actions[i])[~np.asarray(batch.agent_mask[i])] == 4).all()
+        # a real agent's action is available to it
+        real = np.asarray(batch.agent_mask[i])
+        chosen = np.take_along_axis(
+            np.asarray(batch.avail_actions[i]), np.asarray(batch.actions[i])[..., None], -1
+        )[..., 0]
+        assert chosen[real].all()
+
+
+def test_same_key_same_batch():
+    sampler = MultiTaskSampler([random_data("3m")], batch_per_task=3)
+    sample = sampler.sampler()
+    a = sample(sampler.data, jax.random.PRNGKey(5))
+    b = sample(sampler.data, jax.random.PRNGKey(5))
+    jax.tree.map(np.testing.assert_array_equal, a, b)
