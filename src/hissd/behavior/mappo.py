@@ -66,7 +66,7 @@ class MappoConfig:
     value_coef: float = 0.5
     max_grad_norm: float = 0.25
     episode_limit: int = DEFAULT_EPISODE_LIMIT
-    eval_every: int = 10  # updates between checkpoints (each one is evaluated)
+    eval_every: int = 2  # updates between evaluated checkpoints; medium needs a fine curve
     eval_episodes: int = 128
     replay_episodes_per_update: int = 16  # training episodes kept for medium-replay data
     init_from: str | None = None  # checkpoint to start from (curriculum)
