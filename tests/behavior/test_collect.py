@@ -67,9 +67,9 @@ def test_collected_win_rate_agrees_with_the_evaluator(tmp_path):
 
 
 @pytest.mark.parametrize("quality", ["expert", "medium"])
-def test_unknown_quality_is_refused(tmp_path, quality):
+def test_missing_behaviour_policy_is_refused(tmp_path, quality):
     from hissd.behavior.collect import collect_quality
     from hissd.errors import HissdError
 
-    with pytest.raises(HissdError, match="no behaviour evaluations|behavior.json"):
+    with pytest.raises(HissdError, match=r"none.*no behaviour evaluations"):
         collect_quality("3m", quality, tmp_path / "data", policy_dir=tmp_path / "none")

@@ -50,5 +50,5 @@ def test_actor_is_population_invariant_and_checkpoints_round_trip(tmp_path):
     with pytest.raises(HissdError, match="another hidden size"):
         load_params(path, other_actor, other_critic)
     (tmp_path / "bad.msgpack").write_bytes(b"\x00garbage")
-    with pytest.raises(HissdError, match="bad.msgpack"):
+    with pytest.raises(HissdError, match=r"bad\.msgpack"):
         load_params(tmp_path / "bad.msgpack", actor, critic)

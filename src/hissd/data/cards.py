@@ -1,0 +1,99 @@
+"""Dataset cards: the Markdown page that travels beside every dataset (SPEC section 3).
+
+A card states what a dataset is (task, quality, the behaviour policy and its checkpoint),
+what is in it (trajectories, return, win rate, episode lengths), how to read it (the
+observation layout) and how to check it (the checksum).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from hissd.data.format import (
+    SMAX_LAYOUT,
+    DatasetInfo,
+    DatasetSummary,
+    EpisodeData,
+    _temporary_sibling,
+    compute_checksum,
+)
+
+_LAYOUT_NOTES = {
+    SMAX_LAYOUT: "SMAX unit-list observations (jaxmarl 0.2.x), tokenised by hissd.envs.tokens",
+    "pymarl-smac": "SMAC observations as recorded by PyMARL; not tokenisable as SMAX",
+}
+
+
+def card_path(path: str | os.PathLike[str]) -> Path:
+    """Where the card of the dataset at ``path`` goes: the same name with ``.md``."""
+    path = Path(path)
+    return path.with_suffix(".md") if path.suffix else path.with_name(path.name + ".md")
+
+
+def _cell(text: object) -> str:
+    # A pipe or a newline would break the Markdown table.
+    return " ".join(str(text).split()).replace("|", "\\|") or "-"
+
+
+def dataset_card(data: EpisodeData, info: DatasetInfo, path: str | os.PathLike[str]) -> str:
+    """The Markdown card of ``data`` (stored at ``path``) described by ``info``.
+
+    Statistics are computed from ``data`` itself, so the card cannot disagree with the
+    arrays; the checksum is ``info``'s, or computed when ``info`` has none.
+    """
+    summary = DatasetSummary.of(data, info.win_known)
+    checksum = info.checksum or compute_checksum(data)
+    win_rate = "unknown" if summary.win_rate is None else f"{summary.win_rate:.3f}"
+    layout = info.layout
+    if info.layout in _LAYOUT_NOTES:
+        layout += f" ({_LAYOUT_NOTES[info.layout]})"
+    rows = [
+        ("Task", info.task),
+        ("Quality", info.quality),
+        ("Behaviour policy", info.behaviour_policy or "unspecified"),
+        ("Behaviour checkpoint", info.behaviour_checkpoint or "unspecified"),
+        ("Collection seed", "unknown" if info.seed < 0 else info.seed),
+        ("Trajectories", summary.num_episodes),
+        ("Average return", f"{summary.return_mean:.3f} ± {summary.return_std:.3f}"),
+        ("Win rate", win_rate),
+        (
+            "Episode length",
+            f"{summary.length_mean:.2f} (min {summary.length_min}, max {summary.length_max}; "
+            f"padded to T = {data.max_len})",
+        ),
+        ("Agents", data.num_agents),
+        ("Observation layout", layout),
+        (
+            "Observation / state / actions",
+            (f"{data.obs.shape[-1]} / {data.state.shape[-1]} / {data.avail_actions.shape[-1]}"),
+        ),
+        ("Environment", info.smax_version),
+        ("hissd version", info.hissd_version),
+        ("File", Path(path).name),
+        ("Checksum (sha256)", f"`{checksum}`"),
+    ]
+    lines = [
+        f"# Dataset card: {info.task} / {info.quality}",
+        "",
+        "| Field | Value |",
+        "| --- | --- |",
+        *(f"| {name} | {_cell(value)} |" for name, value in rows),
+    ]
+    if info.extras:
+        lines += ["", "## Notes", ""]
+        lines += [f"- **{key}**: {_cell(value)}" for key, value in sorted(info.extras.items())]
+    return "\n".join(lines) + "\n"
+
+
+def write_card(data: EpisodeData, info: DatasetInfo, path: str | os.PathLike[str]) -> Path:
+    """Write the card of the dataset at ``path`` beside it (:func:`card_path`), atomically.
+
+    Returns:
+        The card's path.
+    """
+    target = card_path(path)
+    text = dataset_card(data, info, path)
+    with _temporary_sibling(target) as temporary:
+        temporary.write_text(text, encoding="utf-8")
+    return target
