@@ -1,0 +1,78 @@
+"""HiSSD's losses against values computed by hand (SPEC section 5)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hissd.methods.hissd import (
+    behaviour_cloning_loss,
+    expectile_loss,
+    info_nce,
+    momentum_update,
+    planner_weight,
+    weighted_prediction_loss,
+)
+
+
+def test_expectile_weights_fall_on_the_right_signs():
+    u = jnp.array([2.0, -2.0, 1.0, 5.0])
+    mask = jnp.array([True, True, True, False])
+    # target above V (u > 0) weighs eps = 0.9, below weighs 1 - eps = 0.1; masked out: 5.0
+    expected = (0.9 * 4.0 + 0.1 * 4.0 + 0.9 * 1.0) / 3
+    np.testing.assert_allclose(expectile_loss(u, mask, 0.9), expected, rtol=1e-6)
+    grad = jax.grad(lambda x: expectile_loss(x, mask, 0.9))(u)
+    expected_grad = [2 * 0.9 * 2 / 3, -2 * 0.1 * 2 / 3, 2 * 0.9 / 3, 0.0]
+    np.testing.assert_allclose(grad, expected_grad, rtol=1e-6)
+
+
+def test_planner_weight_is_clipped_and_carries_no_gradient():
+    advantage = jnp.array([0.0, 10.0, 1000.0, -20.0])
+    w = planner_weight(advantage, alpha=10.0, w_max=100.0)
+    np.testing.assert_allclose(w, [1.0, np.e, 100.0, np.exp(-2.0)], rtol=1e-6)
+    grad = jax.grad(lambda a: planner_weight(a, 10.0, 100.0).sum())(advantage)
+    np.testing.assert_array_equal(grad, np.zeros(4))
+    # Eq. 6: the weight multiplies each transition's prediction error; padding is masked
+    error = jnp.array([1.0, 2.0, 3.0, 4.0])
+    mask = jnp.array([True, True, True, False])
+    expected = (1.0 * 1 + np.e * 2 + 100.0 * 3) / 3
+    np.testing.assert_allclose(weighted_prediction_loss(w, error, mask), expected, rtol=1e-6)
+
+
+def _numpy_info_nce(query, positive, negatives, temperature):
+    def unit(x):
+        return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+    q, p, n = unit(query), unit(positive), unit(negatives)
+    pos = (q * p).sum(-1) / temperature
+    neg = q @ n.T / temperature
+    losses = [-(pos[i] - np.log(np.exp(pos[i]) + np.exp(neg[i]).sum())) for i in range(len(q))]
+    return float(np.mean(losses))
+
+
+def test_info_nce_matches_numpy():
+    rng = np.random.default_rng(0)
+    query, positive = rng.normal(size=(5, 8)), rng.normal(size=(5, 8))
+    negatives = rng.normal(size=(7, 8))
+    got = info_nce(jnp.asarray(query), jnp.asarray(positive), jnp.asarray(negatives), 0.1)
+    np.testing.assert_allclose(got, _numpy_info_nce(query, positive, negatives, 0.1), rtol=1e-5)
+    # a query aligned with its positive and opposed to the negatives costs almost nothing
+    q = jnp.array([[1.0, 0.0]])
+    near_zero = info_nce(q, q, -jnp.ones((3, 2)), 0.1)
+    assert float(near_zero) < 1e-3
+
+
+def test_momentum_update_moves_the_target_by_the_rate():
+    online = {"w": jnp.array([1.0, 2.0])}
+    target = {"w": jnp.array([0.0, 0.0])}
+    moved = momentum_update(online, target, 0.005)
+    np.testing.assert_allclose(moved["w"], [0.005, 0.01], rtol=1e-6)
+    np.testing.assert_allclose(momentum_update(online, target, 1.0)["w"], online["w"])
+
+
+def test_behaviour_cloning_masks_unavailable_actions_and_padding():
+    logits = jnp.array([[0.0, 0.0, 5.0], [1.0, 2.0, 3.0]])
+    avail = jnp.array([[True, True, False], [True, True, True]])
+    actions = jnp.array([0, 2])
+    loss, accuracy = behaviour_cloning_loss(logits, avail, actions, jnp.array([True, False]))
+    np.testing.assert_allclose(loss, np.log(2.0), rtol=1e-6)  # action 2 is not available
+    assert float(accuracy) == 1.0  # argmax over the available actions: a tie -> index 0
