@@ -1,0 +1,223 @@
+"""The method-agnostic offline trainer: sample, update, log, checkpoint, evaluate.
+
+``train(method, config, datasets, run_dir)`` knows a method only through the
+:class:`hissd.methods.base.Method` interface. One jit-compiled step draws a multi-task
+batch with the sampler and applies ``method.update``; the key of step ``i`` is
+``fold_in(key, i)``, so a run resumed from a checkpoint (``resume=True``) ends with the
+same parameters as an uninterrupted one. Checkpoints are flax msgpack trees written to a
+temporary name and renamed, with a JSON record of the configs they belong to; loading a
+checkpoint never runs code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+from flax import serialization
+
+from hissd.data.format import EpisodeData
+from hissd.data.sampler import MultiTaskSampler
+from hissd.envs.maps import MapSpec
+from hissd.errors import HissdError
+from hissd.io import atomic_write_bytes, atomic_write_text, provenance, write_json
+from hissd.methods.base import Method
+
+CHECKPOINT = "checkpoint.msgpack"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """What the trainer does; the method's own hyper-parameters live in its config."""
+
+    task_set: str = "marine-hard"
+    quality: str = "expert"
+    seed: int = 0
+    updates: int = 30_000  # the paper's 30000 steps
+    batch_per_task: int = 32  # trajectories per task per batch (paper: 32)
+    eval_every: int = 0  # updates between evaluations of every task (0: only at the end)
+    eval_episodes: int = 32
+    checkpoint_every: int = 500
+    log_every: int = 10
+    data_dir: str = "data"
+
+
+class CheckpointMismatchError(HissdError):
+    """A checkpoint written by a run with another config."""
+
+
+def _jsonable_config(config: Any) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(config), default=str))
+
+
+def _load_checkpoint(run_dir: Path, template: Any, expected: dict) -> tuple[Any, int]:
+    meta_path = (run_dir / CHECKPOINT).with_suffix(".json")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as e:
+        raise HissdError(f"{meta_path}: cannot read checkpoint record ({e})") from None
+    for key in ("method", "method_config", "train_config"):
+        got, want = meta.get(key), expected[key]
+        if key == "train_config":  # a resumed run may be made longer
+            got = {k: v for k, v in (got or {}).items() if k != "updates"}
+            want = {k: v for k, v in want.items() if k != "updates"}
+        if got != want:
+            if isinstance(got, dict) and isinstance(want, dict):
+                fields = sorted(k for k in got.keys() | want.keys() if got.get(k) != want.get(k))
+            else:
+                fields = [f"{got!r} != {want!r}"]
+            raise CheckpointMismatchError(
+                f"{meta_path}: field {key!r} differs from this run's config "
+                f"({', '.join(fields)}); use another run directory"
+            )
+    try:
+        state = serialization.from_bytes(template, (run_dir / CHECKPOINT).read_bytes())
+    except (OSError, ValueError, KeyError) as e:
+        path = run_dir / CHECKPOINT
+        raise HissdError(f"{path}: cannot restore the training state ({e})") from None
+    return state, int(meta["step"])
+
+
+def _save_checkpoint(run_dir: Path, state: Any, step: int, record: dict) -> None:
+    atomic_write_bytes(run_dir / CHECKPOINT, serialization.to_bytes(jax.device_get(state)))
+    write_json((run_dir / CHECKPOINT).with_suffix(".json"), {**record, "step": step})
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    if path.exists():
+        lines = [ln for ln in path.read_text().splitlines() if json.loads(ln)["step"] <= step]
+        atomic_write_text(path, "".join(ln + "\n" for ln in lines))
+
+
+_STEP_CACHE: dict[tuple, tuple[Method, Callable]] = {}
+
+
+def _compiled_step(method: Method, sampler: MultiTaskSampler) -> Callable:
+    """``step(state, data, key, i)``: sample a batch and update, jit-compiled once per
+    method and sampler shape (runs with the same shapes reuse the compiled program)."""
+    signature = (id(method), sampler.task_names, sampler.batch_per_task, sampler.horizon,
+                 sampler.max_agents, sampler.max_enemies)  # fmt: skip
+    cached = _STEP_CACHE.get(signature)
+    if cached is not None and cached[0] is method:
+        return cached[1]
+
+    def step(state, data, key, i):
+        sample_key, update_key = jax.random.split(jax.random.fold_in(key, i))
+        return method.update(state, sampler.sample(data, sample_key), update_key)
+
+    compiled = jax.jit(step)
+    _STEP_CACHE[signature] = (method, compiled)
+    return compiled
+
+
+def train(
+    method: Method,
+    config: TrainConfig,
+    datasets: Sequence[tuple[MapSpec, EpisodeData]],
+    run_dir: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    evaluate_tasks: Sequence[str] | None = None,
+    on_checkpoint: Callable[[int], None] | None = None,
+) -> dict:
+    """Train ``method`` offline on ``datasets`` (the source tasks) and evaluate it.
+
+    Args:
+        evaluate_tasks: maps evaluated every ``eval_every`` updates and at the end
+            (default: the datasets' tasks).
+        on_checkpoint: called with the step after each checkpoint is written.
+
+    Returns the summary written to ``summary.json``.
+    """
+    from hissd.envs.smax import SmaxTask
+    from hissd.evaluation import _result, make_evaluator, task_key
+    from hissd.progress import progress_bar
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    record = {
+        "method": method.name,
+        "method_config": _jsonable_config(method.config),
+        "train_config": _jsonable_config(config),
+        "tasks": [spec.name for spec, _ in datasets],
+    }
+    sampler = MultiTaskSampler(datasets, config.batch_per_task)
+    key = jax.random.PRNGKey(config.seed)
+    init_key, loop_key = jax.random.split(key)
+    state = method.init(init_key, sampler.sample(sampler.data, init_key))
+
+    step_fn = _compiled_step(method, sampler)
+    start = 0
+    if resume and (run_dir / CHECKPOINT).exists():
+        state, start = _load_checkpoint(run_dir, state, record)
+        for name in ("metrics.jsonl", "evaluations.jsonl"):
+            _truncate_log(run_dir / name, start)
+    else:
+        for name in ("metrics.jsonl", "evaluations.jsonl"):
+            (run_dir / name).unlink(missing_ok=True)
+    write_json(run_dir / "config.json", {**record, "provenance": provenance()})
+
+    eval_names = list(evaluate_tasks) if evaluate_tasks is not None else record["tasks"]
+    evaluators: dict[str, Callable] = {}
+
+    def evaluate_all(step: int) -> dict:
+        results = {}
+        for name in eval_names:
+            if name not in evaluators:
+                evaluators[name] = make_evaluator(
+                    method.policy, SmaxTask(name), config.eval_episodes, greedy=True
+                )
+            out = evaluators[name](method.policy_params(state), task_key(config.seed, name))
+            results[name] = _result(name, out).summary()
+        entry = {"step": step, "tasks": results}
+        with open(run_dir / "evaluations.jsonl", "a") as f:
+            f.write(json.dumps(entry) + "\n")
+        return entry
+
+    started = time.perf_counter()
+    with progress_bar(enabled=progress, unit="updates") as bar:
+        title = f"{method.name} {config.task_set}"
+        job = bar.add_task(title, total=config.updates, completed=start)
+        for step in range(start, config.updates):
+            state, metrics = step_fn(state, sampler.data, loop_key, step)
+            done = step + 1
+            if done % config.log_every == 0 or done == config.updates:
+                values = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                values.update(step=done, wall_s=time.perf_counter() - started)
+                with open(run_dir / "metrics.jsonl", "a") as f:
+                    f.write(json.dumps(values) + "\n")
+            if config.eval_every and done % config.eval_every == 0 and done != config.updates:
+                evaluate_all(done)
+            if done % config.checkpoint_every == 0 or done == config.updates:
+                _save_checkpoint(run_dir, state, done, record)
+                if on_checkpoint is not None:
+                    on_checkpoint(done)
+            bar.update(job, completed=done)
+    final = evaluate_all(config.updates) if eval_names else {"tasks": {}}
+    summary = {
+        **record,
+        "updates": config.updates,
+        "wall_s": time.perf_counter() - started,
+        "final": final["tasks"],
+        "provenance": provenance(),
+    }
+    write_json(run_dir / "summary.json", summary)
+    return summary
+
+
+def load_policy_params(method: Method, run_dir: str | Path, example_batch) -> Any:
+    """The policy parameters of a run's checkpoint (config checked against the method)."""
+    run_dir = Path(run_dir)
+    template = method.init(jax.random.PRNGKey(0), example_batch)
+    meta = json.loads((run_dir / CHECKPOINT).with_suffix(".json").read_text())
+    expected = {"method": method.name, "method_config": _jsonable_config(method.config),
+                "train_config": meta["train_config"]}  # fmt: skip
+    state, _ = _load_checkpoint(run_dir, template, expected)
+    return method.policy_params(state)
+
