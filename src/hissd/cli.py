@@ -82,6 +82,8 @@ def _results_markdown(title: str, summary: dict) -> str:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
+    if args.checkpoint:
+        return _evaluate_checkpoint(args)
     from hissd.envs import get_map, get_task_set
     from hissd.evaluation import evaluate_tasks, summarise
     from hissd.io import atomic_write_text, provenance, write_json
@@ -228,6 +230,93 @@ def cmd_data_list(args: argparse.Namespace) -> None:
     _console().print(table)
 
 
+# ---------------------------------------------------------------------------------- train
+def _source_datasets(task_set, quality: str, data_dir: str):
+    from hissd.behavior.collect import dataset_path
+    from hissd.data.format import read_dataset
+
+    datasets = []
+    for name in task_set.source:
+        path = dataset_path(data_dir, name, quality)
+        if not path.exists():
+            raise UserError(
+                f"{path}: no {quality} dataset for {name}; collect it with "
+                f"`hissd data collect --task-set {task_set.name} --quality {quality}`"
+            )
+        data, _ = read_dataset(path)
+        from hissd.envs import get_map
+
+        datasets.append((get_map(name), data))
+    return datasets
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    from hissd.envs import get_task_set
+    from hissd.methods import build
+    from hissd.training import train
+
+    task_set = get_task_set(args.task_set)
+    method, config = build(
+        args.method, args.config, args.overrides,
+        task_set=args.task_set, quality=args.quality, seed=args.seed,
+    )  # fmt: skip
+    datasets = _source_datasets(task_set, config.quality, config.data_dir)
+    out = Path(args.out or f"runs/{args.method}/{args.task_set}/{args.quality}/seed{args.seed}")
+    summary = train(method, config, datasets, out, resume=args.resume,
+                    evaluate_tasks=list(task_set.tasks))  # fmt: skip
+    _results_from_summary(summary, task_set)
+    _console().print(f"wrote {out}")
+
+
+def _results_from_summary(summary: dict, task_set) -> None:
+    from rich.table import Table
+
+    table = Table(title=f"{summary['method']} on {task_set.name}, final policy",
+                  title_justify="left")  # fmt: skip
+    for column in ("map", "split", "win rate", "return", "length"):
+        table.add_column(column, justify="left" if column in ("map", "split") else "right")
+    for name, r in summary["final"].items():
+        split = "source" if task_set.is_source(name) else "unseen"
+        table.add_row(name, split, f"{r['win_rate']:.3f}", f"{r['mean_return']:.3f}",
+                      f"{r['mean_length']:.1f}")  # fmt: skip
+    _console().print(table)
+
+
+def _evaluate_checkpoint(args: argparse.Namespace) -> None:
+    import json
+
+    from hissd.config import from_dict
+    from hissd.data.format import DatasetInfo  # noqa: F401  (keeps data errors importable)
+    from hissd.data.sampler import example_batch
+    from hissd.envs import get_map, get_task_set
+    from hissd.evaluation import evaluate_tasks, summarise
+    from hissd.methods import METHODS
+    from hissd.training import load_policy_params
+
+    run = Path(args.checkpoint)
+    try:
+        record = json.loads((run / "config.json").read_text())
+    except (OSError, ValueError) as e:
+        raise UserError(f"{run / 'config.json'}: not a training run directory ({e})") from None
+    method_cls, config_cls = METHODS[record["method"]]
+    method = method_cls(from_dict(config_cls, record["method_config"]))
+    task_set = get_task_set(record["train_config"]["task_set"])
+    tasks = ([m.strip() for m in args.maps.split(",")] if args.maps else list(task_set.tasks))
+    for name in tasks:
+        get_map(name)
+    batch = example_batch([get_map(n) for n in record["tasks"]])
+    params = load_policy_params(method, run, batch)
+    results = evaluate_tasks(method.policy, params, tasks, args.episodes, args.seed)
+    title = f"{record['method']} checkpoint {run}, {args.episodes} episodes per task"
+    _console().print(_results_table(title, results, task_set))
+    summary = summarise(task_set, results)
+    if args.out:
+        from hissd.io import provenance, write_json
+
+        write_json(Path(args.out) / "evaluation.json",
+                   {"checkpoint": str(run), **summary, "provenance": provenance()})  # fmt: skip
+
+
 # ----------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -242,12 +331,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="evaluate a policy on a task set or on maps by name")
     p.add_argument("--policy", choices=("heuristic", "random"), default="heuristic")
+    p.add_argument("--checkpoint", help="a training run directory: evaluate its policy instead")
     p.add_argument("--task-set", help="evaluate every source and unseen task of this set")
     p.add_argument("--maps", help="comma-separated map names (any size, e.g. 20m_vs_22m)")
     p.add_argument("--episodes", type=int, default=32, help="parallel episodes per task")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="directory for evaluation.json and evaluation.md")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("train", help="train an offline method on a task set's source data")
+    p.add_argument("--method", default="hissd")
+    p.add_argument("--task-set", default="marine-hard")
+    p.add_argument("--quality", default="expert",
+                   choices=("expert", "medium", "medium-expert", "medium-replay"))  # fmt: skip
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--config", default="small", help="preset: paper, small or tiny")
+    p.add_argument("--out", help="run directory (default runs/METHOD/SET/QUALITY/seedN)")
+    p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
+    p.add_argument("overrides", nargs="*", metavar="key=value",
+                   help="trainer or method config overrides, e.g. updates=500 dim=32")  # fmt: skip
+    p.set_defaults(func=cmd_train)
 
     behavior = sub.add_parser("behavior", help="behaviour policies (the data makers)")
     bsub = behavior.add_subparsers(dest="behavior_command", required=True, metavar="COMMAND")

@@ -150,3 +150,23 @@ class MultiTaskSampler:
     def sampler(self) -> Callable[[tuple, jax.Array], Batch]:
         """``jax.jit``-compiled :meth:`sample`."""
         return jax.jit(self.sample)
+
+
+def example_batch(specs: Sequence[MapSpec], batch_per_task: int = 1, horizon: int = 2) -> Batch:
+    """A zero batch with the shapes of ``specs`` (to build parameter templates)."""
+    datasets = []
+    for spec in specs:
+        n, t, k = batch_per_task, horizon, spec.num_allies
+        filled = np.zeros((n, t, 1), np.int64)
+        filled[:, : t - 1] = 1
+        datasets.append((spec, EpisodeData(
+            obs=np.zeros((n, t, k, spec.obs_size), np.float32),
+            state=np.zeros((n, t, spec.state_size), np.float32),
+            actions=np.full((n, t, k, 1), STOP_ACTION, np.int64),
+            avail_actions=np.ones((n, t, k, spec.num_actions), np.int32),
+            reward=np.zeros((n, t, 1), np.float32), terminated=np.zeros((n, t, 1), np.uint8),
+            filled=filled, won=np.zeros(n, bool), episode_return=np.zeros(n, np.float32),
+            episode_length=np.full(n, t - 1, np.int32),
+        )))  # fmt: skip
+    sampler = MultiTaskSampler(datasets, batch_per_task)
+    return sampler.sample(sampler.data, jax.random.PRNGKey(0))
