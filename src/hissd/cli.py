@@ -217,7 +217,7 @@ def cmd_data_list(args: argparse.Namespace) -> None:
         name = str(path.relative_to(root))
         try:
             with h5py.File(path, "r") as f:
-                attrs = dict(f.attrs)
+                attrs = {k: v.decode() if isinstance(v, bytes) else v for k, v in f.attrs.items()}
             summary = json.loads(attrs.get("summary", "null")) or {}
         except (OSError, ValueError):
             table.add_row(name, "unreadable", "", "", "", "", "")

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from flax import serialization
 
 from hissd.behavior.mappo import load_actor
 from hissd.behavior.replay import read_replay
@@ -30,7 +31,7 @@ from hissd.data.format import DatasetInfo, EpisodeData, read_dataset, write_data
 from hissd.envs.maps import MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
-from hissd.io import write_json
+from hissd.io import atomic_write_bytes, write_json
 
 DEFAULT_EPISODES = 2000
 MEDIUM_BAND = (0.4, 0.6)  # medium win rate as a fraction of the expert's
@@ -157,7 +158,10 @@ def export_behavior(run_dir: str | Path, out_dir: str | Path) -> Path:
     by_update = {e["update"]: e for e in curve}
     meta = {"map": chosen.map}
     for quality, ckpt in (("expert", chosen.expert), ("medium", chosen.medium)):
-        shutil.copyfile(ckpt, out_dir / f"{quality}.msgpack")
+        # the collector needs the actor only; the critic would double the committed size
+        raw = serialization.msgpack_restore(ckpt.read_bytes())
+        atomic_write_bytes(out_dir / f"{quality}.msgpack",
+                           serialization.msgpack_serialize({"actor": raw["actor"]}))  # fmt: skip
         ckpt_meta = json.loads(ckpt.with_suffix(".json").read_text())
         ckpt_meta["source"] = str(ckpt.name)
         write_json(out_dir / f"{quality}.json", ckpt_meta)

@@ -399,10 +399,11 @@ def best_checkpoint(run_dir: str | Path) -> Path:
     return run_dir / f"ckpt_{best['update']:05d}.msgpack"
 
 
-def load_params(path: str | Path, actor_template, critic_template):
-    """Actor and critic parameters of a checkpoint file (msgpack, no code is run).
+def load_params(path: str | Path, actor_template, critic_template=None):
+    """Actor (and critic) parameters of a checkpoint file (msgpack, no code is run).
 
-    ``path`` may also be a finished run directory (its best checkpoint is used).
+    ``path`` may also be a finished run directory (its best checkpoint is used). Without
+    a critic template only the actor is read (exported behaviour policies hold no critic).
     """
     path = Path(path)
     if path.is_dir():
@@ -411,19 +412,22 @@ def load_params(path: str | Path, actor_template, critic_template):
         raw = serialization.msgpack_restore(path.read_bytes())
     except (OSError, ValueError) as e:
         raise HissdError(f"{path}: cannot read MAPPO checkpoint ({e})") from None
-    try:
-        actor = serialization.from_state_dict(actor_template, raw["actor"])
-        critic = serialization.from_state_dict(critic_template, raw["critic"])
-    except (KeyError, ValueError) as e:
-        raise HissdError(
-            f"{path}: field 'actor'/'critic' does not match the network ({e})"
-        ) from None
-    for got, want in ((actor, actor_template), (critic, critic_template)):
-        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
-            if np.shape(a) != np.shape(b):
-                raise HissdError(f"{path}: parameter shape {np.shape(a)}, expected {np.shape(b)} "
+    wanted = {"actor": actor_template}
+    if critic_template is not None:
+        wanted["critic"] = critic_template
+    restored = {}
+    for name, template in wanted.items():
+        try:
+            restored[name] = serialization.from_state_dict(template, raw[name])
+        except (KeyError, ValueError, TypeError) as e:
+            raise HissdError(f"{path}: field {name!r} does not match the network ({e})") from None
+        for got, want in zip(jax.tree.leaves(restored[name]), jax.tree.leaves(template),
+                             strict=True):  # fmt: skip
+            if np.shape(got) != np.shape(want):
+                raise HissdError(f"{path}: field {name!r} has a parameter of shape "
+                                 f"{np.shape(got)}, expected {np.shape(want)} "
                                  "(checkpoint from another hidden size?)")  # fmt: skip
-    return actor, critic
+    return restored["actor"], restored.get("critic")
 
 
 def load_actor(path: str | Path) -> tuple[MappoPolicy, Any]:
@@ -443,10 +447,8 @@ def load_actor(path: str | Path) -> tuple[MappoPolicy, Any]:
     layout = task.layout()
     _, tr = task.reset(jax.random.PRNGKey(0))
     tokens = observation_tokens(layout, tr.obs, jnp.full((task.num_agents,), -1))
-    states = state_tokens(layout, tr.world_state)
     actor_t = Actor(hidden).init(jax.random.PRNGKey(0), tokens)
-    critic_t = Critic(hidden).init(jax.random.PRNGKey(0), tokens, states)
-    actor, _ = load_params(path, actor_t, critic_t)
+    actor, _ = load_params(path, actor_t)
     return MappoPolicy(hidden), actor
 
 
