@@ -28,7 +28,7 @@ from hissd.behavior.mappo import load_actor
 from hissd.behavior.replay import read_replay
 from hissd.behavior.rollout import make_episode_rollout
 from hissd.data.format import DatasetInfo, EpisodeData, read_dataset, write_dataset
-from hissd.envs.maps import MapSpec, get_map
+from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, write_json
@@ -147,9 +147,34 @@ def select_checkpoints(run_dir: str | Path) -> BehaviorCheckpoints:
     )  # fmt: skip
 
 
-def export_behavior(run_dir: str | Path, out_dir: str | Path) -> Path:
-    """Copy a run's expert and medium checkpoints, its learning curve and the replay
-    chunks up to the medium checkpoint (the medium-replay source) to ``out_dir``."""
+def _export_replay(chosen: BehaviorCheckpoints, out: Path, budget_mb: float, seed: int) -> dict:
+    """The training episodes up to the medium checkpoint, subsampled to fit ``budget_mb``."""
+    from hissd.behavior.replay import ReplayWriter
+
+    chunks = [c for c in sorted(chosen.replay.glob("chunk_*.h5"))
+              if int(c.stem.split("_")[1]) <= chosen.medium_update]  # fmt: skip
+    arrays = read_replay(chosen.replay, chosen.medium_update)
+    kept = len(arrays.get("won", []))
+    if out.exists():
+        shutil.rmtree(out)
+    if not kept:
+        return {"kept_episodes": 0, "exported_episodes": 0}
+    bytes_per_episode = sum(c.stat().st_size for c in chunks) / kept
+    n = min(kept, max(1, int(budget_mb * 2**20 / bytes_per_episode)))
+    keep = np.sort(np.random.default_rng(seed).choice(kept, n, replace=False))
+    writer = ReplayWriter(out, get_map(chosen.map), DEFAULT_EPISODE_LIMIT)
+    episodes = {k: v[keep] for k, v in arrays.items() if k != "update"}
+    writer.append(episodes, chosen.medium_update)
+    writer.flush()
+    return {"kept_episodes": kept, "exported_episodes": n, "up_to_update": chosen.medium_update}
+
+
+def export_behavior(
+    run_dir: str | Path, out_dir: str | Path, replay_budget_mb: float = 3.0
+) -> Path:
+    """Copy a run's expert and medium actors and its learning curve to ``out_dir``, with
+    the training episodes up to the medium checkpoint (the medium-replay source),
+    subsampled to about ``replay_budget_mb`` so that the files can be committed."""
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     chosen = select_checkpoints(run_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -167,10 +192,7 @@ def export_behavior(run_dir: str | Path, out_dir: str | Path) -> Path:
         write_json(out_dir / f"{quality}.json", ckpt_meta)
         meta[quality] = by_update[ckpt_meta["update"]]
     if chosen.replay is not None and chosen.replay.exists():
-        (out_dir / "replay").mkdir(exist_ok=True)
-        for chunk in sorted(chosen.replay.glob("chunk_*.h5")):
-            if int(chunk.stem.split("_")[1]) <= chosen.medium_update:
-                shutil.copyfile(chunk, out_dir / "replay" / chunk.name)
+        meta["replay"] = _export_replay(chosen, out_dir / "replay", replay_budget_mb, seed=0)
     meta["run"] = {k: summary[k] for k in ("updates", "env_steps", "wall_s")}
     meta["curve"] = curve
     write_json(out_dir / "behavior.json", meta)

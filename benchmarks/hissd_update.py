@@ -1,0 +1,110 @@
+"""Time per HiSSD multi-task update and peak memory (RSS) at a given shape.
+
+    python benchmarks/hissd_update.py                    # reference shapes, see below
+    python benchmarks/hissd_update.py --episodes 8 --preset paper
+
+Reference shapes (the authors' code on this 2-core machine: 65 s and 18 GB per update at
+32 episodes per task, 13.4 s and 4.2 GB at 8): paper widths, Marine-Hard source tasks,
+episodes at full SMAC length T = 61, 71 and 141 for 3m, 5m_vs_6m and 9m_vs_10m. Our
+sampler pads every task of a batch to the longest horizon (141). Each shape runs in a
+fresh process so that its peak RSS is its own. Observations are random, so every entity
+is visible (the dense worst case for attention masks; the compute is the same).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+SOURCE = {"3m": 61, "5m_vs_6m": 71, "9m_vs_10m": 141}
+
+
+def synthetic(spec, episodes: int, length: int, seed: int):
+    import numpy as np
+
+    from hissd.data.format import EpisodeData
+
+    rng = np.random.default_rng(seed)
+    n, t, k = episodes, length, spec.num_allies
+    filled = np.zeros((n, t, 1), np.int64)
+    filled[:, : t - 1] = 1
+    avail = np.ones((n, t, k, spec.num_actions), np.int32)
+    return EpisodeData(
+        obs=rng.uniform(0.05, 1.0, (n, t, k, spec.obs_size)).astype(np.float32),
+        state=rng.uniform(0.05, 1.0, (n, t, spec.state_size)).astype(np.float32),
+        actions=rng.integers(0, spec.num_actions, (n, t, k, 1)) * filled[..., None],
+        avail_actions=avail, reward=(rng.uniform(0, 0.1, (n, t, 1)) * filled).astype(np.float32),
+        terminated=np.zeros((n, t, 1), np.uint8), filled=filled, won=np.zeros(n, bool),
+        episode_return=(rng.uniform(0, 0.1, (n, t)) * filled[..., 0]).sum(1).astype(np.float32),
+        episode_length=np.full(n, t - 1, np.int32),
+    )  # fmt: skip
+
+
+def run_one(preset: str, episodes: int, updates: int) -> dict:
+    import jax
+
+    from hissd.data.sampler import MultiTaskSampler
+    from hissd.envs import get_map
+    from hissd.methods import build
+    from hissd.training import _compiled_step
+
+    method, _ = build("hissd", preset)
+    datasets = [(get_map(m), synthetic(get_map(m), episodes, t, i))
+                for i, (m, t) in enumerate(SOURCE.items())]  # fmt: skip
+    # the sampler draws with replacement from the held episodes: hold as many as drawn
+    sampler = MultiTaskSampler(datasets, episodes)
+    key = jax.random.PRNGKey(0)
+    state = method.init(key, sampler.sample(sampler.data, key))
+    step = _compiled_step(method, sampler)
+    start = time.perf_counter()
+    state, metrics = step(state, sampler.data, key, 0)
+    jax.block_until_ready(metrics)
+    compile_s = time.perf_counter() - start
+    times = []
+    for i in range(1, updates + 1):
+        start = time.perf_counter()
+        state, metrics = step(state, sampler.data, key, i)
+        jax.block_until_ready(metrics)
+        times.append(time.perf_counter() - start)
+    return dict(
+        preset=preset, episodes_per_task=episodes, horizon=sampler.horizon,
+        compile_s=compile_s, seconds_per_update=sorted(times)[len(times) // 2],
+        peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
+    )  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="paper")
+    parser.add_argument("--episodes", default="32,8", help="episodes per task, comma-separated")
+    parser.add_argument("--updates", type=int, default=3)
+    parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.one:
+        print(json.dumps(run_one(args.preset, int(args.episodes), args.updates)))
+        return
+    import jax
+
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cpus, "
+          f"jax {jax.__version__} on {jax.default_backend()}")  # fmt: skip
+    print("| preset | episodes / task | horizon | compile s | s / update | peak RSS GB |")
+    print("|---|---|---|---|---|---|")
+    for episodes in args.episodes.split(","):
+        out = subprocess.run(
+            [sys.executable, __file__, "--one", "--preset", args.preset, "--episodes", episodes,
+             "--updates", str(args.updates)], capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"| {r['preset']} | {r['episodes_per_task']} | {r['horizon']} | "
+              f"{r['compile_s']:.0f} | {r['seconds_per_update']:.1f} | "
+              f"{r['peak_rss_gb']:.1f} |", flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
