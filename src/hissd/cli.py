@@ -151,8 +151,9 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     from hissd.behavior.collect import DEFAULT_POLICY_DIR, export_behavior, select_checkpoints
 
     run = Path(args.run)
-    chosen = select_checkpoints(run)
-    out = export_behavior(run, Path(args.out) if args.out else DEFAULT_POLICY_DIR / chosen.map)
+    chosen = select_checkpoints(run, args.medium_run)
+    out_dir = Path(args.out) if args.out else DEFAULT_POLICY_DIR / chosen.map
+    out = export_behavior(run, out_dir, medium_run=args.medium_run)
     _console().print(
         f"{chosen.map}: expert {chosen.expert.name} (win {chosen.expert_win_rate:.3f}), "
         f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f}) -> {out}"
@@ -368,6 +369,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = bsub.add_parser("export", help="copy a run's expert and medium checkpoints for collection")
     p.add_argument("--run", required=True, help="training run directory")
     p.add_argument("--out", help="default behavior_policies/MAP")
+    p.add_argument(
+        "--medium-run",
+        help="a from-scratch run of the same map for the medium checkpoint and replay "
+        "(when RUN started from a neighbour's policy)",
+    )
     p.set_defaults(func=cmd_behavior_export)
 
     data = sub.add_parser("data", help="offline datasets: collect, card, list")

@@ -105,10 +105,22 @@ class BehaviorCheckpoints:
     replay: Path | None  # directory of replay chunks, if kept
 
 
-def select_checkpoints(run_dir: str | Path) -> BehaviorCheckpoints:
+def _curve(run_dir: Path) -> list[dict]:
+    path = run_dir / "evaluations.jsonl"
+    if not path.exists():
+        raise HissdError(f"{path}: no behaviour evaluations (train with `hissd behavior train`)")
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def select_checkpoints(
+    run_dir: str | Path, medium_run: str | Path | None = None
+) -> BehaviorCheckpoints:
     """Expert = highest sampled win rate; medium = closest to half of it (within the band).
 
-    Works on a training run directory and on an exported ``behavior_policies/<map>``.
+    ``medium_run`` is a second run on the same map trained from scratch, for experts
+    trained from a neighbour's policy whose own curve starts above medium level; the
+    medium checkpoint and the replay episodes then come from it. Works on a training run
+    directory and on an exported ``behavior_policies/<map>``.
     """
     run_dir = Path(run_dir)
     exported = run_dir / "behavior.json"
@@ -121,29 +133,29 @@ def select_checkpoints(run_dir: str | Path) -> BehaviorCheckpoints:
             medium_update=meta["medium"]["update"],
             replay=(run_dir / "replay") if (run_dir / "replay").exists() else None,
         )  # fmt: skip
-    path = run_dir / "evaluations.jsonl"
-    if not path.exists():
-        raise HissdError(f"{path}: no behaviour evaluations (train with `hissd behavior train`)")
-    curve = [json.loads(line) for line in path.read_text().splitlines()]
+    curve = _curve(run_dir)
     expert = max(curve, key=lambda e: e["sampled_win_rate"])
+    medium_dir = Path(medium_run) if medium_run else run_dir
+    candidates = _curve(medium_dir) if medium_run else [
+        e for e in curve if e["update"] <= expert["update"]
+    ]
     target = expert["sampled_win_rate"] / 2
-    earlier = [e for e in curve if e["update"] <= expert["update"]]
-    medium = min(earlier, key=lambda e: abs(e["sampled_win_rate"] - target))
+    medium = min(candidates, key=lambda e: abs(e["sampled_win_rate"] - target))
     low, high = (f * expert["sampled_win_rate"] for f in MEDIUM_BAND)
     if not low <= medium["sampled_win_rate"] <= high:
         raise HissdError(
-            f"{path}: no checkpoint has a win rate within {MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of "
-            f"the expert's {expert['sampled_win_rate']:.3f} (closest "
-            f"{medium['sampled_win_rate']:.3f} at update {medium['update']}); "
-            "evaluate checkpoints more often"
+            f"{medium_dir / 'evaluations.jsonl'}: no checkpoint has a win rate within "
+            f"{MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of the expert's {expert['sampled_win_rate']:.3f}"
+            f" (closest {medium['sampled_win_rate']:.3f} at update {medium['update']}); "
+            "train a medium run from scratch (scripts/train_behavior_medium.sh)"
         )
     config = json.loads((run_dir / "config.json").read_text())["config"]
     return BehaviorCheckpoints(
         map=config["map"], expert=run_dir / f"ckpt_{expert['update']:05d}.msgpack",
         expert_win_rate=expert["sampled_win_rate"],
-        medium=run_dir / f"ckpt_{medium['update']:05d}.msgpack",
+        medium=medium_dir / f"ckpt_{medium['update']:05d}.msgpack",
         medium_win_rate=medium["sampled_win_rate"], medium_update=medium["update"],
-        replay=run_dir / "replay",
+        replay=medium_dir / "replay",
     )  # fmt: skip
 
 
@@ -170,19 +182,23 @@ def _export_replay(chosen: BehaviorCheckpoints, out: Path, budget_mb: float, see
 
 
 def export_behavior(
-    run_dir: str | Path, out_dir: str | Path, replay_budget_mb: float = 3.0
+    run_dir: str | Path,
+    out_dir: str | Path,
+    replay_budget_mb: float = 3.0,
+    medium_run: str | Path | None = None,
 ) -> Path:
     """Copy a run's expert and medium actors and its learning curve to ``out_dir``, with
     the training episodes up to the medium checkpoint (the medium-replay source),
     subsampled to about ``replay_budget_mb`` so that the files can be committed."""
     run_dir, out_dir = Path(run_dir), Path(out_dir)
-    chosen = select_checkpoints(run_dir)
+    chosen = select_checkpoints(run_dir, medium_run)
     out_dir.mkdir(parents=True, exist_ok=True)
-    curve = [json.loads(line) for line in (run_dir / "evaluations.jsonl").read_text().splitlines()]
+    curve = _curve(run_dir)
     summary = json.loads((run_dir / "summary.json").read_text())
-    by_update = {e["update"]: e for e in curve}
+    medium_curve = _curve(Path(medium_run)) if medium_run else curve
     meta = {"map": chosen.map}
     for quality, ckpt in (("expert", chosen.expert), ("medium", chosen.medium)):
+        by_update = {e["update"]: e for e in (curve if quality == "expert" else medium_curve)}
         # the collector needs the actor only; the critic would double the committed size
         raw = serialization.msgpack_restore(ckpt.read_bytes())
         atomic_write_bytes(out_dir / f"{quality}.msgpack",
@@ -195,6 +211,10 @@ def export_behavior(
         meta["replay"] = _export_replay(chosen, out_dir / "replay", replay_budget_mb, seed=0)
     meta["run"] = {k: summary[k] for k in ("updates", "env_steps", "wall_s")}
     meta["curve"] = curve
+    if medium_run:
+        medium_summary = json.loads((Path(medium_run) / "summary.json").read_text())
+        meta["medium_run"] = {k: medium_summary[k] for k in ("updates", "env_steps", "wall_s")}
+        meta["medium_curve"] = medium_curve
     write_json(out_dir / "behavior.json", meta)
     return out_dir
 
