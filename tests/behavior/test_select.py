@@ -1,0 +1,35 @@
+"""Choosing the expert and medium behaviour checkpoints from a learning curve."""
+
+import json
+
+import pytest
+
+from hissd.behavior.collect import select_checkpoints
+from hissd.errors import HissdError
+
+
+def write_run(directory, rates, map_name="3m"):
+    directory.mkdir(parents=True)
+    lines = [json.dumps({"update": 2 * i + 2, "sampled_win_rate": r}) for i, r in enumerate(rates)]
+    (directory / "evaluations.jsonl").write_text("\n".join(lines) + "\n")
+    (directory / "config.json").write_text(json.dumps({"config": {"map": map_name}}))
+    return directory
+
+
+def test_expert_is_the_best_and_medium_the_closest_to_half_of_it(tmp_path):
+    run = write_run(tmp_path / "run", [0.0, 0.2, 0.46, 0.7, 0.9, 0.85, 0.95])
+    chosen = select_checkpoints(run)
+    assert chosen.expert.name == "ckpt_00014.msgpack" and chosen.expert_win_rate == 0.95
+    assert chosen.medium.name == "ckpt_00006.msgpack" and chosen.medium_win_rate == 0.46
+    assert chosen.medium_update == 6 and chosen.replay == run / "replay"
+
+
+def test_no_checkpoint_in_the_band_is_refused_and_a_scratch_run_can_supply_it(tmp_path):
+    curriculum = write_run(tmp_path / "2s4z", [0.97, 0.99, 0.98], "2s4z")
+    with pytest.raises(HissdError, match=r"within 0\.4-0\.6 of the expert's 0\.990"):
+        select_checkpoints(curriculum)
+    scratch = write_run(tmp_path / "2s4z_scratch", [0.0, 0.1, 0.52, 0.7], "2s4z")
+    chosen = select_checkpoints(curriculum, medium_run=scratch)
+    assert chosen.expert == curriculum / "ckpt_00004.msgpack"
+    assert chosen.medium == scratch / "ckpt_00006.msgpack"
+    assert chosen.replay == scratch / "replay"
