@@ -1,0 +1,42 @@
+"""HiSSD's behaviour-cloning path overfits a tiny dataset (a learning sanity check)."""
+
+import functools
+
+import jax
+import pytest
+
+from hissd.behavior.collect import DEFAULT_POLICY_DIR, episodes_to_data
+from hissd.behavior.mappo import load_actor
+from hissd.behavior.rollout import make_episode_rollout
+from hissd.data.sampler import MultiTaskSampler
+from hissd.envs import SmaxTask
+from hissd.methods.hissd import Hissd, HissdConfig
+from hissd.training import _compiled_step
+
+EXPERT = DEFAULT_POLICY_DIR / "3m" / "expert.msgpack"
+
+
+@functools.cache
+def greedy_expert_data(name: str, episodes: int = 4):
+    """Greedy actions of the committed 3m behaviour policy: a learnable target."""
+    policy, params = load_actor(EXPERT)
+    task = SmaxTask(name)
+    rollout = jax.jit(make_episode_rollout(policy, task, episodes, greedy=True))
+    return task.spec, episodes_to_data(jax.device_get(rollout(params, jax.random.PRNGKey(0))))
+
+
+@pytest.mark.skipif(not EXPERT.exists(), reason="behaviour policy for 3m not present")
+def test_behaviour_cloning_overfits_a_tiny_dataset():
+    sampler = MultiTaskSampler([greedy_expert_data("3m"), greedy_expert_data("4m")], 4)
+    # beta = 0: the controller loss is behaviour cloning only (value and planner steps
+    # still run, as in every HiSSD update)
+    method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, beta=0.0, lr=3e-3))
+    key = jax.random.PRNGKey(0)
+    state = method.init(key, sampler.sample(sampler.data, key))
+    step = _compiled_step(method, sampler)
+    accuracies = []
+    for i in range(60):
+        state, metrics = step(state, sampler.data, key, i)
+        accuracies.append(float(metrics["action_accuracy"]))
+    assert accuracies[0] < 0.5
+    assert min(accuracies[-5:]) > 0.9
