@@ -67,3 +67,22 @@ def test_same_key_same_batch():
     a = sample(sampler.data, jax.random.PRNGKey(5))
     b = sample(sampler.data, jax.random.PRNGKey(5))
     jax.tree.map(np.testing.assert_array_equal, a, b)
+
+
+def test_datasets_of_different_lengths_share_the_longest_horizon(random_dataset):
+    from hissd.data.format import EpisodeData
+
+    spec, data = random_dataset("3m")
+    lengths = data.episode_length
+    short = data.select(lengths < lengths.max())
+    short_t = int(short.episode_length.max()) + 1
+    # the short episodes stored with a smaller step limit, as SMAC maps have different ones
+    stored = EpisodeData(**{k: v[:, :short_t] if v.ndim > 1 else v
+                            for k, v in short.arrays().items()})  # fmt: skip
+    assert stored.max_len < data.max_len
+    sampler = MultiTaskSampler([(spec, stored), (spec, data)], batch_per_task=3)
+    assert sampler.horizon == int(lengths.max()) + 1
+    batch = sampler.sample(sampler.data, jax.random.PRNGKey(0))
+    assert batch.filled.shape == (2, 3, sampler.horizon)
+    assert int(batch.filled[0].sum(-1).max()) < short_t  # padded, nothing invented
+    assert not batch.agent_mask[0, :, short_t:].any()

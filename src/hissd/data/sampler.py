@@ -58,14 +58,21 @@ class Batch:
 
 
 def _task_arrays(data: EpisodeData, horizon: int) -> dict[str, jax.Array]:
+    """Cut (or zero-pad, for datasets with a shorter step limit) to ``horizon`` steps."""
+
+    def fit(x: np.ndarray) -> np.ndarray:
+        x = x[:, :horizon]
+        pad = [(0, 0), (0, horizon - x.shape[1])] + [(0, 0)] * (x.ndim - 2)
+        return np.pad(x, pad)
+
     return dict(
-        obs=jnp.asarray(data.obs[:, :horizon], jnp.float32),
-        state=jnp.asarray(data.state[:, :horizon], jnp.float32),
-        actions=jnp.asarray(data.actions[:, :horizon, :, 0], jnp.int32),
-        avail_actions=jnp.asarray(data.avail_actions[:, :horizon] > 0),
-        reward=jnp.asarray(data.reward[:, :horizon, 0], jnp.float32),
-        terminated=jnp.asarray(data.terminated[:, :horizon, 0] > 0),
-        filled=jnp.asarray(data.filled[:, :horizon, 0] > 0),
+        obs=jnp.asarray(fit(data.obs), jnp.float32),
+        state=jnp.asarray(fit(data.state), jnp.float32),
+        actions=jnp.asarray(fit(data.actions)[..., 0], jnp.int32),
+        avail_actions=jnp.asarray(fit(data.avail_actions) > 0),
+        reward=jnp.asarray(fit(data.reward)[..., 0], jnp.float32),
+        terminated=jnp.asarray(fit(data.terminated)[..., 0] > 0),
+        filled=jnp.asarray(fit(data.filled)[..., 0] > 0),
     )
 
 
@@ -77,7 +84,7 @@ class MultiTaskSampler:
         max_agents, max_enemies: the task set's padding (default: the largest here).
         batch_per_task: ``B``, episodes drawn from each task per call.
         horizon: steps kept per episode (default: longest episode + 1, which loses
-            nothing).
+            nothing); datasets with fewer steps are padded with empty steps.
 
     ``data`` is the pytree of device arrays to pass to the jitted ``sample``.
     """
@@ -96,7 +103,7 @@ class MultiTaskSampler:
         self.max_agents = max_agents or max(s.num_allies for s in self.specs)
         self.max_enemies = max_enemies or max(s.num_enemies for s in self.specs)
         longest = max(int(np.max(d.episode_length)) for _, d in datasets)
-        self.horizon = horizon or min(longest + 1, min(d.obs.shape[1] for _, d in datasets))
+        self.horizon = horizon or longest + 1
         self.batch_per_task = batch_per_task
         self.layouts = tuple(
             TokenLayout.for_map(s, self.max_agents, self.max_enemies) for s in self.specs
