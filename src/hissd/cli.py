@@ -235,6 +235,7 @@ def cmd_data_list(args: argparse.Namespace) -> None:
 def _source_datasets(task_set, quality: str, data_dir: str):
     from hissd.behavior.collect import dataset_path
     from hissd.data.format import read_dataset
+    from hissd.envs import get_map
 
     datasets = []
     for name in task_set.source:
@@ -244,9 +245,7 @@ def _source_datasets(task_set, quality: str, data_dir: str):
                 f"{path}: no {quality} dataset for {name}; collect it with "
                 f"`hissd data collect --task-set {task_set.name} --quality {quality}`"
             )
-        data, _ = read_dataset(path)
-        from hissd.envs import get_map
-
+        data, _ = read_dataset(path, get_map(name))
         datasets.append((get_map(name), data))
     return datasets
 
@@ -287,7 +286,6 @@ def _evaluate_checkpoint(args: argparse.Namespace) -> None:
     import json
 
     from hissd.config import from_dict
-    from hissd.data.format import DatasetInfo  # noqa: F401  (keeps data errors importable)
     from hissd.data.sampler import example_batch
     from hissd.envs import get_map, get_task_set
     from hissd.evaluation import evaluate_tasks, summarise
