@@ -9,7 +9,8 @@ import pytest
 from hissd.behavior.collect import episodes_to_data
 from hissd.behavior.rollout import make_episode_rollout
 from hissd.data.format import DatasetInfo, read_dataset, write_dataset
-from hissd.envs import SmaxTask, TokenLayout, get_map, observation_tokens
+from hissd.envs import SmaxTask, TokenLayout, get_map
+from hissd.envs.tokens import episode_tokens
 from hissd.evaluation import evaluate
 from hissd.policy import HeuristicPolicy
 
@@ -44,8 +45,7 @@ def test_stored_steps_rebuild_the_tokens_the_policy_saw():
     out = heuristic_episodes()
     layout = TokenLayout.for_map(get_map("3m"))
     actions = out["actions"]
-    last = np.concatenate([np.full_like(actions[:, :1], -1), actions[:, :-1]], axis=1)
-    tokens = jax.vmap(jax.vmap(lambda o, a: observation_tokens(layout, o, a)))(out["obs"], last)
+    tokens, _, _ = episode_tokens(layout, out["obs"], out["state"], actions, out["avail_actions"])
     assert tokens.own.shape[:3] == (256, 101, 3)
     # dead agents' stored action is stop
     dead = out["filled"][..., None] & ~np.asarray(tokens.agent_alive)

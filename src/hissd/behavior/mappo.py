@@ -38,8 +38,8 @@ from hissd.envs.tokens import (
     ObservationTokens,
     StateTokens,
     TokenLayout,
+    episode_tokens,
     observation_tokens,
-    pad_avail_actions,
     state_tokens,
 )
 from hissd.errors import HissdError
@@ -181,22 +181,6 @@ def estimated_updates(config: MappoConfig, mean_length: float = 20.0) -> int:
 
 
 # ------------------------------------------------------------------------------------ loss
-def _episode_tokens(layout: TokenLayout, batch: dict[str, jax.Array]):
-    """Tokens, padded availability and state tokens of every step of an episode batch."""
-    last = jnp.concatenate(
-        [jnp.full_like(batch["actions"][:, :1], -1), batch["actions"][:, :-1]], axis=1
-    )
-    per_step = jax.vmap(jax.vmap(observation_tokens, in_axes=(None, 0, 0)), in_axes=(None, 0, 0))
-    tokens = per_step(layout, batch["obs"], last)
-    avail = jax.vmap(jax.vmap(pad_avail_actions, in_axes=(None, 0)), in_axes=(None, 0))(
-        layout, batch["avail_actions"]
-    )
-    states = jax.vmap(jax.vmap(state_tokens, in_axes=(None, 0)), in_axes=(None, 0))(
-        layout, batch["state"]
-    )
-    return tokens, avail, states
-
-
 def gae(
     reward: jax.Array, value: jax.Array, terminated: jax.Array, filled: jax.Array,
     gamma: float, lam: float,
@@ -287,7 +271,10 @@ def make_update(config: MappoConfig, task: SmaxTask, num_updates: int):
 
     def learn(state: TrainState, episodes: dict[str, jax.Array]):
         key, perm_key = jax.random.split(state.key)
-        tokens, avail, states = _episode_tokens(layout, episodes)
+        tokens, states, avail = episode_tokens(
+            layout, episodes["obs"], episodes["state"], episodes["actions"],
+            episodes["avail_actions"],
+        )  # fmt: skip
         filled = episodes["filled"].astype(jnp.float32)
         terminated = episodes["terminated"].astype(jnp.float32)
         valid = (filled[..., None] > 0) & tokens.agent_alive

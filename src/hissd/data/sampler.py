@@ -22,14 +22,7 @@ from flax import struct
 
 from hissd.data.format import EpisodeData
 from hissd.envs.maps import STOP_ACTION, MapSpec
-from hissd.envs.tokens import (
-    ObservationTokens,
-    StateTokens,
-    TokenLayout,
-    observation_tokens,
-    pad_avail_actions,
-    state_tokens,
-)
+from hissd.envs.tokens import ObservationTokens, StateTokens, TokenLayout, episode_tokens
 
 
 @struct.dataclass
@@ -120,11 +113,9 @@ class MultiTaskSampler:
         layout = self.layouts[task_index]
         k = layout.num_agents
         actions = episodes["actions"]
-        last = jnp.concatenate([jnp.full_like(actions[:, :1], -1), actions[:, :-1]], axis=1)
-        over_time = lambda f: jax.vmap(jax.vmap(f))
-        tokens = over_time(lambda o, a: observation_tokens(layout, o, a))(episodes["obs"], last)
-        states = over_time(lambda s: state_tokens(layout, s))(episodes["state"])
-        avail = over_time(lambda a: pad_avail_actions(layout, a))(episodes["avail_actions"])
+        tokens, states, avail = episode_tokens(
+            layout, episodes["obs"], episodes["state"], actions, episodes["avail_actions"]
+        )
         filled = episodes["filled"]
         agent_mask = filled[..., None] & tokens.agent_alive
         real = jnp.pad(actions, ((0, 0), (0, 0), (0, self.max_agents - k)))

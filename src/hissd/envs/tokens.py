@@ -277,14 +277,39 @@ def pad_avail_actions(layout: TokenLayout, avail: jax.Array) -> jax.Array:
     return jnp.concatenate([avail, padded_agents], axis=0)
 
 
+def previous_actions(actions: jax.Array) -> jax.Array:
+    """``[B, T, K]`` actions shifted one step later, ``-1`` at ``t = 0`` (no previous action)."""
+    return jnp.concatenate([jnp.full_like(actions[:, :1], -1), actions[:, :-1]], axis=1)
+
+
+def episode_tokens(
+    layout: TokenLayout,
+    obs: jax.Array,
+    world_state: jax.Array,
+    actions: jax.Array,
+    avail_actions: jax.Array,
+) -> tuple[ObservationTokens, StateTokens, jax.Array]:
+    """Tokens, state tokens and padded availability of every step of ``[B, T]`` episodes."""
+
+    def per_step(f):
+        return jax.vmap(jax.vmap(f))
+
+    tokens = per_step(lambda o, a: observation_tokens(layout, o, a))(obs, previous_actions(actions))
+    states = per_step(lambda s: state_tokens(layout, s))(world_state)
+    avail = per_step(lambda a: pad_avail_actions(layout, a))(avail_actions)
+    return tokens, states, avail
+
+
 __all__ = [
     "NUM_UNIT_TYPES",
     "ObservationTokens",
     "StateTokens",
     "TokenLayout",
     "agent_id_bits",
+    "episode_tokens",
     "observation_tokens",
     "pad_avail_actions",
+    "previous_actions",
     "state_tokens",
     "tokens_to_observation",
     "tokens_to_state",
