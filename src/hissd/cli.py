@@ -151,12 +151,14 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     from hissd.behavior.collect import DEFAULT_POLICY_DIR, export_behavior, select_checkpoints
 
     run = Path(args.run)
-    chosen = select_checkpoints(run, args.medium_run)
+    chosen = select_checkpoints(run, args.medium_run, args.expert_only)
     out_dir = Path(args.out) if args.out else DEFAULT_POLICY_DIR / chosen.map
-    out = export_behavior(run, out_dir, medium_run=args.medium_run)
+    out = export_behavior(run, out_dir, medium_run=args.medium_run, expert_only=args.expert_only)
+    medium = ("no medium" if chosen.medium is None
+              else f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f})")  # fmt: skip
     _console().print(
         f"{chosen.map}: expert {chosen.expert.name} (win {chosen.expert_win_rate:.3f}), "
-        f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f}) -> {out}"
+        f"{medium} -> {out}"
     )
 
 
@@ -372,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="a from-scratch run of the same map for the medium checkpoint and replay "
         "(when RUN started from a neighbour's policy)",
     )
+    p.add_argument("--expert-only", action="store_true",
+                   help="export the expert alone (no medium checkpoint exists yet)")  # fmt: skip
     p.set_defaults(func=cmd_behavior_export)
 
     data = sub.add_parser("data", help="offline datasets: collect, card, list")

@@ -33,3 +33,12 @@ def test_no_checkpoint_in_the_band_is_refused_and_a_scratch_run_can_supply_it(tm
     assert chosen.expert == curriculum / "ckpt_00004.msgpack"
     assert chosen.medium == scratch / "ckpt_00006.msgpack"
     assert chosen.replay == scratch / "replay"
+
+
+def test_expert_only_selection_has_no_medium(tmp_path):
+    curriculum = write_run(tmp_path / "3s5z", [0.98, 0.95], "3s5z")
+    chosen = select_checkpoints(curriculum, expert_only=True)
+    assert chosen.expert == curriculum / "ckpt_00002.msgpack"
+    assert chosen.medium is None and chosen.replay is None
+    with pytest.raises(HissdError, match="no medium behaviour policy for 3s5z"):
+        chosen.require_medium()

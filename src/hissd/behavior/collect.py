@@ -99,10 +99,17 @@ class BehaviorCheckpoints:
     map: str
     expert: Path
     expert_win_rate: float
-    medium: Path
-    medium_win_rate: float
-    medium_update: int
+    medium: Path | None  # None: only the expert was exported (no medium run yet)
+    medium_win_rate: float | None
+    medium_update: int | None
     replay: Path | None  # directory of replay chunks, if kept
+
+    def require_medium(self) -> None:
+        if self.medium is None:
+            raise HissdError(
+                f"no medium behaviour policy for {self.map}: only its expert was exported; "
+                "train a medium run (scripts/train_behavior_medium.sh) and export again"
+            )
 
 
 def _curve(run_dir: Path) -> list[dict]:
@@ -113,7 +120,7 @@ def _curve(run_dir: Path) -> list[dict]:
 
 
 def select_checkpoints(
-    run_dir: str | Path, medium_run: str | Path | None = None
+    run_dir: str | Path, medium_run: str | Path | None = None, expert_only: bool = False
 ) -> BehaviorCheckpoints:
     """Expert = highest sampled win rate; medium = closest to half of it (within the band).
 
@@ -126,15 +133,24 @@ def select_checkpoints(
     exported = run_dir / "behavior.json"
     if exported.exists():
         meta = json.loads(exported.read_text())
+        medium = meta.get("medium")
         return BehaviorCheckpoints(
             map=meta["map"], expert=run_dir / "expert.msgpack",
             expert_win_rate=meta["expert"]["sampled_win_rate"],
-            medium=run_dir / "medium.msgpack", medium_win_rate=meta["medium"]["sampled_win_rate"],
-            medium_update=meta["medium"]["update"],
+            medium=run_dir / "medium.msgpack" if medium else None,
+            medium_win_rate=medium["sampled_win_rate"] if medium else None,
+            medium_update=medium["update"] if medium else None,
             replay=(run_dir / "replay") if (run_dir / "replay").exists() else None,
         )  # fmt: skip
     curve = _curve(run_dir)
     expert = max(curve, key=lambda e: e["sampled_win_rate"])
+    config = json.loads((run_dir / "config.json").read_text())["config"]
+    if expert_only:
+        return BehaviorCheckpoints(
+            map=config["map"], expert=run_dir / f"ckpt_{expert['update']:05d}.msgpack",
+            expert_win_rate=expert["sampled_win_rate"], medium=None, medium_win_rate=None,
+            medium_update=None, replay=None,
+        )  # fmt: skip
     medium_dir = Path(medium_run) if medium_run else run_dir
     candidates = _curve(medium_dir) if medium_run else [
         e for e in curve if e["update"] <= expert["update"]
@@ -149,7 +165,6 @@ def select_checkpoints(
             f" (closest {medium['sampled_win_rate']:.3f} at update {medium['update']}); "
             "train a medium run from scratch (scripts/train_behavior_medium.sh)"
         )
-    config = json.loads((run_dir / "config.json").read_text())["config"]
     return BehaviorCheckpoints(
         map=config["map"], expert=run_dir / f"ckpt_{expert['update']:05d}.msgpack",
         expert_win_rate=expert["sampled_win_rate"],
@@ -186,18 +201,21 @@ def export_behavior(
     out_dir: str | Path,
     replay_budget_mb: float = 3.0,
     medium_run: str | Path | None = None,
+    expert_only: bool = False,
 ) -> Path:
     """Copy a run's expert and medium actors and its learning curve to ``out_dir``, with
     the training episodes up to the medium checkpoint (the medium-replay source),
     subsampled to about ``replay_budget_mb`` so that the files can be committed."""
     run_dir, out_dir = Path(run_dir), Path(out_dir)
-    chosen = select_checkpoints(run_dir, medium_run)
+    chosen = select_checkpoints(run_dir, medium_run, expert_only)
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = _curve(run_dir)
     summary = json.loads((run_dir / "summary.json").read_text())
     medium_curve = _curve(Path(medium_run)) if medium_run else curve
-    meta = {"map": chosen.map}
+    meta = {"map": chosen.map, "medium": None}
     for quality, ckpt in (("expert", chosen.expert), ("medium", chosen.medium)):
+        if ckpt is None:
+            continue
         by_update = {e["update"]: e for e in (curve if quality == "expert" else medium_curve)}
         # the collector needs the actor only; the critic would double the committed size
         raw = serialization.msgpack_restore(ckpt.read_bytes())
@@ -239,6 +257,8 @@ def collect_quality(
     spec = get_map(task)
     chosen = select_checkpoints(Path(policy_dir) / task)
     path = dataset_path(data_dir, task, quality)
+    if quality != "expert":
+        chosen.require_medium()
     if quality in ("expert", "medium"):
         ckpt = chosen.expert if quality == "expert" else chosen.medium
         win = chosen.expert_win_rate if quality == "expert" else chosen.medium_win_rate
