@@ -174,6 +174,17 @@ def select_checkpoints(
     )  # fmt: skip
 
 
+def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
+    """Updates, env steps and wall time of a run, finished (summary.json) or stopped."""
+    summary_path = run_dir / "summary.json"
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        return {k: summary[k] for k in ("updates", "env_steps", "wall_s")} | {"finished": True}
+    last = curve[-1]
+    return {"updates": last["update"], "env_steps": last["env_steps"], "wall_s": last["wall_s"],
+            "finished": False}  # fmt: skip
+
+
 def _export_replay(chosen: BehaviorCheckpoints, out: Path, budget_mb: float, seed: int) -> dict:
     """The training episodes up to the medium checkpoint, subsampled to fit ``budget_mb``."""
     from hissd.behavior.replay import ReplayWriter
@@ -210,7 +221,6 @@ def export_behavior(
     chosen = select_checkpoints(run_dir, medium_run, expert_only)
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = _curve(run_dir)
-    summary = json.loads((run_dir / "summary.json").read_text())
     medium_curve = _curve(Path(medium_run)) if medium_run else curve
     meta = {"map": chosen.map, "medium": None}
     for quality, ckpt in (("expert", chosen.expert), ("medium", chosen.medium)):
@@ -227,11 +237,10 @@ def export_behavior(
         meta[quality] = by_update[ckpt_meta["update"]]
     if chosen.replay is not None and chosen.replay.exists():
         meta["replay"] = _export_replay(chosen, out_dir / "replay", replay_budget_mb, seed=0)
-    meta["run"] = {k: summary[k] for k in ("updates", "env_steps", "wall_s")}
+    meta["run"] = _run_totals(run_dir, curve)
     meta["curve"] = curve
     if medium_run:
-        medium_summary = json.loads((Path(medium_run) / "summary.json").read_text())
-        meta["medium_run"] = {k: medium_summary[k] for k in ("updates", "env_steps", "wall_s")}
+        meta["medium_run"] = _run_totals(Path(medium_run), medium_curve)
         meta["medium_curve"] = medium_curve
     write_json(out_dir / "behavior.json", meta)
     return out_dir
