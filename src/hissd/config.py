@@ -8,6 +8,7 @@ field's name instead of silently training something else.
 from __future__ import annotations
 
 import dataclasses
+import types
 import typing
 from collections.abc import Iterable
 from pathlib import Path
@@ -35,7 +36,7 @@ def _cast(config_type: type, name: str, value: Any) -> Any:
         raise ConfigError(f"config field {name!r} may not be null")
     target = (
         args[0]
-        if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and args
+        if origin in (typing.Union, types.UnionType) and args
         else hint
     )
     if dataclasses.is_dataclass(target) and isinstance(value, dict):

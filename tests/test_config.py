@@ -1,0 +1,37 @@
+"""Config overrides: types are parsed and checked, unknown fields are named."""
+
+import pytest
+
+from hissd.behavior.mappo import MappoConfig
+from hissd.config import ConfigError, apply_overrides, load_yaml
+from hissd.methods import build
+from hissd.methods.hissd import HissdConfig
+
+
+def test_overrides_are_parsed_and_cast():
+    config = apply_overrides(MappoConfig(), ["lr=1e-4", "hidden=64", "init_from=null",
+                                             "target_win_rate=0.9", "map=5m"])  # fmt: skip
+    assert config.lr == 1e-4 and isinstance(config.lr, float)
+    assert config.hidden == 64 and config.init_from is None
+    assert config.target_win_rate == 0.9 and config.map == "5m"
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [("hiden=64", "unknown config field 'hiden'"), ("hidden=1.5", "'hidden': expected int"),
+     ("hidden", "expected key=value"), ("lr=fast", "'lr': expected float")],
+)  # fmt: skip
+def test_bad_overrides_name_the_field(override, message):
+    with pytest.raises(ConfigError, match=message):
+        apply_overrides(MappoConfig(), [override])
+
+
+def test_presets_route_overrides_to_trainer_or_method(tmp_path):
+    method, train = build("hissd", "small", ["updates=7", "beta=0.5"])
+    assert train.updates == 7 and method.config.beta == 0.5 and method.config.dim == 32
+    with pytest.raises(ConfigError, match="unknown config 'huge'"):
+        build("hissd", "huge")
+    path = tmp_path / "hissd.yaml"
+    path.write_text("dim: 128\nalpha: 3\n")
+    loaded = load_yaml(HissdConfig, path)
+    assert loaded.dim == 128 and loaded.alpha == 3.0
