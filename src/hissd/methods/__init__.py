@@ -19,17 +19,19 @@ METHODS: dict[str, tuple[type, type]] = {"hissd": (Hissd, HissdConfig)}
 
 # preset -> (trainer config, method config overrides)
 PRESETS: dict[str, tuple[TrainConfig, dict]] = {
-    # SPEC section 5: 30000 steps of 32 trajectories per task, width 64.
+    # SPEC section 5: 30000 steps of 32 trajectories per task, width 64. On 2 CPU cores at
+    # 8 trajectories per task and horizon 61: ~47 s per update, 9 GB (benchmarks/hissd_update.py).
     "paper": (
         TrainConfig(updates=30_000, batch_per_task=32, eval_every=5_000, checkpoint_every=500),
         {},
     ),
-    # Smaller widths and batches for a CPU (cost measured by benchmarks/).
+    # Smaller widths and batches. Measured on 2 CPU cores, stalker-zealot expert data
+    # (horizon 101): 12 s per update, 7 GB; far from the 15-minute target, see the README.
     "small": (
         TrainConfig(updates=2_000, batch_per_task=8, eval_every=500, checkpoint_every=250),
         {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32},
     ),
-    # For tests and smoke runs.
+    # For tests and smoke runs: about 0.2 s per update at test shapes.
     "tiny": (
         TrainConfig(updates=20, batch_per_task=2, eval_every=0, checkpoint_every=10,
                     eval_episodes=8),
