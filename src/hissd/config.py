@@ -93,6 +93,3 @@ def load_yaml(config_type: type[C], path: str | Path) -> C:
         raise ConfigError(f"{path}: expected a mapping of config fields")
     return from_dict(config_type, values)
 
-
-def to_dict(config: Any) -> dict[str, Any]:
-    return dataclasses.asdict(config)

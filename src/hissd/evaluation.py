@@ -22,7 +22,7 @@ import numpy as np
 from hissd.envs.maps import STOP_ACTION, MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.task_sets import TaskSet
-from hissd.envs.tokens import TokenLayout, observation_tokens, pad_avail_actions
+from hissd.envs.tokens import TokenLayout, parallel_step_tokens
 from hissd.policy import Params, Policy
 
 
@@ -71,13 +71,6 @@ def make_evaluator(
     layout = layout or task.layout()
     k = task.num_agents
 
-    def tokens_and_avail(transitions, last_actions):
-        tokens = jax.vmap(observation_tokens, in_axes=(None, 0, 0))(
-            layout, transitions.obs, last_actions
-        )
-        avail = jax.vmap(pad_avail_actions, in_axes=(None, 0))(layout, transitions.avail_actions)
-        return tokens, avail
-
     def run(params: Params, key: jax.Array) -> dict[str, jax.Array]:
         key, reset_key = jax.random.split(key)
         env_state, transition = jax.vmap(task.reset)(jax.random.split(reset_key, episodes))
@@ -102,7 +95,8 @@ def make_evaluator(
 
         def step(s):
             key, act_key, env_key = jax.random.split(s["key"], 3)
-            tokens, avail = tokens_and_avail(s["transition"], s["last_actions"])
+            tr, last = s["transition"], s["last_actions"]
+            tokens, avail = parallel_step_tokens(layout, tr.obs, last, tr.avail_actions)
             actions, carry = jax.vmap(policy.act, in_axes=(None, 0, 0, 0, 0, None))(
                 params, s["carry"], tokens, avail, jax.random.split(act_key, episodes), greedy
             )

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 
 from hissd.envs.maps import STOP_ACTION
 from hissd.envs.smax import SmaxTask
-from hissd.envs.tokens import TokenLayout, observation_tokens, pad_avail_actions
+from hissd.envs.tokens import TokenLayout, parallel_step_tokens
 from hissd.policy import Params, Policy
 
 EpisodeArrays = dict[str, jax.Array]
@@ -71,10 +71,7 @@ def make_episode_rollout(
         if extras is not None:
             probe = jax.eval_shape(
                 lambda: jax.vmap(extras, in_axes=(None, 0, 0, 0))(
-                    params,
-                    jax.vmap(observation_tokens, in_axes=(None, 0, 0))(layout, tr.obs, last),
-                    jax.vmap(pad_avail_actions, in_axes=(None, 0))(layout, tr.avail_actions),
-                    last,
+                    params, *parallel_step_tokens(layout, tr.obs, last, tr.avail_actions), last
                 )
             )
             for name, leaf in probe.items():
@@ -105,8 +102,7 @@ def make_episode_rollout(
         def step(s):
             key, act_key, env_key = jax.random.split(s["key"], 3)
             tr = s["tr"]
-            tokens = jax.vmap(observation_tokens, in_axes=(None, 0, 0))(layout, tr.obs, s["last"])
-            avail = jax.vmap(pad_avail_actions, in_axes=(None, 0))(layout, tr.avail_actions)
+            tokens, avail = parallel_step_tokens(layout, tr.obs, s["last"], tr.avail_actions)
             actions, carry = jax.vmap(policy.act, in_axes=(None, 0, 0, 0, 0, None))(
                 params, s["carry"], tokens, avail, jax.random.split(act_key, episodes), greedy
             )

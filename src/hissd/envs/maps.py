@@ -149,6 +149,3 @@ def get_map(name: str) -> MapSpec:
         )
     return MapSpec(name, parsed[0], parsed[1])
 
-
-def builtin_map_names() -> tuple[str, ...]:
-    return tuple(_builtins())

@@ -43,12 +43,6 @@ class TaskSet:
         """Largest number of enemies over all tasks (the padded enemy count)."""
         return max(m.num_enemies for m in self.maps())
 
-    def source_max_allies(self) -> int:
-        return max(get_map(name).num_allies for name in self.source)
-
-    def source_max_enemies(self) -> int:
-        return max(get_map(name).num_enemies for name in self.source)
-
 
 TASK_SETS: dict[str, TaskSet] = {
     "marine-easy": TaskSet(

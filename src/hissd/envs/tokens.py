@@ -277,6 +277,15 @@ def pad_avail_actions(layout: TokenLayout, avail: jax.Array) -> jax.Array:
     return jnp.concatenate([avail, padded_agents], axis=0)
 
 
+def parallel_step_tokens(
+    layout: TokenLayout, obs: jax.Array, last_actions: jax.Array, avail_actions: jax.Array
+) -> tuple[ObservationTokens, jax.Array]:
+    """Tokens and padded availability of one step of ``B`` parallel episodes (``[B, K, ...]``)."""
+    tokens = jax.vmap(observation_tokens, in_axes=(None, 0, 0))(layout, obs, last_actions)
+    avail = jax.vmap(pad_avail_actions, in_axes=(None, 0))(layout, avail_actions)
+    return tokens, avail
+
+
 def previous_actions(actions: jax.Array) -> jax.Array:
     """``[B, T, K]`` actions shifted one step later, ``-1`` at ``t = 0`` (no previous action)."""
     return jnp.concatenate([jnp.full_like(actions[:, :1], -1), actions[:, :-1]], axis=1)
@@ -309,6 +318,7 @@ __all__ = [
     "episode_tokens",
     "observation_tokens",
     "pad_avail_actions",
+    "parallel_step_tokens",
     "previous_actions",
     "state_tokens",
     "tokens_to_observation",
