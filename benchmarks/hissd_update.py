@@ -5,9 +5,10 @@
 
 Reference shapes (the authors' code on this 2-core machine: 65 s and 18 GB per update at
 32 episodes per task, 13.4 s and 4.2 GB at 8): paper widths, Marine-Hard source tasks,
-episodes at full SMAC length T = 61, 71 and 141 for 3m, 5m_vs_6m and 9m_vs_10m. Our
-sampler pads every task of a batch to the longest horizon (141). Each shape runs in a
-fresh process so that its peak RSS is its own. Observations are random, so every entity
+episodes at full SMAC length T = 61, 71 and 141 for 3m, 5m_vs_6m and 9m_vs_10m. Each
+task runs at its own sizes (agents, enemies, horizon), as the trainer does. Each shape
+runs in a fresh process so that its peak RSS is its own; ``key=value`` arguments override
+the method config (e.g. ``remat=false``). Observations are random, so every entity
 is visible (the dense worst case for attention masks; the compute is the same).
 """
 
@@ -46,7 +47,7 @@ def synthetic(spec, episodes: int, length: int, seed: int):
     )  # fmt: skip
 
 
-def run_one(preset: str, episodes: int, updates: int) -> dict:
+def run_one(preset: str, episodes: int, updates: int, overrides: list[str]) -> dict:
     import jax
 
     from hissd.data.sampler import MultiTaskSampler
@@ -54,13 +55,13 @@ def run_one(preset: str, episodes: int, updates: int) -> dict:
     from hissd.methods import build
     from hissd.training import _compiled_step
 
-    method, _ = build("hissd", preset)
+    method, _ = build("hissd", preset, overrides)
     datasets = [(get_map(m), synthetic(get_map(m), episodes, t, i))
                 for i, (m, t) in enumerate(SOURCE.items())]  # fmt: skip
     # the sampler draws with replacement from the held episodes: hold as many as drawn
     sampler = MultiTaskSampler(datasets, episodes)
     key = jax.random.PRNGKey(0)
-    state = method.init(key, sampler.sample(sampler.data, key))
+    state = method.init(key, sampler.sample_tasks(sampler.data, key))
     step = _compiled_step(method, sampler)
     start = time.perf_counter()
     state, metrics = step(state, sampler.data, key, 0)
@@ -73,7 +74,8 @@ def run_one(preset: str, episodes: int, updates: int) -> dict:
         jax.block_until_ready(metrics)
         times.append(time.perf_counter() - start)
     return dict(
-        preset=preset, episodes_per_task=episodes, horizon=sampler.horizon,
+        preset=preset, episodes_per_task=episodes, overrides=" ".join(overrides),
+        horizon="/".join(map(str, sampler.horizons)),
         compile_s=compile_s, seconds_per_update=sorted(times)[len(times) // 2],
         peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
     )  # fmt: skip
@@ -85,23 +87,26 @@ def main() -> None:
     parser.add_argument("--episodes", default="32,8", help="episodes per task, comma-separated")
     parser.add_argument("--updates", type=int, default=3)
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("overrides", nargs="*", metavar="key=value")
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(run_one(args.preset, int(args.episodes), args.updates)))
+        print(json.dumps(run_one(args.preset, int(args.episodes), args.updates, args.overrides)))
         return
     import jax
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cpus, "
           f"jax {jax.__version__} on {jax.default_backend()}")  # fmt: skip
-    print("| preset | episodes / task | horizon | compile s | s / update | peak RSS GB |")
-    print("|---|---|---|---|---|---|")
+    print("| preset | overrides | episodes / task | horizons | compile s | s / update | "
+          "peak RSS GB |\n|---|---|---|---|---|---|---|")  # fmt: skip
     for episodes in args.episodes.split(","):
         out = subprocess.run(
             [sys.executable, __file__, "--one", "--preset", args.preset, "--episodes", episodes,
-             "--updates", str(args.updates)], capture_output=True, text=True, check=True,
+             "--updates", str(args.updates), *args.overrides],
+            capture_output=True, text=True, check=True,
         )  # fmt: skip
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"| {r['preset']} | {r['episodes_per_task']} | {r['horizon']} | "
+        print(f"| {r['preset']} | {r['overrides'] or '-'} | {r['episodes_per_task']} | "
+              f"{r['horizon']} | "
               f"{r['compile_s']:.0f} | {r['seconds_per_update']:.1f} | "
               f"{r['peak_rss_gb']:.1f} |", flush=True)  # fmt: skip
 

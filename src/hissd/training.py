@@ -101,15 +101,14 @@ _STEP_CACHE: dict[tuple, tuple[Method, Callable]] = {}
 def _compiled_step(method: Method, sampler: MultiTaskSampler) -> Callable:
     """``step(state, data, key, i)``: sample a batch and update, jit-compiled once per
     method and sampler shape (runs with the same shapes reuse the compiled program)."""
-    signature = (id(method), sampler.task_names, sampler.batch_per_task, sampler.horizon,
-                 sampler.max_agents, sampler.max_enemies)  # fmt: skip
+    signature = (id(method), *sampler.signature)
     cached = _STEP_CACHE.get(signature)
     if cached is not None and cached[0] is method:
         return cached[1]
 
     def step(state, data, key, i):
         sample_key, update_key = jax.random.split(jax.random.fold_in(key, i))
-        return method.update(state, sampler.sample(data, sample_key), update_key)
+        return method.update(state, sampler.sample_tasks(data, sample_key), update_key)
 
     compiled = jax.jit(step)
     _STEP_CACHE[signature] = (method, compiled)
@@ -150,7 +149,7 @@ def train(
     sampler = MultiTaskSampler(datasets, config.batch_per_task)
     key = jax.random.PRNGKey(config.seed)
     init_key, loop_key = jax.random.split(key)
-    state = method.init(init_key, sampler.sample(sampler.data, init_key))
+    state = method.init(init_key, sampler.sample_tasks(sampler.data, init_key))
 
     step_fn = _compiled_step(method, sampler)
     start = 0

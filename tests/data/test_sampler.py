@@ -86,3 +86,31 @@ def test_datasets_of_different_lengths_share_the_longest_horizon(random_dataset)
     assert batch.filled.shape == (2, 3, sampler.horizon)
     assert int(batch.filled[0].sum(-1).max()) < short_t  # padded, nothing invented
     assert not batch.agent_mask[0, :, short_t:].any()
+
+
+def test_per_task_batches_are_the_padded_batch_without_the_padding():
+    task_set = get_task_set("marine-hard")
+    datasets = [random_data(name) for name in task_set.source]
+    sampler = MultiTaskSampler(datasets, batch_per_task=4)
+    key = jax.random.PRNGKey(3)
+    padded = sampler.sample(sampler.data, key)
+    native = jax.jit(sampler.sample_tasks)(sampler.data, key)
+    assert len(native) == 3
+    for i, ((spec, data), part) in enumerate(zip(datasets, native, strict=True)):
+        k, e, h = spec.num_allies, spec.num_enemies, sampler.horizons[i]
+        assert h == int(data.episode_length.max()) + 1
+        assert part.tokens.own.shape[:4] == (1, 4, h, k)
+        assert part.tokens.allies.shape[:5] == (1, 4, h, k, max(k - 1, 1))
+        assert part.tokens.enemies.shape[:5] == (1, 4, h, k, e)
+        assert part.avail_actions.shape == (1, 4, h, k, 5 + e)
+        # the same episodes, the same values where the padded batch is real
+        np.testing.assert_array_equal(part.filled[0], padded.filled[i, :, :h])
+        assert not padded.filled[i, :, h:].any()
+        np.testing.assert_array_equal(part.actions[0], padded.actions[i, :, :h, :k])
+        np.testing.assert_array_equal(part.agent_mask[0], padded.agent_mask[i, :, :h, :k])
+        enemies = padded.tokens.enemies[i, :, :h, :k, :e]
+        np.testing.assert_array_equal(part.tokens.enemies[0], enemies)
+        np.testing.assert_array_equal(part.avail_actions[0],
+                                      padded.avail_actions[i, :, :h, :k, : 5 + e])  # fmt: skip
+        np.testing.assert_array_equal(part.states.enemies[0], padded.states.enemies[i, :, :h, :e])
+        np.testing.assert_array_equal(part.task_id, np.full((1, 4), i))

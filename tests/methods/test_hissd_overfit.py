@@ -32,7 +32,7 @@ def test_behaviour_cloning_overfits_a_tiny_dataset():
     # still run, as in every HiSSD update)
     method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, beta=0.0, lr=3e-3))
     key = jax.random.PRNGKey(0)
-    state = method.init(key, sampler.sample(sampler.data, key))
+    state = method.init(key, sampler.sample_tasks(sampler.data, key))
     step = _compiled_step(method, sampler)
     accuracies = []
     for i in range(60):

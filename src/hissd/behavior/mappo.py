@@ -390,7 +390,8 @@ def load_params(path: str | Path, actor_template, critic_template=None):
     """Actor (and critic) parameters of a checkpoint file (msgpack, no code is run).
 
     ``path`` may also be a finished run directory (its best checkpoint is used). Without
-    a critic template only the actor is read (exported behaviour policies hold no critic).
+    a critic template only the actor is read. Exported behaviour policies hold no critic;
+    starting from one (a curriculum) keeps the template's fresh critic.
     """
     path = Path(path)
     if path.is_dir():
@@ -400,9 +401,12 @@ def load_params(path: str | Path, actor_template, critic_template=None):
     except (OSError, ValueError) as e:
         raise HissdError(f"{path}: cannot read MAPPO checkpoint ({e})") from None
     wanted = {"actor": actor_template}
-    if critic_template is not None:
-        wanted["critic"] = critic_template
     restored = {}
+    if critic_template is not None:
+        if isinstance(raw, dict) and "critic" not in raw:
+            restored["critic"] = critic_template
+        else:
+            wanted["critic"] = critic_template
     for name, template in wanted.items():
         try:
             restored[name] = serialization.from_state_dict(template, raw[name])

@@ -1,14 +1,21 @@
 """The multi-task sampler: the only path from offline data into a trainer.
 
 The episodes of every source task are held as device arrays (one pytree argument, not
-constants baked into the compiled program). One call of ``sample(data, key)`` draws
-``B`` episodes from each task, turns them into entity tokens padded to the task set's
-common sizes with :mod:`hissd.envs.tokens`, and stacks the tasks, so a batch of a task
-set always has one shape: ``[num_tasks, B, H, ...]`` with ``H`` the longest episode in
-any dataset plus the final observation (SMAX battles are far shorter than the step
-limit, so holding the full padded length would mostly move zeros).
+constants baked into the compiled program), each cut to its own longest episode plus
+the final observation (SMAX battles are far shorter than the step limit, so holding the
+full padded length would mostly move zeros). One call draws ``B`` episodes from each
+task and turns them into entity tokens with :mod:`hissd.envs.tokens`, in one of two
+layouts:
 
-The sampler does not scale rewards or build method-specific targets; methods do.
+- :meth:`MultiTaskSampler.sample_tasks` (what the trainers use): one :class:`Batch` per
+  task at that task's own sizes (agents, enemies, horizon). Nothing is padded across
+  tasks, so a 3m batch does not pay for 9m_vs_10m's entities or its 141 steps; the
+  networks are population-invariant, so the same parameters run on every shape.
+- :meth:`MultiTaskSampler.sample`: the tasks padded to the set's common sizes and
+  stacked, ``[num_tasks, B, H, ...]`` (for analysis and for code that wants one array).
+
+Both draw the same episodes for the same key. The sampler does not scale rewards or
+build method-specific targets; methods do.
 """
 
 from __future__ import annotations
@@ -69,17 +76,24 @@ def _task_arrays(data: EpisodeData, horizon: int) -> dict[str, jax.Array]:
     )
 
 
+TaskBatches = tuple[Batch, ...]
+"""One :class:`Batch` per source task (``N = 1`` each), at the task's own sizes."""
+
+
 class MultiTaskSampler:
     """Draws equal numbers of episodes from every task and tokenises them.
 
     Args:
         datasets: ``(map spec, episodes)`` per source task, in task-id order.
-        max_agents, max_enemies: the task set's padding (default: the largest here).
+        max_agents, max_enemies: the task set's padding for :meth:`sample` (default: the
+            largest here).
         batch_per_task: ``B``, episodes drawn from each task per call.
-        horizon: steps kept per episode (default: longest episode + 1, which loses
-            nothing); datasets with fewer steps are padded with empty steps.
+        horizon: at most this many steps kept per episode (default: each task's longest
+            episode + 1, which loses nothing). :meth:`sample` pads every task to the
+            longest of them.
 
-    ``data`` is the pytree of device arrays to pass to the jitted ``sample``.
+    ``data`` is the pytree of device arrays to pass to the jitted ``sample`` /
+    ``sample_tasks``.
     """
 
     def __init__(
@@ -95,22 +109,34 @@ class MultiTaskSampler:
         self.specs = tuple(spec for spec, _ in datasets)
         self.max_agents = max_agents or max(s.num_allies for s in self.specs)
         self.max_enemies = max_enemies or max(s.num_enemies for s in self.specs)
-        longest = max(int(np.max(d.episode_length)) for _, d in datasets)
-        self.horizon = horizon or longest + 1
+        self.horizons = tuple(
+            min(int(np.max(d.episode_length)) + 1, horizon or np.inf) for _, d in datasets
+        )
+        self.horizon = horizon or max(self.horizons)
         self.batch_per_task = batch_per_task
         self.layouts = tuple(
             TokenLayout.for_map(s, self.max_agents, self.max_enemies) for s in self.specs
         )
-        self.data = tuple(_task_arrays(d, self.horizon) for _, d in datasets)
+        self.native_layouts = tuple(TokenLayout.for_map(s) for s in self.specs)
+        self.data = tuple(
+            _task_arrays(d, h) for (_, d), h in zip(datasets, self.horizons, strict=True)
+        )
         self.sizes = tuple(d.num_episodes for _, d in datasets)
 
     @property
     def task_names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.specs)
 
-    def tokenise(self, task_index: int, episodes: dict[str, jax.Array]) -> dict:
-        """Tokens and padded fields of ``[B, H]`` raw episodes of one task."""
-        layout = self.layouts[task_index]
+    @property
+    def signature(self) -> tuple:
+        """Everything the compiled sampling program depends on besides the data values."""
+        return (self.task_names, self.batch_per_task, self.horizons, self.horizon,
+                self.max_agents, self.max_enemies)  # fmt: skip
+
+    def tokenise(self, task_index: int, episodes: dict[str, jax.Array], native: bool = False):
+        """Tokens and fields of ``[B, H]`` raw episodes of one task, padded to the set's
+        common sizes (or, with ``native``, at the task's own sizes)."""
+        layout = (self.native_layouts if native else self.layouts)[task_index]
         k = layout.num_agents
         actions = episodes["actions"]
         tokens, states, avail = episode_tokens(
@@ -118,7 +144,7 @@ class MultiTaskSampler:
         )
         filled = episodes["filled"]
         agent_mask = filled[..., None] & tokens.agent_alive
-        real = jnp.pad(actions, ((0, 0), (0, 0), (0, self.max_agents - k)))
+        real = jnp.pad(actions, ((0, 0), (0, 0), (0, layout.max_agents - k)))
         return dict(
             tokens=tokens,
             states=states,
@@ -130,18 +156,38 @@ class MultiTaskSampler:
             agent_mask=agent_mask,
         )
 
-    def sample(self, data: tuple[dict[str, jax.Array], ...], key: jax.Array) -> Batch:
-        """Draw ``B`` episodes (with replacement) from every task. Pure and jittable."""
-        parts = []
+    def _draw(self, data: tuple[dict[str, jax.Array], ...], key: jax.Array):
+        """``(task index, [B, H_i] raw episodes)`` drawn with replacement from every task."""
         for i, (task_data, key_i) in enumerate(
             zip(data, jax.random.split(key, len(data)), strict=True)
         ):
             n = task_data["obs"].shape[0]
             idx = jax.random.randint(key_i, (self.batch_per_task,), 0, n)
-            episodes = jax.tree.map(lambda a, idx=idx: a[idx], task_data)
-            part = self.tokenise(i, episodes)
-            part["task_id"] = jnp.full((self.batch_per_task,), i, jnp.int32)
-            parts.append(part)
+            yield i, jax.tree.map(lambda a, idx=idx: a[idx], task_data)
+
+    def _batch(self, i: int, episodes: dict[str, jax.Array], native: bool) -> dict:
+        part = self.tokenise(i, episodes, native)
+        part["task_id"] = jnp.full((self.batch_per_task,), i, jnp.int32)
+        return part
+
+    def sample_tasks(self, data: tuple[dict[str, jax.Array], ...], key: jax.Array) -> TaskBatches:
+        """``B`` episodes of every task, one :class:`Batch` (``N = 1``) per task at the task's
+        own sizes. Pure and jittable."""
+        return tuple(
+            Batch(**jax.tree.map(lambda x: x[None], self._batch(i, episodes, native=True)))
+            for i, episodes in self._draw(data, key)
+        )
+
+    def sample(self, data: tuple[dict[str, jax.Array], ...], key: jax.Array) -> Batch:
+        """The episodes :meth:`sample_tasks` draws for ``key``, padded to the set's common
+        sizes and stacked ``[N, B, H, ...]``. Pure and jittable."""
+        parts = []
+        for i, episodes in self._draw(data, key):
+            steps = [(0, 0), (0, self.horizon - episodes["obs"].shape[1])]
+            episodes = {
+                name: jnp.pad(a, steps + [(0, 0)] * (a.ndim - 2)) for name, a in episodes.items()
+            }
+            parts.append(self._batch(i, episodes, native=False))
         stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *parts)
         return Batch(**stacked)
 
@@ -150,8 +196,10 @@ class MultiTaskSampler:
         return jax.jit(self.sample)
 
 
-def example_batch(specs: Sequence[MapSpec], batch_per_task: int = 1, horizon: int = 2) -> Batch:
-    """A zero batch with the shapes of ``specs`` (to build parameter templates)."""
+def example_batch(
+    specs: Sequence[MapSpec], batch_per_task: int = 1, horizon: int = 2
+) -> TaskBatches:
+    """Zero per-task batches with the shapes of ``specs`` (to build parameter templates)."""
     datasets = []
     for spec in specs:
         n, t, k = batch_per_task, horizon, spec.num_allies
@@ -167,4 +215,4 @@ def example_batch(specs: Sequence[MapSpec], batch_per_task: int = 1, horizon: in
             episode_length=np.full(n, t - 1, np.int32),
         )))  # fmt: skip
     sampler = MultiTaskSampler(datasets, batch_per_task)
-    return sampler.sample(sampler.data, jax.random.PRNGKey(0))
+    return sampler.sample_tasks(sampler.data, jax.random.PRNGKey(0))

@@ -4,9 +4,10 @@ the reports never special-case a method.
 A method is a small object holding its static config, with pure functions over explicit
 state (PureJaxRL style):
 
-- ``init(key, batch) -> state``: parameters, optimiser states, target networks;
-- ``update(state, batch, key) -> (state, metrics)``: one jittable training step on a
-  multi-task :class:`~hissd.data.sampler.Batch`;
+- ``init(key, batches) -> state``: parameters, optimiser states, target networks;
+- ``update(state, batches, key) -> (state, metrics)``: one jittable training step on a
+  multi-task batch, one :class:`~hissd.data.sampler.Batch` per source task at that
+  task's own sizes (:data:`~hissd.data.sampler.TaskBatches`);
 - ``policy`` and ``policy_params(state)``: a :class:`~hissd.policy.Policy` and the
   parameters it acts with, for the evaluator (decentralised execution).
 """
@@ -17,7 +18,7 @@ from typing import Any, Protocol
 
 import jax
 
-from hissd.data.sampler import Batch
+from hissd.data.sampler import TaskBatches
 from hissd.policy import Params, Policy
 
 State = Any
@@ -28,9 +29,11 @@ class Method(Protocol):
     name: str
     config: Any
 
-    def init(self, key: jax.Array, batch: Batch) -> State: ...
+    def init(self, key: jax.Array, batches: TaskBatches) -> State: ...
 
-    def update(self, state: State, batch: Batch, key: jax.Array) -> tuple[State, Metrics]: ...
+    def update(
+        self, state: State, batches: TaskBatches, key: jax.Array
+    ) -> tuple[State, Metrics]: ...
 
     @property
     def policy(self) -> Policy: ...

@@ -25,8 +25,9 @@ Where the authors' code differs from the paper (SPEC section 8) the paper is fol
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -34,7 +35,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.sampler import Batch
+from hissd.data.sampler import Batch, TaskBatches
 from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS, STATE_UNIT_FEATURES
 from hissd.envs.tokens import ObservationTokens, StateTokens
 from hissd.nets import MLP, AttentionMixer, EntityEmbedding, EntityTransformer
@@ -68,6 +69,9 @@ class HissdConfig:
     lr: float = 1e-4
     weight_decay: float = 1e-4
     max_grad_norm: float = 10.0
+    # Recompute the recurrent planner's per-step activations in the backward pass rather
+    # than store them for every step (less memory; see benchmarks/hissd_update.py).
+    remat: bool = True
 
 
 # -------------------------------------------------------------------------------- networks
@@ -269,14 +273,23 @@ def momentum_update(online: Any, target: Any, rate: float) -> Any:
     return jax.tree.map(lambda o, t: rate * o + (1.0 - rate) * t, online, target)
 
 
+def action_log_likelihood(
+    logits: jax.Array, avail: jax.Array, actions: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """``log pi(a_t | ...)`` of the data's actions under the available-action mask, and
+    whether the policy's most likely action is the data's (1.0 or 0.0)."""
+    log_probs = jax.nn.log_softmax(masked_logits(logits, avail))
+    chosen = jnp.take_along_axis(log_probs, actions[..., None], -1)[..., 0]
+    return chosen, (log_probs.argmax(-1) == actions).astype(jnp.float32)
+
+
 def behaviour_cloning_loss(
     logits: jax.Array, avail: jax.Array, actions: jax.Array, mask: jax.Array
 ) -> tuple[jax.Array, jax.Array]:
-    """``-mean log pi(a_t | ...)`` over the masked agent-steps, and the action accuracy."""
-    log_probs = jax.nn.log_softmax(masked_logits(logits, avail))
-    chosen = jnp.take_along_axis(log_probs, actions[..., None], -1)[..., 0]
-    accuracy = masked_average((log_probs.argmax(-1) == actions).astype(jnp.float32), mask)
-    return -masked_average(chosen, mask), accuracy
+    """The first term of HiSSD Eq. 9, ``-mean log pi_l(a_t | o_t, c_t, z_t)`` over the
+    masked agent-steps, and the action accuracy."""
+    chosen, correct = action_log_likelihood(logits, avail, actions)
+    return -masked_average(chosen, mask), masked_average(correct, mask)
 
 
 # ----------------------------------------------------------------------------------- state
@@ -293,14 +306,35 @@ class HissdState:
     step: jax.Array
 
 
-def _flatten_episodes(batch: Batch) -> Batch:
-    """``[N, B, ...]`` -> ``[N * B, ...]`` (tasks stay contiguous)."""
-    return jax.tree.map(lambda x: x.reshape((-1, *x.shape[2:])), batch)
+class _Transitions(NamedTuple):
+    """One task's episodes as transitions ``t -> t + 1`` (``[B, H - 1, ...]``)."""
+
+    episodes: Batch  # [B, H, ...], for the recurrent planner
+    now: Batch
+    nxt: Batch
+    reward: jax.Array  # scaled
+    not_done: jax.Array
+    step_mask: jax.Array  # real transitions
+    agent_now: jax.Array  # agents alive at t (and t real)
+    agent_next: jax.Array  # agents alive at t + 1 (and t real)
 
 
-def _time(x: Any, start: int, stop: int | None) -> Any:
-    """Steps ``start:stop`` of every per-step field (``[E, H, ...]``; ``task_id`` has no H)."""
-    return jax.tree.map(lambda a: a[:, start:stop] if a.ndim >= 2 else a, x)
+def _transitions(batch: Batch, reward_scale: float) -> _Transitions:
+    """``[1, B, H, ...]`` (one task) -> its transitions."""
+    b = jax.tree.map(lambda x: x[0], batch)
+    now = jax.tree.map(lambda a: a[:, :-1] if a.ndim >= 2 else a, b)
+    nxt = jax.tree.map(lambda a: a[:, 1:] if a.ndim >= 2 else a, b)
+    return _Transitions(
+        episodes=b, now=now, nxt=nxt, reward=now.reward * reward_scale,
+        not_done=1.0 - now.terminated.astype(jnp.float32), step_mask=now.filled,
+        agent_now=now.agent_mask, agent_next=nxt.tokens.agent_alive & now.filled[..., None],
+    )  # fmt: skip
+
+
+def _flat(arrays: Sequence[jax.Array]) -> jax.Array:
+    """The tasks' arrays, each ravelled, end to end: losses then pool every sample of every
+    task, as if the tasks were one batch."""
+    return jnp.concatenate([a.reshape(-1) for a in arrays])
 
 
 class Hissd:
@@ -326,11 +360,11 @@ class Hissd:
         )
 
     # -- init ------------------------------------------------------------------------------
-    def init(self, key: jax.Array, batch: Batch) -> HissdState:
+    def init(self, key: jax.Array, batches: TaskBatches) -> HissdState:
         c = self.config
         # one step of one episode, [K, ...]: parameter shapes do not depend on sizes
         tokens, states, agent_mask = jax.tree.map(
-            lambda x: x[0, 0, 0], (batch.tokens, batch.states, batch.agent_mask)
+            lambda x: x[0, 0, 0], (batches[0].tokens, batches[0].states, batches[0].agent_mask)
         )
         k_value, k_skill, k_pred, k_task, k_dec = jax.random.split(key, 5)
         history = jnp.zeros((*tokens.own.shape[:-1], c.dim))
@@ -358,7 +392,11 @@ class Hissd:
 
     # -- pieces ----------------------------------------------------------------------------
     def common_skills(self, skill_params, tokens: ObservationTokens):
-        """Run the recurrent planner over time: ``(skills [E,H,K,L,D], history_in [E,H,K,D])``."""
+        """Run the recurrent planner over time: ``(skills [B,H,K,L,D], history_in [B,H,K,D])``.
+
+        With ``config.remat`` the backward pass recomputes each step's activations from
+        the carried history instead of storing them for all ``H`` steps.
+        """
         time_major = jax.tree.map(lambda x: jnp.moveaxis(x, 1, 0), tokens)
         k = tokens.own.shape[-2]
         history0 = jnp.zeros((tokens.own.shape[0], k, self.config.dim))
@@ -367,6 +405,8 @@ class Hissd:
             skill, new_history = self.skill_encoder.apply(skill_params, tokens_t, history)
             return new_history, (skill, history)
 
+        if self.config.remat:
+            step = jax.checkpoint(step)
         _, (skills, histories) = jax.lax.scan(step, history0, time_major)
         return jnp.moveaxis(skills, 0, 1), jnp.moveaxis(histories, 0, 1)
 
@@ -374,56 +414,65 @@ class Hissd:
         return self.value_net.apply(params, tokens, states, agent_mask)
 
     # -- update ----------------------------------------------------------------------------
-    def update(self, state: HissdState, batch: Batch, key: jax.Array):
-        """One step: value loss (Eq. 3), planner loss (Eq. 6), controller loss (Eq. 9)."""
+    def update(self, state: HissdState, batches: TaskBatches, key: jax.Array):
+        """One step on every source task: value loss (Eq. 3), planner loss (Eq. 6),
+        controller loss (Eq. 9). Each task runs at its own sizes; every loss averages over
+        the masked samples of all tasks together."""
         c = self.config
-        num_tasks = batch.num_tasks
-        b = _flatten_episodes(batch)
-        now, nxt = _time(b, 0, -1), _time(b, 1, None)
-        reward = now.reward * c.reward_scale
-        not_done = 1.0 - now.terminated.astype(jnp.float32)
-        step_mask = now.filled  # real transitions [E, H-1]
-        agent_now = now.agent_mask  # alive agents at t (and t real)
-        agent_next = nxt.tokens.agent_alive & now.filled[..., None]
+        tasks = [_transitions(b, c.reward_scale) for b in batches]
+        step_mask = _flat([t.step_mask for t in tasks])
         opt = self._optimizer()
 
         # 1. IQL expectile value loss (Eq. 3), Vbar is the EMA target.
-        target_next = self._value_total(state.value_target, nxt.tokens, nxt.states, agent_next)
-        td_target = jax.lax.stop_gradient(reward + c.gamma * not_done * target_next)
+        td_targets = [
+            jax.lax.stop_gradient(t.reward + c.gamma * t.not_done * self._value_total(
+                state.value_target, t.nxt.tokens, t.nxt.states, t.agent_next))
+            for t in tasks
+        ]  # fmt: skip
 
         def value_loss(params):
-            v = self._value_total(params, now.tokens, now.states, agent_now)
-            return expectile_loss(td_target - v, step_mask, c.expectile), v
+            u = [y - self._value_total(params, t.now.tokens, t.now.states, t.agent_now)
+                 for y, t in zip(td_targets, tasks, strict=True)]  # fmt: skip
+            return expectile_loss(_flat(u), step_mask, c.expectile)
 
-        (v_loss, _), grads = jax.value_and_grad(value_loss, has_aux=True)(state.value)
+        v_loss, grads = jax.value_and_grad(value_loss)(state.value)
         updates, value_opt = opt.update(grads, state.value_opt, state.value)
         value = optax.apply_updates(state.value, updates)
 
         # 2. Planner: advantage-weighted prediction of next state and local information.
-        v_now = self._value_total(value, now.tokens, now.states, agent_now)
-        local_target = jax.lax.stop_gradient(
-            self.value_net.apply(state.value_target, nxt.tokens, method=ValueNet.embed)
-        )
+        v_now = [self._value_total(value, t.now.tokens, t.now.states, t.agent_now) for t in tasks]
+        local_targets = [
+            jax.lax.stop_gradient(
+                self.value_net.apply(state.value_target, t.nxt.tokens, method=ValueNet.embed)
+            )
+            for t in tasks
+        ]
 
-        def planner_loss(planner):
-            skills, _ = self.common_skills(planner["skill_encoder"], b.tokens)
+        def prediction(planner, t: _Transitions, v, local_target):
+            """Per-transition planner weight and prediction error of one task."""
+            skills, _ = self.common_skills(planner["skill_encoder"], t.episodes.tokens)
             ally_pred, enemy_pred, local_pred = self.predictor.apply(
-                planner["predictor"], skills[:, :-1], now.tokens
+                planner["predictor"], skills[:, :-1], t.now.tokens
             )
             v_local = self.value_net.apply(
-                state.value_target, local_pred, nxt.states, agent_next, method=ValueNet.total
+                state.value_target, local_pred, t.nxt.states, t.agent_next, method=ValueNet.total
             )
-            advantage = reward + c.gamma * not_done * v_local - v_now
-            weight = planner_weight(advantage, c.alpha, c.w_max)
-            ally_exists = now.tokens.agent_mask
-            enemy_exists = now.tokens.enemy_exists
-            ally_err = ((ally_pred - nxt.states.allies) ** 2).sum(-1)
-            enemy_err = ((enemy_pred - nxt.states.enemies) ** 2).sum(-1)
+            weight = planner_weight(t.reward + c.gamma * t.not_done * v_local - v, c.alpha,
+                                    c.w_max)  # fmt: skip
+            ally_exists, enemy_exists = t.now.tokens.agent_mask, t.now.tokens.enemy_exists
+            ally_err = ((ally_pred - t.nxt.states.allies) ** 2).sum(-1)
+            enemy_err = ((enemy_pred - t.nxt.states.enemies) ** 2).sum(-1)
             units = ally_exists.sum(-1) + enemy_exists.sum(-1)
-            state_err = ((ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1))
+            state_err = (ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1)
             state_err = state_err / jnp.maximum(units, 1)
             local_err = ((local_pred - local_target) ** 2).sum(-1)
-            local_err = (local_err * agent_now).sum(-1) / jnp.maximum(agent_now.sum(-1), 1)
+            local_err = (local_err * t.agent_now).sum(-1) / jnp.maximum(t.agent_now.sum(-1), 1)
+            return weight, state_err, local_err
+
+        def planner_loss(planner):
+            parts = [prediction(planner, *args)
+                     for args in zip(tasks, v_now, local_targets, strict=True)]  # fmt: skip
+            weight, state_err, local_err = (_flat(p) for p in zip(*parts, strict=True))
             loss = weighted_prediction_loss(weight, state_err + local_err, step_mask)
             return loss, dict(planner_weight=masked_average(weight, step_mask),
                               state_error=masked_average(state_err, step_mask),
@@ -434,29 +483,38 @@ class Hissd:
         planner = optax.apply_updates(state.planner, updates)
 
         # 3. Controller: behaviour cloning + beta * InfoNCE, end to end through the planner.
-        task_target_proj = jax.lax.stop_gradient(
-            self.task_encoder.apply(
-                state.task_target, now.tokens, method=TaskSkillEncoder.encode_and_project
-            )
-        )
-        sample_key, positive_key = jax.random.split(key)
+        momentum_keys = [
+            jax.lax.stop_gradient(self.task_encoder.apply(
+                state.task_target, t.now.tokens, method=TaskSkillEncoder.encode_and_project))
+            for t in tasks
+        ]  # fmt: skip
+        agent_mask = _flat([t.agent_now for t in tasks])
 
         def controller_loss(params):
             planner_params, controller = params
-            skills, histories = self.common_skills(planner_params["skill_encoder"], now.tokens)
-            z = self.task_encoder.apply(controller["task_encoder"], now.tokens)
-            logits = self.decoder.apply(controller["decoder"], now.tokens, skills, histories, z)
-            bc, accuracy = behaviour_cloning_loss(
-                logits, now.avail_actions, now.actions, agent_now
-            )
-            query = self.task_encoder.apply(
-                controller["task_encoder"], z, method=TaskSkillEncoder.project
-            )
+            chosen, correct, queries = [], [], []
+            for t in tasks:
+                skills, histories = self.common_skills(planner_params["skill_encoder"],
+                                                       t.now.tokens)  # fmt: skip
+                z = self.task_encoder.apply(controller["task_encoder"], t.now.tokens)
+                logits = self.decoder.apply(controller["decoder"], t.now.tokens, skills,
+                                            histories, z)  # fmt: skip
+                log_prob, hit = action_log_likelihood(logits, t.now.avail_actions, t.now.actions)
+                chosen.append(log_prob)
+                correct.append(hit)
+                queries.append(
+                    self.task_encoder.apply(
+                        controller["task_encoder"], z, method=TaskSkillEncoder.project
+                    )
+                )
+            bc = -masked_average(_flat(chosen), agent_mask)
             contrastive = self._contrastive(
-                query, task_target_proj, agent_now, num_tasks, sample_key, positive_key
+                queries, momentum_keys, [t.agent_now for t in tasks], key
             )
-            return bc + c.beta * contrastive, dict(bc_loss=bc, infonce=contrastive,
-                                                   action_accuracy=accuracy)  # fmt: skip
+            return bc + c.beta * contrastive, dict(
+                bc_loss=bc, infonce=contrastive,
+                action_accuracy=masked_average(_flat(correct), agent_mask),
+            )  # fmt: skip
 
         (c_loss, c_metrics), grads = jax.value_and_grad(controller_loss, has_aux=True)(
             (planner, state.controller)
@@ -482,34 +540,35 @@ class Hissd:
                        **p_metrics, **c_metrics)  # fmt: skip
         return new_state, metrics
 
-    def _contrastive(self, query, keys, mask, num_tasks, sample_key, positive_key):
+    def _contrastive(self, queries, keys, masks, key):
         """InfoNCE over agent-steps: positives from the same task, negatives from the others.
 
-        ``query``/``keys``: ``[N*B, H, K, D]`` online / momentum projections. For each task,
+        ``queries``/``keys``/``masks``: per task, ``[B, H, K, D]`` online / momentum
+        projections and ``[B, H, K]`` real agent-steps. For each task,
         ``contrastive_samples`` real agent-steps are drawn as queries and as many, drawn
-        again, as their positives (another agent or step of the same task); the keys of
-        every other task are the negatives. With one source task there are no negatives
-        and the term is zero (the authors' code crashes there).
+        again, as their positives (another agent or step of the same task); the keys drawn
+        for every other task are the negatives. With one source task there are no
+        negatives and the term is zero (the authors' code crashes there).
         """
         c = self.config
+        num_tasks = len(queries)
         if num_tasks < 2:
             return jnp.zeros(())
-        d = query.shape[-1]
-        per_task = lambda x: x.reshape(num_tasks, -1, *x.shape[1:])
-        q_all, k_all = per_task(query).reshape(num_tasks, -1, d), per_task(keys).reshape(
-            num_tasks, -1, d
-        )
-        m_all = per_task(mask).reshape(num_tasks, -1)
-        logits = jnp.where(m_all, 0.0, -jnp.inf)
         n = c.contrastive_samples
-        q_idx = jax.random.categorical(sample_key, logits, axis=-1, shape=(n, num_tasks)).T
-        p_idx = jax.random.categorical(positive_key, logits, axis=-1, shape=(n, num_tasks)).T
-        queries = jnp.take_along_axis(q_all, q_idx[..., None], axis=1)  # [N, n, D]
-        positives = jnp.take_along_axis(k_all, p_idx[..., None], axis=1)  # [N, n, D]
+        drawn_queries, positives = [], []
+        for q, k, m, task_key in zip(queries, keys, masks, jax.random.split(key, num_tasks),
+                                     strict=True):  # fmt: skip
+            d = q.shape[-1]
+            logits = jnp.where(m.reshape(-1), 0.0, -jnp.inf)
+            q_key, p_key = jax.random.split(task_key)
+            q_idx = jax.random.categorical(q_key, logits, shape=(n,))
+            p_idx = jax.random.categorical(p_key, logits, shape=(n,))
+            drawn_queries.append(q.reshape(-1, d)[q_idx])
+            positives.append(k.reshape(-1, d)[p_idx])
         losses = []
         for i in range(num_tasks):
             negatives = jnp.concatenate([positives[j] for j in range(num_tasks) if j != i])
-            losses.append(info_nce(queries[i], positives[i], negatives, c.temperature))
+            losses.append(info_nce(drawn_queries[i], positives[i], negatives, c.temperature))
         return jnp.stack(losses).mean()
 
     # -- acting ----------------------------------------------------------------------------
