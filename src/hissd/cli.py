@@ -291,7 +291,7 @@ def _evaluate_checkpoint(args: argparse.Namespace) -> None:
     from hissd.data.sampler import example_batch
     from hissd.envs import get_map, get_task_set
     from hissd.evaluation import evaluate_tasks, summarise
-    from hissd.methods import METHODS
+    from hissd.methods import METHODS, make
     from hissd.training import load_policy_params
 
     run = Path(args.checkpoint)
@@ -299,8 +299,11 @@ def _evaluate_checkpoint(args: argparse.Namespace) -> None:
         record = json.loads((run / "config.json").read_text())
     except (OSError, ValueError) as e:
         raise UserError(f"{run / 'config.json'}: not a training run directory ({e})") from None
-    method_cls, config_cls = METHODS[record["method"]]
-    method = method_cls(from_dict(config_cls, record["method_config"]))
+    if record.get("method") not in METHODS:
+        raise UserError(f"{run / 'config.json'}: field 'method' is {record.get('method')!r}, "
+                        f"expected one of {', '.join(METHODS)}")  # fmt: skip
+    config_cls = METHODS[record["method"]][1]
+    method = make(record["method"], from_dict(config_cls, record["method_config"]))
     task_set = get_task_set(record["train_config"]["task_set"])
     tasks = ([m.strip() for m in args.maps.split(",")] if args.maps else list(task_set.tasks))
     for name in tasks:

@@ -10,6 +10,7 @@ changing the battle. This module never trains anything.
 
 from __future__ import annotations
 
+import functools
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -23,7 +24,7 @@ from hissd.envs.maps import STOP_ACTION, MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.task_sets import TaskSet
 from hissd.envs.tokens import TokenLayout, parallel_step_tokens
-from hissd.policy import Params, Policy
+from hissd.policy import Params, Policy, observe_reward
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,7 @@ def make_evaluator(
                 jax.random.split(env_key, episodes), s["env_state"], actions
             )
             running = ~s["done"]
+            carry = jax.vmap(functools.partial(observe_reward, policy))(carry, transition.reward)
             return dict(
                 key=key,
                 step=s["step"] + 1,

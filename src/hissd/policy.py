@@ -7,6 +7,10 @@ A policy is a pair of pure functions over explicit state:
   ``[max_agents]`` for one time step of one episode, from that episode's entity tokens
   and padded availability masks ``[max_agents, 5 + max_enemies]``.
 
+A policy may also define ``observe_reward(carry, reward) -> carry``, called after every
+step with the team reward (return-conditioned policies count what is left to reach their
+target); :func:`observe_reward` makes it a no-op for the others.
+
 The evaluator vmaps ``act`` over episodes and jit-compiles the whole rollout, so ``act``
 must be jittable and must never choose an unavailable action. This module also holds
 the two scripted references: uniform-random over available actions, and SMAX's own
@@ -42,6 +46,12 @@ class Policy(Protocol):
         key: jax.Array,
         greedy: bool,
     ) -> tuple[jax.Array, Carry]: ...
+
+
+def observe_reward(policy: Policy, carry: Carry, reward: jax.Array) -> Carry:
+    """``policy.observe_reward(carry, reward)`` where the policy defines it, else ``carry``."""
+    hook = getattr(policy, "observe_reward", None)
+    return carry if hook is None else hook(carry, reward)
 
 
 def masked_logits(logits: jax.Array, avail_actions: jax.Array) -> jax.Array:

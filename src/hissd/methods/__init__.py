@@ -12,12 +12,28 @@ from collections.abc import Iterable
 
 from hissd.config import ConfigError, apply_overrides
 from hissd.methods.base import Method
+from hissd.methods.bc import BcConfig, BehaviourCloning
 from hissd.methods.hissd import Hissd, HissdConfig
+from hissd.methods.odis import Odis, OdisConfig
+from hissd.methods.updet_m import UpdetConfig, UpdetM
 from hissd.training import TrainConfig
 
-METHODS: dict[str, tuple[type, type]] = {"hissd": (Hissd, HissdConfig)}
+# name -> (method class, config class, the variant's config values)
+METHODS: dict[str, tuple[type, type, dict]] = {
+    "hissd": (Hissd, HissdConfig, {}),
+    # the ablations of SPEC section 6
+    "hissd-no-planning": (Hissd, HissdConfig, {"planning": False}),
+    "hissd-no-prediction": (Hissd, HissdConfig, {"state_prediction": False}),
+    "hissd-half-negative": (Hissd, HissdConfig, {"negative_fraction": 0.5}),
+    "hissd-l2-loss": (Hissd, HissdConfig, {"contrastive": "l2"}),
+    "hissd-no-specific": (Hissd, HissdConfig, {"task_specific": False}),
+    "bc-t": (BehaviourCloning, BcConfig, {}),
+    "bc-r": (BehaviourCloning, BcConfig, {"return_conditioned": True}),
+    "updet-m": (UpdetM, UpdetConfig, {}),
+    "odis": (Odis, OdisConfig, {}),
+}
 
-# preset -> (trainer config, method config overrides)
+# preset -> (trainer config, method config values; a method takes those it has)
 PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # SPEC section 5: 30000 steps of 32 trajectories per task, width 64. On 2 CPU cores at
     # 8 trajectories per task and horizon 61: ~47 s per update, 9 GB (benchmarks/hissd_update.py).
@@ -29,13 +45,13 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # (horizon 101): 12 s per update, 7 GB; far from the 15-minute target, see the README.
     "small": (
         TrainConfig(updates=2_000, batch_per_task=8, eval_every=500, checkpoint_every=250),
-        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32},
+        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 400},
     ),
     # For tests and smoke runs: about 0.2 s per update at test shapes.
     "tiny": (
         TrainConfig(updates=20, batch_per_task=2, eval_every=0, checkpoint_every=10,
                     eval_episodes=8),
-        {"dim": 16, "mlp_dim": 32, "contrastive_samples": 8},
+        {"dim": 16, "mlp_dim": 32, "contrastive_samples": 8, "pretrain_updates": 100},
     ),
 }
 
@@ -47,8 +63,11 @@ def build(
         raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
     if preset not in PRESETS:
         raise ConfigError(f"unknown config {preset!r}: expected one of {', '.join(PRESETS)}")
-    method_cls, config_cls = METHODS[name]
-    train_config, method_values = PRESETS[preset]
+    _, config_cls, variant = METHODS[name]
+    train_config, preset_values = PRESETS[preset]
+    fields = {f.name for f in dataclasses.fields(config_cls)}
+    # presets size every method alike; a method takes the sizes it has
+    method_values = {k: v for k, v in preset_values.items() if k in fields} | variant
     train_config = dataclasses.replace(train_config, **train_fields)
     train_names = {f.name for f in dataclasses.fields(TrainConfig)}
     train_overrides, method_overrides = [], []
@@ -58,7 +77,16 @@ def build(
     train_config = apply_overrides(train_config, train_overrides)
     method_config = dataclasses.replace(config_cls(), **method_values)
     method_config = apply_overrides(method_config, method_overrides)
-    return method_cls(method_config), train_config
+    return make(name, method_config), train_config
 
 
-__all__ = ["METHODS", "PRESETS", "Method", "build"]
+def make(name: str, config) -> Method:
+    """The method registered as ``name`` with a full config (e.g. read from a run)."""
+    if name not in METHODS:
+        raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
+    method = METHODS[name][0](config)
+    method.name = name  # variants share a class; runs and reports use the registry name
+    return method
+
+
+__all__ = ["METHODS", "PRESETS", "Method", "build", "make"]

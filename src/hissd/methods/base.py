@@ -7,7 +7,8 @@ state (PureJaxRL style):
 - ``init(key, batches) -> state``: parameters, optimiser states, target networks;
 - ``update(state, batches, key) -> (state, metrics)``: one jittable training step on a
   multi-task batch, one :class:`~hissd.data.sampler.Batch` per source task at that
-  task's own sizes (:data:`~hissd.data.sampler.TaskBatches`);
+  task's own sizes (:data:`~hissd.data.sampler.TaskBatches`); ``metrics["loss"]`` is
+  the total objective the step minimised;
 - ``policy`` and ``policy_params(state)``: a :class:`~hissd.policy.Policy` and the
   parameters it acts with, for the evaluator (decentralised execution).
 """

@@ -25,9 +25,8 @@ Where the authors' code differs from the paper (SPEC section 8) the paper is fol
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -35,11 +34,25 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.sampler import Batch, TaskBatches
-from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS, STATE_UNIT_FEATURES
+from hissd.config import ConfigError
+from hissd.data.sampler import TaskBatches
+from hissd.envs.maps import STATE_UNIT_FEATURES
 from hissd.envs.tokens import ObservationTokens, StateTokens
-from hissd.nets import MLP, AttentionMixer, EntityEmbedding, EntityTransformer
-from hissd.policy import masked_logits, select_actions
+from hissd.methods.common import (
+    Transitions,
+    action_log_likelihood,
+    flat,
+    masked_average,
+    transitions,
+)
+from hissd.nets import (
+    MLP,
+    AttentionMixer,
+    EntityActionHead,
+    EntityTransformer,
+    ObservationEncoder,
+)
+from hissd.policy import select_actions
 
 
 # ---------------------------------------------------------------------------------- config
@@ -72,37 +85,15 @@ class HissdConfig:
     # Recompute the recurrent planner's per-step activations in the backward pass rather
     # than store them for every step (less memory; see benchmarks/hissd_update.py).
     remat: bool = True
+    # Ablations (SPEC section 6), each a named variant in hissd.methods.METHODS:
+    planning: bool = True  # False: no planner objective, no common skill tokens in pi_l
+    state_prediction: bool = True  # False: the planner predicts local information only
+    negative_fraction: float = 1.0  # 0.5: half the negatives (half-negative)
+    contrastive: str = "infonce"  # "l2": BYOL-style, no negatives (l2-loss)
+    task_specific: bool = True  # False: no task-specific skill z, no contrastive term
 
 
 # -------------------------------------------------------------------------------- networks
-class ObservationEncoder(nn.Module):
-    """Per-kind embeddings of [own, allies, enemies, *extra] tokens, then a masked transformer.
-
-    Returns ``[..., K, 1 + A + E + extra, dim]`` output tokens.
-    """
-
-    dim: int
-    heads: int
-    layers: int
-    mlp_dim: int
-
-    @nn.compact
-    def __call__(
-        self,
-        tokens: ObservationTokens,
-        extra: tuple[jax.Array, ...] = (),
-        extra_mask: tuple[jax.Array, ...] = (),
-    ) -> jax.Array:
-        own = EntityEmbedding(self.dim, name="own")(tokens.own)[..., None, :]
-        allies = EntityEmbedding(self.dim, name="ally")(tokens.allies)
-        enemies = EntityEmbedding(self.dim, name="enemy")(tokens.enemies)
-        x = jnp.concatenate([own, allies, enemies, *extra], axis=-2)
-        # the own token is always a key, so no agent's attention row is empty
-        own_mask = jnp.ones((*tokens.own.shape[:-1], 1), jnp.bool_)
-        mask = jnp.concatenate([own_mask, tokens.ally_mask, tokens.enemy_mask, *extra_mask], -1)
-        return EntityTransformer(self.dim, self.heads, self.layers, self.mlp_dim)(x, mask)
-
-
 def _encoder(config: HissdConfig) -> ObservationEncoder:
     return ObservationEncoder(config.dim, config.heads, config.layers, config.mlp_dim)
 
@@ -195,33 +186,29 @@ class TaskSkillEncoder(nn.Module):
 
 class ActionDecoder(nn.Module):
     """``pi_l(a | o, c, z)``: logits ``[..., K, 5 + E]`` over tokens [own, allies, enemies,
-    common skill tokens, history], each output token concatenated with ``z``."""
+    common skill tokens, history], each output token concatenated with ``z``.
+
+    Ablations: without planning the common skill tokens are left out (the planner's
+    encoder then only supplies the history); without task-specific skills ``z`` is."""
 
     config: HissdConfig
 
     @nn.compact
     def __call__(self, tokens, skill, history, task_skill):
         c = self.config
-        skill_tokens = nn.Dense(c.dim, name="common_skill")(skill)
         ones = jnp.ones((*history.shape[:-1], 1), jnp.bool_)
-        skill_mask = jnp.concatenate([ones, tokens.ally_mask, tokens.enemy_mask], -1)
-        out = _encoder(c)(tokens, (skill_tokens, history[..., None, :]), (skill_mask, ones))
-        allies, enemies = tokens.allies.shape[-2], tokens.enemies.shape[-2]
-        own = out[..., 0, :]
-        enemy_out = out[..., 1 + allies : 1 + allies + enemies, :]
-        z = task_skill
-        move = MLP((c.mlp_dim, NUM_NON_ATTACK_ACTIONS), name="move")(jnp.concatenate([own, z], -1))
-        z_e = jnp.broadcast_to(z[..., None, :], enemy_out.shape[:-1] + z.shape[-1:])
-        attack = MLP((c.mlp_dim, 1), name="attack")(jnp.concatenate([enemy_out, z_e], -1))
-        return jnp.concatenate([move, attack[..., 0]], axis=-1)
+        extra, masks = [history[..., None, :]], [ones]
+        if c.planning:
+            extra.insert(0, nn.Dense(c.dim, name="common_skill")(skill))
+            masks.insert(0, jnp.concatenate([ones, tokens.ally_mask, tokens.enemy_mask], -1))
+        out = _encoder(c)(tokens, tuple(extra), tuple(masks))
+        return EntityActionHead(c.mlp_dim, name="actions")(
+            out, tokens.allies.shape[-2], tokens.enemies.shape[-2],
+            task_skill if c.task_specific else None,
+        )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------- losses
-def masked_average(x: jax.Array, mask: jax.Array) -> jax.Array:
-    mask = mask.astype(x.dtype)
-    return (x * mask).sum() / jnp.maximum(mask.sum(), 1.0)
-
-
 def expectile_loss(u: jax.Array, mask: jax.Array, expectile: float) -> jax.Array:
     """IQL value loss, HiSSD Eq. 3 (Kostrikov et al., 2022, Eq. 5):
     ``mean(|eps - 1(u < 0)| * u^2)`` over the masked samples, ``u = target - V``.
@@ -268,19 +255,15 @@ def info_nce(
     return -(positive_logit - jax.nn.logsumexp(logits, axis=1)).mean()
 
 
+def byol_loss(query: jax.Array, positive: jax.Array) -> jax.Array:
+    """BYOL's regression loss (Grill et al., 2020, Eq. 2), the l2-loss ablation of Eq. 8:
+    ``mean ||q/|q| - k/|k|||^2 = mean(2 - 2 cos(q, k))``, no negatives."""
+    return (2.0 - 2.0 * cosine_similarity(query, positive)).mean()
+
+
 def momentum_update(online: Any, target: Any, rate: float) -> Any:
     """``target <- rate * online + (1 - rate) * target`` (EMA target / momentum encoder)."""
     return jax.tree.map(lambda o, t: rate * o + (1.0 - rate) * t, online, target)
-
-
-def action_log_likelihood(
-    logits: jax.Array, avail: jax.Array, actions: jax.Array
-) -> tuple[jax.Array, jax.Array]:
-    """``log pi(a_t | ...)`` of the data's actions under the available-action mask, and
-    whether the policy's most likely action is the data's (1.0 or 0.0)."""
-    log_probs = jax.nn.log_softmax(masked_logits(logits, avail))
-    chosen = jnp.take_along_axis(log_probs, actions[..., None], -1)[..., 0]
-    return chosen, (log_probs.argmax(-1) == actions).astype(jnp.float32)
 
 
 def behaviour_cloning_loss(
@@ -306,37 +289,6 @@ class HissdState:
     step: jax.Array
 
 
-class _Transitions(NamedTuple):
-    """One task's episodes as transitions ``t -> t + 1`` (``[B, H - 1, ...]``)."""
-
-    episodes: Batch  # [B, H, ...], for the recurrent planner
-    now: Batch
-    nxt: Batch
-    reward: jax.Array  # scaled
-    not_done: jax.Array
-    step_mask: jax.Array  # real transitions
-    agent_now: jax.Array  # agents alive at t (and t real)
-    agent_next: jax.Array  # agents alive at t + 1 (and t real)
-
-
-def _transitions(batch: Batch, reward_scale: float) -> _Transitions:
-    """``[1, B, H, ...]`` (one task) -> its transitions."""
-    b = jax.tree.map(lambda x: x[0], batch)
-    now = jax.tree.map(lambda a: a[:, :-1] if a.ndim >= 2 else a, b)
-    nxt = jax.tree.map(lambda a: a[:, 1:] if a.ndim >= 2 else a, b)
-    return _Transitions(
-        episodes=b, now=now, nxt=nxt, reward=now.reward * reward_scale,
-        not_done=1.0 - now.terminated.astype(jnp.float32), step_mask=now.filled,
-        agent_now=now.agent_mask, agent_next=nxt.tokens.agent_alive & now.filled[..., None],
-    )  # fmt: skip
-
-
-def _flat(arrays: Sequence[jax.Array]) -> jax.Array:
-    """The tasks' arrays, each ravelled, end to end: losses then pool every sample of every
-    task, as if the tasks were one batch."""
-    return jnp.concatenate([a.reshape(-1) for a in arrays])
-
-
 class Hissd:
     """HiSSD behind the :class:`hissd.methods.base.Method` interface."""
 
@@ -345,6 +297,14 @@ class Hissd:
     def __init__(self, config: HissdConfig | None = None):
         self.config = config or HissdConfig()
         c = self.config
+        if c.contrastive not in ("infonce", "l2"):
+            raise ConfigError(
+                f"field 'contrastive' is {c.contrastive!r}, expected 'infonce' or 'l2'"
+            )
+        if not 0.0 < c.negative_fraction <= 1.0:
+            raise ConfigError(
+                f"field 'negative_fraction' is {c.negative_fraction}, expected a value in (0, 1]"
+            )
         self.value_net = ValueNet(c)
         self.skill_encoder = CommonSkillEncoder(c)
         self.predictor = ForwardPredictor(c)
@@ -419,8 +379,8 @@ class Hissd:
         controller loss (Eq. 9). Each task runs at its own sizes; every loss averages over
         the masked samples of all tasks together."""
         c = self.config
-        tasks = [_transitions(b, c.reward_scale) for b in batches]
-        step_mask = _flat([t.step_mask for t in tasks])
+        tasks = [transitions(b, c.reward_scale) for b in batches]
+        step_mask = flat([t.step_mask for t in tasks])
         opt = self._optimizer()
 
         # 1. IQL expectile value loss (Eq. 3), Vbar is the EMA target.
@@ -433,7 +393,7 @@ class Hissd:
         def value_loss(params):
             u = [y - self._value_total(params, t.now.tokens, t.now.states, t.agent_now)
                  for y, t in zip(td_targets, tasks, strict=True)]  # fmt: skip
-            return expectile_loss(_flat(u), step_mask, c.expectile)
+            return expectile_loss(flat(u), step_mask, c.expectile)
 
         v_loss, grads = jax.value_and_grad(value_loss)(state.value)
         updates, value_opt = opt.update(grads, state.value_opt, state.value)
@@ -448,7 +408,7 @@ class Hissd:
             for t in tasks
         ]
 
-        def prediction(planner, t: _Transitions, v, local_target):
+        def prediction(planner, t: Transitions, v, local_target):
             """Per-transition planner weight and prediction error of one task."""
             skills, _ = self.common_skills(planner["skill_encoder"], t.episodes.tokens)
             ally_pred, enemy_pred, local_pred = self.predictor.apply(
@@ -472,15 +432,22 @@ class Hissd:
         def planner_loss(planner):
             parts = [prediction(planner, *args)
                      for args in zip(tasks, v_now, local_targets, strict=True)]  # fmt: skip
-            weight, state_err, local_err = (_flat(p) for p in zip(*parts, strict=True))
-            loss = weighted_prediction_loss(weight, state_err + local_err, step_mask)
+            weight, state_err, local_err = (flat(p) for p in zip(*parts, strict=True))
+            error = state_err + local_err if c.state_prediction else local_err
+            loss = weighted_prediction_loss(weight, error, step_mask)
             return loss, dict(planner_weight=masked_average(weight, step_mask),
                               state_error=masked_average(state_err, step_mask),
                               local_error=masked_average(local_err, step_mask))  # fmt: skip
 
-        (p_loss, p_metrics), grads = jax.value_and_grad(planner_loss, has_aux=True)(state.planner)
-        updates, planner_opt = opt.update(grads, state.planner_opt, state.planner)
-        planner = optax.apply_updates(state.planner, updates)
+        if c.planning:
+            (p_loss, p_metrics), grads = jax.value_and_grad(planner_loss, has_aux=True)(
+                state.planner
+            )
+            updates, planner_opt = opt.update(grads, state.planner_opt, state.planner)
+            planner = optax.apply_updates(state.planner, updates)
+        else:  # ablation w/o planning: no planner objective (its encoder learns from BC)
+            p_loss, p_metrics = jnp.zeros(()), {}
+            planner, planner_opt = state.planner, state.planner_opt
 
         # 3. Controller: behaviour cloning + beta * InfoNCE, end to end through the planner.
         momentum_keys = [
@@ -488,7 +455,7 @@ class Hissd:
                 state.task_target, t.now.tokens, method=TaskSkillEncoder.encode_and_project))
             for t in tasks
         ]  # fmt: skip
-        agent_mask = _flat([t.agent_now for t in tasks])
+        agent_mask = flat([t.agent_now for t in tasks])
 
         def controller_loss(params):
             planner_params, controller = params
@@ -507,13 +474,14 @@ class Hissd:
                         controller["task_encoder"], z, method=TaskSkillEncoder.project
                     )
                 )
-            bc = -masked_average(_flat(chosen), agent_mask)
-            contrastive = self._contrastive(
-                queries, momentum_keys, [t.agent_now for t in tasks], key
-            )
+            bc = -masked_average(flat(chosen), agent_mask)
+            contrastive = (
+                self._contrastive(queries, momentum_keys, [t.agent_now for t in tasks], key)
+                if c.task_specific else jnp.zeros(())
+            )  # fmt: skip
             return bc + c.beta * contrastive, dict(
                 bc_loss=bc, infonce=contrastive,
-                action_accuracy=masked_average(_flat(correct), agent_mask),
+                action_accuracy=masked_average(flat(correct), agent_mask),
             )  # fmt: skip
 
         (c_loss, c_metrics), grads = jax.value_and_grad(controller_loss, has_aux=True)(
@@ -536,12 +504,14 @@ class Hissd:
             controller_opt=controller_opt,
             step=state.step + 1,
         )
-        metrics = dict(value_loss=v_loss, planner_loss=p_loss, controller_loss=c_loss,
-                       **p_metrics, **c_metrics)  # fmt: skip
+        metrics = dict(loss=v_loss + p_loss + c_loss, value_loss=v_loss, planner_loss=p_loss,
+                       controller_loss=c_loss, **p_metrics, **c_metrics)  # fmt: skip
         return new_state, metrics
 
     def _contrastive(self, queries, keys, masks, key):
-        """InfoNCE over agent-steps: positives from the same task, negatives from the others.
+        """InfoNCE over agent-steps: positives from the same task, negatives from the others
+        (``negative_fraction`` of them); or, for the l2-loss ablation, BYOL's
+        ``||q/|q| - k+/|k+|||^2`` without negatives.
 
         ``queries``/``keys``/``masks``: per task, ``[B, H, K, D]`` online / momentum
         projections and ``[B, H, K]`` real agent-steps. For each task,
@@ -552,7 +522,7 @@ class Hissd:
         """
         c = self.config
         num_tasks = len(queries)
-        if num_tasks < 2:
+        if num_tasks < 2 and c.contrastive == "infonce":
             return jnp.zeros(())
         n = c.contrastive_samples
         drawn_queries, positives = [], []
@@ -567,7 +537,12 @@ class Hissd:
             positives.append(k.reshape(-1, d)[p_idx])
         losses = []
         for i in range(num_tasks):
+            if c.contrastive == "l2":
+                losses.append(byol_loss(drawn_queries[i], positives[i]))
+                continue
             negatives = jnp.concatenate([positives[j] for j in range(num_tasks) if j != i])
+            # the draws are random, so the first part of them is a random subset
+            negatives = negatives[: max(1, round(len(negatives) * c.negative_fraction))]
             losses.append(info_nce(drawn_queries[i], positives[i], negatives, c.temperature))
         return jnp.stack(losses).mean()
 

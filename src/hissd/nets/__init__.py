@@ -1,10 +1,14 @@
-"""Shared Flax modules: entity embeddings, masked transformer, heads, monotonic mixer."""
+"""Shared Flax modules: entity embeddings, masked transformer, observation encoder,
+heads, monotonic mixer."""
 
 from hissd.nets.modules import (
     MLP,
     AttentionMixer,
+    EntityActionHead,
     EntityEmbedding,
     EntityTransformer,
+    ObservationEncoder,
+    RecurrentEntityEncoder,
     TransformerLayer,
     masked_mean,
 )
@@ -12,8 +16,11 @@ from hissd.nets.modules import (
 __all__ = [
     "MLP",
     "AttentionMixer",
+    "EntityActionHead",
     "EntityEmbedding",
     "EntityTransformer",
+    "ObservationEncoder",
+    "RecurrentEntityEncoder",
     "TransformerLayer",
     "masked_mean",
 ]

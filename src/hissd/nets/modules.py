@@ -3,7 +3,11 @@
 - :class:`EntityEmbedding`: one linear embedding per token kind (own, ally, enemy, ...);
 - :class:`EntityTransformer`: pre-norm transformer layers with key masks, so padded,
   dead and unseen entities never contribute to any output;
-- :class:`MLP`: the heads;
+- :class:`ObservationEncoder`: per-kind embeddings of one agent's [own, allies, enemies,
+  *extra] tokens, then the masked transformer;
+- :class:`RecurrentEntityEncoder`: the same with a history token carried over time;
+- :class:`MLP` and :class:`EntityActionHead` (the own token's output scores the
+  non-attack actions, each enemy token's output the attack on that enemy);
 - :class:`AttentionMixer`: QMIX-style monotonic mixing of per-agent values with
   non-negative weights computed by attention over the world-state tokens.
 
@@ -17,6 +21,9 @@ from collections.abc import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+
+from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS
+from hissd.envs.tokens import ObservationTokens
 
 
 class MLP(nn.Module):
@@ -80,6 +87,89 @@ class EntityTransformer(nn.Module):
         for _ in range(self.layers):
             x = TransformerLayer(self.dim, self.heads, self.mlp_dim)(x, mask)
         return nn.LayerNorm()(x)
+
+
+class ObservationEncoder(nn.Module):
+    """Per-kind embeddings of [own, allies, enemies, *extra] tokens, then a masked transformer.
+
+    ``extra`` are already embedded ``[..., K, n, dim]`` tokens (history, skills, return)
+    with their masks. Returns ``[..., K, 1 + A + E + n, dim]`` output tokens.
+    """
+
+    dim: int
+    heads: int
+    layers: int
+    mlp_dim: int
+
+    @nn.compact
+    def __call__(
+        self,
+        tokens: ObservationTokens,
+        extra: tuple[jax.Array, ...] = (),
+        extra_mask: tuple[jax.Array, ...] = (),
+    ) -> jax.Array:
+        own = EntityEmbedding(self.dim, name="own")(tokens.own)[..., None, :]
+        allies = EntityEmbedding(self.dim, name="ally")(tokens.allies)
+        enemies = EntityEmbedding(self.dim, name="enemy")(tokens.enemies)
+        x = jnp.concatenate([own, allies, enemies, *extra], axis=-2)
+        # the own token is always a key, so no agent's attention row is empty
+        own_mask = jnp.ones((*tokens.own.shape[:-1], 1), jnp.bool_)
+        mask = jnp.concatenate([own_mask, tokens.ally_mask, tokens.enemy_mask, *extra_mask], -1)
+        return EntityTransformer(self.dim, self.heads, self.layers, self.mlp_dim)(x, mask)
+
+
+class RecurrentEntityEncoder(nn.Module):
+    """One step of a recurrent entity transformer (UPDeT-style): [own, allies, enemies,
+    history, *extra] -> (output tokens ``[..., K, L, dim]``, next history ``[..., K, dim]``).
+
+    The history token's output is the next step's history, so recurrence needs no RNN
+    cell and works for any number of entities.
+    """
+
+    dim: int
+    heads: int
+    layers: int
+    mlp_dim: int
+
+    @nn.compact
+    def __call__(
+        self,
+        tokens: ObservationTokens,
+        history: jax.Array,
+        extra: tuple[jax.Array, ...] = (),
+        extra_mask: tuple[jax.Array, ...] = (),
+    ) -> tuple[jax.Array, jax.Array]:
+        ones = jnp.ones((*history.shape[:-1], 1), jnp.bool_)
+        encoder = ObservationEncoder(self.dim, self.heads, self.layers, self.mlp_dim,
+                                     name="encoder")  # fmt: skip
+        out = encoder(tokens, (history[..., None, :], *extra), (ones, *extra_mask))
+        history_index = 1 + tokens.allies.shape[-2] + tokens.enemies.shape[-2]
+        return out, out[..., history_index, :]
+
+
+class EntityActionHead(nn.Module):
+    """Logits ``[..., K, 5 + E]`` from an :class:`ObservationEncoder`'s output tokens: the
+    own token scores the non-attack actions, enemy token ``j`` the attack on enemy ``j``
+    (so attack logits follow any permutation or number of enemies). An optional
+    ``condition`` ``[..., K, C]`` is concatenated to every token first."""
+
+    mlp_dim: int
+
+    @nn.compact
+    def __call__(
+        self, out: jax.Array, num_allies: int, num_enemies: int, condition: jax.Array | None = None
+    ) -> jax.Array:
+        own = out[..., 0, :]
+        enemies = out[..., 1 + num_allies : 1 + num_allies + num_enemies, :]
+        if condition is not None:
+            own = jnp.concatenate([own, condition], -1)
+            per_enemy = jnp.broadcast_to(
+                condition[..., None, :], enemies.shape[:-1] + condition.shape[-1:]
+            )
+            enemies = jnp.concatenate([enemies, per_enemy], -1)
+        move = MLP((self.mlp_dim, NUM_NON_ATTACK_ACTIONS), name="move")(own)
+        attack = MLP((self.mlp_dim, 1), name="attack")(enemies)[..., 0]
+        return jnp.concatenate([move, attack], axis=-1)
 
 
 def masked_mean(x: jax.Array, mask: jax.Array, axis: int = -2) -> jax.Array:

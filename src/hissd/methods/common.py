@@ -1,0 +1,98 @@
+"""Pieces every offline method shares: transitions of a task batch, pooled masked
+averages, the recurrent unroll over time, and small pure loss functions."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from hissd.data.sampler import Batch
+from hissd.envs.tokens import ObservationTokens
+from hissd.policy import masked_logits
+
+
+class Transitions(NamedTuple):
+    """One task's episodes as transitions ``t -> t + 1`` (``[B, H - 1, ...]``)."""
+
+    episodes: Batch  # [B, H, ...], for recurrent parts that need every step
+    now: Batch
+    nxt: Batch
+    reward: jax.Array  # scaled
+    not_done: jax.Array
+    step_mask: jax.Array  # real transitions
+    agent_now: jax.Array  # agents alive at t (and t real)
+    agent_next: jax.Array  # agents alive at t + 1 (and t real)
+
+
+def transitions(batch: Batch, reward_scale: float) -> Transitions:
+    """``[1, B, H, ...]`` (one task of :data:`~hissd.data.sampler.TaskBatches`) -> its
+    transitions, rewards multiplied by ``reward_scale``."""
+    b = jax.tree.map(lambda x: x[0], batch)
+    now = jax.tree.map(lambda a: a[:, :-1] if a.ndim >= 2 else a, b)
+    nxt = jax.tree.map(lambda a: a[:, 1:] if a.ndim >= 2 else a, b)
+    return Transitions(
+        episodes=b, now=now, nxt=nxt, reward=now.reward * reward_scale,
+        not_done=1.0 - now.terminated.astype(jnp.float32), step_mask=now.filled,
+        agent_now=now.agent_mask, agent_next=nxt.tokens.agent_alive & now.filled[..., None],
+    )  # fmt: skip
+
+
+def flat(arrays: Sequence[jax.Array]) -> jax.Array:
+    """The tasks' arrays, each ravelled, end to end: losses then pool every sample of every
+    task, as if the tasks were one batch."""
+    return jnp.concatenate([a.reshape(-1) for a in arrays])
+
+
+def masked_average(x: jax.Array, mask: jax.Array) -> jax.Array:
+    """Mean of ``x`` where ``mask`` (0 when nothing is real)."""
+    mask = mask.astype(x.dtype)
+    return (x * mask).sum() / jnp.maximum(mask.sum(), 1.0)
+
+
+def recurrent_unroll(
+    module: nn.Module, params: Any, tokens: ObservationTokens, dim: int, remat: bool,
+    *inputs: jax.Array,
+) -> Any:  # fmt: skip
+    """``module.apply(params, tokens_t, history, *inputs_t) -> (output, history)`` over the
+    steps of ``[B, H]`` episodes with ``lax.scan``; returns the outputs ``[B, H, ...]``.
+
+    With ``remat`` the backward pass recomputes each step's activations from the carried
+    history instead of storing them for all ``H`` steps.
+    """
+    time_major = jax.tree.map(lambda x: jnp.moveaxis(x, 1, 0), (tokens, inputs))
+    history0 = jnp.zeros((tokens.own.shape[0], tokens.own.shape[2], dim))
+
+    def step(history, step_inputs):
+        tokens_t, inputs_t = step_inputs
+        output, history = module.apply(params, tokens_t, history, *inputs_t)
+        return history, output
+
+    if remat:
+        step = jax.checkpoint(step)
+    _, outputs = jax.lax.scan(step, history0, time_major)
+    return jax.tree.map(lambda x: jnp.moveaxis(x, 0, 1), outputs)
+
+
+def action_log_likelihood(
+    logits: jax.Array, avail: jax.Array, actions: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """``log pi(a_t | ...)`` of the data's actions under the available-action mask, and
+    whether the policy's most likely action is the data's (1.0 or 0.0)."""
+    log_probs = jax.nn.log_softmax(masked_logits(logits, avail))
+    chosen = jnp.take_along_axis(log_probs, actions[..., None], -1)[..., 0]
+    return chosen, (log_probs.argmax(-1) == actions).astype(jnp.float32)
+
+
+def agent_q_values(q: jax.Array, actions: jax.Array) -> jax.Array:
+    """``Q_k(o, a_k)``: the value of each agent's data action, ``[..., K]``."""
+    return jnp.take_along_axis(q, actions[..., None], -1)[..., 0]
+
+
+def conservative_penalty(q: jax.Array, avail: jax.Array, actions: jax.Array) -> jax.Array:
+    """CQL(H) regulariser (Kumar et al., 2020, Eq. 4) per agent:
+    ``logsumexp_a Q(o, a) - Q(o, a_data)`` over the available actions, ``[..., K]``."""
+    return jax.nn.logsumexp(masked_logits(q, avail), axis=-1) - agent_q_values(q, actions)

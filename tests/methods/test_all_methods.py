@@ -1,0 +1,96 @@
+"""Every registered method and variant: it learns on a tiny dataset, and its policy acts
+on a small and a large map with the same parameters, with valid actions only."""
+
+import functools
+
+import jax
+import numpy as np
+import pytest
+
+from hissd.data.sampler import MultiTaskSampler
+from hissd.evaluation import evaluate
+from hissd.methods import METHODS, build
+from hissd.training import _compiled_step
+
+# lr raised so that a handful of steps shows the loss going down
+TINY = ["lr=0.003"]
+
+
+@functools.cache
+def trained(name: str, updates: int = 12):
+    from conftest import _random_dataset
+
+    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
+    method, _ = build(name, "tiny", TINY)
+    key = jax.random.PRNGKey(0)
+    state = method.init(key, sampler.sample_tasks(sampler.data, key))
+    step = _compiled_step(method, sampler)
+    losses = []
+    for i in range(updates):
+        state, metrics = step(state, sampler.data, key, i)
+        losses.append(float(metrics["loss"]))
+    return method, state, losses
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_a_few_updates_lower_the_training_loss(name):
+    _, _, losses = trained(name)
+    assert np.all(np.isfinite(losses))
+    assert np.mean(losses[-3:]) < np.mean(losses[:3])
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+@pytest.mark.parametrize("map_name", ["3m", "13m_vs_15m"])
+def test_policy_acts_on_any_map_with_valid_actions(name, map_name):
+    method, state, _ = trained(name)
+    result = evaluate(method.policy, method.policy_params(state), map_name, episodes=2)
+    assert result.episodes == 2 and result.invalid_actions == 0
+
+
+def test_variant_names_are_the_registry_names():
+    for name in METHODS:
+        method, _ = build(name, "tiny")
+        assert method.name == name
+
+
+def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
+    from conftest import _random_dataset
+
+    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
+    method, _ = build("odis", "tiny", [*TINY, "pretrain_updates=3"])
+    key = jax.random.PRNGKey(0)
+    state = method.init(key, sampler.sample_tasks(sampler.data, key))
+    step = _compiled_step(method, sampler)
+    metrics = []
+    for i in range(14):
+        state, m = step(state, sampler.data, key, i)
+        metrics.append(jax.device_get(m))
+    # discovery: no TD term yet; then the skill-value phase, whose loss goes down
+    assert all(m["td_loss"] == 0 for m in metrics[:3])
+    assert all(m["td_loss"] > 0 and m["skill_entropy"] == 0 for m in metrics[3:])
+    q_losses = [float(m["loss"]) for m in metrics[3:]]
+    assert np.mean(q_losses[-3:]) < np.mean(q_losses[:3])
+    # the decoder keeps learning, and the skills the encoder found are not all one
+    assert metrics[2]["skill_entropy"] > 0.1
+
+
+def test_bc_r_return_conditioning_changes_the_action_distribution():
+    method, state, _ = trained("bc-r")
+    params = method.policy_params(state)
+    from hissd.envs import TokenLayout, get_map
+    from hissd.envs.smax import SmaxTask
+    from hissd.envs.tokens import observation_tokens
+
+    task = SmaxTask("3m")
+    _, tr = task.reset(jax.random.PRNGKey(0))
+    layout = TokenLayout.for_map(get_map("3m"))
+    tokens = observation_tokens(layout, tr.obs, jax.numpy.full((3,), -1))
+    carry = method.policy.initial_carry(layout)
+
+    def logits(target):
+        p = {**params, "target_return": jax.numpy.asarray(target)}
+        rtg = jax.numpy.broadcast_to(p["target_return"], (3,))
+        out, _ = method.agent.apply(p["agent"], tokens, carry[0], rtg)
+        return np.asarray(out)
+
+    assert not np.allclose(logits(0.0), logits(5.0), atol=1e-4)
