@@ -162,6 +162,16 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     )
 
 
+def cmd_behavior_summary(args: argparse.Namespace) -> None:
+    from hissd.behavior.collect import DEFAULT_POLICY_DIR, summarise_policies
+    from hissd.io import atomic_write_text
+
+    policy_dir = Path(args.policies) if args.policies else DEFAULT_POLICY_DIR
+    text = summarise_policies(policy_dir)
+    atomic_write_text(policy_dir / "README.md", text)
+    print(text, end="")
+
+
 # ----------------------------------------------------------------------------------- data
 QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all")
 
@@ -369,6 +379,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start afresh even if the run directory has a checkpoint")  # fmt: skip
     p.add_argument("overrides", nargs="*", metavar="key=value", help="MappoConfig overrides")
     p.set_defaults(func=cmd_behavior_train)
+    p = bsub.add_parser("summary", help="write behavior_policies/README.md, a table of the runs")
+    p.add_argument("--policies", help="behaviour policy directory (default behavior_policies/)")
+    p.set_defaults(func=cmd_behavior_summary)
     p = bsub.add_parser("export", help="copy a run's expert and medium checkpoints for collection")
     p.add_argument("--run", required=True, help="training run directory")
     p.add_argument("--out", help="default behavior_policies/MAP")

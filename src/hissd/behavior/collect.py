@@ -246,6 +246,54 @@ def export_behavior(
     return out_dir
 
 
+# Expert win-rate targets (SPEC section 3, from the paper's expert data).
+EXPERT_TARGETS = {"3m": 0.95, "5m": 0.95, "10m": 0.95, "2s3z": 0.95, "2s4z": 0.95,
+                  "3s5z": 0.95, "9m_vs_10m": 0.90, "5m_vs_6m": 0.70}  # fmt: skip
+
+
+def _sparkline(curve: list[dict], points: int = 8) -> str:
+    """Sampled win rate at ``points`` evenly spaced evaluations: ``0.12 0.35 ...``."""
+    if not curve:
+        return "-"
+    idx = np.unique(np.linspace(0, len(curve) - 1, min(points, len(curve))).round().astype(int))
+    return " ".join(f"{curve[i]['sampled_win_rate']:.2f}" for i in idx)
+
+
+def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
+    """A Markdown table of the committed behaviour policies: each run's steps, wall time,
+    win-rate curve, expert and medium checkpoints, against the expert targets."""
+    policy_dir = Path(policy_dir)
+    lines = [
+        "# Behaviour policies", "",
+        "Written by `hissd behavior summary` from each map's `behavior.json`. Win rates are",
+        "of the sampling (stochastic) policy, 128 evaluation episodes per checkpoint; the",
+        "curve lists the sampled win rate at 8 evenly spaced evaluations of the run.", "",
+        "| map | target | expert (update) | medium (update) | env steps | wall min | finished "
+        "| curve | medium-replay episodes |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for meta_path in sorted(policy_dir.glob("*/behavior.json")):
+        meta = json.loads(meta_path.read_text())
+        name, run = meta["map"], meta["run"]
+        expert, medium = meta["expert"], meta.get("medium")
+        target = EXPERT_TARGETS.get(name)
+        reached = "" if target is None else (" (met)" if expert["sampled_win_rate"] >= target
+                                             else " (not met)")  # fmt: skip
+        medium_text = ("-" if not medium
+                       else f"{medium['sampled_win_rate']:.3f} ({medium['update']})")  # fmt: skip
+        if meta.get("medium_run"):
+            medium_text += " from a from-scratch run"
+        replay = meta.get("replay", {}).get("exported_episodes", 0)
+        finished = "yes" if run["finished"] else "stopped"
+        lines.append(
+            f"| {name} | {'-' if target is None else f'{target:.2f}'}{reached} "
+            f"| {expert['sampled_win_rate']:.3f} ({expert['update']}) | {medium_text} "
+            f"| {run['env_steps']:,} | {run['wall_s'] / 60:.0f} | {finished} "
+            f"| {_sparkline(meta['curve'])} | {replay or '-'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 # ------------------------------------------------------------------------------ datasets
 def dataset_path(data_dir: str | Path, task: str, quality: str) -> Path:
     return Path(data_dir) / task / f"{quality}.h5"
