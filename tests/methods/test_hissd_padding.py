@@ -32,3 +32,38 @@ def test_native_and_padded_updates_agree(random_dataset, remat):
                  "local_error", "planner_weight"):  # fmt: skip
         np.testing.assert_allclose(native_metrics[name], padded_metrics[name], rtol=2e-4,
                                    err_msg=name)  # fmt: skip
+
+
+def test_microbatched_update_equals_the_whole_batch_update(random_dataset):
+    from hissd.data.sampler import MultiTaskSampler
+
+    sampler = MultiTaskSampler([random_dataset("3m"), random_dataset("5m_vs_6m")], 4)
+    key = jax.random.PRNGKey(1)
+    batches = sampler.sample_tasks(sampler.data, key)
+    results = []
+    for parts in (1, 2):
+        method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, microbatches=parts))
+        state = method.init(key, batches)
+        results.append(jax.jit(method.update)(state, batches, key))
+    (state_1, metrics_1), (state_2, metrics_2) = results
+    for name in metrics_1:
+        np.testing.assert_allclose(metrics_1[name], metrics_2[name], rtol=1e-4, atol=1e-6,
+                                   err_msg=name)  # fmt: skip
+    # Adam's first step moves every parameter by lr (1e-4) times the sign of its gradient,
+    # so a wrong gradient shows as a 2e-4 difference; parameters whose gradient is zero up
+    # to float noise (biases before a softmax) move by less than lr either way
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=0, atol=1e-4),
+                 (state_1.value, state_1.planner, state_1.controller),
+                 (state_2.value, state_2.planner, state_2.controller))  # fmt: skip
+
+
+def test_microbatches_must_divide_the_episodes(random_dataset):
+    from hissd.config import ConfigError
+    from hissd.data.sampler import MultiTaskSampler
+
+    sampler = MultiTaskSampler([random_dataset("3m")], 3)
+    batches = sampler.sample_tasks(sampler.data, jax.random.PRNGKey(0))
+    method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, microbatches=2))
+    state = method.init(jax.random.PRNGKey(0), batches)
+    with pytest.raises(ConfigError, match="microbatches"):
+        method.update(state, batches, jax.random.PRNGKey(0))

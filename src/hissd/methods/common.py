@@ -3,13 +3,14 @@ averages, the recurrent unroll over time, and small pure loss functions."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from hissd.config import ConfigError
 from hissd.data.sampler import Batch
 from hissd.envs.tokens import ObservationTokens
 from hissd.policy import masked_logits
@@ -96,3 +97,56 @@ def conservative_penalty(q: jax.Array, avail: jax.Array, actions: jax.Array) -> 
     """CQL(H) regulariser (Kumar et al., 2020, Eq. 4) per agent:
     ``logsumexp_a Q(o, a) - Q(o, a_data)`` over the available actions, ``[..., K]``."""
     return jax.nn.logsumexp(masked_logits(q, avail), axis=-1) - agent_q_values(q, actions)
+
+
+def split_microbatches(t: Transitions, parts: int) -> Transitions:
+    """``[B, ...]`` leaves -> ``[parts, B / parts, ...]`` (for :func:`accumulate`)."""
+    episodes = t.step_mask.shape[0]
+    if episodes % parts:
+        raise ConfigError(
+            f"field 'microbatches' is {parts}, expected a divisor of the {episodes} episodes "
+            "per task"
+        )
+    return jax.tree.map(lambda x: x.reshape(parts, episodes // parts, *x.shape[1:]), t)
+
+
+def accumulate(
+    loss_sum: Callable[[Any, Any], tuple[jax.Array, dict]], params: Any, slices: Any,
+    count: jax.Array,
+) -> tuple[jax.Array, Any, dict]:  # fmt: skip
+    """``(loss, grads, aux sums)`` of ``loss_sum(params, slice) / count`` summed over the
+    slices (leading axis of every leaf of ``slices``), one slice at a time (``lax.scan``).
+
+    ``loss_sum`` returns a *sum* over its samples and a dict of other sums; dividing by
+    the number of samples of the whole batch afterwards makes the result equal to the
+    whole-batch average and its gradient.
+    """
+    grad_fn = jax.value_and_grad(loss_sum, has_aux=True)
+    first = jax.tree.map(lambda x: x[0], slices)
+    aux_shape = jax.eval_shape(loss_sum, params, first)[1]
+
+    def body(carry, part):
+        grads, total, aux = carry
+        (value, part_aux), part_grads = grad_fn(params, part)
+        add = lambda a, b: jax.tree.map(jnp.add, a, b)
+        return (add(grads, part_grads), total + value, add(aux, part_aux)), None
+
+    zeros = (jax.tree.map(jnp.zeros_like, params), jnp.zeros(()),
+             jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape))  # fmt: skip
+    (grads, total, aux), _ = jax.lax.scan(body, zeros, slices)
+    denominator = jnp.maximum(count, 1).astype(total.dtype)
+    return total / denominator, jax.tree.map(lambda g: g / denominator, grads), aux
+
+
+def agent_step_tokens(tokens: ObservationTokens, flat_index: jax.Array) -> ObservationTokens:
+    """The tokens of single agent-steps of ``[B, H, K, ...]`` tokens, picked by index into
+    the flattened ``B * H * K``: ``[n, 1, ...]`` (one agent each)."""
+    b, h, k = jnp.unravel_index(flat_index, tokens.own.shape[:3])
+    per_agent = lambda x: x[b, h, k][:, None]
+    return ObservationTokens(
+        own=per_agent(tokens.own), allies=per_agent(tokens.allies),
+        enemies=per_agent(tokens.enemies), agent_mask=per_agent(tokens.agent_mask),
+        agent_alive=per_agent(tokens.agent_alive), ally_mask=per_agent(tokens.ally_mask),
+        enemy_mask=per_agent(tokens.enemy_mask), ally_exists=tokens.ally_exists[b, h],
+        enemy_exists=tokens.enemy_exists[b, h],
+    )  # fmt: skip

@@ -25,6 +25,7 @@ Where the authors' code differs from the paper (SPEC section 8) the paper is fol
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,9 +41,11 @@ from hissd.envs.maps import STATE_UNIT_FEATURES
 from hissd.envs.tokens import ObservationTokens, StateTokens
 from hissd.methods.common import (
     Transitions,
+    accumulate,
     action_log_likelihood,
-    flat,
+    agent_step_tokens,
     masked_average,
+    split_microbatches,
     transitions,
 )
 from hissd.nets import (
@@ -85,6 +88,9 @@ class HissdConfig:
     # Recompute the recurrent planner's per-step activations in the backward pass rather
     # than store them for every step (less memory; see benchmarks/hissd_update.py).
     remat: bool = True
+    # Gradients accumulated over this many slices of each task's episodes (must divide
+    # the episodes per task): less memory, the same update.
+    microbatches: int = 1
     # Ablations (SPEC section 6), each a named variant in hissd.methods.METHODS:
     planning: bool = True  # False: no planner objective, no common skill tokens in pi_l
     state_prediction: bool = True  # False: the planner predicts local information only
@@ -217,8 +223,12 @@ def expectile_loss(u: jax.Array, mask: jax.Array, expectile: float) -> jax.Array
     so V approaches an upper expectile of the in-data returns (per sample, not averaged
     to one scalar per batch as in the authors' code).
     """
-    weight = jnp.abs(expectile - (u < 0).astype(u.dtype))
-    return masked_average(weight * u**2, mask)
+    return masked_average(expectile_error(u, expectile), mask)
+
+
+def expectile_error(u: jax.Array, expectile: float) -> jax.Array:
+    """The per-sample term of Eq. 3, ``|eps - 1(u < 0)| * u^2``."""
+    return jnp.abs(expectile - (u < 0).astype(u.dtype)) * u**2
 
 
 def planner_weight(advantage: jax.Array, alpha: float, w_max: float) -> jax.Array:
@@ -377,72 +387,73 @@ class Hissd:
     def update(self, state: HissdState, batches: TaskBatches, key: jax.Array):
         """One step on every source task: value loss (Eq. 3), planner loss (Eq. 6),
         controller loss (Eq. 9). Each task runs at its own sizes; every loss averages over
-        the masked samples of all tasks together."""
+        the masked samples of all tasks together.
+
+        Each loss's gradient is accumulated over ``config.microbatches`` slices of the
+        episodes (a ``lax.scan``), so memory holds one slice's activations at a time; the
+        result equals the whole-batch gradient.
+        """
         c = self.config
         tasks = [transitions(b, c.reward_scale) for b in batches]
-        step_mask = flat([t.step_mask for t in tasks])
+        slices = [split_microbatches(t, c.microbatches) for t in tasks]
+        steps = sum(t.step_mask.sum() for t in tasks)
+        agent_steps = sum(t.agent_now.sum() for t in tasks)
         opt = self._optimizer()
 
+        def target_embedding(t: Transitions):
+            """``e_bar(o_{t+1})`` and ``Vbar_tot(o_{t+1})`` of the EMA value net."""
+            embedding = self.value_net.apply(state.value_target, t.nxt.tokens,
+                                             method=ValueNet.embed)  # fmt: skip
+            total = self.value_net.apply(state.value_target, embedding, t.nxt.states,
+                                         t.agent_next, method=ValueNet.total)  # fmt: skip
+            return jax.lax.stop_gradient(embedding), jax.lax.stop_gradient(total)
+
         # 1. IQL expectile value loss (Eq. 3), Vbar is the EMA target.
-        td_targets = [
-            jax.lax.stop_gradient(t.reward + c.gamma * t.not_done * self._value_total(
-                state.value_target, t.nxt.tokens, t.nxt.states, t.agent_next))
-            for t in tasks
-        ]  # fmt: skip
+        def value_sums(params, part):
+            total = 0.0
+            for t in part:
+                _, target_next = target_embedding(t)
+                td_target = t.reward + c.gamma * t.not_done * target_next
+                v = self._value_total(params, t.now.tokens, t.now.states, t.agent_now)
+                total += (expectile_error(td_target - v, c.expectile) * t.step_mask).sum()
+            return total, {}
 
-        def value_loss(params):
-            u = [y - self._value_total(params, t.now.tokens, t.now.states, t.agent_now)
-                 for y, t in zip(td_targets, tasks, strict=True)]  # fmt: skip
-            return expectile_loss(flat(u), step_mask, c.expectile)
-
-        v_loss, grads = jax.value_and_grad(value_loss)(state.value)
+        v_loss, grads, _ = accumulate(value_sums, state.value, slices, steps)
         updates, value_opt = opt.update(grads, state.value_opt, state.value)
         value = optax.apply_updates(state.value, updates)
 
         # 2. Planner: advantage-weighted prediction of next state and local information.
-        v_now = [self._value_total(value, t.now.tokens, t.now.states, t.agent_now) for t in tasks]
-        local_targets = [
-            jax.lax.stop_gradient(
-                self.value_net.apply(state.value_target, t.nxt.tokens, method=ValueNet.embed)
-            )
-            for t in tasks
-        ]
-
-        def prediction(planner, t: Transitions, v, local_target):
-            """Per-transition planner weight and prediction error of one task."""
-            skills, _ = self.common_skills(planner["skill_encoder"], t.episodes.tokens)
-            ally_pred, enemy_pred, local_pred = self.predictor.apply(
-                planner["predictor"], skills[:, :-1], t.now.tokens
-            )
-            v_local = self.value_net.apply(
-                state.value_target, local_pred, t.nxt.states, t.agent_next, method=ValueNet.total
-            )
-            weight = planner_weight(t.reward + c.gamma * t.not_done * v_local - v, c.alpha,
-                                    c.w_max)  # fmt: skip
-            ally_exists, enemy_exists = t.now.tokens.agent_mask, t.now.tokens.enemy_exists
-            ally_err = ((ally_pred - t.nxt.states.allies) ** 2).sum(-1)
-            enemy_err = ((enemy_pred - t.nxt.states.enemies) ** 2).sum(-1)
-            units = ally_exists.sum(-1) + enemy_exists.sum(-1)
-            state_err = (ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1)
-            state_err = state_err / jnp.maximum(units, 1)
-            local_err = ((local_pred - local_target) ** 2).sum(-1)
-            local_err = (local_err * t.agent_now).sum(-1) / jnp.maximum(t.agent_now.sum(-1), 1)
-            return weight, state_err, local_err
-
-        def planner_loss(planner):
-            parts = [prediction(planner, *args)
-                     for args in zip(tasks, v_now, local_targets, strict=True)]  # fmt: skip
-            weight, state_err, local_err = (flat(p) for p in zip(*parts, strict=True))
-            error = state_err + local_err if c.state_prediction else local_err
-            loss = weighted_prediction_loss(weight, error, step_mask)
-            return loss, dict(planner_weight=masked_average(weight, step_mask),
-                              state_error=masked_average(state_err, step_mask),
-                              local_error=masked_average(local_err, step_mask))  # fmt: skip
+        def planner_sums(planner, part):
+            sums = dict(loss=0.0, planner_weight=0.0, state_error=0.0, local_error=0.0)
+            for t in part:
+                local_target, _ = target_embedding(t)
+                v_now = self._value_total(value, t.now.tokens, t.now.states, t.agent_now)
+                skills, _ = self.common_skills(planner["skill_encoder"], t.episodes.tokens)
+                ally_pred, enemy_pred, local_pred = self.predictor.apply(
+                    planner["predictor"], skills[:, :-1], t.now.tokens
+                )
+                v_local = self.value_net.apply(state.value_target, local_pred, t.nxt.states,
+                                               t.agent_next, method=ValueNet.total)  # fmt: skip
+                advantage = t.reward + c.gamma * t.not_done * v_local - v_now
+                weight = planner_weight(advantage, c.alpha, c.w_max)
+                ally_exists, enemy_exists = t.now.tokens.agent_mask, t.now.tokens.enemy_exists
+                ally_err = ((ally_pred - t.nxt.states.allies) ** 2).sum(-1)
+                enemy_err = ((enemy_pred - t.nxt.states.enemies) ** 2).sum(-1)
+                units = ally_exists.sum(-1) + enemy_exists.sum(-1)
+                state_err = (ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1)
+                state_err = state_err / jnp.maximum(units, 1)
+                local_err = ((local_pred - local_target) ** 2).sum(-1)
+                local_err = (local_err * t.agent_now).sum(-1) / jnp.maximum(t.agent_now.sum(-1), 1)
+                error = state_err + local_err if c.state_prediction else local_err
+                terms = dict(loss=weight * error, planner_weight=weight, state_error=state_err,
+                             local_error=local_err)  # fmt: skip
+                for name, x in terms.items():
+                    sums[name] += (x * t.step_mask).sum()
+            return sums.pop("loss"), sums
 
         if c.planning:
-            (p_loss, p_metrics), grads = jax.value_and_grad(planner_loss, has_aux=True)(
-                state.planner
-            )
+            p_loss, grads, p_sums = accumulate(planner_sums, state.planner, slices, steps)
+            p_metrics = {k: v / jnp.maximum(steps, 1) for k, v in p_sums.items()}
             updates, planner_opt = opt.update(grads, state.planner_opt, state.planner)
             planner = optax.apply_updates(state.planner, updates)
         else:  # ablation w/o planning: no planner objective (its encoder learns from BC)
@@ -450,44 +461,32 @@ class Hissd:
             planner, planner_opt = state.planner, state.planner_opt
 
         # 3. Controller: behaviour cloning + beta * InfoNCE, end to end through the planner.
-        momentum_keys = [
-            jax.lax.stop_gradient(self.task_encoder.apply(
-                state.task_target, t.now.tokens, method=TaskSkillEncoder.encode_and_project))
-            for t in tasks
-        ]  # fmt: skip
-        agent_mask = flat([t.agent_now for t in tasks])
-
-        def controller_loss(params):
+        def bc_sums(params, part):
             planner_params, controller = params
-            chosen, correct, queries = [], [], []
-            for t in tasks:
+            nll, correct = 0.0, 0.0
+            for t in part:
                 skills, histories = self.common_skills(planner_params["skill_encoder"],
                                                        t.now.tokens)  # fmt: skip
                 z = self.task_encoder.apply(controller["task_encoder"], t.now.tokens)
                 logits = self.decoder.apply(controller["decoder"], t.now.tokens, skills,
                                             histories, z)  # fmt: skip
                 log_prob, hit = action_log_likelihood(logits, t.now.avail_actions, t.now.actions)
-                chosen.append(log_prob)
-                correct.append(hit)
-                queries.append(
-                    self.task_encoder.apply(
-                        controller["task_encoder"], z, method=TaskSkillEncoder.project
-                    )
-                )
-            bc = -masked_average(flat(chosen), agent_mask)
-            contrastive = (
-                self._contrastive(queries, momentum_keys, [t.agent_now for t in tasks], key)
-                if c.task_specific else jnp.zeros(())
-            )  # fmt: skip
-            return bc + c.beta * contrastive, dict(
-                bc_loss=bc, infonce=contrastive,
-                action_accuracy=masked_average(flat(correct), agent_mask),
-            )  # fmt: skip
+                nll -= (log_prob * t.agent_now).sum()
+                correct += (hit * t.agent_now).sum()
+            return nll, {"action_accuracy": correct}
 
-        (c_loss, c_metrics), grads = jax.value_and_grad(controller_loss, has_aux=True)(
-            (planner, state.controller)
-        )
         params = (planner, state.controller)
+        bc, grads, bc_sums_aux = accumulate(bc_sums, params, slices, agent_steps)
+        if c.task_specific:
+            contrastive, contrastive_grads = jax.value_and_grad(
+                lambda p: self._contrastive(p[1]["task_encoder"], state.task_target, tasks, key)
+            )(params)
+            grads = jax.tree.map(lambda g, h: g + c.beta * h, grads, contrastive_grads)
+        else:
+            contrastive = jnp.zeros(())
+        c_loss = bc + c.beta * contrastive
+        accuracy = bc_sums_aux["action_accuracy"] / jnp.maximum(agent_steps, 1)
+        c_metrics = dict(bc_loss=bc, infonce=contrastive, action_accuracy=accuracy)
         updates, controller_opt = opt.update(grads, state.controller_opt, params)
         planner, controller = optax.apply_updates(params, updates)
 
@@ -508,42 +507,43 @@ class Hissd:
                        controller_loss=c_loss, **p_metrics, **c_metrics)  # fmt: skip
         return new_state, metrics
 
-    def _contrastive(self, queries, keys, masks, key):
-        """InfoNCE over agent-steps: positives from the same task, negatives from the others
-        (``negative_fraction`` of them); or, for the l2-loss ablation, BYOL's
+    def _contrastive(self, online, momentum, tasks: Sequence[Transitions], key):
+        """InfoNCE over agent-steps (Eq. 8): positives from the same task, negatives from the
+        others (``negative_fraction`` of them); or, for the l2-loss ablation, BYOL's
         ``||q/|q| - k+/|k+|||^2`` without negatives.
 
-        ``queries``/``keys``/``masks``: per task, ``[B, H, K, D]`` online / momentum
-        projections and ``[B, H, K]`` real agent-steps. For each task,
-        ``contrastive_samples`` real agent-steps are drawn as queries and as many, drawn
-        again, as their positives (another agent or step of the same task); the keys drawn
-        for every other task are the negatives. With one source task there are no
-        negatives and the term is zero (the authors' code crashes there).
+        For each task, ``contrastive_samples`` real agent-steps are drawn as queries (online
+        encoder ``g_omega`` and projection) and as many, drawn again, as positives (momentum
+        encoder ``g_omega_bar``: another agent or step of the same task); the positives of
+        every other task are the negatives. Only the drawn agent-steps are encoded. With one
+        source task there are no negatives and InfoNCE is zero (the authors' code crashes).
         """
         c = self.config
-        num_tasks = len(queries)
+        num_tasks = len(tasks)
         if num_tasks < 2 and c.contrastive == "infonce":
             return jnp.zeros(())
         n = c.contrastive_samples
-        drawn_queries, positives = [], []
-        for q, k, m, task_key in zip(queries, keys, masks, jax.random.split(key, num_tasks),
-                                     strict=True):  # fmt: skip
-            d = q.shape[-1]
-            logits = jnp.where(m.reshape(-1), 0.0, -jnp.inf)
+        queries, positives = [], []
+        for t, task_key in zip(tasks, jax.random.split(key, num_tasks), strict=True):
+            logits = jnp.where(t.agent_now.reshape(-1), 0.0, -jnp.inf)
             q_key, p_key = jax.random.split(task_key)
-            q_idx = jax.random.categorical(q_key, logits, shape=(n,))
-            p_idx = jax.random.categorical(p_key, logits, shape=(n,))
-            drawn_queries.append(q.reshape(-1, d)[q_idx])
-            positives.append(k.reshape(-1, d)[p_idx])
+            draw = lambda k, t=t, logits=logits: agent_step_tokens(
+                t.now.tokens, jax.random.categorical(k, logits, shape=(n,))
+            )
+            q_tokens, p_tokens = draw(q_key), draw(p_key)
+            project = TaskSkillEncoder.encode_and_project
+            queries.append(self.task_encoder.apply(online, q_tokens, method=project)[:, 0])
+            positives.append(jax.lax.stop_gradient(
+                self.task_encoder.apply(momentum, p_tokens, method=project)[:, 0]))  # fmt: skip
         losses = []
         for i in range(num_tasks):
             if c.contrastive == "l2":
-                losses.append(byol_loss(drawn_queries[i], positives[i]))
+                losses.append(byol_loss(queries[i], positives[i]))
                 continue
             negatives = jnp.concatenate([positives[j] for j in range(num_tasks) if j != i])
             # the draws are random, so the first part of them is a random subset
             negatives = negatives[: max(1, round(len(negatives) * c.negative_fraction))]
-            losses.append(info_nce(drawn_queries[i], positives[i], negatives, c.temperature))
+            losses.append(info_nce(queries[i], positives[i], negatives, c.temperature))
         return jnp.stack(losses).mean()
 
     # -- acting ----------------------------------------------------------------------------
