@@ -1,7 +1,8 @@
-"""Time per HiSSD multi-task update and peak memory (RSS) at a given shape.
+"""Time per multi-task update and peak memory (RSS) of an offline method at a given shape.
 
     python benchmarks/hissd_update.py                    # reference shapes, see below
-    python benchmarks/hissd_update.py --episodes 8 --preset paper
+    python benchmarks/hissd_update.py --episodes 8 --preset paper microbatches=4
+    python benchmarks/hissd_update.py --method bc-t --preset small --data data --episodes 8
 
 Reference shapes (the authors' code on this 2-core machine: 65 s and 18 GB per update at
 32 episodes per task, 13.4 s and 4.2 GB at 8): paper widths, Marine-Hard source tasks,
@@ -47,7 +48,8 @@ def synthetic(spec, episodes: int, length: int, seed: int):
     )  # fmt: skip
 
 
-def run_one(preset: str, episodes: int, updates: int, overrides: list[str]) -> dict:
+def run_one(method_name: str, preset: str, episodes: int, updates: int, overrides: list[str],
+            data_dir: str | None, quality: str) -> dict:  # fmt: skip
     import jax
 
     from hissd.data.sampler import MultiTaskSampler
@@ -55,9 +57,16 @@ def run_one(preset: str, episodes: int, updates: int, overrides: list[str]) -> d
     from hissd.methods import build
     from hissd.training import _compiled_step
 
-    method, _ = build("hissd", preset, overrides)
-    datasets = [(get_map(m), synthetic(get_map(m), episodes, t, i))
-                for i, (m, t) in enumerate(SOURCE.items())]  # fmt: skip
+    method, _ = build(method_name, preset, overrides)
+    if data_dir:  # the collected Marine-Hard source datasets
+        from hissd.behavior.collect import dataset_path
+        from hissd.data.format import read_dataset
+
+        datasets = [(get_map(m), read_dataset(dataset_path(data_dir, m, quality), get_map(m))[0])
+                    for m in SOURCE]  # fmt: skip
+    else:
+        datasets = [(get_map(m), synthetic(get_map(m), episodes, t, i))
+                    for i, (m, t) in enumerate(SOURCE.items())]  # fmt: skip
     # the sampler draws with replacement from the held episodes: hold as many as drawn
     sampler = MultiTaskSampler(datasets, episodes)
     key = jax.random.PRNGKey(0)
@@ -74,7 +83,8 @@ def run_one(preset: str, episodes: int, updates: int, overrides: list[str]) -> d
         jax.block_until_ready(metrics)
         times.append(time.perf_counter() - start)
     return dict(
-        preset=preset, episodes_per_task=episodes, overrides=" ".join(overrides),
+        method=method_name, preset=preset, episodes_per_task=episodes,
+        overrides=" ".join(overrides), data=f"{data_dir}/{quality}" if data_dir else "synthetic",
         horizon="/".join(map(str, sampler.horizons)),
         compile_s=compile_s, seconds_per_update=sorted(times)[len(times) // 2],
         peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
@@ -83,29 +93,35 @@ def run_one(preset: str, episodes: int, updates: int, overrides: list[str]) -> d
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--method", default="hissd")
     parser.add_argument("--preset", default="paper")
+    parser.add_argument("--data", help="dataset directory (default: synthetic episodes)")
+    parser.add_argument("--quality", default="expert")
     parser.add_argument("--episodes", default="32,8", help="episodes per task, comma-separated")
     parser.add_argument("--updates", type=int, default=3)
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("overrides", nargs="*", metavar="key=value")
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(run_one(args.preset, int(args.episodes), args.updates, args.overrides)))
+        print(json.dumps(run_one(args.method, args.preset, int(args.episodes), args.updates,
+                                 args.overrides, args.data, args.quality)))  # fmt: skip
         return
     import jax
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cpus, "
           f"jax {jax.__version__} on {jax.default_backend()}")  # fmt: skip
-    print("| preset | overrides | episodes / task | horizons | compile s | s / update | "
-          "peak RSS GB |\n|---|---|---|---|---|---|---|")  # fmt: skip
+    print("| method | preset | overrides | data | episodes / task | horizons | compile s "
+          "| s / update | peak RSS GB |\n|---|---|---|---|---|---|---|---|---|")  # fmt: skip
     for episodes in args.episodes.split(","):
         out = subprocess.run(
-            [sys.executable, __file__, "--one", "--preset", args.preset, "--episodes", episodes,
-             "--updates", str(args.updates), *args.overrides],
+            [sys.executable, __file__, "--one", "--method", args.method, "--preset", args.preset,
+             "--episodes", episodes, "--updates", str(args.updates), "--quality", args.quality,
+             *(["--data", args.data] if args.data else []), *args.overrides],
             capture_output=True, text=True, check=True,
         )  # fmt: skip
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"| {r['preset']} | {r['overrides'] or '-'} | {r['episodes_per_task']} | "
+        print(f"| {r['method']} | {r['preset']} | {r['overrides'] or '-'} | {r['data']} "
+              f"| {r['episodes_per_task']} | "
               f"{r['horizon']} | "
               f"{r['compile_s']:.0f} | {r['seconds_per_update']:.1f} | "
               f"{r['peak_rss_gb']:.1f} |", flush=True)  # fmt: skip

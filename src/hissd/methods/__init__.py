@@ -35,17 +35,20 @@ METHODS: dict[str, tuple[type, type, dict]] = {
 
 # preset -> (trainer config, method config values; a method takes those it has)
 PRESETS: dict[str, tuple[TrainConfig, dict]] = {
-    # SPEC section 5: 30000 steps of 32 trajectories per task, width 64. On 2 CPU cores at
-    # 8 trajectories per task and horizon 61: ~47 s per update, 9 GB (benchmarks/hissd_update.py).
+    # SPEC section 5: 30000 steps of 32 trajectories per task, width 64, lr 1e-4. HiSSD on 2
+    # CPU cores at the reference shapes (Marine-Hard, T = 61/71/141): 37.8 s per update,
+    # 4.7 GB peak RSS (benchmarks/results/hissd_update.md), i.e. ~13 days for 30000 updates.
     "paper": (
         TrainConfig(updates=30_000, batch_per_task=32, eval_every=5_000, checkpoint_every=500),
-        {},
+        {"microbatches": 16},
     ),
-    # Smaller widths and batches. Measured on 2 CPU cores, stalker-zealot expert data
-    # (horizon 101): 12 s per update, 7 GB; far from the 15-minute target, see the README.
+    # A Marine-Hard run in about 15 minutes on 2 CPU cores: width 32, 8 trajectories per
+    # task, 600 updates at lr 1e-3 (few updates need a larger step). HiSSD on the collected
+    # Marine-Hard expert data: 1.2 s per update + ~70 s compilation; BC-t 0.4 s per update.
     "small": (
-        TrainConfig(updates=2_000, batch_per_task=8, eval_every=500, checkpoint_every=250),
-        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 400},
+        TrainConfig(updates=600, batch_per_task=8, eval_every=200, checkpoint_every=100),
+        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 150,
+         "lr": 1e-3},
     ),
     # For tests and smoke runs: about 0.2 s per update at test shapes.
     "tiny": (
