@@ -1,19 +1,18 @@
 #!/usr/bin/env bash
-# HiSSD, BC-t and ODIS at the `small` preset on Marine-Hard expert data, 3 seeds, two runs
-# at a time (one per core). Finished runs (summary.json present) are skipped; killed ones
-# resume from their checkpoint. Runs: runs/METHOD/marine-hard/expert/seedN; logs beside.
+# HiSSD, BC-t and ODIS at the `small` preset on Marine-Hard expert data, 3 seeds, in two
+# lanes pinned to one core each (two unpinned XLA processes on 2 cores ran HiSSD 3x
+# slower than alone). Finished runs (summary.json) are skipped; killed ones resume from
+# their checkpoint. Runs: runs/METHOD/marine-hard/expert/seedN, logs beside them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-SEEDS=${SEEDS:-"0 1 2"}
-METHODS=${METHODS:-"hissd bc-t odis"}
-jobs=()
-for seed in $SEEDS; do for method in $METHODS; do jobs+=("$method $seed"); done; done
 run() {
-  local method=$1 seed=$2 out="runs/$1/marine-hard/expert/seed$2"
+  local core=$1 method=$2 seed=$3 out="runs/$2/marine-hard/expert/seed$3"
   [[ -f "$out/summary.json" ]] && { echo "skip $out"; return; }
   mkdir -p "$out"
-  hissd train --method "$method" --task-set marine-hard --quality expert --seed "$seed" \
-    --config small --resume > "$out.log" 2>&1 && echo "done $out"
+  taskset -c "$core" hissd train --method "$method" --task-set marine-hard --quality expert \
+    --seed "$seed" --config small --resume > "$out.log" 2>&1 && echo "done $out"
 }
-export -f run
-printf '%s\n' "${jobs[@]}" | xargs -P 2 -I{} bash -c 'run {}'
+# lanes balanced by measured cost (HiSSD ~2x ODIS ~3x BC-t)
+lane0() { run 0 hissd 0; run 0 hissd 1; run 0 odis 2; }
+lane1() { run 1 bc-t 0; run 1 odis 0; run 1 bc-t 1; run 1 odis 1; run 1 hissd 2; run 1 bc-t 2; }
+lane0 & lane1 & wait

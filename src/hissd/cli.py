@@ -172,6 +172,23 @@ def cmd_behavior_summary(args: argparse.Namespace) -> None:
     print(text, end="")
 
 
+# --------------------------------------------------------------------------------- report
+def cmd_report(args: argparse.Namespace) -> None:
+    from hissd.experiments import build_report, load_runs
+    from hissd.io import atomic_write_text, provenance, write_json
+
+    runs = load_runs(args.results)
+    if not runs:
+        raise UserError(f"{args.results}: no finished runs (no summary.json) under it")
+    markdown, data = build_report(runs)
+    out = Path(args.out) if args.out else Path(args.results)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "report.md", markdown)
+    write_json(out / "report.json", {**data, "provenance": provenance()})
+    print(markdown)
+    print(f"wrote {out / 'report.md'} and {out / 'report.json'} ({len(runs)} runs)")
+
+
 # ----------------------------------------------------------------------------------- data
 QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all")
 
@@ -365,6 +382,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", metavar="key=value",
                    help="trainer or method config overrides, e.g. updates=500 dim=32")  # fmt: skip
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("report", help="paper-style tables (mean ± std over seeds) of finished runs")
+    p.add_argument("results", help="directory holding run directories (with summary.json)")
+    p.add_argument("--out", help="where report.md and report.json go (default: RESULTS)")
+    p.set_defaults(func=cmd_report)
 
     behavior = sub.add_parser("behavior", help="behaviour policies (the data makers)")
     bsub = behavior.add_subparsers(dest="behavior_command", required=True, metavar="COMMAND")

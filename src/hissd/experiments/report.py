@@ -1,0 +1,168 @@
+"""Paper-style result tables from finished training runs (SPEC section 7).
+
+A run is a directory with the trainer's ``summary.json`` (method, task set, quality, seed
+and the final policy's per-task evaluation) and ``evaluations.jsonl`` (the evaluations
+during training). :func:`load_runs` reads every run under a directory;
+:func:`per_task_table` makes one Markdown table per (task set, quality): a row per task,
+source tasks first, a column per method, ``mean +- std`` of the win rate over seeds in
+percent (std with ``ddof = 0``), the best mean of each row in bold, and the source and
+unseen averages (each seed's average over tasks, then mean +- std over seeds).
+
+The *final* policy is the headline. "Best during training" (the evaluation with the
+highest average win rate over all tasks, chosen online, so it leaks online data into
+offline RL) is reported beside it, labelled, for comparison with the paper.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hissd.envs.task_sets import TaskSet, get_task_set
+from hissd.errors import HissdError
+
+# SPEC section 7: Marine-Hard average test win rates (%) of the paper.
+PAPER_MARINE_HARD = {
+    "expert": {"bc-best": (81.1, 46.8), "hissd": (84.5, 61.2)},
+    "medium": {"bc-best": (50.3, 25.6), "hissd": (55.9, 48.6)},
+    "medium-expert": {"bc-best": (41.7, 38.8), "hissd": (64.2, 57.6)},
+    "medium-replay": {"bc-best": (46.5, 41.2), "hissd": (51.9, 48.7)},
+}
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One finished run: final and best-during-training win rate per task."""
+
+    path: str
+    method: str
+    task_set: str
+    quality: str
+    seed: int
+    final: dict[str, float]
+    best: dict[str, float]  # the evaluation with the highest mean win rate, if any
+    best_step: int | None
+    updates: int
+
+
+def load_run(run_dir: str | Path) -> RunResult:
+    run_dir = Path(run_dir)
+    path = run_dir / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+        final = {task: float(r["win_rate"]) for task, r in summary["final"].items()}
+        train = summary["train_config"]
+        method, task_set, quality, seed = (summary["method"], train["task_set"],
+                                           train["quality"], int(train["seed"]))  # fmt: skip
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise HissdError(f"{path}: not a finished training run ({e})") from None
+    best, best_step = final, None
+    evaluations = run_dir / "evaluations.jsonl"
+    if evaluations.exists():
+        entries = [json.loads(line) for line in evaluations.read_text().splitlines() if line]
+        if entries:
+            top = max(entries, key=lambda e: np.mean([t["win_rate"] for t in e["tasks"].values()]))
+            best = {task: float(r["win_rate"]) for task, r in top["tasks"].items()}
+            best_step = int(top["step"])
+    return RunResult(str(run_dir), method, task_set, quality, seed, final, best, best_step,
+                     int(summary.get("updates", 0)))  # fmt: skip
+
+
+def load_runs(root: str | Path) -> list[RunResult]:
+    """Every finished run under ``root`` (directories holding a ``summary.json``)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise HissdError(f"{root}: no such results directory")
+    return [load_run(p.parent) for p in sorted(root.rglob("summary.json"))]
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    return float(np.mean(values)), float(np.std(values))
+
+
+def aggregate(
+    runs: Iterable[RunResult], task_set: TaskSet, which: str = "final"
+) -> dict[str, dict]:
+    """``{method: {"tasks": {task: (mean, std, n)}, "source": ..., "unseen": ...}}`` of the
+    win rate in percent over seeds, for one task set and quality's runs."""
+    by_method: dict[str, list[RunResult]] = {}
+    for run in runs:
+        by_method.setdefault(run.method, []).append(run)
+    out: dict[str, dict] = {}
+    for method, method_runs in by_method.items():
+        rates = [getattr(r, which) for r in method_runs]
+        tasks = {}
+        for task in task_set.tasks:
+            values = [100 * r[task] for r in rates if task in r]
+            if values:
+                tasks[task] = (*_mean_std(values), len(values))
+        entry = {"tasks": tasks, "seeds": sorted(r.seed for r in method_runs)}
+        for split, names in (("source", task_set.source), ("unseen", task_set.unseen)):
+            per_seed = [np.mean([100 * r[t] for t in names]) for r in rates
+                        if all(t in r for t in names)]  # fmt: skip
+            if per_seed:
+                entry[split] = (*_mean_std(per_seed), len(per_seed))
+        out[method] = entry
+    return out
+
+
+def _cell(value: tuple[float, float, int] | None, bold: bool) -> str:
+    if value is None:
+        return "-"
+    text = f"{value[0]:.1f} ± {value[1]:.1f}"
+    return f"**{text}**" if bold else text
+
+
+def per_task_table(aggregated: dict[str, dict], task_set: TaskSet) -> str:
+    """Markdown: a row per task (source, then unseen) and the two averages; a column per
+    method; the best mean of each row in bold (every tie bold)."""
+    methods = sorted(aggregated)
+    header = "| task | split | " + " | ".join(methods) + " |"
+    lines = [header, "|---|---|" + "---|" * len(methods)]
+    rows = [(t, "source", lambda m, t=t: aggregated[m]["tasks"].get(t)) for t in task_set.source]
+    rows += [(t, "unseen", lambda m, t=t: aggregated[m]["tasks"].get(t)) for t in task_set.unseen]
+    rows += [(f"*{s} average*", s, lambda m, s=s: aggregated[m].get(s))
+             for s in ("source", "unseen")]  # fmt: skip
+    for name, split, get in rows:
+        values = {m: get(m) for m in methods}
+        means = [v[0] for v in values.values() if v is not None]
+        best = max(means) if means else None
+        cells = [_cell(values[m], values[m] is not None and np.isclose(values[m][0], best))
+                 for m in methods]  # fmt: skip
+        lines.append(f"| {name} | {split} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def build_report(runs: Sequence[RunResult]) -> tuple[str, dict]:
+    """Markdown and JSON of every (task set, quality) group of ``runs``."""
+    groups: dict[tuple[str, str], list[RunResult]] = {}
+    for run in runs:
+        groups.setdefault((run.task_set, run.quality), []).append(run)
+    parts = ["# Results", "",
+             "Win rate in percent, mean ± std over seeds (ddof = 0), 32 greedy episodes per "
+             "task; bold: the best mean of the row. *Final* policies are the headline; "
+             "*best during training* picks, per run, the evaluation with the highest average "
+             "win rate (chosen online, shown only for comparison with the paper).", ""]  # fmt: skip
+    data: dict[str, dict] = {}
+    for (set_name, quality), group in sorted(groups.items()):
+        task_set = get_task_set(set_name)
+        final = aggregate(group, task_set, "final")
+        best = aggregate(group, task_set, "best")
+        seeds = {m: v["seeds"] for m, v in final.items()}
+        parts += [f"## {set_name}, {quality}: final policy", "",
+                  "seeds: " + ", ".join(f"{m} {s}" for m, s in sorted(seeds.items())), "",
+                  per_task_table(final, task_set),
+                  f"## {set_name}, {quality}: best during training (labelled, online choice)",
+                  "", per_task_table(best, task_set)]  # fmt: skip
+        paper = PAPER_MARINE_HARD.get(quality) if set_name == "marine-hard" else None
+        if paper:
+            parts += ["Paper (SPEC section 7), average test win rate: "
+                      + "; ".join(f"{m} source {s:.1f}, unseen {u:.1f}"
+                                  for m, (s, u) in paper.items()), ""]  # fmt: skip
+        data[f"{set_name}/{quality}"] = {"final": final, "best": best, "paper": paper}
+    data["runs"] = [asdict(r) for r in runs]
+    return "\n".join(parts), data
