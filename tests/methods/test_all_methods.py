@@ -14,6 +14,8 @@ from hissd.training import _compiled_step
 
 # lr raised so that a handful of steps shows the loss going down
 TINY = ["lr=0.003"]
+# one xdist worker per method, so that each method is trained (and compiled) once
+ALL = [pytest.param(name, marks=pytest.mark.xdist_group(name)) for name in sorted(METHODS)]
 
 
 @functools.cache
@@ -32,14 +34,14 @@ def trained(name: str, updates: int = 12):
     return method, state, losses
 
 
-@pytest.mark.parametrize("name", sorted(METHODS))
+@pytest.mark.parametrize("name", ALL)
 def test_a_few_updates_lower_the_training_loss(name):
     _, _, losses = trained(name)
     assert np.all(np.isfinite(losses))
     assert np.mean(losses[-3:]) < np.mean(losses[:3])
 
 
-@pytest.mark.parametrize("name", sorted(METHODS))
+@pytest.mark.parametrize("name", ALL)
 @pytest.mark.parametrize("map_name", ["3m", "13m_vs_15m"])
 def test_policy_acts_on_any_map_with_valid_actions(name, map_name):
     method, state, _ = trained(name)
@@ -74,6 +76,7 @@ def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
     assert metrics[2]["skill_entropy"] > 0.1
 
 
+@pytest.mark.xdist_group("bc-r")
 def test_bc_r_return_conditioning_changes_the_action_distribution():
     method, state, _ = trained("bc-r")
     params = method.policy_params(state)
