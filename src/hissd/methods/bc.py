@@ -27,7 +27,12 @@ from flax import struct
 
 from hissd.data.sampler import Batch, TaskBatches
 from hissd.envs.tokens import ObservationTokens
-from hissd.methods.common import action_log_likelihood, masked_average, recurrent_unroll
+from hissd.methods.common import (
+    action_log_likelihood,
+    clipped_adamw,
+    masked_average,
+    recurrent_unroll,
+)
 from hissd.nets import EntityActionHead, RecurrentEntityEncoder
 from hissd.policy import select_actions
 
@@ -91,11 +96,7 @@ class BehaviourCloning:
         self._policy = BcPolicy(self)
 
     def _optimizer(self) -> optax.GradientTransformation:
-        c = self.config
-        return optax.chain(
-            optax.clip_by_global_norm(c.max_grad_norm),
-            optax.adamw(c.lr, weight_decay=c.weight_decay),
-        )
+        return clipped_adamw(self.config)
 
     def init(self, key: jax.Array, batches: TaskBatches) -> BcState:
         tokens = jax.tree.map(lambda x: x[0, 0, 0], batches[0].tokens)

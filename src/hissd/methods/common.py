@@ -9,6 +9,7 @@ from typing import Any, NamedTuple
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import optax
 
 from hissd.config import ConfigError
 from hissd.data.sampler import Batch
@@ -150,3 +151,12 @@ def agent_step_tokens(tokens: ObservationTokens, flat_index: jax.Array) -> Obser
         enemy_mask=per_agent(tokens.enemy_mask), ally_exists=tokens.ally_exists[b, h],
         enemy_exists=tokens.enemy_exists[b, h],
     )  # fmt: skip
+
+
+def clipped_adamw(config: Any) -> optax.GradientTransformation:
+    """The optimiser every method uses: global-norm clipping (``config.max_grad_norm``),
+    then AdamW (``config.lr``, ``config.weight_decay``)."""
+    return optax.chain(
+        optax.clip_by_global_norm(config.max_grad_norm),
+        optax.adamw(config.lr, weight_decay=config.weight_decay),
+    )

@@ -44,6 +44,7 @@ from hissd.methods.common import (
     accumulate,
     action_log_likelihood,
     agent_step_tokens,
+    clipped_adamw,
     masked_average,
     split_microbatches,
     transitions,
@@ -323,11 +324,7 @@ class Hissd:
         self._policy = HissdPolicy(self)
 
     def _optimizer(self) -> optax.GradientTransformation:
-        c = self.config
-        return optax.chain(
-            optax.clip_by_global_norm(c.max_grad_norm),
-            optax.adamw(c.lr, weight_decay=c.weight_decay),
-        )
+        return clipped_adamw(self.config)
 
     # -- init ------------------------------------------------------------------------------
     def init(self, key: jax.Array, batches: TaskBatches) -> HissdState:

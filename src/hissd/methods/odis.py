@@ -43,6 +43,7 @@ from hissd.methods.common import (
     Transitions,
     action_log_likelihood,
     agent_q_values,
+    clipped_adamw,
     conservative_penalty,
     flat,
     masked_average,
@@ -190,10 +191,8 @@ class Odis:
         self.mixer = AttentionMixer(c.dim, c.heads, c.mlp_dim)
         self._policy = OdisPolicy(self)
 
-    def _optimizer(self):
-        c = self.config
-        return optax.chain(optax.clip_by_global_norm(c.max_grad_norm),
-                           optax.adamw(c.lr, weight_decay=c.weight_decay))  # fmt: skip
+    def _optimizer(self) -> optax.GradientTransformation:
+        return clipped_adamw(self.config)
 
     def init(self, key: jax.Array, batches: TaskBatches) -> OdisState:
         c = self.config

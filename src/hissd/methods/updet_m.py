@@ -29,6 +29,7 @@ from hissd.data.sampler import TaskBatches
 from hissd.envs.tokens import ObservationTokens
 from hissd.methods.common import (
     agent_q_values,
+    clipped_adamw,
     conservative_penalty,
     flat,
     masked_average,
@@ -91,10 +92,8 @@ class UpdetM:
         self.mixer = AttentionMixer(c.dim, c.heads, c.mlp_dim)
         self._policy = UpdetPolicy(self)
 
-    def _optimizer(self):
-        c = self.config
-        return optax.chain(optax.clip_by_global_norm(c.max_grad_norm),
-                           optax.adamw(c.lr, weight_decay=c.weight_decay))  # fmt: skip
+    def _optimizer(self) -> optax.GradientTransformation:
+        return clipped_adamw(self.config)
 
     def init(self, key: jax.Array, batches: TaskBatches) -> UpdetState:
         b = batches[0]
