@@ -174,19 +174,14 @@ def cmd_behavior_summary(args: argparse.Namespace) -> None:
 
 # --------------------------------------------------------------------------------- report
 def cmd_report(args: argparse.Namespace) -> None:
-    from hissd.experiments import build_report, load_runs
-    from hissd.io import atomic_write_text, provenance, write_json
+    from hissd.experiments import load_runs, write_report
 
     runs = load_runs(args.results)
     if not runs:
         raise UserError(f"{args.results}: no finished runs (no summary.json) under it")
-    markdown, data = build_report(runs)
-    out = Path(args.out) if args.out else Path(args.results)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "report.md", markdown)
-    write_json(out / "report.json", {**data, "provenance": provenance()})
-    print(markdown)
-    print(f"wrote {out / 'report.md'} and {out / 'report.json'} ({len(runs)} runs)")
+    paths = write_report(runs, args.out or args.results, reps=args.reps)
+    print(paths["markdown"].read_text())
+    print(f"wrote {', '.join(str(p) for p in paths.values())} ({len(runs)} runs)")
 
 
 # ----------------------------------------------------------------------------------- data
@@ -385,7 +380,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="paper-style tables (mean ± std over seeds) of finished runs")
     p.add_argument("results", help="directory holding run directories (with summary.json)")
-    p.add_argument("--out", help="where report.md and report.json go (default: RESULTS)")
+    p.add_argument("--out", help="where the report files go (default: RESULTS)")
+    p.add_argument("--reps", type=int, default=2_000,
+                   help="bootstrap replications of the confidence intervals")  # fmt: skip
     p.set_defaults(func=cmd_report)
 
     behavior = sub.add_parser("behavior", help="behaviour policies (the data makers)")

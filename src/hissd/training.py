@@ -173,7 +173,10 @@ def train(
                     method.policy, SmaxTask(name), config.eval_episodes, greedy=True
                 )
             out = evaluators[name](method.policy_params(state), task_key(config.seed, name))
-            results[name] = _result(name, out).summary()
+            result = _result(name, out)
+            # per-episode outcomes too: bootstrap statistics and marl-eval want them
+            results[name] = {**result.summary(), "episode_won": result.won.tolist(),
+                             "episode_return": result.returns.round(4).tolist()}  # fmt: skip
         entry = {"step": step, "tasks": results}
         with open(run_dir / "evaluations.jsonl", "a") as f:
             f.write(json.dumps(entry) + "\n")

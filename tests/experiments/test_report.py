@@ -73,3 +73,46 @@ def test_a_broken_summary_names_the_file(tmp_path):
     (tmp_path / "run" / "summary.json").write_text("{not json")
     with pytest.raises(HissdError, match=r"summary\.json"):
         load_runs(tmp_path)
+
+
+def test_rliable_aggregates_match_hand_computed_values(results):
+    from hissd.experiments.statistics import improvement_intervals, iqm_intervals, score_matrices
+
+    matrices = score_matrices(load_runs(results), TASK_SET.source)
+    assert matrices["hissd"].seeds == (0, 1)
+    # hissd source scores [0.8, 0, 0, 0.6, 0, 0]: the IQM drops one value at each end
+    # of the sorted six, mean(0, 0, 0, 0.6) = 0.15
+    iqm = iqm_intervals(matrices, reps=200)
+    point, low, high = iqm["hissd"]
+    assert point == pytest.approx(0.15)
+    assert low <= point <= high
+    # P(hissd > bc-t): 3m 0.8|0.6 vs 0.5|0.7 wins 3 of 4 pairs; the two all-zero tasks
+    # are ties (1/2): (0.75 + 0.5 + 0.5) / 3
+    poi = improvement_intervals(matrices, "bc-t", reps=200)
+    assert poi["hissd"][0] == pytest.approx((0.75 + 0.5 + 0.5) / 3)
+    assert "bc-t" not in poi
+
+
+def test_write_report_writes_tables_curves_and_marl_eval_json(results, tmp_path):
+    from hissd.experiments import write_report
+
+    # one run with per-episode records, as the trainer writes them
+    run = results / "hissd" / "seed0"
+    summary = json.loads((run / "summary.json").read_text())
+    summary["final"]["3m"].update(episode_won=[True, True, False, True, True],
+                                  episode_return=[1.0, 1.0, 0.2, 1.0, 1.0])  # fmt: skip
+    (run / "summary.json").write_text(json.dumps(summary))
+
+    paths = write_report(load_runs(results), tmp_path / "report", reps=100)
+    assert paths["curves marine-hard/expert"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    markdown = paths["markdown"].read_text()
+    assert "IQM" in markdown and "P(> bc-t)" in markdown
+    assert "curves_marine-hard_expert.png" in markdown
+    marl = json.loads(paths["marl-eval"].read_text())
+    hissd = marl["smax_marine-hard_expert"]["3m"]["hissd"]
+    assert set(hissd) == {"run_0", "run_1"}
+    assert hissd["run_0"]["absolute_metrics"]["win_rate"] == [1.0, 1.0, 0.0, 1.0, 1.0]
+    assert hissd["run_0"]["step_0"]["step_count"] == 10
+    # seed 1 evaluated at steps 5 and 10 and kept only means
+    assert [hissd["run_1"][f"step_{i}"]["step_count"] for i in (0, 1)] == [5, 10]
+    assert hissd["run_1"]["absolute_metrics"]["win_rate"] == [0.6]

@@ -47,6 +47,11 @@ class RunResult:
     best: dict[str, float]  # the evaluation with the highest mean win rate, if any
     best_step: int | None
     updates: int
+    # every evaluation during training, ``(step, {task: win rate})``, the final one last
+    curve: tuple[tuple[int, dict[str, float]], ...] = ()
+    # per-episode outcomes of every evaluation where the run recorded them:
+    # ``{step: {task: {"won": [...], "return": [...]}}}`` (the marl-eval export uses them)
+    episodes: dict[int, dict[str, dict[str, list[float]]]] | None = None
 
 
 def load_run(run_dir: str | Path) -> RunResult:
@@ -60,16 +65,30 @@ def load_run(run_dir: str | Path) -> RunResult:
                                            train["quality"], int(train["seed"]))  # fmt: skip
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise HissdError(f"{path}: not a finished training run ({e})") from None
+    updates = int(summary.get("updates", 0))
     best, best_step = final, None
     evaluations = run_dir / "evaluations.jsonl"
+    entries = []
     if evaluations.exists():
-        entries = [json.loads(line) for line in evaluations.read_text().splitlines() if line]
+        try:
+            entries = [json.loads(line) for line in evaluations.read_text().splitlines() if line]
+        except ValueError as e:
+            raise HissdError(f"{evaluations}: not JSON lines ({e})") from None
         if entries:
             top = max(entries, key=lambda e: np.mean([t["win_rate"] for t in e["tasks"].values()]))
             best = {task: float(r["win_rate"]) for task, r in top["tasks"].items()}
             best_step = int(top["step"])
+    if not entries or int(entries[-1]["step"]) != updates:  # runs that evaluated only at the end
+        entries.append({"step": updates, "tasks": summary["final"]})
+    curve = tuple((int(e["step"]), {task: float(r["win_rate"]) for task, r in e["tasks"].items()})
+                  for e in entries)  # fmt: skip
+    episodes = {int(e["step"]): {task: {"won": [float(w) for w in r["episode_won"]],
+                                        "return": [float(x) for x in r["episode_return"]]}
+                                 for task, r in e["tasks"].items() if "episode_won" in r}
+                for e in entries}  # fmt: skip
+    episodes = {step: tasks for step, tasks in episodes.items() if tasks} or None
     return RunResult(str(run_dir), method, task_set, quality, seed, final, best, best_step,
-                     int(summary.get("updates", 0)))  # fmt: skip
+                     updates, curve, episodes)  # fmt: skip
 
 
 def load_runs(root: str | Path) -> list[RunResult]:
@@ -137,32 +156,118 @@ def per_task_table(aggregated: dict[str, dict], task_set: TaskSet) -> str:
     return "\n".join(lines) + "\n"
 
 
-def build_report(runs: Sequence[RunResult]) -> tuple[str, dict]:
-    """Markdown and JSON of every (task set, quality) group of ``runs``."""
+def _interval_cell(value) -> str:
+    if value is None:
+        return "-"
+    point, low, high = (100 * v for v in value)
+    return f"{point:.1f} [{low:.1f}, {high:.1f}]"
+
+
+def _probability_cell(value) -> str:
+    return "-" if value is None else f"{value[0]:.2f} [{value[1]:.2f}, {value[2]:.2f}]"
+
+
+def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -> tuple[str, dict]:
+    """Markdown and JSON of the rliable aggregates of one (task set, quality) group: IQM
+    with 95 % CIs, and the probability of improvement over behaviour cloning."""
+    from hissd.experiments.statistics import (
+        baseline_of,
+        improvement_intervals,
+        iqm_intervals,
+        score_matrices,
+    )
+
+    methods = sorted({r.method for r in group})
+    baseline = baseline_of(methods)
+    data: dict[str, dict] = {}
+    for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen)):
+        matrices = score_matrices(group, tasks)
+        data[split] = {
+            "iqm": iqm_intervals(matrices, reps),
+            "improvement": improvement_intervals(matrices, baseline, reps) if baseline else {},
+        }
+    vs = f"P(> {baseline})" if baseline else "P(> BC)"
+    lines = [f"| method | source IQM [95% CI] | unseen IQM [95% CI] | {vs} source | {vs} unseen |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for m in methods:
+        cells = [_interval_cell(data[s]["iqm"].get(m)) for s in ("source", "unseen")]
+        for split in ("source", "unseen"):
+            poi = data[split]["improvement"].get(m)
+            cells.append("(baseline)" if m == baseline else _probability_cell(poi))
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n", {**data, "baseline": baseline, "reps": reps}
+
+
+def group_runs(runs: Sequence[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
+    """Runs by (task set, quality), sorted."""
     groups: dict[tuple[str, str], list[RunResult]] = {}
     for run in runs:
         groups.setdefault((run.task_set, run.quality), []).append(run)
+    return dict(sorted(groups.items()))
+
+
+def build_report(
+    runs: Sequence[RunResult], reps: int = 2_000, figures: dict[tuple[str, str], str] | None = None
+) -> tuple[str, dict]:
+    """Markdown and JSON of every (task set, quality) group of ``runs``.
+
+    Args:
+        reps: bootstrap replications of the rliable intervals.
+        figures: ``{(task set, quality): png file name}`` of learning curves to link.
+    """
     parts = ["# Results", "",
              "Win rate in percent, mean ± std over seeds (ddof = 0), 32 greedy episodes per "
              "task; bold: the best mean of the row. *Final* policies are the headline; "
              "*best during training* picks, per run, the evaluation with the highest average "
              "win rate (chosen online, shown only for comparison with the paper).", ""]  # fmt: skip
     data: dict[str, dict] = {}
-    for (set_name, quality), group in sorted(groups.items()):
+    for (set_name, quality), group in group_runs(runs).items():
         task_set = get_task_set(set_name)
         final = aggregate(group, task_set, "final")
         best = aggregate(group, task_set, "best")
         seeds = {m: v["seeds"] for m, v in final.items()}
+        stats_md, stats = statistics_table(group, task_set, reps)
         parts += [f"## {set_name}, {quality}: final policy", "",
                   "seeds: " + ", ".join(f"{m} {s}" for m, s in sorted(seeds.items())), "",
                   per_task_table(final, task_set),
-                  f"## {set_name}, {quality}: best during training (labelled, online choice)",
+                  f"Aggregates of the final policies over runs x tasks (rliable): interquartile "
+                  f"mean with 95 % stratified-bootstrap intervals ({reps} replications), and the "
+                  "probability that a run of the method beats a run of the baseline on a task, "
+                  "averaged over tasks (on the seeds both have).", "",
+                  stats_md]  # fmt: skip
+        if figures and (set_name, quality) in figures:
+            parts += [f"![learning curves]({figures[(set_name, quality)]})", ""]
+        parts += [f"## {set_name}, {quality}: best during training (labelled, online choice)",
                   "", per_task_table(best, task_set)]  # fmt: skip
         paper = PAPER_MARINE_HARD.get(quality) if set_name == "marine-hard" else None
         if paper:
             parts += ["Paper (SPEC section 7), average test win rate: "
                       + "; ".join(f"{m} source {s:.1f}, unseen {u:.1f}"
                                   for m, (s, u) in paper.items()), ""]  # fmt: skip
-        data[f"{set_name}/{quality}"] = {"final": final, "best": best, "paper": paper}
-    data["runs"] = [asdict(r) for r in runs]
+        data[f"{set_name}/{quality}"] = {"final": final, "best": best, "statistics": stats,
+                                         "paper": paper}  # fmt: skip
+    data["runs"] = [{k: v for k, v in asdict(r).items() if k != "episodes"} for r in runs]
     return "\n".join(parts), data
+
+
+def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) -> dict[str, Path]:
+    """Write ``report.md``, ``report.json``, ``marl_eval.json`` and one learning-curve PNG per
+    (task set, quality) into ``out``; return the paths by kind."""
+    from hissd.experiments.marl_eval import to_marl_eval
+    from hissd.experiments.plots import learning_curves
+    from hissd.io import atomic_write_text, provenance, write_json
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    figures, paths = {}, {}
+    for (set_name, quality), group in group_runs(runs).items():
+        name = f"curves_{set_name}_{quality}.png"
+        learning_curves(group, get_task_set(set_name), out / name,
+                        f"{set_name}, {quality} data: greedy win rate during training")  # fmt: skip
+        figures[(set_name, quality)] = name
+        paths[f"curves {set_name}/{quality}"] = out / name
+    markdown, data = build_report(runs, reps, figures)
+    paths["markdown"] = atomic_write_text(out / "report.md", markdown)
+    paths["json"] = write_json(out / "report.json", {**data, "provenance": provenance()})
+    paths["marl-eval"] = write_json(out / "marl_eval.json", to_marl_eval(runs))
+    return paths

@@ -1,0 +1,76 @@
+"""PNG figures of the reports: learning curves (win rate against updates).
+
+Figures are drawn with matplotlib's non-interactive Agg backend and written through
+:func:`hissd.io.atomic_write_bytes`, like every other result file.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from hissd.envs.task_sets import TaskSet
+from hissd.experiments.report import RunResult
+from hissd.io import atomic_write_bytes
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
+    pyplot().close(fig)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def curve_points(
+    runs: Sequence[RunResult], tasks: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(steps, mean, std)`` over seeds of the average win rate (in %) over ``tasks``, at
+    the evaluation steps every run has."""
+    per_run = []
+    for run in runs:
+        complete = [(step, rates) for step, rates in run.curve if all(t in rates for t in tasks)]
+        per_run.append({step: 100 * np.mean([rates[t] for t in tasks]) for step, rates in complete})
+    steps = sorted(set.intersection(*(set(p) for p in per_run))) if per_run else []
+    values = np.array([[p[s] for s in steps] for p in per_run]).reshape(len(per_run), len(steps))
+    return np.array(steps), values.mean(0), values.std(0)
+
+
+def learning_curves(
+    runs: Sequence[RunResult], task_set: TaskSet, path: str | Path, title: str
+) -> Path:
+    """Source and unseen average win rate against updates, mean over seeds with a +-1 std
+    band, one line per method."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    by_method: dict[str, list[RunResult]] = {}
+    for run in runs:
+        by_method.setdefault(run.method, []).append(run)
+    for ax, (split, tasks) in zip(axes, (("source", task_set.source), ("unseen", task_set.unseen)),
+                                  strict=True):  # fmt: skip
+        for method, method_runs in sorted(by_method.items()):
+            steps, mean, std = curve_points(method_runs, tasks)
+            if len(steps) == 0:
+                continue
+            line = ax.plot(steps, mean, marker="o", label=f"{method} ({len(method_runs)} seeds)")
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line[0].get_color())
+        ax.set_title(f"{split} tasks ({len(tasks)})")
+        ax.set_xlabel("updates")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("average win rate (%)")
+    axes[0].set_ylim(-2, 102)
+    axes[1].legend(loc="best", fontsize="small")
+    fig.suptitle(title)
+    return save_figure(fig, path)

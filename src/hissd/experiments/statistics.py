@@ -1,0 +1,114 @@
+"""Aggregate statistics over runs and tasks with rliable (Agarwal et al., NeurIPS 2021).
+
+SPEC section 7 asks for the interquartile mean (IQM) of the per-run, per-task scores with
+95 % stratified-bootstrap confidence intervals, and we add rliable's probability of
+improvement of each method over behaviour cloning. Scores are final win rates in [0, 1];
+the tables print them in percent. The bootstrap resamples runs within each task
+(stratified), with a fixed random state, so a report is reproducible.
+
+Probability of improvement compares two methods run by run, so it uses the seeds both
+methods have (rliable's bootstrap resamples the two score matrices together).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hissd.experiments.report import RunResult
+
+Interval = tuple[float, float, float]  # (point estimate, lower, upper)
+
+
+@dataclass(frozen=True)
+class ScoreMatrix:
+    """Scores ``[runs, tasks]`` of one method, one row per seed."""
+
+    seeds: tuple[int, ...]
+    tasks: tuple[str, ...]
+    scores: np.ndarray
+
+    def for_seeds(self, seeds: Sequence[int]) -> np.ndarray:
+        rows = [self.seeds.index(s) for s in seeds]
+        return self.scores[rows]
+
+
+def score_matrices(
+    runs: Sequence[RunResult], tasks: Sequence[str], which: str = "final"
+) -> dict[str, ScoreMatrix]:
+    """``{method: ScoreMatrix}`` of the runs that evaluated every one of ``tasks``."""
+    by_method: dict[str, list[RunResult]] = {}
+    for run in runs:
+        rates = getattr(run, which)
+        if all(t in rates for t in tasks):
+            by_method.setdefault(run.method, []).append(run)
+    out = {}
+    for method, method_runs in by_method.items():
+        method_runs = sorted(method_runs, key=lambda r: r.seed)
+        scores = np.array([[getattr(r, which)[t] for t in tasks] for r in method_runs])
+        out[method] = ScoreMatrix(tuple(r.seed for r in method_runs), tuple(tasks), scores)
+    return out
+
+
+def _estimates(score_dict, func, reps: int, seed: int):
+    from rliable import library as rly
+
+    with warnings.catch_warnings():
+        # arch deprecates the ``random_state`` rliable passes; results are unchanged
+        warnings.simplefilter("ignore", FutureWarning)
+        return rly.get_interval_estimates(
+            score_dict, func, reps=reps, random_state=np.random.RandomState(seed)
+        )
+
+
+def _interval(point: np.ndarray, bounds: np.ndarray) -> Interval:
+    return float(np.ravel(point)[0]), float(np.ravel(bounds[0])[0]), float(np.ravel(bounds[1])[0])
+
+
+def iqm_intervals(
+    matrices: dict[str, ScoreMatrix], reps: int = 2_000, seed: int = 0
+) -> dict[str, Interval]:
+    """IQM of each method's ``[runs, tasks]`` scores with a 95 % stratified-bootstrap CI."""
+    from rliable import metrics
+
+    scores = {m: s.scores for m, s in matrices.items()}
+    if not scores:
+        return {}
+    points, intervals = _estimates(
+        scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps, seed
+    )
+    return {m: _interval(points[m], intervals[m]) for m in scores}
+
+
+def improvement_intervals(
+    matrices: dict[str, ScoreMatrix], baseline: str, reps: int = 2_000, seed: int = 0
+) -> dict[str, Interval | None]:
+    """P(method > baseline), averaged over tasks, with a 95 % bootstrap CI, on the seeds
+    both have (None where they share fewer than two)."""
+    from rliable import metrics
+
+    if baseline not in matrices:
+        return {}
+    base = matrices[baseline]
+    out: dict[str, Interval | None] = {}
+    for method, matrix in matrices.items():
+        if method == baseline:
+            continue
+        shared = sorted(set(matrix.seeds) & set(base.seeds))
+        if len(shared) < 2:
+            out[method] = None
+            continue
+        pair = {method: [matrix.for_seeds(shared), base.for_seeds(shared)]}
+        points, intervals = _estimates(
+            pair, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps, seed
+        )
+        out[method] = _interval(points[method], intervals[method])
+    return out
+
+
+def baseline_of(methods: Sequence[str]) -> str | None:
+    """The behaviour-cloning baseline the report compares with: BC-t, else BC-r."""
+    return next((m for m in ("bc-t", "bc-r") if m in methods), None)

@@ -1,0 +1,385 @@
+"""Grids of training runs: one results directory, a manifest, skip finished, resume the rest.
+
+A sweep is the cross product methods x task sets x qualities x seeds at one preset. Each
+run is ``hissd train`` in its own process, writing ``RESULTS/METHOD/SET/QUALITY/seedN``
+(with ``train.log`` beside its records), always with ``--resume``: a run with a
+``summary.json`` is skipped, a run with only a checkpoint continues from it, the others
+start. ``RESULTS/manifest.json`` records the grid, every run's status, command, log,
+wall time and exit status, and is rewritten (atomically) whenever a run starts or ends,
+so a killed sweep can be read and restarted.
+
+Where the runs execute:
+
+- locally (default): one *lane* per CPU core, each lane a worker that takes the most
+  expensive remaining run and pins its process to one core. Measured on 2 cores
+  (``benchmarks/results/sweep_parallelism.md``): two pinned processes give more runs per
+  hour than one process using both cores or two unpinned processes;
+- on a Ray cluster (``ray_address``, the optional ``ray`` extra): each run is a Ray task
+  that runs the same command on a worker. The results and data directories must be on a
+  filesystem every worker sees (e.g. NFS); the manifest is written by the submitting
+  process only.
+
+Nothing here trains anything itself; it only decides what to run and records what ran.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import queue
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hissd.errors import HissdError
+from hissd.io import provenance, write_json
+
+MANIFEST = "manifest.json"
+TRAIN_LOG = "train.log"
+
+# Relative cost of one run at the same preset (measured per update on Marine-Hard expert
+# data at the small preset: HiSSD 1.2 s, ODIS 0.7 s, BC-t 0.4 s); the lanes start the
+# most expensive runs first so that the last lane does not finish long after the others.
+RELATIVE_COST = {"hissd": 3.0, "odis": 1.8, "updet-m": 1.5, "bc-t": 1.0, "bc-r": 1.0}
+
+
+class SweepError(HissdError):
+    """A sweep that cannot start, or runs that failed."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run of a sweep."""
+
+    method: str
+    task_set: str
+    quality: str
+    seed: int
+    preset: str = "small"
+    overrides: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        """The run's directory relative to the results directory."""
+        return f"{self.method}/{self.task_set}/{self.quality}/seed{self.seed}"
+
+    @property
+    def cost(self) -> float:
+        base = self.method.split("-")[0] if self.method.startswith("hissd") else self.method
+        return RELATIVE_COST.get(base, 1.0)
+
+    def train_argv(self, run_dir: Path, data_dir: str) -> list[str]:
+        """The ``hissd train`` command of this run (the interpreter running the sweep)."""
+        return [
+            sys.executable, "-m", "hissd", "train", "--method", self.method,
+            "--task-set", self.task_set, "--quality", self.quality, "--seed", str(self.seed),
+            "--config", self.preset, "--out", str(run_dir), "--resume",
+            f"data_dir={data_dir}", *self.overrides,
+        ]  # fmt: skip
+
+
+def make_grid(
+    methods: Sequence[str],
+    task_sets: Sequence[str],
+    qualities: Sequence[str],
+    seeds: Sequence[int],
+    preset: str = "small",
+    overrides: Sequence[str] = (),
+) -> list[RunSpec]:
+    """Every combination, checked: unknown methods, task sets, qualities and presets (and
+    overrides that fit no config field) raise before anything runs."""
+    from hissd.data.format import QUALITIES
+    from hissd.envs import get_task_set
+    from hissd.methods import build
+
+    for name in task_sets:
+        get_task_set(name)
+    for quality in qualities:
+        if quality not in QUALITIES:
+            raise SweepError(f"unknown quality {quality!r}: expected one of {', '.join(QUALITIES)}")
+    for method in methods:
+        build(method, preset, overrides)
+    return [
+        RunSpec(m, t, q, int(s), preset, tuple(overrides))
+        for t in task_sets for q in qualities for m in methods for s in seeds
+    ]  # fmt: skip
+
+
+def run_status(run_dir: Path) -> str:
+    """``finished`` (a summary), ``partial`` (a checkpoint to resume) or ``pending``."""
+    if (run_dir / "summary.json").exists():
+        return "finished"
+    if (run_dir / "checkpoint.msgpack").exists():
+        return "partial"
+    return "pending"
+
+
+def _check_finished_config(spec: RunSpec, run_dir: Path) -> None:
+    """A finished run is reused only if it was trained with this spec's config."""
+    from hissd.methods import build
+    from hissd.training import _jsonable_config
+
+    path = run_dir / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise SweepError(f"{path}: unreadable run summary ({e})") from None
+    method, train_config = build(
+        spec.method, spec.preset, spec.overrides,
+        task_set=spec.task_set, quality=spec.quality, seed=spec.seed,
+    )  # fmt: skip
+    want = {"method_config": _jsonable_config(method.config),
+            "train_config": _jsonable_config(train_config)}  # fmt: skip
+    for key, expected in want.items():
+        got = summary.get(key, {})
+        # data_dir says where the data was read, not how the run was trained
+        fields = sorted(k for k in got.keys() | expected.keys()
+                        if k != "data_dir" and got.get(k) != expected.get(k))  # fmt: skip
+        if fields:
+            raise SweepError(
+                f"{path}: field {key!r} differs from this sweep's config ({', '.join(fields)}); "
+                "use another results directory"
+            )
+
+
+@dataclass
+class RunRecord:
+    """What the manifest says about one run."""
+
+    name: str
+    method: str
+    task_set: str
+    quality: str
+    seed: int
+    status: str  # pending | partial | running | finished | failed
+    log: str
+    command: list[str] = dataclasses.field(default_factory=list)
+    started: float | None = None
+    wall_s: float | None = None
+    returncode: int | None = None
+    worker: str | None = None
+
+
+class Manifest:
+    """``RESULTS/manifest.json``, rewritten atomically after every change (thread-safe)."""
+
+    def __init__(self, results: Path, sweep: dict[str, Any], records: dict[str, RunRecord]):
+        self.path = results / MANIFEST
+        self.sweep = sweep
+        self.records = records
+        self._lock = threading.Lock()
+
+    def update(self, name: str, **fields: Any) -> None:
+        with self._lock:
+            record = self.records[name]
+            for key, value in fields.items():
+                setattr(record, key, value)
+            self.write()
+
+    def write(self) -> None:
+        counts: dict[str, int] = {}
+        for record in self.records.values():
+            counts[record.status] = counts.get(record.status, 0) + 1
+        write_json(self.path, {
+            "sweep": self.sweep,
+            "counts": counts,
+            "runs": [dataclasses.asdict(r) for r in self.records.values()],
+            "provenance": provenance(),
+        })  # fmt: skip
+
+
+def read_manifest(results: str | Path) -> dict[str, Any]:
+    path = Path(results) / MANIFEST
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise SweepError(f"{path}: cannot read the sweep manifest ({e})") from None
+
+
+# ------------------------------------------------------------------------------ executors
+Outcome = tuple[int, float]  # (exit status, wall seconds)
+
+
+def _run_command(argv: list[str], log: Path, cores: set[int] | None) -> Outcome:
+    """Run ``argv`` with stdout and stderr appended to ``log``, pinned to ``cores``."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    pin = None
+    if cores is not None and hasattr(os, "sched_setaffinity"):
+        def pin():
+            os.sched_setaffinity(0, cores)
+    started = time.perf_counter()
+    with open(log, "ab") as out:
+        out.write(f"$ {' '.join(argv)}\n".encode())
+        out.flush()
+        code = subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT, env=env,
+                              preexec_fn=pin, check=False).returncode  # fmt: skip
+    return code, time.perf_counter() - started
+
+
+def available_cores() -> list[int]:
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
+Job = tuple[RunSpec, list[str], Path]
+Report = Callable[[RunSpec, str, dict[str, Any]], None]
+
+
+def _run_local(jobs: list[Job], lanes: int, report: Report) -> None:
+    """Lanes take jobs most-expensive-first; lane i is pinned to core i (when there are at
+    least as many cores as lanes)."""
+    todo: queue.Queue[Job] = queue.Queue()
+    for job in sorted(jobs, key=lambda j: -j[0].cost):
+        todo.put(job)
+    cores = available_cores()
+    pinned = len(cores) >= lanes > 1
+
+    def lane(index: int) -> None:
+        while True:
+            try:
+                spec, argv, log = todo.get_nowait()
+            except queue.Empty:
+                return
+            core = {cores[index]} if pinned else None
+            worker = f"local core {cores[index]}" if pinned else "local"
+            report(spec, "running", {"started": time.time(), "worker": worker})
+            code, wall = _run_command(argv, log, core)
+            report(spec, "finished" if code == 0 else "failed",
+                   {"returncode": code, "wall_s": wall})  # fmt: skip
+
+    threads = [threading.Thread(target=lane, args=(i,), daemon=True) for i in range(lanes)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+
+
+def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
+    """Each job is a Ray task (one CPU) running the same command on some worker."""
+    try:
+        import ray
+    except ImportError:
+        raise SweepError("--ray needs the optional extra: pip install -e \".[ray]\"") from None
+    if not ray.is_initialized():
+        ray.init(address=address, log_to_driver=False)
+
+    @ray.remote(num_cpus=1)
+    def run_on_worker(argv: list[str], log: str) -> tuple[int, float, str]:
+        import platform
+
+        os.chdir(cwd)
+        code, wall = _run_command(argv, Path(log), None)
+        return code, wall, platform.node()
+
+    pending = {}
+    for spec, argv, log in sorted(jobs, key=lambda j: -j[0].cost):
+        pending[run_on_worker.remote(argv, str(log))] = spec
+        report(spec, "running", {"started": time.time(), "worker": f"ray {address}"})
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        spec = pending.pop(done[0])
+        try:
+            code, wall, node = ray.get(done[0])
+        except ray.exceptions.RayError as e:
+            report(spec, "failed", {"returncode": -1, "worker": f"ray: {e}"})
+            continue
+        report(spec, "finished" if code == 0 else "failed",
+               {"returncode": code, "wall_s": wall, "worker": f"ray node {node}"})  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------- sweep
+def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | Path | None = None,
+                    episodes: int = 2000, collect: bool = True, console=None) -> None:  # fmt: skip
+    """Collect the source datasets the runs need and that are not on disk yet (or fail with
+    the command that would make them, when ``collect`` is False)."""
+    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_quality, dataset_path
+    from hissd.envs import get_task_set
+
+    needed = sorted({(task, spec.quality) for spec in specs
+                     for task in get_task_set(spec.task_set).source})  # fmt: skip
+    for task, quality in needed:
+        if dataset_path(data_dir, task, quality).exists():
+            continue
+        if not collect:
+            raise SweepError(
+                f"{dataset_path(data_dir, task, quality)}: missing; collect it with "
+                f"`hissd data collect --maps {task} --quality {quality}`"
+            )
+        path = collect_quality(task, quality, data_dir, policy_dir or DEFAULT_POLICY_DIR,
+                               episodes, 0)  # fmt: skip
+        if console is not None:
+            console.print(f"collected {path}")
+
+
+def run_sweep(
+    specs: Sequence[RunSpec],
+    results: str | Path,
+    data_dir: str = "data",
+    lanes: int | None = None,
+    ray_address: str | None = None,
+    progress: bool = True,
+    sweep_info: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run every spec that has not finished; return the manifest.
+
+    Raises:
+        SweepError: a finished run trained with another config, or runs that failed
+            (after every other run has had its turn).
+    """
+    from hissd.progress import progress_bar
+
+    results = Path(results)
+    results.mkdir(parents=True, exist_ok=True)
+    data_dir = str(Path(data_dir).resolve())
+    lanes = lanes or len(available_cores())
+    records: dict[str, RunRecord] = {}
+    jobs: list[Job] = []
+    for spec in specs:
+        run_dir = results / spec.name
+        status = run_status(run_dir)
+        if status == "finished":
+            _check_finished_config(spec, run_dir)
+        argv = spec.train_argv(run_dir.resolve(), data_dir)
+        log = run_dir / TRAIN_LOG
+        records[spec.name] = RunRecord(spec.name, spec.method, spec.task_set, spec.quality,
+                                       spec.seed, status, str(log.relative_to(results)),
+                                       argv)  # fmt: skip
+        if status != "finished":
+            jobs.append((spec, argv, log.resolve()))
+    executor = f"ray {ray_address}" if ray_address else f"local, {lanes} lane(s), one core each"
+    info = {**(sweep_info or {}), "executor": executor, "data_dir": data_dir}
+    manifest = Manifest(results, info, records)
+    manifest.write()
+
+    with progress_bar(enabled=progress, unit="runs") as bar:
+        job_id = bar.add_task(f"sweep {results}", total=len(specs),
+                              completed=len(specs) - len(jobs))  # fmt: skip
+        lock = threading.Lock()
+
+        def report(spec: RunSpec, status: str, fields: dict[str, Any]) -> None:
+            manifest.update(spec.name, status=status, **fields)
+            if status in ("finished", "failed"):
+                with lock:
+                    bar.advance(job_id)
+                    wall = fields.get("wall_s")
+                    took = f" in {wall / 60:.1f} min" if wall else ""
+                    bar.console.print(f"{status} {spec.name}{took}")
+
+        if jobs:
+            if ray_address:
+                _run_ray(jobs, ray_address, report, Path.cwd())
+            else:
+                _run_local(jobs, lanes, report)
+    failed = [r for r in records.values() if r.status == "failed"]
+    if failed:
+        logs = ", ".join(str(results / r.log) for r in failed)
+        raise SweepError(f"{len(failed)} of {len(specs)} runs failed; see {logs}")
+    return read_manifest(results)
