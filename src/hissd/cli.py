@@ -184,6 +184,52 @@ def cmd_report(args: argparse.Namespace) -> None:
     print(f"wrote {', '.join(str(p) for p in paths.values())} ({len(runs)} runs)")
 
 
+# ---------------------------------------------------------------------------------- sweep
+def _names(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def _seeds(text: str) -> list[int]:
+    """``5`` means seeds 0-4; ``0,3,7`` those seeds."""
+    try:
+        if "," in text:
+            return [int(x) for x in _names(text)]
+        return list(range(int(text)))
+    except ValueError:
+        raise UserError(f"--seeds {text!r}: expected a count (5) or a list (0,3,7)") from None
+
+
+def cmd_sweep(args: argparse.Namespace) -> None:
+    from hissd.data.format import QUALITIES
+    from hissd.experiments import load_runs, write_report
+    from hissd.experiments.sweep import ensure_datasets, make_grid, run_sweep
+
+    qualities = list(QUALITIES) if args.qualities == "all" else _names(args.qualities)
+    seeds = _seeds(args.seeds)
+    specs = make_grid(_names(args.methods), _names(args.task_sets), qualities, seeds,
+                      args.config, args.overrides)  # fmt: skip
+    console = _console()
+    ensure_datasets(specs, args.data, episodes=args.episodes, collect=not args.no_collect,
+                    console=console)  # fmt: skip
+    results = Path(args.results)
+    console.print(f"sweep: {len(specs)} runs into {results}")
+    sweep_info = {"methods": _names(args.methods), "task_sets": _names(args.task_sets),
+                  "qualities": qualities, "seeds": seeds, "config": args.config,
+                  "overrides": list(args.overrides)}  # fmt: skip
+    run_sweep(specs, results, args.data, lanes=args.lanes, ray_address=args.ray,
+              sweep_info=sweep_info)  # fmt: skip
+    if not args.no_report:
+        paths = write_report(load_runs(results), results)
+        console.print(f"report: {paths['markdown']}")
+
+
+# ----------------------------------------------------------------------------------- demo
+def cmd_demo(args: argparse.Namespace) -> None:
+    from hissd.experiments.demo import run_demo
+
+    run_demo(args.out or ("runs/demo-tiny" if args.tiny else "runs/demo"), tiny=args.tiny)
+
+
 # ----------------------------------------------------------------------------------- data
 QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all")
 
@@ -286,8 +332,12 @@ def cmd_train(args: argparse.Namespace) -> None:
     )  # fmt: skip
     datasets = _source_datasets(task_set, config.quality, config.data_dir)
     out = Path(args.out or f"runs/{args.method}/{args.task_set}/{args.quality}/seed{args.seed}")
+    choices = {"all": task_set.tasks, "source": task_set.source, "none": ()}
+    if config.eval_tasks not in choices:
+        raise UserError(f"config field 'eval_tasks': expected one of {', '.join(choices)}, "
+                        f"got {config.eval_tasks!r}")  # fmt: skip
     summary = train(method, config, datasets, out, resume=args.resume,
-                    evaluate_tasks=list(task_set.tasks))  # fmt: skip
+                    evaluate_tasks=list(choices[config.eval_tasks]))  # fmt: skip
     _results_from_summary(summary, task_set)
     _console().print(f"wrote {out}")
 
@@ -384,6 +434,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reps", type=int, default=2_000,
                    help="bootstrap replications of the confidence intervals")  # fmt: skip
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("demo", help="the main job on the built-in default: data, HiSSD vs "
+                       "BC-t on Marine-Hard, report (about 15 minutes on 2 cores)")  # fmt: skip
+    p.add_argument("--tiny", action="store_true", help="tiny data and updates (about 2 minutes)")
+    p.add_argument("--out", help="output directory (default runs/demo or runs/demo-tiny)")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("sweep", help="train a grid of methods x task sets x qualities x seeds")
+    p.add_argument("--methods", default="hissd,bc-t,odis", help="comma-separated method names")
+    p.add_argument("--task-sets", default="marine-hard", help="comma-separated task sets")
+    p.add_argument("--qualities", default="expert", help="comma-separated, or all")
+    p.add_argument("--seeds", default="3", help="a count (5: seeds 0-4) or a list (0,3,7)")
+    p.add_argument("--config", default="small", help="preset: paper, small, tiny or demo")
+    p.add_argument("--results", default="runs/sweep", help="results directory (one per sweep)")
+    p.add_argument("--data", default="data", help="dataset directory; missing data is collected")
+    p.add_argument("--episodes", type=int, default=2000, help="episodes per collected dataset")
+    p.add_argument("--no-collect", action="store_true", help="fail instead of collecting data")
+    p.add_argument("--lanes", type=int, help="parallel local runs (default: one per CPU core)")
+    p.add_argument("--ray", metavar="ADDRESS", help="submit the runs to this Ray cluster")
+    p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="overrides for every run")
+    p.set_defaults(func=cmd_sweep)
 
     behavior = sub.add_parser("behavior", help="behaviour policies (the data makers)")
     bsub = behavior.add_subparsers(dest="behavior_command", required=True, metavar="COMMAND")

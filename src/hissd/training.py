@@ -43,6 +43,7 @@ class TrainConfig:
     batch_per_task: int = 32  # trajectories per task per batch (paper: 32)
     eval_every: int = 0  # updates between evaluations of every task (0: only at the end)
     eval_episodes: int = 32
+    eval_tasks: str = "all"  # all (source and unseen), source, or none (smoke runs)
     checkpoint_every: int = 500
     log_every: int = 10
     data_dir: str = "data"
@@ -52,11 +53,35 @@ class CheckpointMismatchError(HissdError):
     """A checkpoint written by a run with another config."""
 
 
-def _jsonable_config(config: Any) -> dict:
+def jsonable_config(config: Any) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(config), default=str))
 
 
-def _load_checkpoint(run_dir: Path, template: Any, expected: dict) -> tuple[Any, int]:
+def config_differences(
+    got: dict, want: dict, defaults: dict | None = None, ignore: tuple[str, ...] = ()
+) -> list[str]:
+    """The fields where two JSON configs differ. A field missing from ``got`` (written
+    before the field existed) counts as its default, so adding a config field with a
+    default does not orphan older checkpoints."""
+    defaults = defaults or {}
+    missing = object()
+    fields = []
+    for k in sorted(got.keys() | want.keys()):
+        if k in ignore:
+            continue
+        if got.get(k, defaults.get(k, missing)) != want.get(k, defaults.get(k, missing)):
+            fields.append(k)
+    return fields
+
+
+def _defaults(method: Method) -> dict[str, dict]:
+    return {"method_config": jsonable_config(type(method.config)()),
+            "train_config": jsonable_config(TrainConfig())}  # fmt: skip
+
+
+def _load_checkpoint(
+    run_dir: Path, template: Any, expected: dict, defaults: dict | None = None
+) -> tuple[Any, int]:
     meta_path = (run_dir / CHECKPOINT).with_suffix(".json")
     try:
         meta = json.loads(meta_path.read_text())
@@ -64,14 +89,13 @@ def _load_checkpoint(run_dir: Path, template: Any, expected: dict) -> tuple[Any,
         raise HissdError(f"{meta_path}: cannot read checkpoint record ({e})") from None
     for key in ("method", "method_config", "train_config"):
         got, want = meta.get(key), expected[key]
-        if key == "train_config":  # a resumed run may be made longer
-            got = {k: v for k, v in (got or {}).items() if k != "updates"}
-            want = {k: v for k, v in want.items() if k != "updates"}
-        if got != want:
-            if isinstance(got, dict) and isinstance(want, dict):
-                fields = sorted(k for k in got.keys() | want.keys() if got.get(k) != want.get(k))
-            else:
-                fields = [f"{got!r} != {want!r}"]
+        if isinstance(got, dict) and isinstance(want, dict):
+            # a resumed run may be made longer
+            ignore = ("updates",) if key == "train_config" else ()
+            fields = config_differences(got, want, (defaults or {}).get(key), ignore)
+        else:
+            fields = [] if got == want else [f"{got!r} != {want!r}"]
+        if fields:
             raise CheckpointMismatchError(
                 f"{meta_path}: field {key!r} differs from this run's config "
                 f"({', '.join(fields)}); use another run directory"
@@ -142,8 +166,8 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     record = {
         "method": method.name,
-        "method_config": _jsonable_config(method.config),
-        "train_config": _jsonable_config(config),
+        "method_config": jsonable_config(method.config),
+        "train_config": jsonable_config(config),
         "tasks": [spec.name for spec, _ in datasets],
     }
     sampler = MultiTaskSampler(datasets, config.batch_per_task)
@@ -154,7 +178,7 @@ def train(
     step_fn = _compiled_step(method, sampler)
     start = 0
     if resume and (run_dir / CHECKPOINT).exists():
-        state, start = _load_checkpoint(run_dir, state, record)
+        state, start = _load_checkpoint(run_dir, state, record, _defaults(method))
         for name in ("metrics.jsonl", "evaluations.jsonl"):
             _truncate_log(run_dir / name, start)
     else:
@@ -218,8 +242,8 @@ def load_policy_params(method: Method, run_dir: str | Path, example_batch) -> An
     run_dir = Path(run_dir)
     template = method.init(jax.random.PRNGKey(0), example_batch)
     meta = json.loads((run_dir / CHECKPOINT).with_suffix(".json").read_text())
-    expected = {"method": method.name, "method_config": _jsonable_config(method.config),
+    expected = {"method": method.name, "method_config": jsonable_config(method.config),
                 "train_config": meta["train_config"]}  # fmt: skip
-    state, _ = _load_checkpoint(run_dir, template, expected)
+    state, _ = _load_checkpoint(run_dir, template, expected, _defaults(method))
     return method.policy_params(state)
 

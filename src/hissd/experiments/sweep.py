@@ -123,7 +123,7 @@ def run_status(run_dir: Path) -> str:
 def _check_finished_config(spec: RunSpec, run_dir: Path) -> None:
     """A finished run is reused only if it was trained with this spec's config."""
     from hissd.methods import build
-    from hissd.training import _jsonable_config
+    from hissd.training import TrainConfig, config_differences, jsonable_config
 
     path = run_dir / "summary.json"
     try:
@@ -134,13 +134,13 @@ def _check_finished_config(spec: RunSpec, run_dir: Path) -> None:
         spec.method, spec.preset, spec.overrides,
         task_set=spec.task_set, quality=spec.quality, seed=spec.seed,
     )  # fmt: skip
-    want = {"method_config": _jsonable_config(method.config),
-            "train_config": _jsonable_config(train_config)}  # fmt: skip
+    want = {"method_config": jsonable_config(method.config),
+            "train_config": jsonable_config(train_config)}  # fmt: skip
+    defaults = {"method_config": jsonable_config(type(method.config)()),
+                "train_config": jsonable_config(TrainConfig())}  # fmt: skip
     for key, expected in want.items():
-        got = summary.get(key, {})
         # data_dir says where the data was read, not how the run was trained
-        fields = sorted(k for k in got.keys() | expected.keys()
-                        if k != "data_dir" and got.get(k) != expected.get(k))  # fmt: skip
+        fields = config_differences(summary.get(key, {}), expected, defaults[key], ("data_dir",))
         if fields:
             raise SweepError(
                 f"{path}: field {key!r} differs from this sweep's config ({', '.join(fields)}); "
@@ -206,21 +206,32 @@ def read_manifest(results: str | Path) -> dict[str, Any]:
 Outcome = tuple[int, float]  # (exit status, wall seconds)
 
 
-def _run_command(argv: list[str], log: Path, cores: set[int] | None) -> Outcome:
-    """Run ``argv`` with stdout and stderr appended to ``log``, pinned to ``cores``."""
+def _run_command(
+    argv: list[str], log: Path, cores: set[int] | None, poll: Callable[[], None] | None = None
+) -> Outcome:
+    """Run ``argv`` with stdout and stderr appended to ``log``, pinned to ``cores``; call
+    ``poll`` about once a second while it runs."""
     log.parent.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    pin = None
-    if cores is not None and hasattr(os, "sched_setaffinity"):
-        def pin():
-            os.sched_setaffinity(0, cores)
     started = time.perf_counter()
     with open(log, "ab") as out:
         out.write(f"$ {' '.join(argv)}\n".encode())
         out.flush()
-        code = subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT, env=env,
-                              preexec_fn=pin, check=False).returncode  # fmt: skip
-    return code, time.perf_counter() - started
+        process = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env)
+        if cores is not None and hasattr(os, "sched_setaffinity"):
+            # before the child's interpreter has started JAX's threads, which inherit it
+            # (a preexec_fn would fork a multithreaded parent)
+            os.sched_setaffinity(process.pid, cores)
+        try:
+            while process.poll() is None:
+                time.sleep(1.0)
+                if poll is not None:
+                    poll()
+        finally:
+            if process.poll() is None:  # the sweep itself is being stopped
+                process.kill()
+                process.wait()
+    return process.returncode, time.perf_counter() - started
 
 
 def available_cores() -> list[int]:
@@ -251,7 +262,8 @@ def _run_local(jobs: list[Job], lanes: int, report: Report) -> None:
             core = {cores[index]} if pinned else None
             worker = f"local core {cores[index]}" if pinned else "local"
             report(spec, "running", {"started": time.time(), "worker": worker})
-            code, wall = _run_command(argv, log, core)
+            code, wall = _run_command(argv, log, core,
+                                      lambda spec=spec: report(spec, "progress", {}))  # fmt: skip
             report(spec, "finished" if code == 0 else "failed",
                    {"returncode": code, "wall_s": wall})  # fmt: skip
 
@@ -284,7 +296,11 @@ def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
         pending[run_on_worker.remote(argv, str(log))] = spec
         report(spec, "running", {"started": time.time(), "worker": f"ray {address}"})
     while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
+        done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+        for spec in pending.values():
+            report(spec, "progress", {})
+        if not done:
+            continue
         spec = pending.pop(done[0])
         try:
             code, wall, node = ray.get(done[0])
@@ -296,6 +312,15 @@ def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------- sweep
+def last_step(run_dir: Path) -> int:
+    """The last logged update of a run (0 before its first log line)."""
+    try:
+        lines = (run_dir / "metrics.jsonl").read_text().splitlines()
+        return int(json.loads(lines[-1])["step"]) if lines else 0
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
 def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | Path | None = None,
                     episodes: int = 2000, collect: bool = True, console=None) -> None:  # fmt: skip
     """Collect the source datasets the runs need and that are not on disk yet (or fail with
@@ -334,6 +359,7 @@ def run_sweep(
         SweepError: a finished run trained with another config, or runs that failed
             (after every other run has had its turn).
     """
+    from hissd.methods import build
     from hissd.progress import progress_bar
 
     results = Path(results)
@@ -342,8 +368,10 @@ def run_sweep(
     lanes = lanes or len(available_cores())
     records: dict[str, RunRecord] = {}
     jobs: list[Job] = []
+    updates: dict[str, int] = {}
     for spec in specs:
         run_dir = results / spec.name
+        updates[spec.name] = build(spec.method, spec.preset, spec.overrides)[1].updates
         status = run_status(run_dir)
         if status == "finished":
             _check_finished_config(spec, run_dir)
@@ -363,11 +391,27 @@ def run_sweep(
         job_id = bar.add_task(f"sweep {results}", total=len(specs),
                               completed=len(specs) - len(jobs))  # fmt: skip
         lock = threading.Lock()
+        run_bars: dict[str, Any] = {}
 
         def report(spec: RunSpec, status: str, fields: dict[str, Any]) -> None:
-            manifest.update(spec.name, status=status, **fields)
-            if status in ("finished", "failed"):
-                with lock:
+            with lock:
+                if status == "progress":
+                    if spec.name in run_bars:
+                        step = last_step(results / spec.name)
+                        total = updates[spec.name]
+                        label = "evaluating" if step >= total else "training"
+                        bar.update(run_bars[spec.name], completed=step,
+                                   description=f"  {spec.name} ({label})")  # fmt: skip
+                    return
+                manifest.update(spec.name, status=status, **fields)
+                if status == "running" and spec.name not in run_bars:
+                    run_bars[spec.name] = bar.add_task(
+                        f"  {spec.name}", total=updates[spec.name],
+                        completed=last_step(results / spec.name),
+                    )  # fmt: skip
+                if status in ("finished", "failed"):
+                    if spec.name in run_bars:
+                        bar.remove_task(run_bars.pop(spec.name))
                     bar.advance(job_id)
                     wall = fields.get("wall_s")
                     took = f" in {wall / 60:.1f} min" if wall else ""

@@ -50,6 +50,14 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
         {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 150,
          "lr": 1e-3},
     ),
+    # `hissd demo`: the small preset for 300 updates, evaluated every 100. HiSSD pinned to
+    # one core beside BC-t on the other: about 1.9 s per update, so ~10 minutes of updates
+    # plus compilation and three evaluations of the 12 tasks.
+    "demo": (
+        TrainConfig(updates=300, batch_per_task=8, eval_every=100, checkpoint_every=50),
+        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 75,
+         "lr": 1e-3},
+    ),
     # For tests and smoke runs: about 0.2 s per update at test shapes.
     "tiny": (
         TrainConfig(updates=20, batch_per_task=2, eval_every=0, checkpoint_every=10,

@@ -1,0 +1,29 @@
+"""``hissd demo --tiny``: the README's main job end to end at test size."""
+
+import json
+
+import pytest
+
+from hissd.cli import main
+from hissd.envs import get_task_set
+
+pytestmark = pytest.mark.xdist_group("demo")
+
+
+def test_tiny_demo_trains_both_methods_and_reports_all_12_tasks(tmp_path, capsys):
+    assert main(["demo", "--tiny", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    report = (tmp_path / "report.md").read_text()
+    tasks = get_task_set("marine-hard").tasks
+    assert len(tasks) == 12
+    for task in tasks:
+        assert f"| {task} | " in report and f"| {task} | " in out
+    assert "| task | split | bc-t | hissd |" in report
+    assert (tmp_path / "curves_marine-hard_expert.png").stat().st_size > 0
+    manifest = json.loads((tmp_path / "runs" / "manifest.json").read_text())
+    assert manifest["counts"] == {"finished": 2}
+    for method in ("hissd", "bc-t"):
+        summary = json.loads((tmp_path / "runs" / method / "marine-hard/expert/seed0/summary.json")
+                             .read_text())  # fmt: skip
+        assert set(summary["final"]) == set(tasks)
+        assert all(r["invalid_actions"] == 0 for r in summary["final"].values())

@@ -1,0 +1,113 @@
+"""Sweeps: the grid is checked, a killed sweep restarted runs only what is missing, and
+the same runs go to a Ray cluster."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from hissd.behavior.collect import dataset_path
+from hissd.config import ConfigError
+from hissd.data.format import DatasetInfo, write_dataset
+from hissd.experiments.sweep import SweepError, make_grid, read_manifest, run_sweep
+
+SOURCES = ("3m", "5m_vs_6m", "9m_vs_10m")  # marine-hard's source tasks
+# a smoke run: 4 updates, a checkpoint every 2, no evaluation
+SMOKE = ("updates=4", "checkpoint_every=2", "log_every=1", "eval_tasks=none")
+pytestmark = pytest.mark.xdist_group("sweep")
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory, random_dataset):
+    root = tmp_path_factory.mktemp("data")
+    for name in SOURCES:
+        _, data = random_dataset(name)
+        write_dataset(dataset_path(root, name, "expert"), data,
+                      DatasetInfo(task=name, quality="expert", seed=0))  # fmt: skip
+    return root
+
+
+def test_grid_is_the_product_and_bad_names_fail_before_running():
+    grid = make_grid(["bc-t", "hissd"], ["marine-hard"], ["expert", "medium"], [0, 1, 2], "tiny")
+    assert len(grid) == 12
+    assert grid[0].name == "bc-t/marine-hard/expert/seed0"
+    with pytest.raises(ConfigError, match="unknown method 'bc-x'"):
+        make_grid(["bc-x"], ["marine-hard"], ["expert"], [0], "tiny")
+    with pytest.raises(SweepError, match="unknown quality 'good'"):
+        make_grid(["bc-t"], ["marine-hard"], ["good"], [0], "tiny")
+    with pytest.raises(ConfigError, match="unknown config field 'lr_x'"):
+        make_grid(["bc-t"], ["marine-hard"], ["expert"], [0], "tiny", ["lr_x=1"])
+
+
+def _commands(log):
+    return [line for line in log.read_text().splitlines() if line.startswith("$ ")]
+
+
+def test_a_killed_sweep_restarted_runs_only_what_is_missing(tmp_path, data_dir):
+    results = tmp_path / "results"
+    argv = [sys.executable, "-m", "hissd", "sweep", "--methods", "bc-t", "--seeds", "2",
+            "--config", "tiny", "--results", str(results), "--data", str(data_dir),
+            "--lanes", "1", "--no-collect", "--no-report", *SMOKE]  # fmt: skip
+    sweep = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.time() + 400
+    try:
+        while time.time() < deadline:
+            if (results / "manifest.json").exists():
+                counts = json.loads((results / "manifest.json").read_text())["counts"]
+                if counts.get("finished", 0) >= 1:
+                    break
+            assert sweep.poll() is None, "the sweep ended before it was killed"
+            time.sleep(0.5)
+        else:
+            pytest.fail("no run finished in time")
+    finally:
+        os.killpg(sweep.pid, signal.SIGKILL)  # the sweep and the run it had started
+        sweep.wait()
+
+    first = results / "bc-t/marine-hard/expert/seed0"
+    second = results / "bc-t/marine-hard/expert/seed1"
+    assert (first / "summary.json").exists() and not (second / "summary.json").exists()
+    finished_at = (first / "summary.json").stat().st_mtime_ns
+
+    specs = make_grid(["bc-t"], ["marine-hard"], ["expert"], [0, 1], "tiny", SMOKE)
+    manifest = run_sweep(specs, results, str(data_dir), lanes=1, progress=False)
+    assert manifest["counts"] == {"finished": 2}
+    # the finished run was not run again; the other one was (resumed or started)
+    assert (first / "summary.json").stat().st_mtime_ns == finished_at
+    assert len(_commands(first / "train.log")) == 1
+    assert (second / "summary.json").exists()
+    assert _commands(second / "train.log")[-1].endswith("--resume " + " ".join(
+        [f"data_dir={data_dir.resolve()}", *SMOKE]))  # fmt: skip
+    records = {r["name"]: r for r in read_manifest(results)["runs"]}
+    assert records["bc-t/marine-hard/expert/seed1"]["returncode"] == 0
+
+    # a finished run trained with another config is not silently reused
+    longer = make_grid(["bc-t"], ["marine-hard"], ["expert"], [0], "tiny", ("updates=6",))
+    with pytest.raises(SweepError, match=r"seed0/summary\.json: field 'train_config'.*updates"):
+        run_sweep(longer, results, str(data_dir), lanes=1, progress=False)
+
+
+def test_runs_go_to_a_ray_cluster(tmp_path, data_dir):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False,
+             object_store_memory=100 * 1024**2)  # fmt: skip
+    try:
+        address = ray.get_runtime_context().gcs_address
+        results = tmp_path / "results"
+        argv = [sys.executable, "-m", "hissd", "sweep", "--methods", "bc-t", "--seeds", "1",
+                "--config", "tiny", "--results", str(results), "--data", str(data_dir),
+                "--ray", address, "--no-collect", "--no-report", *SMOKE]  # fmt: skip
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+        assert done.returncode == 0, done.stderr[-2000:]
+    finally:
+        ray.shutdown()
+    manifest = read_manifest(results)
+    assert manifest["counts"] == {"finished": 1}
+    assert manifest["sweep"]["executor"] == f"ray {address}"
+    assert manifest["runs"][0]["worker"].startswith("ray node ")
+    assert (results / "bc-t/marine-hard/expert/seed0/summary.json").exists()
