@@ -357,31 +357,16 @@ def _results_from_summary(summary: dict, task_set) -> None:
 
 
 def _evaluate_checkpoint(args: argparse.Namespace) -> None:
-    import json
-
-    from hissd.config import from_dict
-    from hissd.data.sampler import example_batch
     from hissd.envs import get_map, get_task_set
     from hissd.evaluation import evaluate_tasks, summarise
-    from hissd.methods import METHODS, make
-    from hissd.training import load_policy_params
+    from hissd.training import load_trained_policy
 
     run = Path(args.checkpoint)
-    try:
-        record = json.loads((run / "config.json").read_text())
-    except (OSError, ValueError) as e:
-        raise UserError(f"{run / 'config.json'}: not a training run directory ({e})") from None
-    if record.get("method") not in METHODS:
-        raise UserError(f"{run / 'config.json'}: field 'method' is {record.get('method')!r}, "
-                        f"expected one of {', '.join(METHODS)}")  # fmt: skip
-    config_cls = METHODS[record["method"]][1]
-    method = make(record["method"], from_dict(config_cls, record["method_config"]))
+    method, params, record = load_trained_policy(run)
     task_set = get_task_set(record["train_config"]["task_set"])
-    tasks = ([m.strip() for m in args.maps.split(",")] if args.maps else list(task_set.tasks))
+    tasks = _names(args.maps) if args.maps else list(task_set.tasks)
     for name in tasks:
         get_map(name)
-    batch = example_batch([get_map(n) for n in record["tasks"]])
-    params = load_policy_params(method, run, batch)
     results = evaluate_tasks(method.policy, params, tasks, args.episodes, args.seed)
     title = f"{record['method']} checkpoint {run}, {args.episodes} episodes per task"
     _console().print(_results_table(title, results, task_set))
@@ -391,6 +376,24 @@ def _evaluate_checkpoint(args: argparse.Namespace) -> None:
 
         write_json(Path(args.out) / "evaluation.json",
                    {"checkpoint": str(run), **summary, "provenance": provenance()})  # fmt: skip
+
+
+# --------------------------------------------------------------------------- skills, replay
+def cmd_skills(args: argparse.Namespace) -> None:
+    from hissd.experiments.skills import skill_figures
+
+    out = Path(args.out) if args.out else Path(args.checkpoint) / "skills"
+    paths = skill_figures(args.checkpoint, _names(args.maps), out, args.episodes, args.seed)
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+
+
+def cmd_replay(args: argparse.Namespace) -> None:
+    from hissd.experiments.replay import replay_gif
+
+    out = Path(args.out) if args.out else Path(args.checkpoint) / f"replay_{args.map}.gif"
+    path, episode = replay_gif(args.checkpoint, args.map, out, args.seed, args.fps)
+    outcome = "won" if episode["won"] else "lost"
+    print(f"{args.map}: {outcome} in {episode['length']} steps; wrote {path}")
 
 
 # ----------------------------------------------------------------------------------- main
@@ -434,6 +437,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reps", type=int, default=2_000,
                    help="bootstrap replications of the confidence intervals")  # fmt: skip
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("skills", help="t-SNE of a HiSSD run's common and task-specific skills")
+    p.add_argument("--checkpoint", required=True, help="a HiSSD training run directory")
+    p.add_argument("--maps", default="3m,4m,5m,10m,12m", help="comma-separated maps")
+    p.add_argument("--episodes", type=int, default=8, help="greedy episodes per map")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="directory for the PNGs and skills.json (default RUN/skills)")
+    p.set_defaults(func=cmd_skills)
+
+    p = sub.add_parser("replay", help="an animated GIF of one greedy episode of a trained policy")
+    p.add_argument("--checkpoint", required=True, help="a training run directory")
+    p.add_argument("--map", required=True, help="any map, e.g. 10m_vs_11m")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=int, default=8)
+    p.add_argument("--out", help="GIF path (default RUN/replay_MAP.gif)")
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("demo", help="the main job on the built-in default: data, HiSSD vs "
                        "BC-t on Marine-Hard, report (about 15 minutes on 2 cores)")  # fmt: skip

@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 from flax import serialization
@@ -27,7 +27,9 @@ from hissd.data.sampler import MultiTaskSampler
 from hissd.envs.maps import MapSpec
 from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, atomic_write_text, provenance, write_json
-from hissd.methods.base import Method
+
+if TYPE_CHECKING:  # methods import the trainer's config; the trainer needs only the type
+    from hissd.methods.base import Method
 
 CHECKPOINT = "checkpoint.msgpack"
 
@@ -247,3 +249,26 @@ def load_policy_params(method: Method, run_dir: str | Path, example_batch) -> An
     state, _ = _load_checkpoint(run_dir, template, expected, _defaults(method))
     return method.policy_params(state)
 
+
+
+def load_trained_policy(run_dir: str | Path) -> tuple[Method, Any, dict]:
+    """``(method, policy parameters, config record)`` of a training run directory, the
+    method rebuilt from the run's own ``config.json`` (so any method or variant loads)."""
+    from hissd.config import from_dict
+    from hissd.data.sampler import example_batch
+    from hissd.envs import get_map
+    from hissd.methods import METHODS, make
+
+    run_dir = Path(run_dir)
+    path = run_dir / "config.json"
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise HissdError(f"{path}: not a training run directory ({e})") from None
+    if record.get("method") not in METHODS:
+        raise HissdError(f"{path}: field 'method' is {record.get('method')!r}, "
+                         f"expected one of {', '.join(METHODS)}")  # fmt: skip
+    config = from_dict(METHODS[record["method"]][1], record["method_config"])
+    method = make(record["method"], config)
+    batch = example_batch([get_map(name) for name in record["tasks"]])
+    return method, load_policy_params(method, run_dir, batch), record

@@ -12,7 +12,6 @@ that stops when every episode of the batch is over; nothing here learns.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +24,7 @@ from hissd.policy import Params, Policy
 EpisodeArrays = dict[str, jax.Array]
 """``obs [B,T,K,D]``, ``state [B,T,S]``, ``avail_actions [B,T,K,A]``, ``actions [B,T,K]``,
 ``reward [B,T]``, ``terminated [B,T]``, ``filled [B,T]``, ``won [B]``, ``length [B]``,
-plus whatever per-step extras the policy reports (e.g. ``log_prob [B,T,K]``)."""
+plus whatever per-step extras the caller records (e.g. skills, unit positions)."""
 
 
 def make_episode_rollout(
@@ -33,7 +32,7 @@ def make_episode_rollout(
     task: SmaxTask,
     episodes: int,
     greedy: bool = False,
-    extras: Callable[[Params, Any, Any, jax.Array], dict[str, jax.Array]] | None = None,
+    extras: Callable[..., dict[str, jax.Array]] | None = None,
 ) -> Callable[[Params, jax.Array], EpisodeArrays]:
     """Build ``rollout(params, key) -> EpisodeArrays`` (jit-compile it at the call site).
 
@@ -42,8 +41,10 @@ def make_episode_rollout(
         task: the task to play.
         episodes: B, episodes run in parallel.
         greedy: passed to ``policy.act``; datasets are sampled from the stochastic policy.
-        extras: optional ``(params, tokens, avail, actions) -> {name: [K] array}`` recorded
-            at each step (the behaviour learner records log-probabilities this way).
+        extras: optional ``(params, carry, env_state, tokens, avail) -> {name: array}`` of
+            one episode, recorded like the observations at ``t = 0 .. len`` (``carry`` is
+            the policy's recurrent state before it acts on ``tokens``). The skill plots
+            record skills this way, the replays the units' positions and health.
     """
     layout: TokenLayout = task.layout()
     k, limit = task.num_agents, task.episode_limit
@@ -68,12 +69,14 @@ def make_episode_rollout(
             terminated=buffer((), jnp.bool_),
             filled=buffer((), jnp.bool_),
         )
-        if extras is not None:
-            probe = jax.eval_shape(
-                lambda: jax.vmap(extras, in_axes=(None, 0, 0, 0))(
-                    params, *parallel_step_tokens(layout, tr.obs, last, tr.avail_actions), last
-                )
+        def record(carry, env_state, tr, last):
+            tokens, avail = parallel_step_tokens(layout, tr.obs, last, tr.avail_actions)
+            return jax.vmap(extras, in_axes=(None, 0, 0, 0, 0))(
+                params, carry, env_state, tokens, avail
             )
+
+        if extras is not None:
+            probe = jax.eval_shape(lambda: record(carry, env_state, tr, last))
             for name, leaf in probe.items():
                 buffers[name] = buffer(leaf.shape[1:], leaf.dtype)
 
@@ -117,15 +120,15 @@ def make_episode_rollout(
                 filled=jnp.ones_like(active),
             )  # fmt: skip
             if extras is not None:
-                values.update(
-                    jax.vmap(extras, in_axes=(None, 0, 0, 0))(params, tokens, avail, actions)
-                )
+                values.update(record(s["carry"], s["env_state"], tr, s["last"]))
             buffers = write(s["buffers"], s["t"], values, active)
             # The observation after this step; overwritten by the next step while the
             # episode runs, so it ends up as the observation after the final step.
             following = dict(
                 obs=new_tr.obs, state=new_tr.world_state, avail_actions=new_tr.avail_actions
             )
+            if extras is not None:
+                following.update(record(carry, env_state, new_tr, actions))
             buffers = write(buffers, s["t"] + 1, following, active)
             finished_now = active & new_tr.done
             return dict(

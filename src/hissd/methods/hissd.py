@@ -570,3 +570,11 @@ class HissdPolicy:
     def act(self, params, carry, tokens, avail_actions, key, greedy):
         logits, history = self.logits(params, carry, tokens)
         return select_actions(logits, avail_actions, key, greedy), history
+
+    def skills(self, params, carry, tokens) -> dict[str, jax.Array]:
+        """What each agent acts with at this step, for the skill plots: the common skill
+        of its own token ``c_t^k [K, dim]`` and its task-specific skill ``z_t^k [K, dim]``."""
+        m = self.method
+        skill, _ = m.skill_encoder.apply(params["skill_encoder"], tokens, carry)
+        task_skill = m.task_encoder.apply(params["task_encoder"], tokens)
+        return {"common_skill": skill[..., 0, :], "task_skill": task_skill}
