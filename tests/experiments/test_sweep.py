@@ -92,8 +92,10 @@ def test_a_killed_sweep_restarted_runs_only_what_is_missing(tmp_path, data_dir):
         run_sweep(longer, results, str(data_dir), lanes=1, progress=False)
 
 
-def test_runs_go_to_a_ray_cluster(tmp_path, data_dir):
+def test_runs_go_to_a_ray_cluster(tmp_path, data_dir, monkeypatch):
     ray = pytest.importorskip("ray")
+    # Ray's workers default to niceness 15, which starves them beside the other tests
+    monkeypatch.setenv("RAY_worker_niceness", "0")
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False,
              object_store_memory=100 * 1024**2)  # fmt: skip
     try:

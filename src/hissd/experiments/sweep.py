@@ -17,7 +17,8 @@ Where the runs execute:
 - on a Ray cluster (``ray_address``, the optional ``ray`` extra): each run is a Ray task
   that runs the same command on a worker. The results and data directories must be on a
   filesystem every worker sees (e.g. NFS); the manifest is written by the submitting
-  process only.
+  process only. Ray runs its workers at niceness 15 unless the cluster was started with
+  ``RAY_worker_niceness=0``; on machines shared with other work, start it so.
 
 Nothing here trains anything itself; it only decides what to run and records what ran.
 """

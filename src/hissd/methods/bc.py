@@ -104,7 +104,7 @@ class BehaviourCloning:
         params = self.agent.init(key, tokens, history, jnp.zeros(tokens.own.shape[:-1]))
         return BcState(
             params=params, opt_state=self._optimizer().init(params),
-            target_return=jnp.asarray(-jnp.inf), step=jnp.zeros((), jnp.int32),
+            target_return=jnp.asarray(-jnp.inf, jnp.float32), step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
     def unroll(self, params, tokens: ObservationTokens, rtg: jax.Array) -> jax.Array:
