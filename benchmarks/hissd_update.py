@@ -48,6 +48,24 @@ def synthetic(spec, episodes: int, length: int, seed: int):
     )  # fmt: skip
 
 
+def time_updates(step, state, data, key, updates: int) -> tuple[float, float]:
+    """``(seconds of the first call, which compiles; median seconds of the next updates)``
+    of a jitted ``step(state, data, key, i)``."""
+    import jax
+
+    start = time.perf_counter()
+    state, metrics = step(state, data, key, 0)
+    jax.block_until_ready(metrics)
+    compile_s = time.perf_counter() - start
+    times = []
+    for i in range(1, updates + 1):
+        start = time.perf_counter()
+        state, metrics = step(state, data, key, i)
+        jax.block_until_ready(metrics)
+        times.append(time.perf_counter() - start)
+    return compile_s, sorted(times)[len(times) // 2]
+
+
 def run_one(method_name: str, preset: str, episodes: int, updates: int, overrides: list[str],
             data_dir: str | None, quality: str) -> dict:  # fmt: skip
     import jax
@@ -71,22 +89,14 @@ def run_one(method_name: str, preset: str, episodes: int, updates: int, override
     sampler = MultiTaskSampler(datasets, episodes)
     key = jax.random.PRNGKey(0)
     state = method.init(key, sampler.sample_tasks(sampler.data, key))
-    step = _compiled_step(method, sampler)
-    start = time.perf_counter()
-    state, metrics = step(state, sampler.data, key, 0)
-    jax.block_until_ready(metrics)
-    compile_s = time.perf_counter() - start
-    times = []
-    for i in range(1, updates + 1):
-        start = time.perf_counter()
-        state, metrics = step(state, sampler.data, key, i)
-        jax.block_until_ready(metrics)
-        times.append(time.perf_counter() - start)
+    compile_s, seconds_per_update = time_updates(
+        _compiled_step(method, sampler), state, sampler.data, key, updates
+    )
     return dict(
         method=method_name, preset=preset, episodes_per_task=episodes,
         overrides=" ".join(overrides), data=f"{data_dir}/{quality}" if data_dir else "synthetic",
         horizon="/".join(map(str, sampler.horizons)),
-        compile_s=compile_s, seconds_per_update=sorted(times)[len(times) // 2],
+        compile_s=compile_s, seconds_per_update=seconds_per_update,
         peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
     )  # fmt: skip
 

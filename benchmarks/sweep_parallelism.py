@@ -23,7 +23,6 @@ import os
 import platform
 import subprocess
 import sys
-import time
 
 TASKS = ("3m", "5m_vs_6m", "9m_vs_10m")
 HORIZON = 101
@@ -35,20 +34,17 @@ def run_one(method_name: str, preset: str, seeds: int, updates: int) -> dict:
     from hissd.data.sampler import MultiTaskSampler
     from hissd.envs import get_map
     from hissd.methods import build
+    from hissd.training import sample_and_update
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from hissd_update import synthetic
+    from hissd_update import synthetic, time_updates
 
     method, config = build(method_name, preset)
     episodes = config.batch_per_task
     datasets = [(get_map(m), synthetic(get_map(m), episodes, HORIZON, i))
                 for i, m in enumerate(TASKS)]  # fmt: skip
     sampler = MultiTaskSampler(datasets, episodes)
-
-    def step(state, data, key, i):
-        sample_key, update_key = jax.random.split(jax.random.fold_in(key, i))
-        return method.update(state, sampler.sample_tasks(data, sample_key), update_key)
-
+    step = sample_and_update(method, sampler)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     example = sampler.sample_tasks(sampler.data, keys[0])
     if seeds == 1:
@@ -56,17 +52,8 @@ def run_one(method_name: str, preset: str, seeds: int, updates: int) -> dict:
     else:
         state = jax.vmap(lambda k: method.init(k, example))(keys)
         key, update = keys, jax.jit(jax.vmap(step, in_axes=(0, None, 0, None)))
-    start = time.perf_counter()
-    state, metrics = update(state, sampler.data, key, 0)
-    jax.block_until_ready(metrics)
-    compile_s = time.perf_counter() - start
-    times = []
-    for i in range(1, updates + 1):
-        start = time.perf_counter()
-        state, metrics = update(state, sampler.data, key, i)
-        jax.block_until_ready(metrics)
-        times.append(time.perf_counter() - start)
-    return {"compile_s": compile_s, "seconds_per_update": sorted(times)[len(times) // 2]}
+    compile_s, seconds_per_update = time_updates(update, state, sampler.data, key, updates)
+    return {"compile_s": compile_s, "seconds_per_update": seconds_per_update}
 
 
 def _spawn(args, seeds: int, core: int | None) -> subprocess.Popen:

@@ -76,7 +76,8 @@ def config_differences(
     return fields
 
 
-def _defaults(method: Method) -> dict[str, dict]:
+def config_defaults(method: Method) -> dict[str, dict]:
+    """The default method and trainer configs, as JSON (what a missing field means)."""
     return {"method_config": jsonable_config(type(method.config)()),
             "train_config": jsonable_config(TrainConfig())}  # fmt: skip
 
@@ -124,6 +125,17 @@ def _truncate_log(path: Path, step: int) -> None:
 _STEP_CACHE: dict[tuple, tuple[Method, Callable]] = {}
 
 
+def sample_and_update(method: Method, sampler: MultiTaskSampler) -> Callable:
+    """The pure training step ``step(state, data, key, i)``: draw a batch with the key
+    ``fold_in(key, i)`` and update (jit it, or vmap it over seeds)."""
+
+    def step(state, data, key, i):
+        sample_key, update_key = jax.random.split(jax.random.fold_in(key, i))
+        return method.update(state, sampler.sample_tasks(data, sample_key), update_key)
+
+    return step
+
+
 def _compiled_step(method: Method, sampler: MultiTaskSampler) -> Callable:
     """``step(state, data, key, i)``: sample a batch and update, jit-compiled once per
     method and sampler shape (runs with the same shapes reuse the compiled program)."""
@@ -131,12 +143,7 @@ def _compiled_step(method: Method, sampler: MultiTaskSampler) -> Callable:
     cached = _STEP_CACHE.get(signature)
     if cached is not None and cached[0] is method:
         return cached[1]
-
-    def step(state, data, key, i):
-        sample_key, update_key = jax.random.split(jax.random.fold_in(key, i))
-        return method.update(state, sampler.sample_tasks(data, sample_key), update_key)
-
-    compiled = jax.jit(step)
+    compiled = jax.jit(sample_and_update(method, sampler))
     _STEP_CACHE[signature] = (method, compiled)
     return compiled
 
@@ -180,7 +187,7 @@ def train(
     step_fn = _compiled_step(method, sampler)
     start = 0
     if resume and (run_dir / CHECKPOINT).exists():
-        state, start = _load_checkpoint(run_dir, state, record, _defaults(method))
+        state, start = _load_checkpoint(run_dir, state, record, config_defaults(method))
         for name in ("metrics.jsonl", "evaluations.jsonl"):
             _truncate_log(run_dir / name, start)
     else:
@@ -246,7 +253,7 @@ def load_policy_params(method: Method, run_dir: str | Path, example_batch) -> An
     meta = json.loads((run_dir / CHECKPOINT).with_suffix(".json").read_text())
     expected = {"method": method.name, "method_config": jsonable_config(method.config),
                 "train_config": meta["train_config"]}  # fmt: skip
-    state, _ = _load_checkpoint(run_dir, template, expected, _defaults(method))
+    state, _ = _load_checkpoint(run_dir, template, expected, config_defaults(method))
     return method.policy_params(state)
 
 

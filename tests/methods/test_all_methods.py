@@ -43,20 +43,16 @@ def test_a_few_updates_lower_the_training_loss(name):
 
 @pytest.mark.parametrize("name", ALL)
 def test_update_keeps_the_state_types_so_the_step_compiles_once(name):
+    from conftest import _random_dataset
+
     method, state, _ = trained(name)
     fresh = jax.eval_shape(lambda: state)
     key = jax.random.PRNGKey(0)
-    sampler = MultiTaskSampler([_random_dataset_cached("3m"), _random_dataset_cached("4m")], 3)
+    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
     init = jax.eval_shape(lambda: method.init(key, sampler.sample_tasks(sampler.data, key)))
     # a weakly typed or re-shaped leaf would make the second call compile again
     avals = lambda tree: [(x.shape, x.dtype, x.weak_type) for x in jax.tree.leaves(tree)]
     assert avals(init) == avals(fresh)
-
-
-def _random_dataset_cached(name):
-    from conftest import _random_dataset
-
-    return _random_dataset(name)
 
 
 @pytest.mark.parametrize("name", ALL)

@@ -121,24 +121,19 @@ def run_status(run_dir: Path) -> str:
     return "pending"
 
 
-def _check_finished_config(spec: RunSpec, run_dir: Path) -> None:
-    """A finished run is reused only if it was trained with this spec's config."""
-    from hissd.methods import build
-    from hissd.training import TrainConfig, config_differences, jsonable_config
+def _check_finished_config(spec: RunSpec, run_dir: Path, method, train_config) -> None:
+    """A finished run is reused only if it was trained with this spec's config (``method``
+    and ``train_config`` are what the spec builds)."""
+    from hissd.training import config_defaults, config_differences, jsonable_config
 
     path = run_dir / "summary.json"
     try:
         summary = json.loads(path.read_text())
     except (OSError, ValueError) as e:
         raise SweepError(f"{path}: unreadable run summary ({e})") from None
-    method, train_config = build(
-        spec.method, spec.preset, spec.overrides,
-        task_set=spec.task_set, quality=spec.quality, seed=spec.seed,
-    )  # fmt: skip
     want = {"method_config": jsonable_config(method.config),
             "train_config": jsonable_config(train_config)}  # fmt: skip
-    defaults = {"method_config": jsonable_config(type(method.config)()),
-                "train_config": jsonable_config(TrainConfig())}  # fmt: skip
+    defaults = config_defaults(method)
     for key, expected in want.items():
         # data_dir says where the data was read, not how the run was trained
         fields = config_differences(summary.get(key, {}), expected, defaults[key], ("data_dir",))
@@ -372,10 +367,14 @@ def run_sweep(
     updates: dict[str, int] = {}
     for spec in specs:
         run_dir = results / spec.name
-        updates[spec.name] = build(spec.method, spec.preset, spec.overrides)[1].updates
+        method, train_config = build(
+            spec.method, spec.preset, spec.overrides,
+            task_set=spec.task_set, quality=spec.quality, seed=spec.seed,
+        )  # fmt: skip
+        updates[spec.name] = train_config.updates
         status = run_status(run_dir)
         if status == "finished":
-            _check_finished_config(spec, run_dir)
+            _check_finished_config(spec, run_dir, method, train_config)
         argv = spec.train_argv(run_dir.resolve(), data_dir)
         log = run_dir / TRAIN_LOG
         records[spec.name] = RunRecord(spec.name, spec.method, spec.task_set, spec.quality,
