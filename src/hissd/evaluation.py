@@ -11,8 +11,10 @@ changing the battle. This module never trains anything.
 from __future__ import annotations
 
 import functools
+import os
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -20,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hissd.compilation import jit
 from hissd.envs.maps import STOP_ACTION, MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.task_sets import TaskSet
@@ -59,6 +62,7 @@ def make_evaluator(
     episodes: int,
     greedy: bool = True,
     layout: TokenLayout | None = None,
+    compile_mode: str = "optimized",
 ) -> Callable[[Params, jax.Array], dict[str, jax.Array]]:
     """Build ``run(params, key) -> per-episode arrays``, jit-compiled once and reusable.
 
@@ -68,6 +72,7 @@ def make_evaluator(
         episodes: parallel episodes per call.
         greedy: passed to ``policy.act`` (the protocol of SPEC section 7 uses greedy).
         layout: token padding (default: the task's own sizes, no padding).
+        compile_mode: see :mod:`hissd.compilation`.
     """
     layout = layout or task.layout()
     k = task.num_agents
@@ -131,7 +136,7 @@ def make_evaluator(
         final = jax.lax.while_loop(not_finished, step, loop_state)
         return {k_: final[k_] for k_ in ("won", "returns", "lengths", "invalid")}
 
-    return jax.jit(run)
+    return jit(run, compile_mode)
 
 
 def _result(task: str, out: dict[str, jax.Array]) -> EvalResult:
@@ -152,6 +157,30 @@ def task_key(seed: int, task: str) -> jax.Array:
     """The evaluation key of one task: depends on the seed and the task name only, so adding
     a task to a set never changes the episodes of the others."""
     return jax.random.fold_in(jax.random.PRNGKey(seed), zlib.crc32(task.encode()))
+
+
+def compile_evaluators(
+    evaluators: dict[str, Callable], params: Params, seed: int = 0
+) -> Iterator[tuple[str, Callable]]:
+    """Compile jitted evaluators (:func:`make_evaluator`, keyed by task name) for
+    ``params``; yield ``(task, compiled evaluator)`` in order, each called like the
+    evaluator with ``(params, task_key(seed, task))``.
+
+    Tracing runs here, one task after another (it holds the GIL); XLA compiles in worker
+    threads, one per core this process may use, so tasks compile side by side and while
+    the next one is traced (six BC-t evaluators, tiny preset, fast compile, 2 cores:
+    16.3 s instead of 20.1 s). With one core they compile in turn.
+    """
+    workers = len(os.sched_getaffinity(0))
+    if workers == 1:  # threads would only take turns on the one core (~8 % slower)
+        for name, run in evaluators.items():
+            yield name, run.lower(params, task_key(seed, name)).compile()
+        return
+    with ThreadPoolExecutor(workers) as pool:
+        futures = [(name, pool.submit(run.lower(params, task_key(seed, name)).compile))
+                   for name, run in evaluators.items()]  # fmt: skip
+        for name, future in futures:
+            yield name, future.result()
 
 
 def evaluate(
@@ -195,19 +224,22 @@ def evaluate_tasks(
     """
     from hissd.progress import progress_bar
 
+    runs = {}
+    for name in tasks:
+        spec = get_map(name)
+        task_policy = policy if isinstance(policy, Policy) else policy(spec)
+        layout = None
+        if pad_to is not None:
+            layout = TokenLayout.for_map(
+                spec, max(pad_to[0], spec.num_allies), max(pad_to[1], spec.num_enemies)
+            )
+        runs[name] = make_evaluator(task_policy, SmaxTask(spec), episodes, greedy, layout)
     results: dict[str, EvalResult] = {}
     with progress_bar(enabled=progress) as bar:
-        job = bar.add_task("evaluating", total=len(tasks))
-        for name in tasks:
+        job = bar.add_task("compiling the evaluators", total=len(tasks))
+        for name, run in compile_evaluators(runs, params, seed):
             bar.update(job, description=f"evaluating {name}")
-            spec = get_map(name)
-            task_policy = policy if isinstance(policy, Policy) else policy(spec)
-            layout = None
-            if pad_to is not None:
-                layout = TokenLayout.for_map(
-                    spec, max(pad_to[0], spec.num_allies), max(pad_to[1], spec.num_enemies)
-                )
-            results[name] = evaluate(task_policy, params, spec, episodes, seed, greedy, layout)
+            results[name] = _result(name, run(params, task_key(seed, name)))
             bar.advance(job)
     return results
 

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import jax
 from flax import serialization
 
+from hissd.compilation import jit
 from hissd.data.format import EpisodeData
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs.maps import MapSpec
@@ -49,6 +50,9 @@ class TrainConfig:
     checkpoint_every: int = 500
     log_every: int = 10
     data_dir: str = "data"
+    # "fast" compiles ~2x faster and runs ~2.5x slower, for compile-bound tiny runs; the
+    # numbers differ in the last bits (hissd.compilation)
+    compile: str = "optimized"
 
 
 class CheckpointMismatchError(HissdError):
@@ -136,14 +140,16 @@ def sample_and_update(method: Method, sampler: MultiTaskSampler) -> Callable:
     return step
 
 
-def _compiled_step(method: Method, sampler: MultiTaskSampler) -> Callable:
+def _compiled_step(
+    method: Method, sampler: MultiTaskSampler, compile_mode: str = "optimized"
+) -> Callable:
     """``step(state, data, key, i)``: sample a batch and update, jit-compiled once per
-    method and sampler shape (runs with the same shapes reuse the compiled program)."""
-    signature = (id(method), *sampler.signature)
+    method, sampler shape and compile mode (runs with the same shapes reuse the program)."""
+    signature = (id(method), compile_mode, *sampler.signature)
     cached = _STEP_CACHE.get(signature)
     if cached is not None and cached[0] is method:
         return cached[1]
-    compiled = jax.jit(sample_and_update(method, sampler))
+    compiled = jit(sample_and_update(method, sampler), compile_mode)
     _STEP_CACHE[signature] = (method, compiled)
     return compiled
 
@@ -168,7 +174,7 @@ def train(
     Returns the summary written to ``summary.json``.
     """
     from hissd.envs.smax import SmaxTask
-    from hissd.evaluation import _result, make_evaluator, task_key
+    from hissd.evaluation import _result, compile_evaluators, make_evaluator, task_key
     from hissd.progress import progress_bar
 
     run_dir = Path(run_dir)
@@ -182,9 +188,11 @@ def train(
     sampler = MultiTaskSampler(datasets, config.batch_per_task)
     key = jax.random.PRNGKey(config.seed)
     init_key, loop_key = jax.random.split(key)
-    state = method.init(init_key, sampler.sample_tasks(sampler.data, init_key))
+    # one compiled program: sampling and initialising op by op would compile every op
+    init = jit(lambda data, k: method.init(k, sampler.sample_tasks(data, k)), config.compile)
+    state = init(sampler.data, init_key)
 
-    step_fn = _compiled_step(method, sampler)
+    step_fn = _compiled_step(method, sampler, config.compile)
     start = 0
     if resume and (run_dir / CHECKPOINT).exists():
         state, start = _load_checkpoint(run_dir, state, record, config_defaults(method))
@@ -199,14 +207,14 @@ def train(
     evaluators: dict[str, Callable] = {}
 
     def evaluate_all(step: int) -> dict:
+        params = method.policy_params(state)
+        missing = {name: make_evaluator(method.policy, SmaxTask(name), config.eval_episodes,
+                                        greedy=True, compile_mode=config.compile)
+                   for name in eval_names if name not in evaluators}  # fmt: skip
+        evaluators.update(compile_evaluators(missing, params, config.seed))
         results = {}
         for name in eval_names:
-            if name not in evaluators:
-                evaluators[name] = make_evaluator(
-                    method.policy, SmaxTask(name), config.eval_episodes, greedy=True
-                )
-            out = evaluators[name](method.policy_params(state), task_key(config.seed, name))
-            result = _result(name, out)
+            result = _result(name, evaluators[name](params, task_key(config.seed, name)))
             # per-episode outcomes too: bootstrap statistics and marl-eval want them
             results[name] = {**result.summary(), "episode_won": result.won.tolist(),
                              "episode_return": result.returns.round(4).tolist()}  # fmt: skip
@@ -249,7 +257,7 @@ def train(
 def load_policy_params(method: Method, run_dir: str | Path, example_batch) -> Any:
     """The policy parameters of a run's checkpoint (config checked against the method)."""
     run_dir = Path(run_dir)
-    template = method.init(jax.random.PRNGKey(0), example_batch)
+    template = jax.eval_shape(method.init, jax.random.PRNGKey(0), example_batch)
     meta = json.loads((run_dir / CHECKPOINT).with_suffix(".json").read_text())
     expected = {"method": method.name, "method_config": jsonable_config(method.config),
                 "train_config": meta["train_config"]}  # fmt: skip

@@ -27,6 +27,7 @@ from flax import serialization
 from hissd.behavior.mappo import load_actor
 from hissd.behavior.replay import read_replay
 from hissd.behavior.rollout import make_episode_rollout
+from hissd.compilation import jit
 from hissd.data.format import DatasetInfo, EpisodeData, read_dataset, write_dataset
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, MapSpec, get_map
 from hissd.envs.smax import SmaxTask
@@ -68,14 +69,16 @@ def collect_episodes(
     seed: int = 0,
     chunk: int = 500,
     progress: bool = True,
+    compile_mode: str = "optimized",
 ) -> EpisodeData:
-    """Sample ``episodes`` episodes of ``spec`` from a behaviour checkpoint (stochastic)."""
+    """Sample ``episodes`` episodes of ``spec`` from a behaviour checkpoint (stochastic;
+    ``compile_mode``: see :mod:`hissd.compilation`)."""
     from hissd.progress import progress_bar
 
     policy, params = load_actor(checkpoint)
     task = SmaxTask(spec)
     chunk = min(chunk, episodes)
-    rollout = jax.jit(make_episode_rollout(policy, task, chunk, greedy=False))
+    rollout = jit(make_episode_rollout(policy, task, chunk, greedy=False), compile_mode)
     parts = []
     key = jax.random.PRNGKey(seed)
     with progress_bar(enabled=progress, unit="episodes") as bar:
@@ -307,6 +310,7 @@ def collect_quality(
     episodes: int = DEFAULT_EPISODES,
     seed: int = 0,
     progress: bool = True,
+    compile_mode: str = "optimized",
 ) -> Path:
     """Write ``<data_dir>/<task>/<quality>.h5`` and its card; returns the file."""
     from hissd.data.cards import write_card
@@ -321,21 +325,22 @@ def collect_quality(
         win = chosen.expert_win_rate if quality == "expert" else chosen.medium_win_rate
         # distinct seeds so medium-expert never holds the same battle twice
         data = collect_episodes(ckpt, spec, episodes, seed * 2 + (quality == "medium"),
-                                progress=progress)  # fmt: skip
+                                progress=progress, compile_mode=compile_mode)  # fmt: skip
         info = DatasetInfo(
             task=task, quality=quality,
             behaviour_policy=f"MAPPO (hissd.behavior.mappo), sampled actions, "
                              f"evaluated win rate {win:.3f}",
             behaviour_checkpoint=str(ckpt.relative_to(repository_root()))
             if ckpt.is_relative_to(repository_root()) else str(ckpt),
-            seed=seed,
+            seed=seed, extras={"compile": compile_mode},
         )  # fmt: skip
     elif quality == "medium-expert":
         parts = []
         for part in ("expert", "medium"):
             part_path = dataset_path(data_dir, task, part)
             if not part_path.exists():
-                collect_quality(task, part, data_dir, policy_dir, episodes, seed, progress)
+                collect_quality(task, part, data_dir, policy_dir, episodes, seed, progress,
+                                compile_mode)
             parts.append(read_dataset(part_path, spec))
         data = EpisodeData.concatenate([p[0] for p in parts])
         info = DatasetInfo(

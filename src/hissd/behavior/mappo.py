@@ -435,11 +435,14 @@ def load_actor(path: str | Path) -> tuple[MappoPolicy, Any]:
     hidden = meta["config"]["hidden"]
     spec = get_map(meta["config"]["map"])
     task = SmaxTask(spec)
-    layout = task.layout()
-    _, tr = task.reset(jax.random.PRNGKey(0))
-    tokens = observation_tokens(layout, tr.obs, jnp.full((task.num_agents,), -1))
-    actor_t = Actor(hidden).init(jax.random.PRNGKey(0), tokens)
-    actor, _ = load_params(path, actor_t)
+
+    def actor_template():
+        _, tr = task.reset(jax.random.PRNGKey(0))
+        tokens = observation_tokens(task.layout(), tr.obs, jnp.full((task.num_agents,), -1))
+        return Actor(hidden).init(jax.random.PRNGKey(0), tokens)
+
+    # shapes only: running the reset and init op by op would compile each op (~6 s)
+    actor, _ = load_params(path, jax.eval_shape(actor_template))
     return MappoPolicy(hidden), actor
 
 

@@ -27,10 +27,12 @@ class DemoSettings:
     episodes: int = 1000  # per source task; the demo preset draws 8 x 300 of them
     overrides: tuple[str, ...] = ()
     reps: int = 2_000  # bootstrap replications of the report's intervals
+    compile: str = "optimized"  # how collection compiles (training: the preset's)
 
 
 DEMO = DemoSettings()
-TINY = DemoSettings(preset="tiny", episodes=16, overrides=("eval_episodes=4",), reps=200)
+TINY = DemoSettings(preset="tiny", episodes=16, overrides=("eval_episodes=4",), reps=200,
+                    compile="fast")
 
 
 def run_demo(out: str | Path, tiny: bool = False, console=None) -> dict[str, Path]:
@@ -52,7 +54,8 @@ def run_demo(out: str | Path, tiny: bool = False, console=None) -> dict[str, Pat
                   f"({settings.episodes} episodes per source task), preset "
                   f"{settings.preset!r}, seed {settings.seed}; output in {out}")  # fmt: skip
     console.print("1/3 collecting the source datasets from behavior_policies/")
-    ensure_datasets(specs, str(data_dir), episodes=settings.episodes, console=console)
+    ensure_datasets(specs, str(data_dir), episodes=settings.episodes, console=console,
+                    compile_mode=settings.compile)
     console.print("2/3 training and evaluating on every source and unseen task")
     run_sweep(specs, results, str(data_dir), sweep_info={"demo": "tiny" if tiny else "demo"})
     console.print("3/3 writing the report")

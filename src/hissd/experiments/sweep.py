@@ -25,6 +25,7 @@ Nothing here trains anything itself; it only decides what to run and records wha
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -203,10 +204,11 @@ Outcome = tuple[int, float]  # (exit status, wall seconds)
 
 
 def _run_command(
-    argv: list[str], log: Path, cores: set[int] | None, poll: Callable[[], None] | None = None
-) -> Outcome:
+    argv: list[str], log: Path, cores: set[int] | None, poll: Callable[[], None] | None = None,
+    on_spawn: Callable[[int], None] | None = None,
+) -> Outcome:  # fmt: skip
     """Run ``argv`` with stdout and stderr appended to ``log``, pinned to ``cores``; call
-    ``poll`` about once a second while it runs."""
+    ``on_spawn`` with its pid, and ``poll`` about once a second while it runs."""
     log.parent.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     started = time.perf_counter()
@@ -218,6 +220,8 @@ def _run_command(
             # before the child's interpreter has started JAX's threads, which inherit it
             # (a preexec_fn would fork a multithreaded parent)
             os.sched_setaffinity(process.pid, cores)
+        if on_spawn is not None:
+            on_spawn(process.pid)
         try:
             while process.poll() is None:
                 time.sleep(1.0)
@@ -236,30 +240,81 @@ def available_cores() -> list[int]:
     return list(range(os.cpu_count() or 1))
 
 
+def _set_process_affinity(pid: int, cores: set[int]) -> None:
+    """Pin every thread of a running process (``sched_setaffinity`` of a pid sets only its
+    main thread's; threads started later inherit the thread that starts them)."""
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:  # finished meanwhile, or no /proc
+        tids = [str(pid)]
+    for tid in tids:
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.sched_setaffinity(int(tid), cores)
+
+
+class _CoreLending:
+    """Lend the cores of lanes that ran out of work to the runs still going. Their
+    compilations use them (the trainer compiles its evaluators in one thread per core it
+    may use); XLA's compute thread pool keeps the size it started with."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._running: dict[int, set[int]] = {}
+        self._idle: set[int] = set()
+
+    def started(self, pid: int, cores: set[int]) -> None:
+        with self._lock:
+            self._running[pid] = cores
+
+    def finished(self, pid: int) -> None:
+        with self._lock:
+            self._running.pop(pid, None)
+
+    def lend(self, cores: set[int]) -> None:
+        with self._lock:
+            self._idle |= cores
+            for pid, own in self._running.items():
+                _set_process_affinity(pid, own | self._idle)
+
+
 Job = tuple[RunSpec, list[str], Path]
 Report = Callable[[RunSpec, str, dict[str, Any]], None]
 
 
 def _run_local(jobs: list[Job], lanes: int, report: Report) -> None:
     """Lanes take jobs most-expensive-first; lane i is pinned to core i (when there are at
-    least as many cores as lanes)."""
+    least as many cores as lanes), and lends it to the runs still going once no job is
+    left for it."""
     todo: queue.Queue[Job] = queue.Queue()
     for job in sorted(jobs, key=lambda j: -j[0].cost):
         todo.put(job)
     cores = available_cores()
     pinned = len(cores) >= lanes > 1
+    lending = _CoreLending()
 
     def lane(index: int) -> None:
+        core = {cores[index]} if pinned else None
         while True:
             try:
                 spec, argv, log = todo.get_nowait()
             except queue.Empty:
+                if core is not None:
+                    lending.lend(core)
                 return
-            core = {cores[index]} if pinned else None
             worker = f"local core {cores[index]}" if pinned else "local"
             report(spec, "running", {"started": time.time(), "worker": worker})
+            pids: list[int] = []
+
+            def spawned(pid: int, core=core, pids=pids) -> None:
+                pids.append(pid)
+                if core is not None:
+                    lending.started(pid, core)
+
             code, wall = _run_command(argv, log, core,
-                                      lambda spec=spec: report(spec, "progress", {}))  # fmt: skip
+                                      lambda spec=spec: report(spec, "progress", {}),
+                                      spawned)  # fmt: skip
+            for pid in pids:
+                lending.finished(pid)
             report(spec, "finished" if code == 0 else "failed",
                    {"returncode": code, "wall_s": wall})  # fmt: skip
 
@@ -318,7 +373,8 @@ def last_step(run_dir: Path) -> int:
 
 
 def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | Path | None = None,
-                    episodes: int = 2000, collect: bool = True, console=None) -> None:  # fmt: skip
+                    episodes: int = 2000, collect: bool = True, console=None,
+                    compile_mode: str = "optimized") -> None:  # fmt: skip
     """Collect the source datasets the runs need and that are not on disk yet (or fail with
     the command that would make them, when ``collect`` is False)."""
     from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_quality, dataset_path
@@ -335,7 +391,7 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
                 f"`hissd data collect --maps {task} --quality {quality}`"
             )
         path = collect_quality(task, quality, data_dir, policy_dir or DEFAULT_POLICY_DIR,
-                               episodes, 0)  # fmt: skip
+                               episodes, 0, compile_mode=compile_mode)  # fmt: skip
         if console is not None:
             console.print(f"collected {path}")
 

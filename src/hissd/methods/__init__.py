@@ -58,10 +58,11 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
         {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 75,
          "lr": 1e-3},
     ),
-    # For tests and smoke runs: about 0.2 s per update at test shapes.
+    # For tests and smoke runs: compile-bound, so compiled fast (hissd.compilation); about
+    # 0.4 s per update at test shapes.
     "tiny": (
         TrainConfig(updates=20, batch_per_task=2, eval_every=0, checkpoint_every=10,
-                    eval_episodes=8),
+                    eval_episodes=8, compile="fast"),
         {"dim": 16, "mlp_dim": 32, "contrastive_samples": 8, "pretrain_updates": 100},
     ),
 }

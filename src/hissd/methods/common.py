@@ -124,6 +124,11 @@ def accumulate(
     """
     grad_fn = jax.value_and_grad(loss_sum, has_aux=True)
     first = jax.tree.map(lambda x: x[0], slices)
+    denominator = jnp.maximum(count, 1)
+    if jax.tree.leaves(slices)[0].shape[0] == 1:  # one slice: no loop to trace and compile
+        (total, aux), grads = grad_fn(params, first)
+        denominator = denominator.astype(total.dtype)
+        return total / denominator, jax.tree.map(lambda g: g / denominator, grads), aux
     aux_shape = jax.eval_shape(loss_sum, params, first)[1]
 
     def body(carry, part):
@@ -135,7 +140,7 @@ def accumulate(
     zeros = (jax.tree.map(jnp.zeros_like, params), jnp.zeros(()),
              jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape))  # fmt: skip
     (grads, total, aux), _ = jax.lax.scan(body, zeros, slices)
-    denominator = jnp.maximum(count, 1).astype(total.dtype)
+    denominator = denominator.astype(total.dtype)
     return total / denominator, jax.tree.map(lambda g: g / denominator, grads), aux
 
 
