@@ -4,10 +4,11 @@
     python benchmarks/compile_time.py --methods hissd --preset small --maps 3m,12m
 
 For each method and mode, in a fresh process pinned to one core (as a sweep lane is):
-jit-compiled ``init``, the training step's tracing (``lower``) and XLA compilation, one
-update, and per map the evaluator's tracing, compilation and one call. Data: synthetic
-episodes at the SMAX shapes of Marine-Hard's source tasks (T = 101), as many episodes
-per task as the preset draws; evaluation: the preset's episodes per task, greedy.
+the jit-compiled sampling and ``init``, the training step's tracing (``lower``) and XLA
+compilation, one update, and per map the evaluator's tracing, compilation and one call.
+Data: synthetic episodes at the SMAX shapes of Marine-Hard's source tasks (T = 101), as
+many episodes per task as the preset draws; evaluation: the preset's episodes per task,
+greedy.
 """
 
 from __future__ import annotations
@@ -35,13 +36,12 @@ def _timed(fn, *args):
 def run_one(method_name: str, preset: str, mode: str, maps: list[str]) -> dict:
     import jax
 
-    from hissd.compilation import jit
     from hissd.data.sampler import MultiTaskSampler
     from hissd.envs import get_map
     from hissd.envs.smax import SmaxTask
     from hissd.evaluation import make_evaluator, task_key
     from hissd.methods import build
-    from hissd.training import sample_and_update
+    from hissd.training import compiled_programs
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from hissd_update import synthetic
@@ -52,9 +52,8 @@ def run_one(method_name: str, preset: str, mode: str, maps: list[str]) -> dict:
                 for i, m in enumerate(TASKS)]  # fmt: skip
     sampler = MultiTaskSampler(datasets, episodes)
     key = jax.random.PRNGKey(0)
-    batch = sampler.sample_tasks(sampler.data, key)
-    state, init_s = _timed(jit(method.init, mode), key, batch)
-    step = jit(sample_and_update(method, sampler), mode)
+    init, step = compiled_programs(method, sampler, mode)
+    state, init_s = _timed(init, sampler.data, key)
     lowered, step_lower_s = _timed(step.lower, state, sampler.data, key, 0)
     compiled, step_compile_s = _timed(lowered.compile)
     _timed(compiled, state, sampler.data, key, 0)

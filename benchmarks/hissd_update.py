@@ -73,7 +73,7 @@ def run_one(method_name: str, preset: str, episodes: int, updates: int, override
     from hissd.data.sampler import MultiTaskSampler
     from hissd.envs import get_map
     from hissd.methods import build
-    from hissd.training import _compiled_step
+    from hissd.training import compiled_programs
 
     method, _ = build(method_name, preset, overrides)
     if data_dir:  # the collected Marine-Hard source datasets
@@ -90,7 +90,7 @@ def run_one(method_name: str, preset: str, episodes: int, updates: int, override
     key = jax.random.PRNGKey(0)
     state = method.init(key, sampler.sample_tasks(sampler.data, key))
     compile_s, seconds_per_update = time_updates(
-        _compiled_step(method, sampler), state, sampler.data, key, updates
+        compiled_programs(method, sampler)[1], state, sampler.data, key, updates
     )
     return dict(
         method=method_name, preset=preset, episodes_per_task=episodes,

@@ -1,13 +1,17 @@
-"""Shared test settings: JAX on the CPU, compiled with cheap optimisation.
+"""Shared test settings: JAX on the CPU, every program compiled in the fast mode.
 
 The suite compiles SMAX for dozens of maps and runs each program only briefly, so XLA's
-expensive backend passes cost more time than they save; numbers do not change.
+optimising passes cost far more time than they save (hissd.compilation: about 4x less
+compile time). Numbers differ from the optimised build's in the last bits, which no
+test depends on; test_training checks that the two modes agree to float precision.
 """
 
 import os
 
+from hissd.compilation import xla_flags  # imports JAX, which starts no backend yet
+
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {xla_flags('fast')}".strip()
 
 
 import functools

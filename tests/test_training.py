@@ -42,3 +42,37 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, random_dataset):
     with pytest.raises(CheckpointMismatchError, match="beta"):
         train(other, RUN, datasets, tmp_path / "full", resume=True, progress=False,
               evaluate_tasks=[])  # fmt: skip
+
+
+def test_fast_and_optimized_compilation_agree_to_float_precision(random_dataset):
+    """The ``fast`` compile mode changes how XLA builds the program, not what it computes:
+    BC-t's initial parameters and first update's losses agree with the optimised build's
+    to float precision (parameters after several Adam steps do not: Adam turns last-bit
+    differences of near-zero gradients into steps of size lr)."""
+    import jax
+    import numpy as np
+
+    from hissd.compilation import compiler_options
+    from hissd.data.sampler import MultiTaskSampler
+    from hissd.methods.bc import BcConfig, BehaviourCloning
+    from hissd.training import sample_and_init, sample_and_update
+
+    method = BehaviourCloning(BcConfig(dim=16, mlp_dim=32))
+    sampler = MultiTaskSampler([random_dataset("3m"), random_dataset("4m")], 2)
+    key = jax.random.PRNGKey(0)
+    # explicit options: the suite's XLA_FLAGS make every default compilation fast
+    optimized = {"xla_backend_optimization_level": 3, "xla_cpu_use_fusion_emitters": True}
+    out = {}
+    for name, options in (("fast", compiler_options("fast")), ("optimized", optimized)):
+        init = jax.jit(sample_and_init(method, sampler)).lower(sampler.data, key)
+        state = init.compile(options)(sampler.data, key)
+        step = jax.jit(sample_and_update(method, sampler))
+        _, metrics = step.lower(state, sampler.data, key, 0).compile(options)(
+            state, sampler.data, key, 0
+        )
+        out[name] = jax.device_get((jax.tree.leaves(state), metrics))
+    for fast, opt in zip(out["fast"][0], out["optimized"][0], strict=True):
+        np.testing.assert_allclose(fast, opt, rtol=1e-5, atol=1e-7)
+    assert out["fast"][1].keys() == out["optimized"][1].keys()
+    for name, value in out["fast"][1].items():
+        np.testing.assert_allclose(value, out["optimized"][1][name], rtol=1e-5, err_msg=name)

@@ -38,3 +38,9 @@ def compiler_options(mode: str) -> dict[str, Any] | None:
 def jit(fun: Callable, mode: str = "optimized", **kwargs: Any) -> Callable:
     """``jax.jit(fun)`` compiled in ``mode``."""
     return jax.jit(fun, compiler_options=compiler_options(mode), **kwargs)
+
+
+def xla_flags(mode: str) -> str:
+    """``XLA_FLAGS`` that make every compilation of a process use ``mode``, jitted by this
+    package or not (set it before JAX starts its backend: a test suite's conftest)."""
+    return " ".join(f"--{k}={str(v).lower()}" for k, v in (compiler_options(mode) or {}).items())

@@ -126,7 +126,7 @@ def _truncate_log(path: Path, step: int) -> None:
         atomic_write_text(path, "".join(ln + "\n" for ln in lines))
 
 
-_STEP_CACHE: dict[tuple, tuple[Method, Callable]] = {}
+_PROGRAMS: dict[tuple, tuple[Method, Callable, Callable]] = {}
 
 
 def sample_and_update(method: Method, sampler: MultiTaskSampler) -> Callable:
@@ -140,18 +140,25 @@ def sample_and_update(method: Method, sampler: MultiTaskSampler) -> Callable:
     return step
 
 
-def _compiled_step(
+def sample_and_init(method: Method, sampler: MultiTaskSampler) -> Callable:
+    """The pure ``init(data, key)``: the state of ``method`` for a batch drawn with ``key``."""
+    return lambda data, key: method.init(key, sampler.sample_tasks(data, key))
+
+
+def compiled_programs(
     method: Method, sampler: MultiTaskSampler, compile_mode: str = "optimized"
-) -> Callable:
-    """``step(state, data, key, i)``: sample a batch and update, jit-compiled once per
-    method, sampler shape and compile mode (runs with the same shapes reuse the program)."""
+) -> tuple[Callable, Callable]:
+    """``(init(data, key), step(state, data, key, i))`` jit-compiled once per method,
+    sampler shape and compile mode (runs with the same shapes reuse the programs). One
+    compiled ``init``: sampling and initialising op by op would compile every op."""
     signature = (id(method), compile_mode, *sampler.signature)
-    cached = _STEP_CACHE.get(signature)
+    cached = _PROGRAMS.get(signature)
     if cached is not None and cached[0] is method:
-        return cached[1]
-    compiled = jit(sample_and_update(method, sampler), compile_mode)
-    _STEP_CACHE[signature] = (method, compiled)
-    return compiled
+        return cached[1], cached[2]
+    init = jit(sample_and_init(method, sampler), compile_mode)
+    step = jit(sample_and_update(method, sampler), compile_mode)
+    _PROGRAMS[signature] = (method, init, step)
+    return init, step
 
 
 def train(
@@ -188,17 +195,16 @@ def train(
     sampler = MultiTaskSampler(datasets, config.batch_per_task)
     key = jax.random.PRNGKey(config.seed)
     init_key, loop_key = jax.random.split(key)
-    # one compiled program: sampling and initialising op by op would compile every op
-    init = jit(lambda data, k: method.init(k, sampler.sample_tasks(data, k)), config.compile)
-    state = init(sampler.data, init_key)
-
-    step_fn = _compiled_step(method, sampler, config.compile)
+    init, step_fn = compiled_programs(method, sampler, config.compile)
     start = 0
     if resume and (run_dir / CHECKPOINT).exists():
-        state, start = _load_checkpoint(run_dir, state, record, config_defaults(method))
+        # shapes only: a checkpoint of another config is refused before anything compiles
+        template = jax.eval_shape(init, sampler.data, init_key)
+        state, start = _load_checkpoint(run_dir, template, record, config_defaults(method))
         for name in ("metrics.jsonl", "evaluations.jsonl"):
             _truncate_log(run_dir / name, start)
     else:
+        state = init(sampler.data, init_key)
         for name in ("metrics.jsonl", "evaluations.jsonl"):
             (run_dir / name).unlink(missing_ok=True)
     write_json(run_dir / "config.json", {**record, "provenance": provenance()})

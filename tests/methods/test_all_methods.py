@@ -10,7 +10,7 @@ import pytest
 from hissd.data.sampler import MultiTaskSampler
 from hissd.evaluation import evaluate
 from hissd.methods import METHODS, build
-from hissd.training import _compiled_step
+from hissd.training import compiled_programs
 
 # lr raised so that a handful of steps shows the loss going down
 TINY = ["lr=0.003"]
@@ -26,7 +26,7 @@ def trained(name: str, updates: int = 12):
     method, _ = build(name, "tiny", TINY)
     key = jax.random.PRNGKey(0)
     state = method.init(key, sampler.sample_tasks(sampler.data, key))
-    step = _compiled_step(method, sampler)
+    step = compiled_programs(method, sampler)[1]
     losses = []
     for i in range(updates):
         state, metrics = step(state, sampler.data, key, i)
@@ -76,7 +76,7 @@ def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
     method, _ = build("odis", "tiny", [*TINY, "pretrain_updates=3"])
     key = jax.random.PRNGKey(0)
     state = method.init(key, sampler.sample_tasks(sampler.data, key))
-    step = _compiled_step(method, sampler)
+    step = compiled_programs(method, sampler)[1]
     metrics = []
     for i in range(14):
         state, m = step(state, sampler.data, key, i)

@@ -11,7 +11,7 @@ from hissd.behavior.rollout import make_episode_rollout
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs import SmaxTask
 from hissd.methods.hissd import Hissd, HissdConfig
-from hissd.training import _compiled_step
+from hissd.training import compiled_programs
 
 EXPERT = DEFAULT_POLICY_DIR / "3m" / "expert.msgpack"
 
@@ -33,7 +33,7 @@ def test_behaviour_cloning_overfits_a_tiny_dataset():
     method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, beta=0.0, lr=3e-3))
     key = jax.random.PRNGKey(0)
     state = method.init(key, sampler.sample_tasks(sampler.data, key))
-    step = _compiled_step(method, sampler)
+    step = compiled_programs(method, sampler)[1]
     accuracies = []
     for i in range(60):
         state, metrics = step(state, sampler.data, key, i)
