@@ -248,6 +248,8 @@ def train(
                 if on_checkpoint is not None:
                     on_checkpoint(done)
             bar.update(job, completed=done)
+    if not (run_dir / CHECKPOINT).exists():  # updates=0: the initial policy, e.g. a baseline
+        _save_checkpoint(run_dir, state, config.updates, record)
     final = evaluate_all(config.updates) if eval_names else {"tasks": {}}
     summary = {
         **record,

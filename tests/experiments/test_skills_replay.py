@@ -13,7 +13,8 @@ pytestmark = pytest.mark.xdist_group("skills")
 
 @pytest.fixture(scope="module")
 def hissd_run(tmp_path_factory, random_dataset):
-    method, config = build("hissd", "tiny", ["updates=2", "checkpoint_every=2"])
+    # the untrained policy: the figures and the GIF need a run, not a good one
+    method, config = build("hissd", "tiny", ["updates=0"])
     run = tmp_path_factory.mktemp("hissd_run")
     train(method, config, [random_dataset("3m"), random_dataset("4m")], run, progress=False,
           evaluate_tasks=[])  # fmt: skip
@@ -43,7 +44,7 @@ def test_skill_figures_cover_every_map_and_quarter(hissd_run, tmp_path):
 def test_skills_need_a_hissd_run(tmp_path, random_dataset):
     from hissd.experiments.skills import skill_figures
 
-    method, config = build("bc-t", "tiny", ["updates=1", "checkpoint_every=1"])
+    method, config = build("bc-t", "tiny", ["updates=0"])
     train(method, config, [random_dataset("3m")], tmp_path / "bc", progress=False,
           evaluate_tasks=[])  # fmt: skip
     with pytest.raises(HissdError, match="'bc-t' has no common and task-specific skills"):

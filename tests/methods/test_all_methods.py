@@ -16,6 +16,9 @@ from hissd.training import compiled_programs
 TINY = ["lr=0.003"]
 # one xdist worker per method, so that each method is trained (and compiled) once
 ALL = [pytest.param(name, marks=pytest.mark.xdist_group(name)) for name in sorted(METHODS)]
+# variants that change only HiSSD's training objective act with HiSSD's own policy code
+OBJECTIVE_ONLY = {"hissd-no-prediction", "hissd-half-negative", "hissd-l2-loss"}
+ACTING = [p for p in ALL if p.values[0] not in OBJECTIVE_ONLY]
 
 
 @functools.cache
@@ -25,8 +28,8 @@ def trained(name: str, updates: int = 12):
     sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
     method, _ = build(name, "tiny", TINY)
     key = jax.random.PRNGKey(0)
-    state = method.init(key, sampler.sample_tasks(sampler.data, key))
-    step = compiled_programs(method, sampler)[1]
+    init, step = compiled_programs(method, sampler)
+    state = init(sampler.data, key)
     losses = []
     for i in range(updates):
         state, metrics = step(state, sampler.data, key, i)
@@ -55,7 +58,7 @@ def test_update_keeps_the_state_types_so_the_step_compiles_once(name):
     assert avals(init) == avals(fresh)
 
 
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("name", ACTING)
 @pytest.mark.parametrize("map_name", ["3m", "13m_vs_15m"])
 def test_policy_acts_on_any_map_with_valid_actions(name, map_name):
     method, state, _ = trained(name)
@@ -75,8 +78,8 @@ def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
     sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
     method, _ = build("odis", "tiny", [*TINY, "pretrain_updates=3"])
     key = jax.random.PRNGKey(0)
-    state = method.init(key, sampler.sample_tasks(sampler.data, key))
-    step = compiled_programs(method, sampler)[1]
+    init, step = compiled_programs(method, sampler)
+    state = init(sampler.data, key)
     metrics = []
     for i in range(14):
         state, m = step(state, sampler.data, key, i)

@@ -32,8 +32,8 @@ def test_behaviour_cloning_overfits_a_tiny_dataset():
     # still run, as in every HiSSD update)
     method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, beta=0.0, lr=3e-3))
     key = jax.random.PRNGKey(0)
-    state = method.init(key, sampler.sample_tasks(sampler.data, key))
-    step = compiled_programs(method, sampler)[1]
+    init, step = compiled_programs(method, sampler)
+    state = init(sampler.data, key)
     accuracies = []
     for i in range(60):
         state, metrics = step(state, sampler.data, key, i)

@@ -23,7 +23,7 @@ def test_native_and_padded_updates_agree(random_dataset, remat):
     native = sampler.sample_tasks(sampler.data, key)
     padded = split_tasks(sampler.sample(sampler.data, key))
     method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, remat=remat))
-    state = method.init(key, native)
+    state = jax.jit(method.init)(key, native)
     update = jax.jit(method.update)
     _, native_metrics = update(state, native, key)
     _, padded_metrics = update(state, padded, key)
@@ -43,7 +43,7 @@ def test_microbatched_update_equals_the_whole_batch_update(random_dataset):
     results = []
     for parts in (1, 2):
         method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, microbatches=parts))
-        state = method.init(key, batches)
+        state = jax.jit(method.init)(key, batches)
         results.append(jax.jit(method.update)(state, batches, key))
     (state_1, metrics_1), (state_2, metrics_2) = results
     for name in metrics_1:
@@ -64,6 +64,6 @@ def test_microbatches_must_divide_the_episodes(random_dataset):
     sampler = MultiTaskSampler([random_dataset("3m")], 3)
     batches = sampler.sample_tasks(sampler.data, jax.random.PRNGKey(0))
     method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, microbatches=2))
-    state = method.init(jax.random.PRNGKey(0), batches)
-    with pytest.raises(ConfigError, match="microbatches"):
-        method.update(state, batches, jax.random.PRNGKey(0))
+    state = jax.eval_shape(method.init, jax.random.PRNGKey(0), batches)
+    with pytest.raises(ConfigError, match="microbatches"):  # raised while tracing
+        jax.eval_shape(method.update, state, batches, jax.random.PRNGKey(0))

@@ -11,6 +11,7 @@ and the ``tiny`` preset, for the test suite). A killed demo started again resume
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,16 +54,19 @@ def run_demo(out: str | Path, tiny: bool = False, console=None) -> dict[str, Pat
                   f"{', '.join(settings.methods)} on {settings.task_set} {settings.quality} data "
                   f"({settings.episodes} episodes per source task), preset "
                   f"{settings.preset!r}, seed {settings.seed}; output in {out}")  # fmt: skip
-    console.print("1/3 collecting the source datasets from behavior_policies/")
+    started = time.perf_counter()
+    elapsed = lambda: f"[{time.perf_counter() - started:.0f} s]"
+    console.print(f"1/3 collecting the source datasets from behavior_policies/ {elapsed()}")
     ensure_datasets(specs, str(data_dir), episodes=settings.episodes, console=console,
                     compile_mode=settings.compile)
-    console.print("2/3 training and evaluating on every source and unseen task")
+    console.print(f"2/3 training and evaluating on every source and unseen task {elapsed()}")
     run_sweep(specs, results, str(data_dir), sweep_info={"demo": "tiny" if tiny else "demo"})
-    console.print("3/3 writing the report")
+    console.print(f"3/3 writing the report {elapsed()}")
     runs = [r for r in load_runs(results) if r.method in settings.methods]
     paths = write_report(runs, out, reps=settings.reps)
     table = per_task_table(aggregate(runs, task_set, "final"), task_set)
     print(f"\nFinal greedy win rate (%), {settings.task_set} {settings.quality}, "
           f"seed {settings.seed}, {len(task_set.tasks)} tasks:\n\n{table}")  # fmt: skip
-    console.print(f"report: {paths['markdown']} (with curves and marl_eval.json beside it)")
+    console.print(f"report: {paths['markdown']} (with curves and marl_eval.json beside it) "
+                  f"{elapsed()}")
     return paths
