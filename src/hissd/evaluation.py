@@ -166,21 +166,24 @@ def compile_evaluators(
     ``params``; yield ``(task, compiled evaluator)`` in order, each called like the
     evaluator with ``(params, task_key(seed, task))``.
 
-    Tracing runs here, one task after another (it holds the GIL); XLA compiles in worker
-    threads, one per core this process may use, so tasks compile side by side and while
-    the next one is traced (six BC-t evaluators, tiny preset, fast compile, 2 cores:
-    16.3 s instead of 20.1 s). With one core they compile in turn.
+    While this process may use one core, each task is traced and compiled in turn. Once
+    it may use more (a sweep lends the cores of lanes that ran out of work), the other
+    tasks are traced one after another (tracing holds the GIL) while XLA compiles them
+    in one thread per core: six tiny BC-t evaluators on 2 cores take 16.3 s instead of
+    20.1 s, six HiSSD ones 17.9 s instead of 23.3 s (threads on a single core would only
+    take turns, ~8 % slower).
     """
-    workers = len(os.sched_getaffinity(0))
-    if workers == 1:  # threads would only take turns on the one core (~8 % slower)
-        for name, run in evaluators.items():
-            yield name, run.lower(params, task_key(seed, name)).compile()
-        return
-    with ThreadPoolExecutor(workers) as pool:
-        futures = [(name, pool.submit(run.lower(params, task_key(seed, name)).compile))
-                   for name, run in evaluators.items()]  # fmt: skip
-        for name, future in futures:
-            yield name, future.result()
+    names = list(evaluators)
+    lower = lambda name: evaluators[name].lower(params, task_key(seed, name))
+    for i, name in enumerate(names):
+        cores = len(os.sched_getaffinity(0))
+        if cores > 1:
+            with ThreadPoolExecutor(cores) as pool:
+                futures = [(n, pool.submit(lower(n).compile)) for n in names[i:]]
+                for n, future in futures:
+                    yield n, future.result()
+            return
+        yield name, lower(name).compile()
 
 
 def evaluate(

@@ -6,7 +6,7 @@ policies on all 12 tasks (3 source, 9 unseen), prints the comparison and writes 
 report (tables, rliable aggregates, learning curves, marl-eval JSON). Everything goes
 through the same sweep, trainer, evaluator and report as a real experiment; only the
 sizes are smaller (the ``demo`` preset: 300 updates; ``--tiny``: 16 episodes per task
-and the ``tiny`` preset, for the test suite). A killed demo started again resumes.
+and the ``tiny`` preset for 10 updates, for the test suite). A killed demo started again resumes.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ class DemoSettings:
 
 
 DEMO = DemoSettings()
-TINY = DemoSettings(preset="tiny", episodes=16, overrides=("eval_episodes=4",), reps=200,
-                    compile="fast")
+TINY = DemoSettings(preset="tiny", episodes=16, overrides=("updates=10", "eval_episodes=4"),
+                    reps=200, compile="fast")
 
 
 def run_demo(out: str | Path, tiny: bool = False, console=None) -> dict[str, Path]:
