@@ -50,8 +50,8 @@ class TrainConfig:
     checkpoint_every: int = 500
     log_every: int = 10
     data_dir: str = "data"
-    # "fast" compiles ~2x faster and runs ~2.5x slower, for compile-bound tiny runs; the
-    # numbers differ in the last bits (hissd.compilation)
+    # "fast" compiles ~4x faster and runs ~3.5x slower, for compile-bound tiny runs; the
+    # numbers agree to float precision, not bit for bit (hissd.compilation)
     compile: str = "optimized"
 
 
