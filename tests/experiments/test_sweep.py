@@ -113,3 +113,28 @@ def test_runs_go_to_a_ray_cluster(tmp_path, data_dir, monkeypatch):
     assert manifest["sweep"]["executor"] == f"ray {address}"
     assert manifest["runs"][0]["worker"].startswith("ray node ")
     assert (results / "bc-t/marine-hard/expert/seed0/summary.json").exists()
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
+def test_a_lane_out_of_work_lends_its_core_to_every_thread_of_a_running_run():
+    from hissd.experiments.sweep import _CoreLending
+
+    cores = sorted(os.sched_getaffinity(0))[:2]
+    # a run with a second thread, started before the lending (as XLA's threads are)
+    code = "import threading, time; threading.Thread(target=time.sleep, args=(30,)).start(); " \
+           "print('ready', flush=True); time.sleep(30)"  # fmt: skip
+    process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        os.sched_setaffinity(process.pid, {cores[0]})
+        assert process.stdout.readline().strip() == "ready"
+        threads = os.listdir(f"/proc/{process.pid}/task")
+        assert len(threads) >= 2
+        assert all(os.sched_getaffinity(int(t)) == {cores[0]} for t in threads)
+        lending = _CoreLending()
+        lending.started(process.pid, {cores[0]})
+        lending.lend({cores[1]})
+        assert all(os.sched_getaffinity(int(t)) == set(cores) for t in threads)
+        lending.finished(process.pid)
+    finally:
+        process.kill()
+        process.wait()
