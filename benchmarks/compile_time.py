@@ -36,21 +36,16 @@ def _timed(fn, *args):
 def run_one(method_name: str, preset: str, mode: str, maps: list[str]) -> dict:
     import jax
 
-    from hissd.data.sampler import MultiTaskSampler
-    from hissd.envs import get_map
     from hissd.envs.smax import SmaxTask
     from hissd.evaluation import make_evaluator, task_key
     from hissd.methods import build
     from hissd.training import compiled_programs
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from hissd_update import synthetic
+    from hissd_update import synthetic_sampler
 
     method, config = build(method_name, preset)
-    episodes = config.batch_per_task
-    datasets = [(get_map(m), synthetic(get_map(m), episodes, HORIZON, i))
-                for i, m in enumerate(TASKS)]  # fmt: skip
-    sampler = MultiTaskSampler(datasets, episodes)
+    sampler = synthetic_sampler(TASKS, config.batch_per_task, HORIZON)
     key = jax.random.PRNGKey(0)
     init, step = compiled_programs(method, sampler, mode)
     state, init_s = _timed(init, sampler.data, key)

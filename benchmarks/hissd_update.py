@@ -48,6 +48,17 @@ def synthetic(spec, episodes: int, length: int, seed: int):
     )  # fmt: skip
 
 
+def synthetic_sampler(tasks, episodes: int, horizon: int):
+    """A multi-task sampler over synthetic episodes of ``tasks``, all ``horizon`` long, that
+    holds as many episodes per task as it draws."""
+    from hissd.data.sampler import MultiTaskSampler
+    from hissd.envs import get_map
+
+    datasets = [(get_map(m), synthetic(get_map(m), episodes, horizon, i))
+                for i, m in enumerate(tasks)]  # fmt: skip
+    return MultiTaskSampler(datasets, episodes)
+
+
 def time_updates(step, state, data, key, updates: int) -> tuple[float, float]:
     """``(seconds of the first call, which compiles; median seconds of the next updates)``
     of a jitted ``step(state, data, key, i)``."""

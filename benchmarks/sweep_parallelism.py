@@ -31,19 +31,14 @@ HORIZON = 101
 def run_one(method_name: str, preset: str, seeds: int, updates: int) -> dict:
     import jax
 
-    from hissd.data.sampler import MultiTaskSampler
-    from hissd.envs import get_map
     from hissd.methods import build
     from hissd.training import sample_and_update
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from hissd_update import synthetic, time_updates
+    from hissd_update import synthetic_sampler, time_updates
 
     method, config = build(method_name, preset)
-    episodes = config.batch_per_task
-    datasets = [(get_map(m), synthetic(get_map(m), episodes, HORIZON, i))
-                for i, m in enumerate(TASKS)]  # fmt: skip
-    sampler = MultiTaskSampler(datasets, episodes)
+    sampler = synthetic_sampler(TASKS, config.batch_per_task, HORIZON)
     step = sample_and_update(method, sampler)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     example = sampler.sample_tasks(sampler.data, keys[0])
