@@ -127,12 +127,17 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 # ------------------------------------------------------------------------------- behavior
 def cmd_behavior_train(args: argparse.Namespace) -> None:
-    from hissd.behavior.mappo import MappoConfig, train
     from hissd.config import apply_overrides
     from hissd.envs import get_map
 
     get_map(args.map)
-    config = MappoConfig(
+    if args.learner == "ppo":
+        from hissd.behavior.ppo import PPOConfig as Config
+        from hissd.behavior.ppo import train
+    else:
+        from hissd.behavior.mappo import MappoConfig as Config
+        from hissd.behavior.mappo import train
+    config = Config(
         map=args.map, seed=args.seed, total_env_steps=args.steps, init_from=args.init_from,
         target_win_rate=args.target,
     )  # fmt: skip
@@ -478,8 +483,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     behavior = sub.add_parser("behavior", help="behaviour policies (the data makers)")
     bsub = behavior.add_subparsers(dest="behavior_command", required=True, metavar="COMMAND")
-    p = bsub.add_parser("train", help="train a MAPPO behaviour policy on one map")
+    p = bsub.add_parser("train", help="train a behaviour policy (MAT or MAPPO) on one map")
     p.add_argument("--map", required=True)
+    p.add_argument("--learner", choices=("ppo", "episodes"), default="ppo",
+                   help="ppo: auto-reset chunks, many updates per compiled call, agent=mat|mappo "
+                   "(default); episodes: the earlier episode-batch MAPPO learner")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=1_000_000, help="environment steps")
     p.add_argument("--init-from", help="start from this checkpoint (curriculum, any map)")
@@ -487,7 +495,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run directory (default runs/behavior/MAP)")
     p.add_argument("--no-resume", dest="resume", action="store_false",
                    help="start afresh even if the run directory has a checkpoint")  # fmt: skip
-    p.add_argument("overrides", nargs="*", metavar="key=value", help="MappoConfig overrides")
+    p.add_argument("overrides", nargs="*", metavar="key=value",
+                   help="PPOConfig (or MappoConfig) overrides, e.g. agent=mappo hidden=128")
     p.set_defaults(func=cmd_behavior_train)
     p = bsub.add_parser("summary", help="write behavior_policies/README.md, a table of the runs")
     p.add_argument("--policies", help="behaviour policy directory (default behavior_policies/)")

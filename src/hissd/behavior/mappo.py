@@ -85,15 +85,22 @@ def masked_pool(x: jax.Array, mask: jax.Array) -> jax.Array:
 
 
 class DeepSetEncoder(nn.Module):
-    """Per-agent summary of own, ally and enemy tokens; also returns enemy embeddings."""
+    """Per-agent summary of own, ally and enemy tokens; also returns enemy embeddings.
+
+    ``entity_width`` (default ``hidden``) is the width of the per-entity embeddings: the
+    ally and enemy activations are ``K x (A + E)`` times wider than the summary, so on a
+    CPU a narrow entity width is what makes a wide actor fast.
+    """
 
     hidden: int
+    entity_width: int | None = None
 
     @nn.compact
     def __call__(self, tokens: ObservationTokens) -> tuple[jax.Array, jax.Array]:
+        width = self.entity_width or self.hidden
         own = nn.relu(nn.Dense(self.hidden, name="own")(tokens.own))
-        allies = nn.relu(nn.Dense(self.hidden, name="ally")(tokens.allies))
-        enemies = nn.relu(nn.Dense(self.hidden, name="enemy")(tokens.enemies))
+        allies = nn.relu(nn.Dense(width, name="ally")(tokens.allies))
+        enemies = nn.relu(nn.Dense(width, name="enemy")(tokens.enemies))
         z = jnp.concatenate(
             [own, masked_pool(allies, tokens.ally_mask), masked_pool(enemies, tokens.enemy_mask)],
             axis=-1,
