@@ -161,7 +161,7 @@ def make_train(config: PPOConfig, task: SmaxTask, agent: ActorCritic):
     """``train(state, updates) -> (state, metrics)``: ``updates`` PPO updates in one
     compiled call (``updates`` is static); metrics are per update, stacked."""
     layout = task.layout()
-    n, t_len, k = config.num_envs, config.rollout_steps, task.num_agents
+    n, t_len = config.num_envs, config.rollout_steps
     optimizer = _optimizer(config)
     batched_states = jax.vmap(lambda s: state_tokens(layout, s))
 
@@ -217,7 +217,8 @@ def make_train(config: PPOConfig, task: SmaxTask, agent: ActorCritic):
         real = tokens.agent_mask.astype(jnp.float32)
         ratio = jnp.exp(log_prob - batch["log_prob"])
         adv = batch["advantages"]
-        surrogate = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - config.clip, 1 + config.clip) * adv)
+        clipped_ratio = jnp.clip(ratio, 1 - config.clip, 1 + config.clip)
+        surrogate = jnp.minimum(ratio * adv, clipped_ratio * adv)
         acting_count = jnp.maximum(acting.sum(), 1.0)
         policy_loss = -(surrogate * acting).sum() / acting_count
         # every agent's value is trained (a dead agent's value still bootstraps its last step)
@@ -238,8 +239,10 @@ def make_train(config: PPOConfig, task: SmaxTask, agent: ActorCritic):
         last_value = jax.vmap(agent.value, in_axes=(None, 0, 0))(
             params, tokens, batched_states(tr.world_state)
         )
-        advantages = gae(traj["reward"], traj["value"], traj["done"], traj["terminal"],
-                         traj["cut_value"], last_value, config.gamma, config.gae_lambda)  # fmt: skip
+        advantages = gae(
+            traj["reward"], traj["value"], traj["done"], traj["terminal"], traj["cut_value"],
+            last_value, config.gamma, config.gae_lambda,
+        )  # fmt: skip
         returns = advantages + traj["value"]
         alive = traj["obs"][..., -OWN_FEATURES] > 0  # own health > 0
         mask = alive.astype(jnp.float32)
@@ -453,7 +456,8 @@ def train(
             lines = []
             for i in range(updates):
                 row = {name: float(v[i]) for name, v in metrics.items()}
-                row.update(update=first + i + 1, env_steps=(first + i + 1) * config.steps_per_update)
+                done = first + i + 1
+                row.update(update=done, env_steps=done * config.steps_per_update)
                 lines.append(json.dumps(row))
             with open(run_dir / "metrics.jsonl", "a") as f:  # appended; truncated on resume
                 f.write("\n".join(lines) + "\n")
