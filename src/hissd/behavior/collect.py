@@ -147,6 +147,11 @@ def select_checkpoints(
         )  # fmt: skip
     curve = _curve(run_dir)
     expert = max(curve, key=lambda e: e["sampled_win_rate"])
+    selection = run_dir / SELECTION_FILE
+    if selection.exists():  # the re-evaluated choice (reevaluate_expert) overrides the curve
+        chosen_update = json.loads(selection.read_text())["chosen"]
+        expert = {"update": chosen_update["update"],
+                  "sampled_win_rate": chosen_update["reevaluated_win_rate"]}  # fmt: skip
     config = json.loads((run_dir / "config.json").read_text())["config"]
     if expert_only:
         return BehaviorCheckpoints(
@@ -175,6 +180,54 @@ def select_checkpoints(
         medium_win_rate=medium["sampled_win_rate"], medium_update=medium["update"],
         replay=medium_dir / "replay",
     )  # fmt: skip
+
+
+SELECTION_FILE = "selection.json"
+REEVALUATION_EPISODES = 1024
+
+
+def reevaluate_expert(
+    run_dir: str | Path,
+    candidates: int = 5,
+    episodes: int = REEVALUATION_EPISODES,
+    seed: int = 1,
+    progress: bool = True,
+) -> dict:
+    """Choose a run's expert without the winner's curse; writes ``selection.json``.
+
+    The checkpoint with the best win rate on a 128-256-episode learning curve is, among
+    many checkpoints of similar strength, mostly the luckiest one. The ``candidates`` best
+    of the curve are therefore evaluated again on ``episodes`` fresh episodes (sampled
+    actions, as the data is collected; another seed than the curve's) and the best of
+    *that* evaluation is the expert. :func:`select_checkpoints` then uses this choice.
+    """
+    from hissd.evaluation import make_evaluator, task_key
+    from hissd.progress import progress_bar
+
+    run_dir = Path(run_dir)
+    curve = _curve(run_dir)
+    config = json.loads((run_dir / "config.json").read_text())["config"]
+    best = sorted(curve, key=lambda e: -e["sampled_win_rate"])[:candidates]
+    task = SmaxTask(get_map(config["map"]))
+    key = task_key(seed + 1000, config["map"])  # the curve's evaluations used task_key(seed)
+    evaluate = None
+    rows = []
+    with progress_bar(enabled=progress, unit="checkpoints") as bar:
+        job = bar.add_task(f"re-evaluating {config['map']}", total=len(best))
+        for entry in best:
+            policy, params = load_actor(run_dir / f"ckpt_{entry['update']:05d}.msgpack")
+            if evaluate is None:  # every checkpoint of a run has the same network
+                evaluate = make_evaluator(policy, task, episodes, greedy=False)
+            won = np.asarray(jax.device_get(evaluate(params, key))["won"])
+            rows.append({"update": entry["update"], "curve_win_rate": entry["sampled_win_rate"],
+                         "reevaluated_win_rate": float(won.mean())})  # fmt: skip
+            bar.update(job, advance=1)
+    chosen = max(rows, key=lambda r: r["reevaluated_win_rate"])
+    record = {"rule": f"best of the {candidates} best curve checkpoints, re-evaluated on "
+                      f"{episodes} sampled-action episodes", "episodes": episodes,
+              "candidates": rows, "chosen": chosen}  # fmt: skip
+    write_json(run_dir / SELECTION_FILE, record)
+    return record
 
 
 def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
@@ -221,6 +274,8 @@ def export_behavior(
     the training episodes up to the medium checkpoint (the medium-replay source),
     subsampled to about ``replay_budget_mb`` so that the files can be committed."""
     run_dir, out_dir = Path(run_dir), Path(out_dir)
+    if not (run_dir / SELECTION_FILE).exists():
+        reevaluate_expert(run_dir)
     chosen = select_checkpoints(run_dir, medium_run, expert_only)
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = _curve(run_dir)
@@ -230,14 +285,19 @@ def export_behavior(
         if ckpt is None:
             continue
         by_update = {e["update"]: e for e in (curve if quality == "expert" else medium_curve)}
-        # the collector needs the actor only; the critic would double the committed size
-        raw = serialization.msgpack_restore(ckpt.read_bytes())
-        atomic_write_bytes(out_dir / f"{quality}.msgpack",
-                           serialization.msgpack_serialize({"actor": raw["actor"]}))  # fmt: skip
         ckpt_meta = json.loads(ckpt.with_suffix(".json").read_text())
+        if ckpt_meta.get("format") == "hissd-mappo-v1":
+            # the collector needs the actor only; the critic would double the committed size
+            raw = serialization.msgpack_restore(ckpt.read_bytes())
+            data = serialization.msgpack_serialize({"actor": raw["actor"]})
+        else:  # the PPO learner's checkpoints already hold only the acting policy
+            data = ckpt.read_bytes()
+        atomic_write_bytes(out_dir / f"{quality}.msgpack", data)
         ckpt_meta["source"] = str(ckpt.name)
         write_json(out_dir / f"{quality}.json", ckpt_meta)
         meta[quality] = by_update[ckpt_meta["update"]]
+    if (run_dir / SELECTION_FILE).exists():
+        meta["selection"] = json.loads((run_dir / SELECTION_FILE).read_text())
     if chosen.replay is not None and chosen.replay.exists():
         meta["replay"] = _export_replay(chosen, out_dir / "replay", replay_budget_mb, seed=0)
     meta["run"] = _run_totals(run_dir, curve)
@@ -297,6 +357,18 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
     return "\n".join(lines) + "\n"
 
 
+def describe_behaviour_policy(checkpoint: Path) -> str:
+    """What made the data, for the card; says when the policy is centralised."""
+    meta = json.loads(checkpoint.with_suffix(".json").read_text())
+    if meta.get("format") == "hissd-mappo-v1":
+        return "MAPPO (hissd.behavior.mappo, decentralised actor)"
+    if meta.get("centralised"):
+        return (f"{meta['agent'].upper()} (hissd.behavior.ppo), centralised: each agent's "
+                "action depends on every agent's observation and on the earlier agents' "
+                "actions")  # fmt: skip
+    return f"{meta['agent'].upper()} (hissd.behavior.ppo, decentralised actor)"
+
+
 # ------------------------------------------------------------------------------ datasets
 def dataset_path(data_dir: str | Path, task: str, quality: str) -> Path:
     return Path(data_dir) / task / f"{quality}.h5"
@@ -328,7 +400,7 @@ def collect_quality(
                                 progress=progress, compile_mode=compile_mode)  # fmt: skip
         info = DatasetInfo(
             task=task, quality=quality,
-            behaviour_policy=f"MAPPO (hissd.behavior.mappo), sampled actions, "
+            behaviour_policy=f"{describe_behaviour_policy(ckpt)}, sampled actions, "
                              f"evaluated win rate {win:.3f}",
             behaviour_checkpoint=str(ckpt.relative_to(repository_root()))
             if ckpt.is_relative_to(repository_root()) else str(ckpt),

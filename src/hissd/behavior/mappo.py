@@ -428,17 +428,24 @@ def load_params(path: str | Path, actor_template, critic_template=None):
     return restored["actor"], restored.get("critic")
 
 
-def load_actor(path: str | Path) -> tuple[MappoPolicy, Any]:
-    """The policy and actor parameters of a MAPPO checkpoint, ready for the evaluator."""
+def load_actor(path: str | Path) -> tuple[Any, Any]:
+    """The policy and its parameters of a behaviour checkpoint (of this episode-batch
+    learner or of :mod:`hissd.behavior.ppo`), ready for the evaluator and collector."""
     path = Path(path)
     meta_path = path.with_suffix(".json")
     try:
         meta = json.loads(meta_path.read_text())
     except (OSError, ValueError) as e:
         raise HissdError(f"{meta_path}: cannot read checkpoint metadata ({e})") from None
+    from hissd.behavior import ppo
+
+    if meta.get("format") == ppo.CHECKPOINT_FORMAT:
+        return ppo.load_policy(path)
     if meta.get("format") != CHECKPOINT_FORMAT:
-        raise HissdError(f"{meta_path}: field 'format' is {meta.get('format')!r}, "
-                         f"expected {CHECKPOINT_FORMAT!r}")  # fmt: skip
+        raise HissdError(
+            f"{meta_path}: field 'format' is {meta.get('format')!r}, "
+            f"expected {CHECKPOINT_FORMAT!r} or {ppo.CHECKPOINT_FORMAT!r}"
+        )
     hidden = meta["config"]["hidden"]
     spec = get_map(meta["config"]["map"])
     task = SmaxTask(spec)

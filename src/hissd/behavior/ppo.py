@@ -138,6 +138,9 @@ def init_state(config: PPOConfig, task: SmaxTask, agent: ActorCritic) -> Learner
     key, init_key, reset_key = jax.random.split(key, 3)
     layout = task.layout()
     env_state, transition = jax.vmap(task.reset)(jax.random.split(reset_key, config.num_envs))
+    # SMAX's reset returns some weakly typed arrays that its step returns strongly typed;
+    # left as they are, the compiled training call would be compiled a second time
+    env_state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), env_state)
     k = task.num_agents
     tokens = observation_tokens(layout, transition.obs[0], jnp.full((k,), -1))
     states = state_tokens(layout, transition.world_state[0])
