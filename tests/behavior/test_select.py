@@ -42,3 +42,25 @@ def test_expert_only_selection_has_no_medium(tmp_path):
     assert chosen.medium is None and chosen.replay is None
     with pytest.raises(HissdError, match="no medium behaviour policy for 3s5z"):
         chosen.require_medium()
+
+
+def test_expert_is_chosen_by_reevaluation_not_by_the_noisy_curve(tmp_path):
+    """The curve says the 3m medium policy (0.375 on 128 episodes) is the best checkpoint;
+    1024 fresh episodes say the expert is, and the selection follows them."""
+    import shutil
+
+    from hissd.behavior.collect import DEFAULT_POLICY_DIR, reevaluate_expert
+
+    source = DEFAULT_POLICY_DIR / "3m"
+    run = write_run(tmp_path / "run", [0.95, 0.80, 0.10])  # updates 2, 4, 6
+    for update, quality in ((2, "medium"), (4, "expert"), (6, "medium")):
+        for suffix in (".msgpack", ".json"):
+            shutil.copy(source / f"{quality}{suffix}", run / f"ckpt_{update:05d}{suffix}")
+    record = reevaluate_expert(run, candidates=2, episodes=1024, progress=False)
+    rates = {r["update"]: r["reevaluated_win_rate"] for r in record["candidates"]}
+    assert set(rates) == {2, 4}  # the two best of the curve, re-evaluated
+    assert rates[4] > rates[2] + 0.2
+    assert record["chosen"]["update"] == 4
+    chosen = select_checkpoints(run, expert_only=True)
+    assert chosen.expert == run / "ckpt_00004.msgpack"
+    assert chosen.expert_win_rate == rates[4]
