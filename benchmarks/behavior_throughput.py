@@ -29,7 +29,7 @@ import time
 import jax
 import jax.numpy as jnp
 
-UPDATES_PER_CALL = 2
+UPDATES_PER_CALL = 1
 
 
 # ------------------------------------------------------------------- the reference recipe

@@ -158,7 +158,16 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     run = Path(args.run)
     chosen = select_checkpoints(run, args.medium_run, args.expert_only)
     out_dir = Path(args.out) if args.out else DEFAULT_POLICY_DIR / chosen.map
-    out = export_behavior(run, out_dir, medium_run=args.medium_run, expert_only=args.expert_only)
+    search = None
+    if args.search:
+        try:
+            candidates, horizon = (int(x) for x in args.search.split(","))
+        except ValueError:
+            raise HissdError(f"--search {args.search!r}: expected CANDIDATES,HORIZON, "
+                             "e.g. 8,24") from None  # fmt: skip
+        search = {"candidates": candidates, "horizon": horizon}
+    out = export_behavior(run, out_dir, medium_run=args.medium_run, expert_only=args.expert_only,
+                          search=search)  # fmt: skip
     medium = ("no medium" if chosen.medium is None
               else f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f})")  # fmt: skip
     _console().print(
@@ -511,6 +520,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--expert-only", action="store_true",
                    help="export the expert alone (no medium checkpoint exists yet)")  # fmt: skip
+    p.add_argument("--search", metavar="C,H",
+                   help="collect the expert data with rollout search over the expert policy: "
+                   "C candidate joint actions per step, each scored by an H-step simulated "
+                   "rollout (reads the environment state; the cards say so)")  # fmt: skip
     p.set_defaults(func=cmd_behavior_export)
 
     data = sub.add_parser("data", help="offline datasets: collect, card, list")

@@ -73,3 +73,30 @@ def test_missing_behaviour_policy_is_refused(tmp_path, quality):
 
     with pytest.raises(HissdError, match=r"none.*no behaviour evaluations"):
         collect_quality("3m", quality, tmp_path / "data", policy_dir=tmp_path / "none")
+
+
+def test_rollout_search_improves_its_base_policy_and_the_card_says_how(tmp_path):
+    """One-step lookahead over simulated futures wins more 3m battles than the committed
+    3m medium policy it searches with, and the dataset's card names the search."""
+    import json
+    import shutil
+
+    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_episodes, collect_quality
+
+    source = DEFAULT_POLICY_DIR / "3m"
+    policies = tmp_path / "policies" / "3m"
+    policies.mkdir(parents=True)
+    for suffix in (".msgpack", ".json"):  # the medium policy plays the searching expert
+        shutil.copy(source / f"medium{suffix}", policies / f"expert{suffix}")
+    meta = json.loads((source / "behavior.json").read_text())
+    meta["search"] = {"candidates": 8, "horizon": 16}
+    (policies / "behavior.json").write_text(json.dumps(meta))
+
+    base = collect_episodes(source / "medium.msgpack", get_map("3m"), 128, seed=0, chunk=128,
+                            progress=False, compile_mode="fast")  # fmt: skip
+    path = collect_quality("3m", "expert", tmp_path / "data", tmp_path / "policies",
+                           episodes=128, progress=False, compile_mode="fast")  # fmt: skip
+    data, info = read_dataset(path, get_map("3m"))
+    assert float(np.mean(data.won)) >= float(np.mean(base.won)) + 0.2
+    assert "rollout search (8 candidate joint actions" in info.behaviour_policy
+    assert "centralised and privileged" in path.with_suffix(".md").read_text()

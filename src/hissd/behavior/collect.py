@@ -15,6 +15,7 @@ and vmapped over episodes, in chunks. The behaviour policies themselves live in
 
 from __future__ import annotations
 
+import io
 import json
 import shutil
 from dataclasses import dataclass
@@ -70,13 +71,18 @@ def collect_episodes(
     chunk: int = 500,
     progress: bool = True,
     compile_mode: str = "optimized",
+    search: dict | None = None,
 ) -> EpisodeData:
     """Sample ``episodes`` episodes of ``spec`` from a behaviour checkpoint (stochastic;
-    ``compile_mode``: see :mod:`hissd.compilation`)."""
+    ``compile_mode``: see :mod:`hissd.compilation`). ``search`` (``{"candidates": C,
+    "horizon": H}``) improves the checkpoint's policy by :class:`RolloutSearch`."""
+    from hissd.behavior.search import RolloutSearch
     from hissd.progress import progress_bar
 
     policy, params = load_actor(checkpoint)
     task = SmaxTask(spec)
+    if search:
+        policy = RolloutSearch(policy, task, **search)
     chunk = min(chunk, episodes)
     rollout = jit(make_episode_rollout(policy, task, chunk, greedy=False), compile_mode)
     parts = []
@@ -269,6 +275,7 @@ def export_behavior(
     replay_budget_mb: float = 3.0,
     medium_run: str | Path | None = None,
     expert_only: bool = False,
+    search: dict | None = None,
 ) -> Path:
     """Copy a run's expert and medium actors and its learning curve to ``out_dir``, with
     the training episodes up to the medium checkpoint (the medium-replay source),
@@ -300,11 +307,16 @@ def export_behavior(
         meta["selection"] = json.loads((run_dir / SELECTION_FILE).read_text())
     if chosen.replay is not None and chosen.replay.exists():
         meta["replay"] = _export_replay(chosen, out_dir / "replay", replay_budget_mb, seed=0)
+    config = json.loads((run_dir / "config.json").read_text())["config"]
+    if "agent" in config:
+        meta["learner"] = f"PPO, {config['agent'].upper()}"
     meta["run"] = _run_totals(run_dir, curve)
     meta["curve"] = curve
     if medium_run:
         meta["medium_run"] = _run_totals(Path(medium_run), medium_curve)
         meta["medium_curve"] = medium_curve
+    if search:
+        meta["search"] = search
     write_json(out_dir / "behavior.json", meta)
     return out_dir
 
@@ -322,6 +334,32 @@ def _sparkline(curve: list[dict], points: int = 8) -> str:
     return " ".join(f"{curve[i]['sampled_win_rate']:.2f}" for i in idx)
 
 
+def plot_curve(meta: dict, path: Path) -> None:
+    """``curve.png``: sampled (and greedy) win rate against environment steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve = meta["curve"]
+    steps = np.array([e["env_steps"] for e in curve]) / 1e6
+    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
+    ax.plot(steps, [e["sampled_win_rate"] for e in curve], label="sampled")
+    if all("greedy_win_rate" in e for e in curve):
+        ax.plot(steps, [e["greedy_win_rate"] for e in curve], label="greedy", alpha=0.6)
+    target = EXPERT_TARGETS.get(meta["map"])
+    if target is not None:
+        ax.axhline(target, color="grey", linestyle=":", label=f"target {target:.2f}")
+    ax.set(xlabel="environment steps (M)", ylabel="win rate", ylim=(0, 1.02),
+           title=f"{meta['map']}: {meta.get('learner', 'MAPPO (episode batches)')}")  # fmt: skip
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
 def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
     """A Markdown table of the committed behaviour policies: each run's steps, wall time,
     win-rate curve, expert and medium checkpoints, against the expert targets."""
@@ -329,18 +367,24 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
     lines = [
         "# Behaviour policies", "",
         "Written by `hissd behavior summary` from each map's `behavior.json`. Win rates are",
-        "of the sampling (stochastic) policy, 128 evaluation episodes per checkpoint; the",
-        "curve lists the sampled win rate at 8 evenly spaced evaluations of the run.", "",
-        "| map | target | expert (update) | medium (update) | env steps | wall min | finished "
-        "| curve | medium-replay episodes |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "of the sampling (stochastic) policy, the one the datasets are collected with: on",
+        "the learning curve 128 (episode-batch MAPPO learner) or 256 (PPO learner) episodes",
+        "per checkpoint; the expert of a PPO run is re-evaluated on 1024 fresh episodes and",
+        "chosen on that (`selection.json`), so its number is not the curve's luckiest. The",
+        "curve column lists the sampled win rate at 8 evenly spaced evaluations; `curve.png`",
+        "beside each map's files plots every evaluation against environment steps.", "",
+        "| map | learner | target | expert (update) | medium (update) | env steps | wall min "
+        "| finished | curve | medium-replay episodes |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
     for meta_path in sorted(policy_dir.glob("*/behavior.json")):
         meta = json.loads(meta_path.read_text())
         name, run = meta["map"], meta["run"]
         expert, medium = meta["expert"], meta.get("medium")
         target = EXPERT_TARGETS.get(name)
-        reached = "" if target is None else (" (met)" if expert["sampled_win_rate"] >= target
+        expert_rate = meta.get("selection", {}).get("chosen", {}).get(
+            "reevaluated_win_rate", expert["sampled_win_rate"])
+        reached = "" if target is None else (" (met)" if expert_rate >= target
                                              else " (not met)")  # fmt: skip
         medium_text = ("-" if not medium
                        else f"{medium['sampled_win_rate']:.3f} ({medium['update']})")  # fmt: skip
@@ -348,13 +392,27 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
             medium_text += " from a from-scratch run"
         replay = meta.get("replay", {}).get("exported_episodes", 0)
         finished = "yes" if run["finished"] else "stopped"
+        learner = meta.get("learner", "MAPPO (episode batches)")
+        reevaluated = " re-evaluated" if "selection" in meta else ""
         lines.append(
-            f"| {name} | {'-' if target is None else f'{target:.2f}'}{reached} "
-            f"| {expert['sampled_win_rate']:.3f} ({expert['update']}) | {medium_text} "
+            f"| {name} | {learner} | {'-' if target is None else f'{target:.2f}'}{reached} "
+            f"| {expert_rate:.3f}{reevaluated} ({expert['update']}) | {medium_text} "
             f"| {run['env_steps']:,} | {run['wall_s'] / 60:.0f} | {finished} "
             f"| {_sparkline(meta['curve'])} | {replay or '-'} |"
         )
+        plot_curve(meta, meta_path.parent / "curve.png")
     return "\n".join(lines) + "\n"
+
+
+def expert_search(policy_dir: Path) -> dict | None:
+    """The rollout-search settings of a map's expert (``"search"`` in ``behavior.json``,
+    set by ``hissd behavior export --search C,H``), or None."""
+    meta_path = Path(policy_dir) / "behavior.json"
+    if not meta_path.exists():
+        return None
+    search = json.loads(meta_path.read_text()).get("search")
+    return None if not search else {"candidates": int(search["candidates"]),
+                                    "horizon": int(search["horizon"])}  # fmt: skip
 
 
 def describe_behaviour_policy(checkpoint: Path) -> str:
@@ -395,13 +453,24 @@ def collect_quality(
     if quality in ("expert", "medium"):
         ckpt = chosen.expert if quality == "expert" else chosen.medium
         win = chosen.expert_win_rate if quality == "expert" else chosen.medium_win_rate
+        search = expert_search(Path(policy_dir) / task) if quality == "expert" else None
         # distinct seeds so medium-expert never holds the same battle twice
         data = collect_episodes(ckpt, spec, episodes, seed * 2 + (quality == "medium"),
-                                progress=progress, compile_mode=compile_mode)  # fmt: skip
+                                progress=progress, compile_mode=compile_mode,
+                                search=search)  # fmt: skip
+        description = f"{describe_behaviour_policy(ckpt)}, sampled actions"
+        if search:
+            description += (
+                f", improved by rollout search ({search['candidates']} candidate joint actions "
+                f"per step, each scored by a simulated rollout of up to {search['horizon']} "
+                "steps; the search reads the environment state, so the data maker is "
+                "centralised and privileged)"
+            )
+        else:
+            description += f", evaluated win rate {win:.3f}"
         info = DatasetInfo(
             task=task, quality=quality,
-            behaviour_policy=f"{describe_behaviour_policy(ckpt)}, sampled actions, "
-                             f"evaluated win rate {win:.3f}",
+            behaviour_policy=description,
             behaviour_checkpoint=str(ckpt.relative_to(repository_root()))
             if ckpt.is_relative_to(repository_root()) else str(ckpt),
             seed=seed, extras={"compile": compile_mode},

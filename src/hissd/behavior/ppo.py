@@ -78,7 +78,7 @@ class PPOConfig:
     episode_limit: int = DEFAULT_EPISODE_LIMIT
     eval_every_steps: int = 500_000
     eval_episodes: int = 256
-    replay_episodes: int = 32  # sampled-policy episodes kept at each evaluation
+    replay_episodes: int = 128  # sampled-policy episodes kept at each evaluation
     init_from: str | None = None  # a checkpoint of this learner or of the MAPPO one
     target_win_rate: float | None = None  # stop once the sampled win rate reaches it
     compile: str = "optimized"
@@ -525,9 +525,10 @@ def _wall(evaluations: list[dict]) -> float:
 
 
 def _check_same_run(recorded: dict, config: PPOConfig, run_dir: Path) -> None:
-    """A run resumes only under the config it was started with (the step budget and the
-    target may change: a run can be extended)."""
-    free = {"total_env_steps", "target_win_rate"}
+    """A run resumes only under the config it was started with (but see ``free``)."""
+    # none of these changes the learner's state: a run can be extended, its stopping
+    # target moved, and the number of kept replay episodes per evaluation changed
+    free = {"total_env_steps", "target_win_rate", "replay_episodes", "eval_episodes"}
     for name, value in dataclasses.asdict(config).items():
         if name not in free and name in recorded and recorded[name] != value:
             raise HissdError(f"{run_dir / 'config.json'}: field {name!r} is {recorded[name]!r}, "

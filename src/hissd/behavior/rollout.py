@@ -37,7 +37,10 @@ def make_episode_rollout(
     """Build ``rollout(params, key) -> EpisodeArrays`` (jit-compile it at the call site).
 
     Args:
-        policy: acts on tokens of the task's own (unpadded) layout.
+        policy: acts on tokens of the task's own (unpadded) layout. A policy with
+            ``plans_with_state = True`` (:class:`hissd.behavior.search.RolloutSearch`)
+            is called as ``plan(params, carry, env_state, tokens, avail, last, key)``
+            instead of ``act``: it may read the environment's state.
         task: the task to play.
         episodes: B, episodes run in parallel.
         greedy: passed to ``policy.act``; datasets are sampled from the stochastic policy.
@@ -106,9 +109,16 @@ def make_episode_rollout(
             key, act_key, env_key = jax.random.split(s["key"], 3)
             tr = s["tr"]
             tokens, avail = parallel_step_tokens(layout, tr.obs, s["last"], tr.avail_actions)
-            actions, carry = jax.vmap(policy.act, in_axes=(None, 0, 0, 0, 0, None))(
-                params, s["carry"], tokens, avail, jax.random.split(act_key, episodes), greedy
-            )
+            act_keys = jax.random.split(act_key, episodes)
+            if getattr(policy, "plans_with_state", False):
+                # a search-based data maker also reads the environment's state (its card says so)
+                actions, carry = jax.vmap(policy.plan, in_axes=(None, 0, 0, 0, 0, 0, 0))(
+                    params, s["carry"], s["env_state"], tokens, avail, s["last"], act_keys
+                )
+            else:
+                actions, carry = jax.vmap(policy.act, in_axes=(None, 0, 0, 0, 0, None))(
+                    params, s["carry"], tokens, avail, act_keys, greedy
+                )
             actions = jnp.where(tokens.agent_alive, actions[:, :k], STOP_ACTION).astype(jnp.int32)
             env_state, new_tr = jax.vmap(task.step)(
                 jax.random.split(env_key, episodes), s["env_state"], actions
