@@ -10,6 +10,10 @@ cd "$(dirname "$0")/.."
 map=$1 core=$2 steps=${3:-20000000}
 shift $(( $# < 3 ? $# : 3 ))
 mkdir -p runs/behavior
+if [ ! -d "runs/behavior/ppo_$map" ] && [ -d "behavior_runs/ppo_$map" ]; then
+  cp -r "behavior_runs/ppo_$map" "runs/behavior/ppo_$map"  # saved by save_behavior_run.sh
+  echo "resuming from the committed behavior_runs/ppo_$map"
+fi
 nohup taskset -c "$core" hissd behavior train --map "$map" --steps "$steps" \
   --out "runs/behavior/ppo_$map" eval_every_steps=262144 "$@" \
   >> "runs/behavior/ppo_$map.log" 2>&1 &

@@ -82,16 +82,17 @@ class ActorCritic(Protocol):
 
 # ----------------------------------------------------------------------------------- MAPPO
 class AttackHead(nn.Module):
-    """One attack logit per enemy token: a query from the agent's summary dotted with the
-    enemy's embedding. Linear in the enemy count, where an MLP over (summary, enemy)
-    pairs cost 3x the rest of the actor."""
+    """One attack logit per enemy token: a query from the agent's summary dotted with a
+    ``width``-d key of each enemy embedding. Linear in the enemy count, where an MLP over
+    (summary, enemy) pairs cost 3x the rest of the actor; keys as narrow as the entity
+    embeddings keep it cheap on maps with many enemies."""
 
-    hidden: int
+    width: int
 
     @nn.compact
     def __call__(self, summary: jax.Array, enemies: jax.Array) -> jax.Array:
-        query = nn.Dense(self.hidden, kernel_init=nn.initializers.orthogonal(0.01))(summary)
-        keys = nn.Dense(self.hidden, use_bias=False)(enemies)
+        query = nn.Dense(self.width, kernel_init=nn.initializers.orthogonal(0.01))(summary)
+        keys = nn.Dense(self.width, use_bias=False)(enemies)
         return (query[..., None, :] * keys).sum(-1)
 
 
@@ -107,7 +108,8 @@ class EntityActor(nn.Module):
         move = nn.Dense(NUM_NON_ATTACK_ACTIONS, kernel_init=nn.initializers.orthogonal(0.01))(
             summary
         )
-        return jnp.concatenate([move, AttackHead(self.hidden)(summary, enemies)], axis=-1)
+        attack = AttackHead(self.entity_width)(summary, enemies)
+        return jnp.concatenate([move, attack], axis=-1)
 
 
 class StateCritic(nn.Module):

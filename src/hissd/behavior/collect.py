@@ -316,7 +316,11 @@ def export_behavior(
         meta["medium_run"] = _run_totals(Path(medium_run), medium_curve)
         meta["medium_curve"] = medium_curve
     if search:
-        meta["search"] = search
+        played = collect_episodes(chosen.expert, get_map(chosen.map), REEVALUATION_EPISODES,
+                                  seed=2, chunk=256, search=search)  # fmt: skip
+        meta["search"] = {**search, "episodes": REEVALUATION_EPISODES,
+                          "win_rate": float(np.mean(played.won)),
+                          "mean_return": float(np.mean(played.episode_return))}  # fmt: skip
     write_json(out_dir / "behavior.json", meta)
     return out_dir
 
@@ -384,6 +388,9 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
         target = EXPERT_TARGETS.get(name)
         expert_rate = meta.get("selection", {}).get("chosen", {}).get(
             "reevaluated_win_rate", expert["sampled_win_rate"])
+        search = meta.get("search")
+        if search and "win_rate" in search:  # the data is collected with the search
+            expert_rate = search["win_rate"]
         reached = "" if target is None else (" (met)" if expert_rate >= target
                                              else " (not met)")  # fmt: skip
         medium_text = ("-" if not medium
@@ -394,6 +401,9 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
         finished = "yes" if run["finished"] else "stopped"
         learner = meta.get("learner", "MAPPO (episode batches)")
         reevaluated = " re-evaluated" if "selection" in meta else ""
+        if search:
+            reevaluated = (f" with search {search['candidates']},{search['horizon']} (policy "
+                           f"alone {meta['selection']['chosen']['reevaluated_win_rate']:.3f})")
         lines.append(
             f"| {name} | {learner} | {'-' if target is None else f'{target:.2f}'}{reached} "
             f"| {expert_rate:.3f}{reevaluated} ({expert['update']}) | {medium_text} "

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Keep a running PPO behaviour run across sessions: copy what resuming and exporting it
+# need (config, logs, resume state, the latest and the 5 best checkpoints, replay chunks)
+# from runs/behavior/ppo_MAP/ into the committed behavior_runs/ppo_MAP/. Run it while the
+# run goes on (every file is copied whole; resume.msgpack is written atomically by the
+# learner), then commit. scripts/train_behavior_ppo.sh restores from there when
+# runs/behavior/ppo_MAP/ does not exist (a fresh clone).
+#   scripts/save_behavior_run.sh MAP
+set -euo pipefail
+cd "$(dirname "$0")/.."
+map=$1
+src="runs/behavior/ppo_$map" dst="behavior_runs/ppo_$map"
+[ -f "$src/resume.msgpack" ] || { echo "$src: no resume state yet" >&2; exit 2; }
+mkdir -p "$dst/replay"
+cp "$src/resume.msgpack" "$dst/resume.msgpack.tmp" && mv "$dst/resume.msgpack.tmp" "$dst/resume.msgpack"
+cp "$src/config.json" "$src/evaluations.jsonl" "$src/metrics.jsonl" "$dst/"
+keep=$(python3 - "$src" <<'PY'
+import json, sys
+curve = [json.loads(l) for l in open(f"{sys.argv[1]}/evaluations.jsonl") if l.strip()]
+best = sorted(curve, key=lambda e: -e["sampled_win_rate"])[:5]
+print(" ".join(f"ckpt_{u:05d}" for u in sorted({e["update"] for e in best} | {curve[-1]["update"]})))
+PY
+)
+rm -f "$dst"/ckpt_*
+for name in $keep; do cp "$src/$name.msgpack" "$src/$name.json" "$dst/"; done
+cp "$src"/replay/chunk_*.h5 "$dst/replay/"
+echo "saved $src -> $dst ($(du -sh "$dst" | cut -f1)): $keep"
