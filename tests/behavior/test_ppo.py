@@ -89,6 +89,16 @@ def test_resumed_training_equals_uninterrupted_training(tmp_path):
     # a run resumes only under its own config (the step budget may grow)
     with pytest.raises(HissdError, match=r"config.json: field 'hidden' is 16"):
         train(dataclasses.replace(config, hidden=32), tmp_path / "cut", progress=False)
+    # its checkpoints export, load and summarise like the episode learner's
+    from hissd.behavior.collect import export_behavior, load_actor, summarise_policies
+
+    out = export_behavior(tmp_path / "cut", tmp_path / "policies" / "3m", expert_only=True)
+    meta = json.loads((out / "behavior.json").read_text())
+    assert meta["learner"] == "PPO, MAPPO" and len(meta["selection"]["candidates"]) == 2
+    policy, _ = load_actor(out / "expert.msgpack")
+    assert type(policy).__name__ == "EntityPolicy"
+    table = summarise_policies(tmp_path / "policies")
+    assert "| 3m | PPO, MAPPO | 0.95" in table and (out / "curve.png").stat().st_size > 1000
 
 
 @pytest.mark.xdist_group("ppo_learns")
