@@ -8,6 +8,7 @@ stderr and exit status 2, not a traceback.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -156,8 +157,9 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     from hissd.behavior.collect import DEFAULT_POLICY_DIR, export_behavior, select_checkpoints
 
     run = Path(args.run)
-    chosen = select_checkpoints(run, args.medium_run, args.expert_only)
-    out_dir = Path(args.out) if args.out else DEFAULT_POLICY_DIR / chosen.map
+    config = json.loads((run / "config.json").read_text())["config"] if (
+        run / "config.json").exists() else {}
+    out_dir = Path(args.out) if args.out else DEFAULT_POLICY_DIR / config.get("map", run.name)
     search = None
     if args.search:
         try:
@@ -168,6 +170,7 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
         search = {"candidates": candidates, "horizon": horizon}
     out = export_behavior(run, out_dir, medium_run=args.medium_run, expert_only=args.expert_only,
                           search=search)  # fmt: skip
+    chosen = select_checkpoints(run, args.medium_run, args.expert_only)  # after re-evaluation
     medium = ("no medium" if chosen.medium is None
               else f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f})")  # fmt: skip
     _console().print(
