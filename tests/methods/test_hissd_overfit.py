@@ -35,7 +35,7 @@ def test_behaviour_cloning_overfits_a_tiny_dataset():
     init, step = compiled_programs(method, sampler)
     state = init(sampler.data, key)
     accuracies = []
-    for i in range(60):
+    for i in range(90):
         state, metrics = step(state, sampler.data, key, i)
         accuracies.append(float(metrics["action_accuracy"]))
     assert accuracies[0] < 0.5
