@@ -43,7 +43,7 @@ from hissd.envs.tokens import (
     state_tokens,
 )
 from hissd.errors import HissdError
-from hissd.io import atomic_write_bytes, atomic_write_text, provenance, write_json
+from hissd.io import atomic_write_bytes, provenance, write_json
 from hissd.policy import masked_logits, select_actions
 
 
@@ -497,7 +497,9 @@ def train(
     sampled_eval = make_evaluator(policy, task, config.eval_episodes, greedy=False)
     replay = ReplayWriter(run_dir / "replay", task.spec, config.episode_limit)
     replay.truncate(int(state.update))
-    _truncate_logs(run_dir, int(state.update))
+    from hissd.behavior.ppo import truncate_logs  # ppo imports this module's networks
+
+    truncate_logs(run_dir, int(state.update))
     rng = np.random.default_rng(config.seed)
 
     start_update = int(state.update)
@@ -554,17 +556,6 @@ def train(
                    wall_s=sum_wall(run_dir), best=best, curve=evaluations)  # fmt: skip
     write_json(run_dir / "summary.json", summary)
     return summary
-
-
-def _truncate_logs(run_dir: Path, update: int) -> None:
-    """Drop log lines of updates after the checkpoint a run resumes from."""
-    for name in ("metrics.jsonl", "evaluations.jsonl"):
-        path = run_dir / name
-        if path.exists():
-            lines = [
-                ln for ln in path.read_text().splitlines() if json.loads(ln)["update"] <= update
-            ]
-            atomic_write_text(path, "".join(ln + "\n" for ln in lines))
 
 
 def sum_wall(run_dir: Path) -> float:

@@ -443,7 +443,7 @@ def train(
     replay_rollout = jax.jit(make_episode_rollout(policy, task, config.replay_episodes))
     replay = ReplayWriter(run_dir / "replay", task.spec, config.episode_limit)
     replay.truncate(int(state.update))
-    _truncate_logs(run_dir, int(state.update))
+    truncate_logs(run_dir, int(state.update))
 
     started = time.perf_counter()
     total = config.total_updates
@@ -535,7 +535,7 @@ def _check_same_run(recorded: dict, config: PPOConfig, run_dir: Path) -> None:
                              f"the resumed run asks for {value!r}")  # fmt: skip
 
 
-def _truncate_logs(run_dir: Path, update: int) -> None:
+def truncate_logs(run_dir: Path, update: int) -> None:
     """Drop log lines of updates after the state a run resumes from."""
     for name in ("metrics.jsonl", "evaluations.jsonl"):
         path = run_dir / name
