@@ -217,7 +217,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def cmd_sweep(args: argparse.Namespace) -> None:
-    from hissd.data.format import QUALITIES
+    from hissd.data import QUALITIES
     from hissd.experiments import load_runs, write_report
     from hissd.experiments.sweep import ensure_datasets, make_grid, run_sweep
 
@@ -253,7 +253,7 @@ QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all")
 
 def cmd_data_collect(args: argparse.Namespace) -> None:
     from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_quality
-    from hissd.data.format import QUALITIES
+    from hissd.data import QUALITIES
     from hissd.envs import get_map, get_task_set
 
     if args.maps:
@@ -276,8 +276,8 @@ def cmd_data_collect(args: argparse.Namespace) -> None:
 
 
 def cmd_data_card(args: argparse.Namespace) -> None:
+    from hissd.data import read_dataset
     from hissd.data.cards import dataset_card, write_card
-    from hissd.data.format import read_dataset
 
     data, info = read_dataset(args.path)
     print(dataset_card(data, info, args.path))
@@ -321,7 +321,7 @@ def cmd_data_list(args: argparse.Namespace) -> None:
 # ---------------------------------------------------------------------------------- train
 def _source_datasets(task_set, quality: str, data_dir: str):
     from hissd.behavior.collect import dataset_path
-    from hissd.data.format import read_dataset
+    from hissd.data import read_dataset
     from hissd.envs import get_map
 
     datasets = []

@@ -1,18 +1,26 @@
 """Small file helpers shared by every writer: atomic writes and run provenance.
 
-Everything the project writes goes through :func:`atomic_write_bytes` (write to a
-temporary name in the same directory, then rename), so an interrupted run never leaves a
-half-written file under the final name.
+Every file the project writes whole (datasets, cards, checkpoints, configs, summaries,
+reports, plots) goes through :func:`atomic_write_bytes` or :func:`temporary_sibling`: it
+is written under a temporary name in the same directory, then renamed, so an interrupted
+run never leaves a half-written file under the final name. Logs (``metrics.jsonl``,
+``evaluations.jsonl``, behaviour ``log.jsonl``) are the exception: they are appended a
+line at a time, so an interruption can cut at most the last line; readers skip a line
+that does not parse, and a resumed run rewrites the log up to its checkpoint (atomically)
+before appending again.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import os
 import platform
+import secrets
 import subprocess
 import tempfile
+from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -26,7 +34,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
+        os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes 0600; give the usual file mode
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -38,10 +46,30 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return path
 
 
-def _umask() -> int:
+def umask() -> int:
+    """The process's file-creation mask (read without changing it)."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+@contextlib.contextmanager
+def temporary_sibling(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path``, renamed onto it when the block succeeds.
+
+    Same directory, so ``os.replace`` is an atomic rename on one filesystem. The name is
+    fresh, so the file is created with the usual permissions (``mkstemp`` would make 0600).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    try:
+        yield temporary
+        with open(temporary, "rb+") as handle:
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -23,7 +23,7 @@ import jax
 from flax import serialization
 
 from hissd.compilation import jit
-from hissd.data.format import EpisodeData
+from hissd.data import EpisodeData
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs.maps import MapSpec
 from hissd.errors import HissdError

@@ -29,7 +29,7 @@ from hissd.behavior.mappo import load_actor
 from hissd.behavior.replay import read_replay
 from hissd.behavior.rollout import make_episode_rollout
 from hissd.compilation import jit
-from hissd.data.format import DatasetInfo, EpisodeData, read_dataset, write_dataset
+from hissd.data import DatasetInfo, EpisodeData, read_dataset, write_dataset
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError

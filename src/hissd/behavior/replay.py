@@ -16,7 +16,7 @@ import h5py
 import numpy as np
 
 from hissd.envs.maps import MapSpec
-from hissd.io import _umask
+from hissd.io import umask
 
 
 class ReplayWriter:
@@ -45,7 +45,7 @@ class ReplayWriter:
         arrays = {k: np.concatenate([p[k] for p in self._pending]) for k in self._pending[0]}
         last = int(arrays["update"].max())
         fd, tmp = tempfile.mkstemp(suffix=".tmp", dir=self.directory)
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; chunks are shared like datasets
+        os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes 0600; chunks are shared like datasets
         os.close(fd)
         try:
             with h5py.File(tmp, "w") as f:

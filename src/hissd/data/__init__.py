@@ -1,36 +1,38 @@
-"""Offline datasets: the HDF5 episode format, reading the authors' data, dataset cards.
+"""Offline datasets: the episode arrays (``episodes``), their metadata (``info``), our
+HDF5 files (``hdf5``), the authors' PyMARL files (``pymarl``), dataset cards (``cards``),
+where a task set's files live (``catalog``) and the sampler (``sampler``).
 
 Importing this package is cheap: the SMAX map table (and jaxmarl) is loaded only when a
 file's task has to be looked up.
 """
 
 from hissd.data.cards import card_path, dataset_card, write_card
-from hissd.data.format import (
+from hissd.data.episodes import (
     EPISODE_FIELDS,
     FIELDS,
     PYMARL_LAYOUT,
     QUALITIES,
     SMAX_LAYOUT,
     STEP_FIELDS,
+    DatasetSummary,
+    EpisodeData,
+    compute_checksum,
+)
+from hissd.data.errors import (
     ChecksumMismatchError,
     CorruptFileError,
     DatasetError,
-    DatasetInfo,
     DatasetNotFoundError,
-    DatasetSummary,
     DtypeMismatchError,
-    EpisodeData,
     InconsistentDataError,
     LayoutMismatchError,
     MissingFieldError,
     ShapeMismatchError,
     TaskMismatchError,
-    check_smax_layout,
-    compute_checksum,
-    read_dataset,
-    read_pymarl_dir,
-    write_dataset,
 )
+from hissd.data.hdf5 import check_smax_layout, read_dataset, write_dataset
+from hissd.data.info import DatasetInfo
+from hissd.data.pymarl import read_pymarl_dir
 
 __all__ = [
     "EPISODE_FIELDS",

@@ -10,14 +10,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from hissd.data.format import (
-    SMAX_LAYOUT,
-    DatasetInfo,
-    DatasetSummary,
-    EpisodeData,
-    _temporary_sibling,
-    compute_checksum,
-)
+from hissd.data.episodes import SMAX_LAYOUT, DatasetSummary, EpisodeData, compute_checksum
+from hissd.data.info import DatasetInfo
+from hissd.io import temporary_sibling
 
 _LAYOUT_NOTES = {
     SMAX_LAYOUT: "SMAX unit-list observations (jaxmarl 0.2.x), tokenised by hissd.envs.tokens",
@@ -94,6 +89,6 @@ def write_card(data: EpisodeData, info: DatasetInfo, path: str | os.PathLike[str
     """
     target = card_path(path)
     text = dataset_card(data, info, path)
-    with _temporary_sibling(target) as temporary:
+    with temporary_sibling(target) as temporary:
         temporary.write_text(text, encoding="utf-8")
     return target

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hissd.data.format import EpisodeData
+from hissd.data.episodes import EpisodeData
 from hissd.envs.maps import STOP_ACTION, MapSpec
 from hissd.envs.tokens import ObservationTokens, StateTokens, TokenLayout, episode_tokens
 

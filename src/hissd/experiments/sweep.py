@@ -96,7 +96,7 @@ def make_grid(
 ) -> list[RunSpec]:
     """Every combination, checked: unknown methods, task sets, qualities and presets (and
     overrides that fit no config field) raise before anything runs."""
-    from hissd.data.format import QUALITIES
+    from hissd.data import QUALITIES
     from hissd.envs import get_task_set
     from hissd.methods import build
 
