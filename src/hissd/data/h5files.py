@@ -1,0 +1,72 @@
+"""Opening and reading HDF5 files so that every h5py failure becomes a one-line
+:class:`~hissd.data.errors.DatasetError` naming the file and the field."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from hissd.data.episodes import format_shape
+from hissd.data.errors import (
+    CorruptFileError,
+    DatasetError,
+    DatasetNotFoundError,
+    MissingFieldError,
+)
+
+
+class ReadingErrors:
+    """Maps h5py's exceptions while reading one file to :class:`CorruptFileError`."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.field: str | None = None
+
+    def __enter__(self) -> ReadingErrors:
+        return self
+
+    def __exit__(self, kind: type | None, error: BaseException | None, trace: Any) -> bool:
+        if error is None or isinstance(error, DatasetError):
+            return False
+        # h5py reports a damaged file as OSError (open, bad chunk, fletcher32 failure),
+        # sometimes KeyError/RuntimeError (a damaged object header) or ValueError.
+        if isinstance(error, OSError | KeyError | RuntimeError | ValueError | TypeError):
+            what = "reading it" if self.field is None else "decoding this field"
+            raise CorruptFileError(
+                self.path, self.field, f"expected readable HDF5, {what} failed: {error}"
+            ) from error
+        return False
+
+
+def open_hdf5(path: Path) -> h5py.File:
+    """Open ``path`` read-only; a missing, directory or non-HDF5 path is a DatasetError."""
+    if not path.exists():
+        raise DatasetNotFoundError(path, None, "expected a dataset file, found nothing")
+    if path.is_dir():
+        raise DatasetError(
+            path, None, "expected an HDF5 file, got a directory (use read_pymarl_dir for one)"
+        )
+    try:
+        return h5py.File(path, "r")
+    except OSError as error:
+        raise CorruptFileError(path, None, f"expected an HDF5 file, cannot open it: {error}") from (
+            error
+        )
+
+
+def require_fields(
+    handle: h5py.File, path: Path, fields: Mapping[str, tuple[np.dtype, tuple[str, ...]]]
+) -> None:
+    present = set(handle.keys())
+    for name, (dtype, symbols) in fields.items():
+        if name not in present or not isinstance(handle[name], h5py.Dataset):
+            raise MissingFieldError(
+                path,
+                name,
+                f"expected a dataset {format_shape(symbols)} {dtype}, not in the file "
+                f"(it has {', '.join(sorted(present)) or 'nothing'})",
+            )
