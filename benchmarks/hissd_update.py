@@ -30,7 +30,7 @@ SOURCE = {"3m": 61, "5m_vs_6m": 71, "9m_vs_10m": 141}
 def synthetic(spec, episodes: int, length: int, seed: int):
     import numpy as np
 
-    from hissd.data.format import EpisodeData
+    from hissd.data import EpisodeData
 
     rng = np.random.default_rng(seed)
     n, t, k = episodes, length, spec.num_allies
@@ -89,7 +89,7 @@ def run_one(method_name: str, preset: str, episodes: int, updates: int, override
     method, _ = build(method_name, preset, overrides)
     if data_dir:  # the collected Marine-Hard source datasets
         from hissd.behavior.collect import dataset_path
-        from hissd.data.format import read_dataset
+        from hissd.data import read_dataset
 
         datasets = [(get_map(m), read_dataset(dataset_path(data_dir, m, quality), get_map(m))[0])
                     for m in SOURCE]  # fmt: skip

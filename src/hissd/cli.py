@@ -319,24 +319,6 @@ def cmd_data_list(args: argparse.Namespace) -> None:
 
 
 # ---------------------------------------------------------------------------------- train
-def _source_datasets(task_set, quality: str, data_dir: str):
-    from hissd.behavior.collect import dataset_path
-    from hissd.data import read_dataset
-    from hissd.envs import get_map
-
-    datasets = []
-    for name in task_set.source:
-        path = dataset_path(data_dir, name, quality)
-        if not path.exists():
-            raise UserError(
-                f"{path}: no {quality} dataset for {name}; collect it with "
-                f"`hissd data collect --task-set {task_set.name} --quality {quality}`"
-            )
-        data, _ = read_dataset(path, get_map(name))
-        datasets.append((get_map(name), data))
-    return datasets
-
-
 def cmd_train(args: argparse.Namespace) -> None:
     from hissd.envs import get_task_set
     from hissd.methods import build
@@ -347,14 +329,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         args.method, args.config, args.overrides,
         task_set=args.task_set, quality=args.quality, seed=args.seed,
     )  # fmt: skip
-    datasets = _source_datasets(task_set, config.quality, config.data_dir)
     out = Path(args.out or f"runs/{args.method}/{args.task_set}/{args.quality}/seed{args.seed}")
-    choices = {"all": task_set.tasks, "source": task_set.source, "none": ()}
-    if config.eval_tasks not in choices:
-        raise UserError(f"config field 'eval_tasks': expected one of {', '.join(choices)}, "
-                        f"got {config.eval_tasks!r}")  # fmt: skip
-    summary = train(method, config, datasets, out, resume=args.resume,
-                    evaluate_tasks=list(choices[config.eval_tasks]))  # fmt: skip
+    summary = train(method, config, out, resume=args.resume)
     _results_from_summary(summary, task_set)
     _console().print(f"wrote {out}")
 
@@ -376,7 +352,7 @@ def _results_from_summary(summary: dict, task_set) -> None:
 def _evaluate_checkpoint(args: argparse.Namespace) -> None:
     from hissd.envs import get_map, get_task_set
     from hissd.evaluation import evaluate_tasks, summarise
-    from hissd.training import load_trained_policy
+    from hissd.methods import load_trained_policy
 
     run = Path(args.checkpoint)
     method, params, record = load_trained_policy(run)

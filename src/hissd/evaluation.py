@@ -47,6 +47,21 @@ class EvalResult:
     def episodes(self) -> int:
         return len(self.won)
 
+    @classmethod
+    def from_arrays(cls, task: str, out: dict[str, jax.Array]) -> EvalResult:
+        """The result of an evaluator's per-episode arrays (:func:`make_evaluator`)."""
+        out = jax.device_get(out)
+        return cls(
+            task=task,
+            win_rate=float(np.mean(out["won"])),
+            mean_return=float(np.mean(out["returns"])),
+            mean_length=float(np.mean(out["lengths"])),
+            won=np.asarray(out["won"]),
+            returns=np.asarray(out["returns"]),
+            lengths=np.asarray(out["lengths"]),
+            invalid_actions=int(np.sum(out["invalid"])),
+        )
+
     def summary(self) -> dict[str, Any]:
         """JSON-ready scalars (no per-episode arrays)."""
         d = asdict(self)
@@ -139,20 +154,6 @@ def make_evaluator(
     return jit(run, compile_mode)
 
 
-def _result(task: str, out: dict[str, jax.Array]) -> EvalResult:
-    out = jax.device_get(out)
-    return EvalResult(
-        task=task,
-        win_rate=float(np.mean(out["won"])),
-        mean_return=float(np.mean(out["returns"])),
-        mean_length=float(np.mean(out["lengths"])),
-        won=np.asarray(out["won"]),
-        returns=np.asarray(out["returns"]),
-        lengths=np.asarray(out["lengths"]),
-        invalid_actions=int(np.sum(out["invalid"])),
-    )
-
-
 def task_key(seed: int, task: str) -> jax.Array:
     """The evaluation key of one task: depends on the seed and the task name only, so adding
     a task to a set never changes the episodes of the others."""
@@ -202,7 +203,7 @@ def evaluate(
     if not isinstance(task, SmaxTask):
         task = SmaxTask(task)
     run = make_evaluator(policy, task, episodes, greedy, layout)
-    return _result(task.name, run(params, task_key(seed, task.name)))
+    return EvalResult.from_arrays(task.name, run(params, task_key(seed, task.name)))
 
 
 PolicyForTask = Policy | Callable[[MapSpec], Policy]
@@ -242,24 +243,9 @@ def evaluate_tasks(
         job = bar.add_task("compiling the evaluators", total=len(tasks))
         for name, run in compile_evaluators(runs, params, seed):
             bar.update(job, description=f"evaluating {name}")
-            results[name] = _result(name, run(params, task_key(seed, name)))
+            results[name] = EvalResult.from_arrays(name, run(params, task_key(seed, name)))
             bar.advance(job)
     return results
-
-
-def evaluate_task_set(
-    policy: PolicyForTask,
-    params: Params,
-    task_set: TaskSet,
-    episodes: int = 32,
-    seed: int = 0,
-    greedy: bool = True,
-    progress: bool = True,
-) -> dict[str, EvalResult]:
-    """Evaluate on every source and unseen task of ``task_set`` (source tasks first)."""
-    return evaluate_tasks(
-        policy, params, task_set.tasks, episodes, seed, greedy, progress=progress
-    )
 
 
 def summarise(task_set: TaskSet | None, results: dict[str, EvalResult]) -> dict[str, Any]:

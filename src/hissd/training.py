@@ -1,18 +1,16 @@
 """The method-agnostic offline trainer: sample, update, log, checkpoint, evaluate.
 
-``train(method, config, datasets, run_dir)`` knows a method only through the
-:class:`hissd.methods.base.Method` interface. One jit-compiled step draws a multi-task
-batch with the sampler and applies ``method.update``; the key of step ``i`` is
-``fold_in(key, i)``, so a run resumed from a checkpoint (``resume=True``) ends with the
-same parameters as an uninterrupted one. Checkpoints are flax msgpack trees written to a
-temporary name and renamed, with a JSON record of the configs they belong to; loading a
-checkpoint never runs code.
+``train(method, config, run_dir)`` knows a method only through the
+:class:`hissd.methods.base.Method` interface and reads the source datasets its config
+names (``task_set``, ``quality``, ``data_dir``; :mod:`hissd.data.catalog`). One
+jit-compiled step draws a multi-task batch with the sampler and applies
+``method.update``; the key of step ``i`` is ``fold_in(key, i)``, so a run resumed from a
+checkpoint (``resume=True``) ends with the same parameters as an uninterrupted one. The
+run directory's files are :mod:`hissd.runs`'s.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -20,19 +18,31 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import jax
-from flax import serialization
 
 from hissd.compilation import jit
-from hissd.data import EpisodeData
+from hissd.config import ConfigError
+from hissd.data.episodes import EpisodeData
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs.maps import MapSpec
-from hissd.errors import HissdError
-from hissd.io import atomic_write_bytes, atomic_write_text, provenance, write_json
+from hissd.io import provenance, write_json
+from hissd.runs import (
+    CHECKPOINT,
+    CONFIG,
+    EVALUATIONS,
+    METRICS,
+    SUMMARY,
+    append_jsonl,
+    jsonable_config,
+    load_checkpoint,
+    remove_logs,
+    save_checkpoint,
+    truncate_logs,
+)
 
 if TYPE_CHECKING:  # methods import the trainer's config; the trainer needs only the type
     from hissd.methods.base import Method
 
-CHECKPOINT = "checkpoint.msgpack"
+EVAL_TASK_CHOICES = ("all", "source", "none")
 
 
 @dataclass(frozen=True)
@@ -46,7 +56,8 @@ class TrainConfig:
     batch_per_task: int = 32  # trajectories per task per batch (paper: 32)
     eval_every: int = 0  # updates between evaluations of every task (0: only at the end)
     eval_episodes: int = 32
-    eval_tasks: str = "all"  # all (source and unseen), source, or none (smoke runs)
+    # all: the task set's source and unseen tasks; source: the tasks trained on; none
+    eval_tasks: str = "all"
     checkpoint_every: int = 500
     log_every: int = 10
     data_dir: str = "data"
@@ -55,75 +66,32 @@ class TrainConfig:
     compile: str = "optimized"
 
 
-class CheckpointMismatchError(HissdError):
-    """A checkpoint written by a run with another config."""
-
-
-def jsonable_config(config: Any) -> dict:
-    return json.loads(json.dumps(dataclasses.asdict(config), default=str))
-
-
-def config_differences(
-    got: dict, want: dict, defaults: dict | None = None, ignore: tuple[str, ...] = ()
-) -> list[str]:
-    """The fields where two JSON configs differ. A field missing from ``got`` (written
-    before the field existed) counts as its default, so adding a config field with a
-    default does not orphan older checkpoints."""
-    defaults = defaults or {}
-    missing = object()
-    fields = []
-    for k in sorted(got.keys() | want.keys()):
-        if k in ignore:
-            continue
-        if got.get(k, defaults.get(k, missing)) != want.get(k, defaults.get(k, missing)):
-            fields.append(k)
-    return fields
-
-
 def config_defaults(method: Method) -> dict[str, dict]:
     """The default method and trainer configs, as JSON (what a missing field means)."""
     return {"method_config": jsonable_config(type(method.config)()),
             "train_config": jsonable_config(TrainConfig())}  # fmt: skip
 
 
-def _load_checkpoint(
-    run_dir: Path, template: Any, expected: dict, defaults: dict | None = None
-) -> tuple[Any, int]:
-    meta_path = (run_dir / CHECKPOINT).with_suffix(".json")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, ValueError) as e:
-        raise HissdError(f"{meta_path}: cannot read checkpoint record ({e})") from None
-    for key in ("method", "method_config", "train_config"):
-        got, want = meta.get(key), expected[key]
-        if isinstance(got, dict) and isinstance(want, dict):
-            # a resumed run may be made longer
-            ignore = ("updates",) if key == "train_config" else ()
-            fields = config_differences(got, want, (defaults or {}).get(key), ignore)
-        else:
-            fields = [] if got == want else [f"{got!r} != {want!r}"]
-        if fields:
-            raise CheckpointMismatchError(
-                f"{meta_path}: field {key!r} differs from this run's config "
-                f"({', '.join(fields)}); use another run directory"
-            )
-    try:
-        state = serialization.from_bytes(template, (run_dir / CHECKPOINT).read_bytes())
-    except (OSError, ValueError, KeyError) as e:
-        path = run_dir / CHECKPOINT
-        raise HissdError(f"{path}: cannot restore the training state ({e})") from None
-    return state, int(meta["step"])
+def run_record(method: Method, config: TrainConfig, tasks: Sequence[str]) -> dict:
+    """What a run's ``config.json``, checkpoint record and summary say it is."""
+    return {"method": method.name, "method_config": jsonable_config(method.config),
+            "train_config": jsonable_config(config), "tasks": list(tasks)}  # fmt: skip
 
 
-def _save_checkpoint(run_dir: Path, state: Any, step: int, record: dict) -> None:
-    atomic_write_bytes(run_dir / CHECKPOINT, serialization.to_bytes(jax.device_get(state)))
-    write_json((run_dir / CHECKPOINT).with_suffix(".json"), {**record, "step": step})
+def evaluation_tasks(config: TrainConfig, trained_on: Sequence[str]) -> list[str]:
+    """The maps a run evaluates (``config.eval_tasks``): ``source`` the tasks it trained
+    on; ``all`` those and the task set's unseen tasks; ``none`` nothing (smoke runs)."""
+    from hissd.envs import get_task_set
 
-
-def _truncate_log(path: Path, step: int) -> None:
-    if path.exists():
-        lines = [ln for ln in path.read_text().splitlines() if json.loads(ln)["step"] <= step]
-        atomic_write_text(path, "".join(ln + "\n" for ln in lines))
+    if config.eval_tasks not in EVAL_TASK_CHOICES:
+        raise ConfigError(f"field 'eval_tasks' is {config.eval_tasks!r}, expected one of "
+                          f"{', '.join(EVAL_TASK_CHOICES)}")  # fmt: skip
+    if config.eval_tasks == "none":
+        return []
+    tasks = list(trained_on)
+    if config.eval_tasks == "all":
+        tasks += [t for t in get_task_set(config.task_set).unseen if t not in tasks]
+    return tasks
 
 
 _PROGRAMS: dict[tuple, tuple[Method, Callable, Callable]] = {}
@@ -131,10 +99,21 @@ _PROGRAMS: dict[tuple, tuple[Method, Callable, Callable]] = {}
 
 def sample_and_update(method: Method, sampler: MultiTaskSampler) -> Callable:
     """The pure training step ``step(state, data, key, i)``: draw a batch with the key
-    ``fold_in(key, i)`` and update (jit it, or vmap it over seeds)."""
+    ``fold_in(key, i)`` and update (jit it, or vmap it over seeds).
+
+    A method whose update is unchanged by trailing padded steps says so with a true
+    ``horizon_invariant`` attribute; its batches are then cut to the sampler's smallest
+    bucket that holds them (:meth:`MultiTaskSampler.apply`: the same episodes, the same
+    numbers to float precision, fewer steps computed). Any other method gets the full
+    horizons, as its update may draw random numbers shaped by them (HiSSD's contrastive
+    agent-steps, ODIS's Gumbel noise), which the cut would change.
+    """
+    bucketed = bool(getattr(method, "horizon_invariant", False))
 
     def step(state, data, key, i):
         sample_key, update_key = jax.random.split(jax.random.fold_in(key, i))
+        if bucketed:
+            return sampler.apply(method.update, state, data, sample_key, update_key)
         return method.update(state, sampler.sample_tasks(data, sample_key), update_key)
 
     return step
@@ -164,34 +143,40 @@ def compiled_programs(
 def train(
     method: Method,
     config: TrainConfig,
-    datasets: Sequence[tuple[MapSpec, EpisodeData]],
     run_dir: str | Path,
+    datasets: Sequence[tuple[MapSpec, EpisodeData]] | None = None,
     resume: bool = False,
     progress: bool = True,
     evaluate_tasks: Sequence[str] | None = None,
     on_checkpoint: Callable[[int], None] | None = None,
 ) -> dict:
-    """Train ``method`` offline on ``datasets`` (the source tasks) and evaluate it.
+    """Train ``method`` offline on the source tasks and evaluate it.
 
     Args:
+        datasets: ``(map, episodes)`` per source task; default the config's
+            (:func:`hissd.data.load_source_datasets` of ``task_set``, ``quality``,
+            ``data_dir``).
+        resume: continue from the run directory's checkpoint (refused when it belongs to
+            another config).
         evaluate_tasks: maps evaluated every ``eval_every`` updates and at the end
-            (default: the datasets' tasks).
+            (default: :func:`evaluation_tasks` of the config).
         on_checkpoint: called with the step after each checkpoint is written.
 
     Returns the summary written to ``summary.json``.
     """
     from hissd.envs.smax import SmaxTask
-    from hissd.evaluation import _result, compile_evaluators, make_evaluator, task_key
+    from hissd.evaluation import EvalResult, compile_evaluators, make_evaluator, task_key
     from hissd.progress import progress_bar
 
+    if datasets is None:
+        from hissd.data.catalog import load_source_datasets
+
+        datasets = load_source_datasets(config.task_set, config.quality, config.data_dir)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    record = {
-        "method": method.name,
-        "method_config": jsonable_config(method.config),
-        "train_config": jsonable_config(config),
-        "tasks": [spec.name for spec, _ in datasets],
-    }
+    record = run_record(method, config, [spec.name for spec, _ in datasets])
+    eval_names = (list(evaluate_tasks) if evaluate_tasks is not None
+                  else evaluation_tasks(config, record["tasks"]))  # fmt: skip
     sampler = MultiTaskSampler(datasets, config.batch_per_task)
     key = jax.random.PRNGKey(config.seed)
     init_key, loop_key = jax.random.split(key)
@@ -200,16 +185,15 @@ def train(
     if resume and (run_dir / CHECKPOINT).exists():
         # shapes only: a checkpoint of another config is refused before anything compiles
         template = jax.eval_shape(init, sampler.data, init_key)
-        state, start = _load_checkpoint(run_dir, template, record, config_defaults(method))
-        for name in ("metrics.jsonl", "evaluations.jsonl"):
-            _truncate_log(run_dir / name, start)
+        # a resumed run may be made longer
+        state, start = load_checkpoint(run_dir, template, record, config_defaults(method),
+                                       ignore={"train_config": ("updates",)})  # fmt: skip
+        truncate_logs(run_dir, start)
     else:
         state = init(sampler.data, init_key)
-        for name in ("metrics.jsonl", "evaluations.jsonl"):
-            (run_dir / name).unlink(missing_ok=True)
-    write_json(run_dir / "config.json", {**record, "provenance": provenance()})
+        remove_logs(run_dir)
+    write_json(run_dir / CONFIG, {**record, "provenance": provenance()})
 
-    eval_names = list(evaluate_tasks) if evaluate_tasks is not None else record["tasks"]
     evaluators: dict[str, Callable] = {}
 
     def evaluate_all(step: int) -> dict:
@@ -220,13 +204,13 @@ def train(
         evaluators.update(compile_evaluators(missing, params, config.seed))
         results = {}
         for name in eval_names:
-            result = _result(name, evaluators[name](params, task_key(config.seed, name)))
+            out = evaluators[name](params, task_key(config.seed, name))
+            result = EvalResult.from_arrays(name, out)
             # per-episode outcomes too: bootstrap statistics and marl-eval want them
             results[name] = {**result.summary(), "episode_won": result.won.tolist(),
                              "episode_return": result.returns.round(4).tolist()}  # fmt: skip
         entry = {"step": step, "tasks": results}
-        with open(run_dir / "evaluations.jsonl", "a") as f:
-            f.write(json.dumps(entry) + "\n")
+        append_jsonl(run_dir / EVALUATIONS, entry)
         return entry
 
     started = time.perf_counter()
@@ -238,18 +222,17 @@ def train(
             done = step + 1
             if done % config.log_every == 0 or done == config.updates:
                 values = {k: float(v) for k, v in jax.device_get(metrics).items()}
-                values.update(step=done, wall_s=time.perf_counter() - started)
-                with open(run_dir / "metrics.jsonl", "a") as f:
-                    f.write(json.dumps(values) + "\n")
+                append_jsonl(run_dir / METRICS,
+                             {**values, "step": done, "wall_s": time.perf_counter() - started})
             if config.eval_every and done % config.eval_every == 0 and done != config.updates:
                 evaluate_all(done)
             if done % config.checkpoint_every == 0 or done == config.updates:
-                _save_checkpoint(run_dir, state, done, record)
+                save_checkpoint(run_dir, state, done, record)
                 if on_checkpoint is not None:
                     on_checkpoint(done)
             bar.update(job, completed=done)
     if not (run_dir / CHECKPOINT).exists():  # updates=0: the initial policy, e.g. a baseline
-        _save_checkpoint(run_dir, state, config.updates, record)
+        save_checkpoint(run_dir, state, config.updates, record)
     final = evaluate_all(config.updates) if eval_names else {"tasks": {}}
     summary = {
         **record,
@@ -258,40 +241,18 @@ def train(
         "final": final["tasks"],
         "provenance": provenance(),
     }
-    write_json(run_dir / "summary.json", summary)
+    write_json(run_dir / SUMMARY, summary)
     return summary
 
 
-def load_policy_params(method: Method, run_dir: str | Path, example_batch) -> Any:
+def load_policy_params(method: Method, run_dir: str | Path, example_batch: Any) -> Any:
     """The policy parameters of a run's checkpoint (config checked against the method)."""
+    from hissd.runs import read_json
+
     run_dir = Path(run_dir)
     template = jax.eval_shape(method.init, jax.random.PRNGKey(0), example_batch)
-    meta = json.loads((run_dir / CHECKPOINT).with_suffix(".json").read_text())
+    meta = read_json((run_dir / CHECKPOINT).with_suffix(".json"), "checkpoint record")
     expected = {"method": method.name, "method_config": jsonable_config(method.config),
-                "train_config": meta["train_config"]}  # fmt: skip
-    state, _ = _load_checkpoint(run_dir, template, expected, config_defaults(method))
+                "train_config": meta.get("train_config")}  # fmt: skip
+    state, _ = load_checkpoint(run_dir, template, expected, config_defaults(method))
     return method.policy_params(state)
-
-
-
-def load_trained_policy(run_dir: str | Path) -> tuple[Method, Any, dict]:
-    """``(method, policy parameters, config record)`` of a training run directory, the
-    method rebuilt from the run's own ``config.json`` (so any method or variant loads)."""
-    from hissd.config import from_dict
-    from hissd.data.sampler import example_batch
-    from hissd.envs import get_map
-    from hissd.methods import METHODS, make
-
-    run_dir = Path(run_dir)
-    path = run_dir / "config.json"
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise HissdError(f"{path}: not a training run directory ({e})") from None
-    if record.get("method") not in METHODS:
-        raise HissdError(f"{path}: field 'method' is {record.get('method')!r}, "
-                         f"expected one of {', '.join(METHODS)}")  # fmt: skip
-    config = from_dict(METHODS[record["method"]][1], record["method_config"])
-    method = make(record["method"], config)
-    batch = example_batch([get_map(name) for name in record["tasks"]])
-    return method, load_policy_params(method, run_dir, batch), record

@@ -8,7 +8,7 @@ import pytest
 
 from hissd.behavior.collect import episodes_to_data
 from hissd.behavior.rollout import make_episode_rollout
-from hissd.data.format import DatasetInfo, read_dataset, write_dataset
+from hissd.data import DatasetInfo, read_dataset, write_dataset
 from hissd.envs import SmaxTask, TokenLayout, get_map
 from hissd.envs.tokens import episode_tokens
 from hissd.evaluation import evaluate

@@ -70,7 +70,7 @@ def test_same_key_same_batch():
 
 
 def test_datasets_of_different_lengths_share_the_longest_horizon(random_dataset):
-    from hissd.data.format import EpisodeData
+    from hissd.data import EpisodeData
 
     spec, data = random_dataset("3m")
     lengths = data.episode_length

@@ -16,14 +16,14 @@ def hissd_run(tmp_path_factory, random_dataset):
     # the untrained policy: the figures and the GIF need a run, not a good one
     method, config = build("hissd", "tiny", ["updates=0"])
     run = tmp_path_factory.mktemp("hissd_run")
-    train(method, config, [random_dataset("3m"), random_dataset("4m")], run, progress=False,
+    train(method, config, run, [random_dataset("3m"), random_dataset("4m")], progress=False,
           evaluate_tasks=[])  # fmt: skip
     return run
 
 
 def test_skill_figures_cover_every_map_and_quarter(hissd_run, tmp_path):
     from hissd.experiments.skills import WINDOWS, record_skills, skill_figures
-    from hissd.training import load_trained_policy
+    from hissd.methods import load_trained_policy
 
     method, params, _ = load_trained_policy(hissd_run)
     skills = record_skills(method.policy, params, "5m", episodes=2, seed=0)
@@ -45,7 +45,7 @@ def test_skills_need_a_hissd_run(tmp_path, random_dataset):
     from hissd.experiments.skills import skill_figures
 
     method, config = build("bc-t", "tiny", ["updates=0"])
-    train(method, config, [random_dataset("3m")], tmp_path / "bc", progress=False,
+    train(method, config, tmp_path / "bc", [random_dataset("3m")], progress=False,
           evaluate_tasks=[])  # fmt: skip
     with pytest.raises(HissdError, match="'bc-t' has no common and task-specific skills"):
         skill_figures(tmp_path / "bc", ["3m"], tmp_path / "out", episodes=1)

@@ -45,6 +45,16 @@ from hissd.envs.tokens import (
 from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, provenance, write_json
 from hissd.policy import masked_logits, select_actions
+from hissd.runs import (
+    CONFIG,
+    EVALUATIONS,
+    METRICS,
+    SUMMARY,
+    append_jsonl,
+    read_jsonl,
+    remove_logs,
+    truncate_logs,
+)
 
 
 @dataclass(frozen=True)
@@ -387,9 +397,9 @@ def best_checkpoint(run_dir: str | Path) -> Path:
     """The checkpoint of a finished run with the highest sampled win rate."""
     run_dir = Path(run_dir)
     try:
-        best = json.loads((run_dir / "summary.json").read_text())["best"]
+        best = json.loads((run_dir / SUMMARY).read_text())["best"]
     except (OSError, ValueError, KeyError) as e:
-        raise HissdError(f"{run_dir / 'summary.json'}: no finished MAPPO run here ({e})") from None
+        raise HissdError(f"{run_dir / SUMMARY}: no finished MAPPO run here ({e})") from None
     return run_dir / f"ckpt_{best['update']:05d}.msgpack"
 
 
@@ -489,17 +499,14 @@ def train(
         state = serialization.from_bytes(state, resume_path.read_bytes())
     else:
         record = {"config": dataclasses.asdict(config), "provenance": provenance()}
-        write_json(run_dir / "config.json", record)
-        for stale in ("metrics.jsonl", "evaluations.jsonl"):
-            (run_dir / stale).unlink(missing_ok=True)
+        write_json(run_dir / CONFIG, record)
+        remove_logs(run_dir)
     policy = MappoPolicy(config.hidden)
     greedy_eval = make_evaluator(policy, task, config.eval_episodes, greedy=True)
     sampled_eval = make_evaluator(policy, task, config.eval_episodes, greedy=False)
     replay = ReplayWriter(run_dir / "replay", task.spec, config.episode_limit)
     replay.truncate(int(state.update))
-    from hissd.behavior.ppo import truncate_logs  # ppo imports this module's networks
-
-    truncate_logs(run_dir, int(state.update))
+    truncate_logs(run_dir, int(state.update), key="update")
     rng = np.random.default_rng(config.seed)
 
     start_update = int(state.update)
@@ -516,8 +523,7 @@ def train(
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             metrics.update(update=int(state.update), env_steps=int(state.env_steps),
                            wall_s=time.perf_counter() - started)  # fmt: skip
-            with open(run_dir / "metrics.jsonl", "a") as f:
-                f.write(json.dumps(metrics) + "\n")
+            append_jsonl(run_dir / METRICS, metrics)
             keep = rng.choice(config.episodes_per_update, config.replay_episodes_per_update,
                               replace=False)  # fmt: skip
             replay.append({k: v[keep] for k, v in episodes.items()}, int(state.update))
@@ -539,8 +545,7 @@ def train(
                 save_checkpoint(run_dir, state, config, evaluation)
                 replay.flush()
                 save_resume_state(run_dir, state)
-                with open(run_dir / "evaluations.jsonl", "a") as f:
-                    f.write(json.dumps(evaluation) + "\n")
+                append_jsonl(run_dir / EVALUATIONS, evaluation)
                 if on_checkpoint:
                     on_checkpoint(evaluation)
                 stop = (config.target_win_rate is not None
@@ -548,21 +553,19 @@ def train(
             if stop:
                 break
     replay.close()
-    evaluations = [
-        json.loads(line) for line in (run_dir / "evaluations.jsonl").read_text().splitlines()
-    ]
+    evaluations = read_jsonl(run_dir / EVALUATIONS)
     best = max(evaluations, key=lambda e: e["sampled_win_rate"])
     summary = dict(map=config.map, updates=int(state.update), env_steps=int(state.env_steps),
                    wall_s=sum_wall(run_dir), best=best, curve=evaluations)  # fmt: skip
-    write_json(run_dir / "summary.json", summary)
+    write_json(run_dir / SUMMARY, summary)
     return summary
 
 
 def sum_wall(run_dir: Path) -> float:
     """Wall time over all (resumed) segments of a run, from its metrics log."""
     total, last = 0.0, 0.0
-    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
-        wall = json.loads(line)["wall_s"]
+    for record in read_jsonl(run_dir / METRICS):
+        wall = record["wall_s"]
         if wall < last:
             total += last
         last = wall

@@ -45,7 +45,18 @@ from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, OWN_FEATURES, STOP_ACTION, ge
 from hissd.envs.smax import SmaxTask, Transition
 from hissd.envs.tokens import observation_tokens, parallel_step_tokens, state_tokens
 from hissd.errors import HissdError
-from hissd.io import atomic_write_bytes, atomic_write_text, provenance, write_json
+from hissd.io import atomic_write_bytes, provenance, write_json
+from hissd.runs import (
+    CONFIG,
+    EVALUATIONS,
+    METRICS,
+    SUMMARY,
+    append_jsonl,
+    read_json,
+    read_jsonl,
+    remove_logs,
+    truncate_logs,
+)
 
 CHECKPOINT_FORMAT = "hissd-ppo-v2"
 
@@ -428,14 +439,13 @@ def train(
     state = init_state(config, task, agent)
     resume_path = run_dir / "resume.msgpack"
     if resume and resume_path.exists():
-        recorded = json.loads((run_dir / "config.json").read_text())["config"]
+        recorded = read_json(run_dir / CONFIG, "behaviour run config")["config"]
         _check_same_run(recorded, config, run_dir)
         state = serialization.from_bytes(state, resume_path.read_bytes())
     else:
-        write_json(run_dir / "config.json",
+        write_json(run_dir / CONFIG,
                    {"config": dataclasses.asdict(config), "provenance": provenance()})  # fmt: skip
-        for stale in ("metrics.jsonl", "evaluations.jsonl", "summary.json"):
-            (run_dir / stale).unlink(missing_ok=True)
+        remove_logs(run_dir, SUMMARY)
     train_fn = make_train(config, task, agent)
     policy = agent.policy()
     greedy_eval = make_evaluator(policy, task, config.eval_episodes, greedy=True)
@@ -443,7 +453,7 @@ def train(
     replay_rollout = jax.jit(make_episode_rollout(policy, task, config.replay_episodes))
     replay = ReplayWriter(run_dir / "replay", task.spec, config.episode_limit)
     replay.truncate(int(state.update))
-    truncate_logs(run_dir, int(state.update))
+    truncate_logs(run_dir, int(state.update), key="update")
 
     started = time.perf_counter()
     total = config.total_updates
@@ -456,14 +466,11 @@ def train(
             state, metrics = train_fn(state, updates)
             metrics = jax.device_get(metrics)
             wall = time.perf_counter() - started
-            lines = []
             for i in range(updates):
                 row = {name: float(v[i]) for name, v in metrics.items()}
                 done = first + i + 1
-                row.update(update=done, env_steps=done * config.steps_per_update)
-                lines.append(json.dumps(row))
-            with open(run_dir / "metrics.jsonl", "a") as f:  # appended; truncated on resume
-                f.write("\n".join(lines) + "\n")
+                append_jsonl(run_dir / METRICS,
+                             {**row, "update": done, "env_steps": done * config.steps_per_update})
             eval_key = task_key(config.seed, config.map)
             params = agent.policy_params(state.params)
             greedy = jax.device_get(greedy_eval(params, eval_key))
@@ -483,8 +490,7 @@ def train(
             save_checkpoint(run_dir, state, config, agent, evaluation)
             replay.flush()
             atomic_write_bytes(resume_path, serialization.to_bytes(jax.device_get(state)))
-            with open(run_dir / "evaluations.jsonl", "a") as f:
-                f.write(json.dumps(evaluation) + "\n")
+            append_jsonl(run_dir / EVALUATIONS, evaluation)
             if on_evaluation:
                 on_evaluation(evaluation)
             bar.update(job, completed=int(state.env_steps) / 1e6,
@@ -498,20 +504,14 @@ def train(
 
 
 def write_summary(run_dir: Path, config: PPOConfig) -> dict:
-    evaluations = read_jsonl(run_dir / "evaluations.jsonl")
-    metrics = read_jsonl(run_dir / "metrics.jsonl")
+    evaluations = read_jsonl(run_dir / EVALUATIONS)
+    metrics = read_jsonl(run_dir / METRICS)
     best = max(evaluations, key=lambda e: e["sampled_win_rate"])
     summary = dict(map=config.map, agent=config.agent, updates=evaluations[-1]["update"],
                    env_steps=evaluations[-1]["env_steps"], wall_s=_wall(evaluations),
                    best=best, curve=evaluations, updates_logged=len(metrics))  # fmt: skip
-    write_json(run_dir / "summary.json", summary)
+    write_json(run_dir / SUMMARY, summary)
     return summary
-
-
-def read_jsonl(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def _wall(evaluations: list[dict]) -> float:
@@ -535,10 +535,3 @@ def _check_same_run(recorded: dict, config: PPOConfig, run_dir: Path) -> None:
                              f"the resumed run asks for {value!r}")  # fmt: skip
 
 
-def truncate_logs(run_dir: Path, update: int) -> None:
-    """Drop log lines of updates after the state a run resumes from."""
-    for name in ("metrics.jsonl", "evaluations.jsonl"):
-        path = run_dir / name
-        if path.exists():
-            kept = [json.dumps(r) for r in read_jsonl(path) if r["update"] <= update]
-            atomic_write_text(path, "".join(line + "\n" for line in kept))

@@ -7,6 +7,7 @@ file's task has to be looked up.
 """
 
 from hissd.data.cards import card_path, dataset_card, write_card
+from hissd.data.catalog import dataset_path, load_source_datasets
 from hissd.data.episodes import (
     EPISODE_FIELDS,
     FIELDS,
@@ -58,6 +59,8 @@ __all__ = [
     "check_smax_layout",
     "compute_checksum",
     "dataset_card",
+    "dataset_path",
+    "load_source_datasets",
     "read_dataset",
     "read_pymarl_dir",
     "write_card",

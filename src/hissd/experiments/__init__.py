@@ -9,7 +9,7 @@ import importlib
 _EXPORTS = {
     "aggregate": "hissd.experiments.report",
     "build_report": "hissd.experiments.report",
-    "load_runs": "hissd.experiments.report",
+    "load_runs": "hissd.runs",
     "per_task_table": "hissd.experiments.report",
     "write_report": "hissd.experiments.report",
 }

@@ -40,8 +40,9 @@ def run_demo(out: str | Path, tiny: bool = False, console=None) -> dict[str, Pat
     """Run the demo into ``out`` (data, runs, report); return the report's paths."""
     from rich.console import Console
 
-    from hissd.experiments.report import aggregate, load_runs, per_task_table, write_report
+    from hissd.experiments.report import aggregate, per_task_table, write_report
     from hissd.experiments.sweep import ensure_datasets, make_grid, run_sweep
+    from hissd.runs import load_runs
 
     settings = TINY if tiny else DEMO
     console = console or Console(stderr=True)

@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from hissd.experiments.report import RunResult
+from hissd.runs import RunResult
 
 
 def environment_name(task_set: str, quality: str) -> str:

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from hissd.envs.task_sets import TaskSet
-from hissd.experiments.report import RunResult
 from hissd.io import atomic_write_bytes
+from hissd.runs import RunResult, group_by_method
 
 
 def pyplot():
@@ -55,9 +55,7 @@ def learning_curves(
     band, one line per method."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
-    by_method: dict[str, list[RunResult]] = {}
-    for run in runs:
-        by_method.setdefault(run.method, []).append(run)
+    by_method = group_by_method(runs)
     for ax, (split, tasks) in zip(axes, (("source", task_set.source), ("unseen", task_set.unseen)),
                                   strict=True):  # fmt: skip
         for method, method_runs in sorted(by_method.items()):

@@ -15,15 +15,14 @@ offline RL) is reported beside it, labelled, for comparison with the paper.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from hissd.envs.task_sets import TaskSet, get_task_set
-from hissd.errors import HissdError
+from hissd.runs import RunResult, group_by_method
 
 # SPEC section 7: Marine-Hard average test win rates (%) of the paper.
 PAPER_MARINE_HARD = {
@@ -32,71 +31,6 @@ PAPER_MARINE_HARD = {
     "medium-expert": {"bc-best": (41.7, 38.8), "hissd": (64.2, 57.6)},
     "medium-replay": {"bc-best": (46.5, 41.2), "hissd": (51.9, 48.7)},
 }
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """One finished run: final and best-during-training win rate per task."""
-
-    path: str
-    method: str
-    task_set: str
-    quality: str
-    seed: int
-    final: dict[str, float]
-    best: dict[str, float]  # the evaluation with the highest mean win rate, if any
-    best_step: int | None
-    updates: int
-    # every evaluation during training, ``(step, {task: win rate})``, the final one last
-    curve: tuple[tuple[int, dict[str, float]], ...] = ()
-    # per-episode outcomes of every evaluation where the run recorded them:
-    # ``{step: {task: {"won": [...], "return": [...]}}}`` (the marl-eval export uses them)
-    episodes: dict[int, dict[str, dict[str, list[float]]]] | None = None
-
-
-def load_run(run_dir: str | Path) -> RunResult:
-    run_dir = Path(run_dir)
-    path = run_dir / "summary.json"
-    try:
-        summary = json.loads(path.read_text())
-        final = {task: float(r["win_rate"]) for task, r in summary["final"].items()}
-        train = summary["train_config"]
-        method, task_set, quality, seed = (summary["method"], train["task_set"],
-                                           train["quality"], int(train["seed"]))  # fmt: skip
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise HissdError(f"{path}: not a finished training run ({e})") from None
-    updates = int(summary.get("updates", 0))
-    best, best_step = final, None
-    evaluations = run_dir / "evaluations.jsonl"
-    entries = []
-    if evaluations.exists():
-        try:
-            entries = [json.loads(line) for line in evaluations.read_text().splitlines() if line]
-        except ValueError as e:
-            raise HissdError(f"{evaluations}: not JSON lines ({e})") from None
-        if entries:
-            top = max(entries, key=lambda e: np.mean([t["win_rate"] for t in e["tasks"].values()]))
-            best = {task: float(r["win_rate"]) for task, r in top["tasks"].items()}
-            best_step = int(top["step"])
-    if not entries or int(entries[-1]["step"]) != updates:  # runs that evaluated only at the end
-        entries.append({"step": updates, "tasks": summary["final"]})
-    curve = tuple((int(e["step"]), {task: float(r["win_rate"]) for task, r in e["tasks"].items()})
-                  for e in entries)  # fmt: skip
-    episodes = {int(e["step"]): {task: {"won": [float(w) for w in r["episode_won"]],
-                                        "return": [float(x) for x in r["episode_return"]]}
-                                 for task, r in e["tasks"].items() if "episode_won" in r}
-                for e in entries}  # fmt: skip
-    episodes = {step: tasks for step, tasks in episodes.items() if tasks} or None
-    return RunResult(str(run_dir), method, task_set, quality, seed, final, best, best_step,
-                     updates, curve, episodes)  # fmt: skip
-
-
-def load_runs(root: str | Path) -> list[RunResult]:
-    """Every finished run under ``root`` (directories holding a ``summary.json``)."""
-    root = Path(root)
-    if not root.is_dir():
-        raise HissdError(f"{root}: no such results directory")
-    return [load_run(p.parent) for p in sorted(root.rglob("summary.json"))]
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
@@ -108,11 +42,8 @@ def aggregate(
 ) -> dict[str, dict]:
     """``{method: {"tasks": {task: (mean, std, n)}, "source": ..., "unseen": ...}}`` of the
     win rate in percent over seeds, for one task set and quality's runs."""
-    by_method: dict[str, list[RunResult]] = {}
-    for run in runs:
-        by_method.setdefault(run.method, []).append(run)
     out: dict[str, dict] = {}
-    for method, method_runs in by_method.items():
+    for method, method_runs in group_by_method(list(runs)).items():
         rates = [getattr(r, which) for r in method_runs]
         tasks = {}
         for task in task_set.tasks:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hissd.experiments.report import RunResult
+from hissd.runs import RunResult
 
 Interval = tuple[float, float, float]  # (point estimate, lower, upper)
 

@@ -41,6 +41,7 @@ from typing import Any
 
 from hissd.errors import HissdError
 from hissd.io import provenance, write_json
+from hissd.runs import SUMMARY, config_differences, jsonable_config, last_step, run_status
 
 MANIFEST = "manifest.json"
 TRAIN_LOG = "train.log"
@@ -113,21 +114,12 @@ def make_grid(
     ]  # fmt: skip
 
 
-def run_status(run_dir: Path) -> str:
-    """``finished`` (a summary), ``partial`` (a checkpoint to resume) or ``pending``."""
-    if (run_dir / "summary.json").exists():
-        return "finished"
-    if (run_dir / "checkpoint.msgpack").exists():
-        return "partial"
-    return "pending"
-
-
 def _check_finished_config(spec: RunSpec, run_dir: Path, method, train_config) -> None:
     """A finished run is reused only if it was trained with this spec's config (``method``
     and ``train_config`` are what the spec builds)."""
-    from hissd.training import config_defaults, config_differences, jsonable_config
+    from hissd.training import config_defaults
 
-    path = run_dir / "summary.json"
+    path = run_dir / SUMMARY
     try:
         summary = json.loads(path.read_text())
     except (OSError, ValueError) as e:
@@ -363,21 +355,13 @@ def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------- sweep
-def last_step(run_dir: Path) -> int:
-    """The last logged update of a run (0 before its first log line)."""
-    try:
-        lines = (run_dir / "metrics.jsonl").read_text().splitlines()
-        return int(json.loads(lines[-1])["step"]) if lines else 0
-    except (OSError, ValueError, KeyError):
-        return 0
-
-
 def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | Path | None = None,
                     episodes: int = 2000, collect: bool = True, console=None,
                     compile_mode: str = "optimized") -> None:  # fmt: skip
     """Collect the source datasets the runs need and that are not on disk yet (or fail with
     the command that would make them, when ``collect`` is False)."""
-    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_quality, dataset_path
+    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_quality
+    from hissd.data.catalog import dataset_path
     from hissd.envs import get_task_set
 
     needed = sorted({(task, spec.quality) for spec in specs

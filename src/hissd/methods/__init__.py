@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
 
 from hissd.config import ConfigError, apply_overrides
 from hissd.methods.base import Method
@@ -101,4 +103,25 @@ def make(name: str, config) -> Method:
     return method
 
 
-__all__ = ["METHODS", "PRESETS", "Method", "build", "make"]
+def load_trained_policy(run_dir: str | Path) -> tuple[Method, Any, dict]:
+    """``(method, policy parameters, config record)`` of a training run directory, the
+    method rebuilt from the run's own ``config.json`` (so any method or variant loads)."""
+    from hissd.config import from_dict
+    from hissd.data.sampler import example_batch
+    from hissd.envs import get_map
+    from hissd.errors import HissdError
+    from hissd.runs import CONFIG, read_json
+    from hissd.training import load_policy_params
+
+    path = Path(run_dir) / CONFIG
+    record = read_json(path, "config of a training run")
+    if record.get("method") not in METHODS:
+        raise HissdError(f"{path}: field 'method' is {record.get('method')!r}, "
+                         f"expected one of {', '.join(METHODS)}")  # fmt: skip
+    config = from_dict(METHODS[record["method"]][1], record["method_config"])
+    method = make(record["method"], config)
+    batch = example_batch([get_map(name) for name in record["tasks"]])
+    return method, load_policy_params(method, run_dir, batch), record
+
+
+__all__ = ["METHODS", "PRESETS", "Method", "build", "load_trained_policy", "make"]

@@ -1,0 +1,252 @@
+"""A run directory's files: the one module that knows their names and how they are read
+and written, for offline training runs and behaviour-policy runs alike.
+
+Every run directory holds:
+
+- ``config.json``: the full config and its provenance (package versions, git revision);
+- ``metrics.jsonl`` and ``evaluations.jsonl``: one JSON object per line, appended as the
+  run goes (see :mod:`hissd.io`: an interruption can cut only the last line, which
+  :func:`read_jsonl` skips; a resumed run first rewrites them up to its checkpoint);
+- a checkpoint: ``checkpoint.msgpack`` (offline trainer: a flax msgpack tree plus a JSON
+  record of the configs it belongs to), or the behaviour learner's ``ckpt_*`` files;
+- ``summary.json`` once the run has finished.
+
+Loading never runs code: JSON and msgpack only. Importing this module does not import
+JAX (a sweep's workers read run directories without it). :class:`RunResult` is what the reports,
+statistics, plots and marl-eval export read from a finished offline run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hissd.errors import HissdError
+from hissd.io import atomic_write_bytes, atomic_write_text, write_json
+
+CONFIG = "config.json"
+SUMMARY = "summary.json"
+CHECKPOINT = "checkpoint.msgpack"
+METRICS = "metrics.jsonl"
+EVALUATIONS = "evaluations.jsonl"
+LOGS = (METRICS, EVALUATIONS)
+
+
+class CheckpointMismatchError(HissdError):
+    """A checkpoint written by a run with another config."""
+
+
+# ------------------------------------------------------------------------------ JSON files
+def read_json(path: Path, what: str = "JSON file") -> dict:
+    """A JSON object, or a one-line error naming the file and what it should have been."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise HissdError(f"{path}: cannot read the {what} ({e})") from None
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    """Every complete line of a JSON-lines log ([] when there is none). A last line that
+    does not parse was cut by an interruption and is skipped; a bad line before it is an
+    error."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    lines = [line for line in path.read_text().splitlines() if line.strip()]
+    records = []
+    for i, line in enumerate(lines):
+        try:
+            records.append(json.loads(line))
+        except ValueError as e:
+            if i == len(lines) - 1:
+                break
+            raise HissdError(f"{path}: line {i + 1} is not JSON ({e})") from None
+    return records
+
+
+def append_jsonl(path: Path, record: dict) -> None:
+    """Append one record as one line (the only write that is not atomic, see above)."""
+    with open(path, "a") as f:
+        f.write(json.dumps(record) + "\n")
+
+
+def truncate_logs(run_dir: Path, last: int, key: str = "step") -> None:
+    """Keep only the log lines with ``record[key] <= last`` (a resumed run's checkpoint),
+    rewritten atomically, so the resumed run's lines follow without a gap or a repeat."""
+    for name in LOGS:
+        path = Path(run_dir) / name
+        if path.exists():
+            kept = [json.dumps(r) for r in read_jsonl(path) if r[key] <= last]
+            atomic_write_text(path, "".join(line + "\n" for line in kept))
+
+
+def remove_logs(run_dir: Path, *also: str) -> None:
+    """Forget the logs (and ``also``) of a run that starts afresh in this directory."""
+    for name in (*LOGS, *also):
+        (Path(run_dir) / name).unlink(missing_ok=True)
+
+
+# ------------------------------------------------------------------------- configs, state
+def jsonable_config(config: Any) -> dict:
+    """A config dataclass as the JSON that run records store."""
+    return json.loads(json.dumps(dataclasses.asdict(config), default=str))
+
+
+def config_differences(
+    got: dict, want: dict, defaults: dict | None = None, ignore: tuple[str, ...] = ()
+) -> list[str]:
+    """The fields where two JSON configs differ. A field missing from ``got`` (written
+    before the field existed) counts as its default, so adding a config field with a
+    default does not orphan older checkpoints."""
+    defaults = defaults or {}
+    missing = object()
+    fields = []
+    for k in sorted(got.keys() | want.keys()):
+        if k in ignore:
+            continue
+        if got.get(k, defaults.get(k, missing)) != want.get(k, defaults.get(k, missing)):
+            fields.append(k)
+    return fields
+
+
+def save_checkpoint(run_dir: Path, state: Any, step: int, record: dict) -> None:
+    """The training state as a msgpack tree and its JSON record (configs + step), each
+    written atomically (the state first: a record never points at a missing state)."""
+    import jax
+    from flax import serialization
+
+    path = Path(run_dir) / CHECKPOINT
+    atomic_write_bytes(path, serialization.to_bytes(jax.device_get(state)))
+    write_json(path.with_suffix(".json"), {**record, "step": step})
+
+
+def load_checkpoint(
+    run_dir: Path, template: Any, expected: dict, defaults: dict | None = None,
+    ignore: dict[str, tuple[str, ...]] | None = None,
+) -> tuple[Any, int]:  # fmt: skip
+    """``(state, step)`` of a run's checkpoint, after checking that its record matches
+    ``expected`` (``method``, ``method_config``, ``train_config``; a field in
+    ``ignore[key]`` may differ). ``template`` gives the state's structure (shapes only
+    suffice: nothing is compiled before a mismatch is refused).
+
+    Raises:
+        CheckpointMismatchError: naming the record file, the key and the fields.
+        HissdError: an unreadable record or state.
+    """
+    from flax import serialization
+
+    run_dir = Path(run_dir)
+    meta_path = (run_dir / CHECKPOINT).with_suffix(".json")
+    meta = read_json(meta_path, "checkpoint record")
+    for key, want in expected.items():
+        got = meta.get(key)
+        if isinstance(got, dict) and isinstance(want, dict):
+            fields = config_differences(got, want, (defaults or {}).get(key),
+                                        (ignore or {}).get(key, ()))  # fmt: skip
+        else:
+            fields = [] if got == want else [f"{got!r} != {want!r}"]
+        if fields:
+            raise CheckpointMismatchError(
+                f"{meta_path}: field {key!r} differs from this run's config "
+                f"({', '.join(fields)}); use another run directory"
+            )
+    path = run_dir / CHECKPOINT
+    try:
+        state = serialization.from_bytes(template, path.read_bytes())
+    except (OSError, ValueError, KeyError) as e:
+        raise HissdError(f"{path}: cannot restore the training state ({e})") from None
+    return state, int(meta["step"])
+
+
+# ------------------------------------------------------------------------- run progress
+def run_status(run_dir: Path) -> str:
+    """``finished`` (a summary), ``partial`` (a checkpoint to resume) or ``pending``."""
+    if (run_dir / SUMMARY).exists():
+        return "finished"
+    if (run_dir / CHECKPOINT).exists():
+        return "partial"
+    return "pending"
+
+
+def last_step(run_dir: Path) -> int:
+    """The last logged update of a run (0 before its first log line)."""
+    try:
+        records = read_jsonl(Path(run_dir) / METRICS)
+        return int(records[-1]["step"]) if records else 0
+    except (HissdError, KeyError, TypeError, ValueError):
+        return 0
+
+
+# ------------------------------------------------------------------------ finished runs
+@dataclass(frozen=True)
+class RunResult:
+    """One finished run: final and best-during-training win rate per task."""
+
+    path: str
+    method: str
+    task_set: str
+    quality: str
+    seed: int
+    final: dict[str, float]
+    best: dict[str, float]  # the evaluation with the highest mean win rate, if any
+    best_step: int | None
+    updates: int
+    # every evaluation during training, ``(step, {task: win rate})``, the final one last
+    curve: tuple[tuple[int, dict[str, float]], ...] = ()
+    # per-episode outcomes of every evaluation where the run recorded them:
+    # ``{step: {task: {"won": [...], "return": [...]}}}`` (the marl-eval export uses them)
+    episodes: dict[int, dict[str, dict[str, list[float]]]] | None = None
+
+
+def load_run(run_dir: str | Path) -> RunResult:
+    """The :class:`RunResult` of a finished offline training run."""
+    run_dir = Path(run_dir)
+    path = run_dir / SUMMARY
+    try:
+        summary = json.loads(path.read_text())
+        final = {task: float(r["win_rate"]) for task, r in summary["final"].items()}
+        train = summary["train_config"]
+        method, task_set, quality, seed = (summary["method"], train["task_set"],
+                                           train["quality"], int(train["seed"]))  # fmt: skip
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise HissdError(f"{path}: not a finished training run ({e})") from None
+    updates = int(summary.get("updates", 0))
+    best, best_step = final, None
+    entries = read_jsonl(run_dir / EVALUATIONS)
+    if entries:
+        top = max(entries, key=lambda e: np.mean([t["win_rate"] for t in e["tasks"].values()]))
+        best = {task: float(r["win_rate"]) for task, r in top["tasks"].items()}
+        best_step = int(top["step"])
+    if not entries or int(entries[-1]["step"]) != updates:  # runs that evaluated only at the end
+        entries.append({"step": updates, "tasks": summary["final"]})
+    curve = tuple((int(e["step"]), {task: float(r["win_rate"]) for task, r in e["tasks"].items()})
+                  for e in entries)  # fmt: skip
+    episodes = {int(e["step"]): {task: {"won": [float(w) for w in r["episode_won"]],
+                                        "return": [float(x) for x in r["episode_return"]]}
+                                 for task, r in e["tasks"].items() if "episode_won" in r}
+                for e in entries}  # fmt: skip
+    episodes = {step: tasks for step, tasks in episodes.items() if tasks} or None
+    return RunResult(str(run_dir), method, task_set, quality, seed, final, best, best_step,
+                     updates, curve, episodes)  # fmt: skip
+
+
+def load_runs(root: str | Path) -> list[RunResult]:
+    """Every finished run under ``root`` (directories holding a ``summary.json``)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise HissdError(f"{root}: no such results directory")
+    return [load_run(p.parent) for p in sorted(root.rglob(SUMMARY))]
+
+
+def group_by_method(runs: Sequence[RunResult]) -> dict[str, list[RunResult]]:
+    """Runs by method name, in first-seen order."""
+    out: dict[str, list[RunResult]] = {}
+    for run in runs:
+        out.setdefault(run.method, []).append(run)
+    return out

@@ -1,0 +1,44 @@
+"""The run-directory module: logs that survive an interruption, and where data lives."""
+
+import json
+
+import pytest
+
+from hissd.data import DatasetNotFoundError, dataset_path, load_source_datasets
+from hissd.errors import HissdError
+from hissd.runs import append_jsonl, read_jsonl, truncate_logs
+
+
+def test_a_log_cut_mid_line_reads_up_to_the_cut(tmp_path):
+    log = tmp_path / "metrics.jsonl"
+    for step in (1, 2):
+        append_jsonl(log, {"step": step})
+    with open(log, "a") as f:
+        f.write('{"step": 3, "lo')  # the process died while appending
+    assert read_jsonl(log) == [{"step": 1}, {"step": 2}]
+
+
+def test_a_bad_line_before_the_last_is_an_error(tmp_path):
+    log = tmp_path / "metrics.jsonl"
+    log.write_text('{"step": 1}\nnot json\n{"step": 3}\n')
+    with pytest.raises(HissdError, match="metrics.jsonl: line 2 is not JSON"):
+        read_jsonl(log)
+
+
+def test_truncate_keeps_the_lines_up_to_the_checkpoint(tmp_path):
+    for name in ("metrics.jsonl", "evaluations.jsonl"):
+        for update in range(1, 6):
+            append_jsonl(tmp_path / name, {"update": update})
+    truncate_logs(tmp_path, 3, key="update")
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(line)["update"] for line in lines] == [1, 2, 3]
+    assert read_jsonl(tmp_path / "evaluations.jsonl")[-1] == {"update": 3}
+
+
+def test_a_missing_source_dataset_names_the_file_and_the_command(tmp_path):
+    expected = str(dataset_path(tmp_path, "3m", "expert"))
+    with pytest.raises(DatasetNotFoundError) as error:
+        load_source_datasets("marine-easy", "expert", tmp_path)
+    message = str(error.value)
+    assert message.startswith(expected) and "\n" not in message
+    assert "hissd data collect --task-set marine-easy --quality expert" in message
