@@ -16,8 +16,8 @@ import time
 import jax
 import numpy as np
 
-from hissd.behavior.collect import DEFAULT_POLICY_DIR
 from hissd.behavior.mappo import load_actor
+from hissd.behavior.policies import DEFAULT_POLICY_DIR
 from hissd.behavior.rollout import make_episode_rollout
 from hissd.envs import SmaxTask
 

@@ -88,8 +88,7 @@ def run_one(method_name: str, preset: str, episodes: int, updates: int, override
 
     method, _ = build(method_name, preset, overrides)
     if data_dir:  # the collected Marine-Hard source datasets
-        from hissd.behavior.collect import dataset_path
-        from hissd.data import read_dataset
+        from hissd.data import dataset_path, read_dataset
 
         datasets = [(get_map(m), read_dataset(dataset_path(data_dir, m, quality), get_map(m))[0])
                     for m in SOURCE]  # fmt: skip

@@ -21,7 +21,7 @@ def test_a_log_cut_mid_line_reads_up_to_the_cut(tmp_path):
 def test_a_bad_line_before_the_last_is_an_error(tmp_path):
     log = tmp_path / "metrics.jsonl"
     log.write_text('{"step": 1}\nnot json\n{"step": 3}\n')
-    with pytest.raises(HissdError, match="metrics.jsonl: line 2 is not JSON"):
+    with pytest.raises(HissdError, match=r"metrics\.jsonl: line 2 is not JSON"):
         read_jsonl(log)
 
 

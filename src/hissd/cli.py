@@ -154,7 +154,8 @@ def cmd_behavior_train(args: argparse.Namespace) -> None:
 
 
 def cmd_behavior_export(args: argparse.Namespace) -> None:
-    from hissd.behavior.collect import DEFAULT_POLICY_DIR, export_behavior, select_checkpoints
+    from hissd.behavior.export import export_behavior
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR, select_checkpoints
 
     run = Path(args.run)
     config = json.loads((run / "config.json").read_text())["config"] if (
@@ -180,7 +181,8 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
 
 
 def cmd_behavior_summary(args: argparse.Namespace) -> None:
-    from hissd.behavior.collect import DEFAULT_POLICY_DIR, summarise_policies
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR
+    from hissd.behavior.summary import summarise_policies
     from hissd.io import atomic_write_text
 
     policy_dir = Path(args.policies) if args.policies else DEFAULT_POLICY_DIR
@@ -252,7 +254,8 @@ QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all")
 
 
 def cmd_data_collect(args: argparse.Namespace) -> None:
-    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_quality
+    from hissd.behavior.collect import collect_quality
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR
     from hissd.data import QUALITIES
     from hissd.envs import get_map, get_task_set
 
@@ -487,11 +490,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PPOConfig (or MappoConfig) overrides, e.g. agent=mappo hidden=128")
     p.set_defaults(func=cmd_behavior_train)
     p = bsub.add_parser("summary", help="write behavior_policies/README.md, a table of the runs")
-    p.add_argument("--policies", help="behaviour policy directory (default behavior_policies/)")
+    p.add_argument("--policies", help="behaviour policy directory (default: the ones "
+                   "installed with hissd)")
     p.set_defaults(func=cmd_behavior_summary)
     p = bsub.add_parser("export", help="copy a run's expert and medium checkpoints for collection")
     p.add_argument("--run", required=True, help="training run directory")
-    p.add_argument("--out", help="default behavior_policies/MAP")
+    p.add_argument("--out", help="default src/hissd/behavior_policies/MAP")
     p.add_argument(
         "--medium-run",
         help="a from-scratch run of the same map for the medium checkpoint and replay "
@@ -514,7 +518,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="data", help="dataset directory (default data/)")
-    p.add_argument("--policies", help="behaviour policy directory (default behavior_policies/)")
+    p.add_argument("--policies", help="behaviour policy directory (default: the ones "
+                   "installed with hissd)")
     p.set_defaults(func=cmd_data_collect)
     p = dsub.add_parser("card", help="print and write the Markdown card of a dataset")
     p.add_argument("path")

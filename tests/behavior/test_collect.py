@@ -81,7 +81,8 @@ def test_rollout_search_improves_its_base_policy_and_the_card_says_how(tmp_path)
     import json
     import shutil
 
-    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_episodes, collect_quality
+    from hissd.behavior.collect import collect_episodes, collect_quality
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR
 
     source = DEFAULT_POLICY_DIR / "3m"
     policies = tmp_path / "policies" / "3m"

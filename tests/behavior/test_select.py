@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from hissd.behavior.collect import select_checkpoints
+from hissd.behavior.policies import select_checkpoints
 from hissd.errors import HissdError
 
 
@@ -49,7 +49,7 @@ def test_expert_is_chosen_by_reevaluation_not_by_the_noisy_curve(tmp_path):
     1024 fresh episodes say the expert is, and the selection follows them."""
     import shutil
 
-    from hissd.behavior.collect import DEFAULT_POLICY_DIR, reevaluate_expert
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR, reevaluate_expert
 
     source = DEFAULT_POLICY_DIR / "3m"
     run = write_run(tmp_path / "run", [0.95, 0.80, 0.10])  # updates 2, 4, 6

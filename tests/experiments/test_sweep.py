@@ -10,9 +10,8 @@ import time
 
 import pytest
 
-from hissd.behavior.collect import dataset_path
 from hissd.config import ConfigError
-from hissd.data import DatasetInfo, write_dataset
+from hissd.data import DatasetInfo, dataset_path, write_dataset
 from hissd.experiments.sweep import SweepError, make_grid, read_manifest, run_sweep
 
 SOURCES = ("3m", "5m_vs_6m", "9m_vs_10m")  # marine-hard's source tasks

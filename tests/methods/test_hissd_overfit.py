@@ -5,8 +5,9 @@ import functools
 import jax
 import pytest
 
-from hissd.behavior.collect import DEFAULT_POLICY_DIR, episodes_to_data
+from hissd.behavior.collect import episodes_to_data
 from hissd.behavior.mappo import load_actor
+from hissd.behavior.policies import DEFAULT_POLICY_DIR
 from hissd.behavior.rollout import make_episode_rollout
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs import SmaxTask

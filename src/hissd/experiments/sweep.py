@@ -360,7 +360,8 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
                     compile_mode: str = "optimized") -> None:  # fmt: skip
     """Collect the source datasets the runs need and that are not on disk yet (or fail with
     the command that would make them, when ``collect`` is False)."""
-    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_quality
+    from hissd.behavior.collect import collect_quality
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR
     from hissd.data.catalog import dataset_path
     from hissd.envs import get_task_set
 

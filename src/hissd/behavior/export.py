@@ -1,0 +1,114 @@
+"""Exporting a behaviour run into the committed policies: its expert and medium actors,
+learning curve, expert selection and subsampled training episodes (medium-replay)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+from flax import serialization
+
+from hissd.behavior.collect import collect_episodes
+from hissd.behavior.policies import (
+    REEVALUATION_EPISODES,
+    SELECTION_FILE,
+    BehaviorCheckpoints,
+    read_curve,
+    reevaluate_expert,
+    select_checkpoints,
+)
+from hissd.behavior.replay import read_replay
+from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, get_map
+from hissd.io import atomic_write_bytes, write_json
+from hissd.runs import CONFIG, SUMMARY, read_json
+
+
+def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
+    """Updates, env steps and wall time of a run, finished (summary.json) or stopped."""
+    summary_path = run_dir / SUMMARY
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        return {k: summary[k] for k in ("updates", "env_steps", "wall_s")} | {"finished": True}
+    last = curve[-1]
+    return {"updates": last["update"], "env_steps": last["env_steps"], "wall_s": last["wall_s"],
+            "finished": False}  # fmt: skip
+
+
+def _export_replay(chosen: BehaviorCheckpoints, out: Path, budget_mb: float, seed: int) -> dict:
+    """The training episodes up to the medium checkpoint, subsampled to fit ``budget_mb``."""
+    from hissd.behavior.replay import ReplayWriter
+
+    chunks = [c for c in sorted(chosen.replay.glob("chunk_*.h5"))
+              if int(c.stem.split("_")[1]) <= chosen.medium_update]  # fmt: skip
+    arrays = read_replay(chosen.replay, chosen.medium_update)
+    kept = len(arrays.get("won", []))
+    if out.exists():
+        shutil.rmtree(out)
+    if not kept:
+        return {"kept_episodes": 0, "exported_episodes": 0}
+    bytes_per_episode = sum(c.stat().st_size for c in chunks) / kept
+    n = min(kept, max(1, int(budget_mb * 2**20 / bytes_per_episode)))
+    keep = np.sort(np.random.default_rng(seed).choice(kept, n, replace=False))
+    writer = ReplayWriter(out, get_map(chosen.map), DEFAULT_EPISODE_LIMIT)
+    episodes = {k: v[keep] for k, v in arrays.items() if k != "update"}
+    writer.append(episodes, chosen.medium_update)
+    writer.flush()
+    return {"kept_episodes": kept, "exported_episodes": n, "up_to_update": chosen.medium_update}
+
+
+def export_behavior(
+    run_dir: str | Path,
+    out_dir: str | Path,
+    replay_budget_mb: float = 3.0,
+    medium_run: str | Path | None = None,
+    expert_only: bool = False,
+    search: dict | None = None,
+) -> Path:
+    """Copy a run's expert and medium actors and its learning curve to ``out_dir``, with
+    the training episodes up to the medium checkpoint (the medium-replay source),
+    subsampled to about ``replay_budget_mb`` so that the files can be committed."""
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    if not (run_dir / SELECTION_FILE).exists():
+        reevaluate_expert(run_dir)
+    chosen = select_checkpoints(run_dir, medium_run, expert_only)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    curve = read_curve(run_dir)
+    medium_curve = read_curve(Path(medium_run)) if medium_run else curve
+    meta = {"map": chosen.map, "medium": None}
+    for quality, ckpt in (("expert", chosen.expert), ("medium", chosen.medium)):
+        if ckpt is None:
+            continue
+        by_update = {e["update"]: e for e in (curve if quality == "expert" else medium_curve)}
+        ckpt_meta = json.loads(ckpt.with_suffix(".json").read_text())
+        if ckpt_meta.get("format") == "hissd-mappo-v1":
+            # the collector needs the actor only; the critic would double the committed size
+            raw = serialization.msgpack_restore(ckpt.read_bytes())
+            data = serialization.msgpack_serialize({"actor": raw["actor"]})
+        else:  # the PPO learner's checkpoints already hold only the acting policy
+            data = ckpt.read_bytes()
+        atomic_write_bytes(out_dir / f"{quality}.msgpack", data)
+        ckpt_meta["source"] = str(ckpt.name)
+        write_json(out_dir / f"{quality}.json", ckpt_meta)
+        meta[quality] = by_update[ckpt_meta["update"]]
+    if (run_dir / SELECTION_FILE).exists():
+        meta["selection"] = json.loads((run_dir / SELECTION_FILE).read_text())
+    if chosen.replay is not None and chosen.replay.exists():
+        meta["replay"] = _export_replay(chosen, out_dir / "replay", replay_budget_mb, seed=0)
+    config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
+    if "agent" in config:
+        meta["learner"] = f"PPO, {config['agent'].upper()}"
+    meta["run"] = _run_totals(run_dir, curve)
+    meta["curve"] = curve
+    if medium_run:
+        meta["medium_run"] = _run_totals(Path(medium_run), medium_curve)
+        meta["medium_curve"] = medium_curve
+    if search:
+        played = collect_episodes(chosen.expert, get_map(chosen.map), REEVALUATION_EPISODES,
+                                  seed=2, chunk=256, search=search)  # fmt: skip
+        meta["search"] = {**search, "episodes": REEVALUATION_EPISODES,
+                          "win_rate": float(np.mean(played.won)),
+                          "mean_return": float(np.mean(played.episode_return))}  # fmt: skip
+    write_json(out_dir / "behavior.json", meta)
+    return out_dir

@@ -1,0 +1,196 @@
+"""Where the behaviour policies live and which of a run's checkpoints make the data.
+
+The committed policies ship inside the package (``hissd/behavior_policies/<map>/``:
+``expert.msgpack``, ``medium.msgpack``, their JSON records, ``behavior.json`` with the
+learning curve and the choices, ``replay/`` chunks for medium-replay), so an installed
+``hissd`` finds them as well as a clone. Selection rules:
+
+- expert: the best of the learning curve, or, once :func:`reevaluate_expert` has run,
+  the best of the curve's few best checkpoints re-evaluated on 1024 fresh episodes
+  (``selection.json``), which avoids choosing the luckiest evaluation;
+- medium: the checkpoint whose win rate is closest to half the expert's, within
+  :data:`MEDIUM_BAND` of it (from the same run, or from a from-scratch ``medium_run``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from hissd.behavior.mappo import load_actor
+from hissd.envs.maps import get_map
+from hissd.envs.smax import SmaxTask
+from hissd.errors import HissdError
+from hissd.io import write_json
+from hissd.runs import CONFIG, EVALUATIONS, read_json, read_jsonl
+
+DEFAULT_POLICY_DIR = Path(__file__).resolve().parent.parent / "behavior_policies"
+MEDIUM_BAND = (0.4, 0.6)  # medium win rate as a fraction of the expert's
+SELECTION_FILE = "selection.json"
+REEVALUATION_EPISODES = 1024
+
+# Expert win-rate targets (SPEC section 3, from the paper's expert data).
+EXPERT_TARGETS = {"3m": 0.95, "5m": 0.95, "10m": 0.95, "2s3z": 0.95, "2s4z": 0.95,
+                  "3s5z": 0.95, "9m_vs_10m": 0.90, "5m_vs_6m": 0.70}  # fmt: skip
+
+
+
+@dataclass(frozen=True)
+class BehaviorCheckpoints:
+    """The checkpoints a map's datasets come from, with their evaluated win rates."""
+
+    map: str
+    expert: Path
+    expert_win_rate: float
+    medium: Path | None  # None: only the expert was exported (no medium run yet)
+    medium_win_rate: float | None
+    medium_update: int | None
+    replay: Path | None  # directory of replay chunks, if kept
+
+    def require_medium(self) -> None:
+        if self.medium is None:
+            raise HissdError(
+                f"no medium behaviour policy for {self.map}: only its expert was exported; "
+                "train a medium run (scripts/train_behavior_medium.sh) and export again"
+            )
+
+
+def read_curve(run_dir: Path) -> list[dict]:
+    """A behaviour run's evaluations (its learning curve), oldest first."""
+    path = Path(run_dir) / EVALUATIONS
+    curve = read_jsonl(path)
+    if not curve:
+        raise HissdError(f"{path}: no behaviour evaluations (train with `hissd behavior train`)")
+    return curve
+
+
+
+def select_checkpoints(
+    run_dir: str | Path, medium_run: str | Path | None = None, expert_only: bool = False
+) -> BehaviorCheckpoints:
+    """Expert = highest sampled win rate; medium = closest to half of it (within the band).
+
+    ``medium_run`` is a second run on the same map trained from scratch, for experts
+    trained from a neighbour's policy whose own curve starts above medium level; the
+    medium checkpoint and the replay episodes then come from it. Works on a training run
+    directory and on an exported ``behavior_policies/<map>``.
+    """
+    run_dir = Path(run_dir)
+    exported = run_dir / "behavior.json"
+    if exported.exists():
+        meta = json.loads(exported.read_text())
+        medium = meta.get("medium")
+        return BehaviorCheckpoints(
+            map=meta["map"], expert=run_dir / "expert.msgpack",
+            expert_win_rate=meta["expert"]["sampled_win_rate"],
+            medium=run_dir / "medium.msgpack" if medium else None,
+            medium_win_rate=medium["sampled_win_rate"] if medium else None,
+            medium_update=medium["update"] if medium else None,
+            replay=(run_dir / "replay") if (run_dir / "replay").exists() else None,
+        )  # fmt: skip
+    curve = read_curve(run_dir)
+    expert = max(curve, key=lambda e: e["sampled_win_rate"])
+    selection = run_dir / SELECTION_FILE
+    if selection.exists():  # the re-evaluated choice (reevaluate_expert) overrides the curve
+        chosen_update = json.loads(selection.read_text())["chosen"]
+        expert = {"update": chosen_update["update"],
+                  "sampled_win_rate": chosen_update["reevaluated_win_rate"]}  # fmt: skip
+    config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
+    if expert_only:
+        return BehaviorCheckpoints(
+            map=config["map"], expert=run_dir / f"ckpt_{expert['update']:05d}.msgpack",
+            expert_win_rate=expert["sampled_win_rate"], medium=None, medium_win_rate=None,
+            medium_update=None, replay=None,
+        )  # fmt: skip
+    medium_dir = Path(medium_run) if medium_run else run_dir
+    candidates = read_curve(medium_dir) if medium_run else [
+        e for e in curve if e["update"] <= expert["update"]
+    ]
+    target = expert["sampled_win_rate"] / 2
+    medium = min(candidates, key=lambda e: abs(e["sampled_win_rate"] - target))
+    low, high = (f * expert["sampled_win_rate"] for f in MEDIUM_BAND)
+    if not low <= medium["sampled_win_rate"] <= high:
+        raise HissdError(
+            f"{medium_dir / EVALUATIONS}: no checkpoint has a win rate within "
+            f"{MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of the expert's {expert['sampled_win_rate']:.3f}"
+            f" (closest {medium['sampled_win_rate']:.3f} at update {medium['update']}); "
+            "train a medium run from scratch (scripts/train_behavior_medium.sh)"
+        )
+    return BehaviorCheckpoints(
+        map=config["map"], expert=run_dir / f"ckpt_{expert['update']:05d}.msgpack",
+        expert_win_rate=expert["sampled_win_rate"],
+        medium=medium_dir / f"ckpt_{medium['update']:05d}.msgpack",
+        medium_win_rate=medium["sampled_win_rate"], medium_update=medium["update"],
+        replay=medium_dir / "replay",
+    )  # fmt: skip
+
+
+def reevaluate_expert(
+    run_dir: str | Path,
+    candidates: int = 5,
+    episodes: int = REEVALUATION_EPISODES,
+    seed: int = 1,
+    progress: bool = True,
+) -> dict:
+    """Choose a run's expert without the winner's curse; writes ``selection.json``.
+
+    The checkpoint with the best win rate on a 128-256-episode learning curve is, among
+    many checkpoints of similar strength, mostly the luckiest one. The ``candidates`` best
+    of the curve are therefore evaluated again on ``episodes`` fresh episodes (sampled
+    actions, as the data is collected; another seed than the curve's) and the best of
+    *that* evaluation is the expert. :func:`select_checkpoints` then uses this choice.
+    """
+    from hissd.evaluation import make_evaluator, task_key
+    from hissd.progress import progress_bar
+
+    run_dir = Path(run_dir)
+    curve = read_curve(run_dir)
+    config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
+    best = sorted(curve, key=lambda e: -e["sampled_win_rate"])[:candidates]
+    task = SmaxTask(get_map(config["map"]))
+    key = task_key(seed + 1000, config["map"])  # the curve's evaluations used task_key(seed)
+    evaluate = None
+    rows = []
+    with progress_bar(enabled=progress, unit="checkpoints") as bar:
+        job = bar.add_task(f"re-evaluating {config['map']}", total=len(best))
+        for entry in best:
+            policy, params = load_actor(run_dir / f"ckpt_{entry['update']:05d}.msgpack")
+            if evaluate is None:  # every checkpoint of a run has the same network
+                evaluate = make_evaluator(policy, task, episodes, greedy=False)
+            won = np.asarray(jax.device_get(evaluate(params, key))["won"])
+            rows.append({"update": entry["update"], "curve_win_rate": entry["sampled_win_rate"],
+                         "reevaluated_win_rate": float(won.mean())})  # fmt: skip
+            bar.update(job, advance=1)
+    chosen = max(rows, key=lambda r: r["reevaluated_win_rate"])
+    record = {"rule": f"best of the {candidates} best curve checkpoints, re-evaluated on "
+                      f"{episodes} sampled-action episodes", "episodes": episodes,
+              "candidates": rows, "chosen": chosen}  # fmt: skip
+    write_json(run_dir / SELECTION_FILE, record)
+    return record
+
+
+def expert_search(policy_dir: Path) -> dict | None:
+    """The rollout-search settings of a map's expert (``"search"`` in ``behavior.json``,
+    set by ``hissd behavior export --search C,H``), or None."""
+    meta_path = Path(policy_dir) / "behavior.json"
+    if not meta_path.exists():
+        return None
+    search = json.loads(meta_path.read_text()).get("search")
+    return None if not search else {"candidates": int(search["candidates"]),
+                                    "horizon": int(search["horizon"])}  # fmt: skip
+
+
+def describe_behaviour_policy(checkpoint: Path) -> str:
+    """What made the data, for the card; says when the policy is centralised."""
+    meta = json.loads(checkpoint.with_suffix(".json").read_text())
+    if meta.get("format") == "hissd-mappo-v1":
+        return "MAPPO (hissd.behavior.mappo, decentralised actor)"
+    if meta.get("centralised"):
+        return (f"{meta['agent'].upper()} (hissd.behavior.ppo), centralised: each agent's "
+                "action depends on every agent's observation and on the earlier agents' "
+                "actions")  # fmt: skip
+    return f"{meta['agent'].upper()} (hissd.behavior.ppo, decentralised actor)"

@@ -1,0 +1,97 @@
+"""The committed behaviour policies at a glance: ``behavior_policies/README.md`` (a table
+of every map's run, targets, expert and medium) and each map's ``curve.png``."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from hissd.behavior.policies import DEFAULT_POLICY_DIR, EXPERT_TARGETS
+from hissd.io import atomic_write_bytes
+
+
+def _sparkline(curve: list[dict], points: int = 8) -> str:
+    """Sampled win rate at ``points`` evenly spaced evaluations: ``0.12 0.35 ...``."""
+    if not curve:
+        return "-"
+    idx = np.unique(np.linspace(0, len(curve) - 1, min(points, len(curve))).round().astype(int))
+    return " ".join(f"{curve[i]['sampled_win_rate']:.2f}" for i in idx)
+
+
+def plot_curve(meta: dict, path: Path) -> None:
+    """``curve.png``: sampled (and greedy) win rate against environment steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve = meta["curve"]
+    steps = np.array([e["env_steps"] for e in curve]) / 1e6
+    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
+    ax.plot(steps, [e["sampled_win_rate"] for e in curve], label="sampled")
+    if all("greedy_win_rate" in e for e in curve):
+        ax.plot(steps, [e["greedy_win_rate"] for e in curve], label="greedy", alpha=0.6)
+    target = EXPERT_TARGETS.get(meta["map"])
+    if target is not None:
+        ax.axhline(target, color="grey", linestyle=":", label=f"target {target:.2f}")
+    ax.set(xlabel="environment steps (M)", ylabel="win rate", ylim=(0, 1.02),
+           title=f"{meta['map']}: {meta.get('learner', 'MAPPO (episode batches)')}")  # fmt: skip
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
+    """A Markdown table of the committed behaviour policies: each run's steps, wall time,
+    win-rate curve, expert and medium checkpoints, against the expert targets."""
+    policy_dir = Path(policy_dir)
+    lines = [
+        "# Behaviour policies", "",
+        "Written by `hissd behavior summary` from each map's `behavior.json`. Win rates are",
+        "of the sampling (stochastic) policy, the one the datasets are collected with: on",
+        "the learning curve 128 (episode-batch MAPPO learner) or 256 (PPO learner) episodes",
+        "per checkpoint; the expert of a PPO run is re-evaluated on 1024 fresh episodes and",
+        "chosen on that (`selection.json`), so its number is not the curve's luckiest. The",
+        "curve column lists the sampled win rate at 8 evenly spaced evaluations; `curve.png`",
+        "beside each map's files plots every evaluation against environment steps.", "",
+        "| map | learner | target | expert (update) | medium (update) | env steps | wall min "
+        "| finished | curve | medium-replay episodes |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for meta_path in sorted(policy_dir.glob("*/behavior.json")):
+        meta = json.loads(meta_path.read_text())
+        name, run = meta["map"], meta["run"]
+        expert, medium = meta["expert"], meta.get("medium")
+        target = EXPERT_TARGETS.get(name)
+        expert_rate = meta.get("selection", {}).get("chosen", {}).get(
+            "reevaluated_win_rate", expert["sampled_win_rate"])
+        search = meta.get("search")
+        if search and "win_rate" in search:  # the data is collected with the search
+            expert_rate = search["win_rate"]
+        reached = "" if target is None else (" (met)" if expert_rate >= target
+                                             else " (not met)")  # fmt: skip
+        medium_text = ("-" if not medium
+                       else f"{medium['sampled_win_rate']:.3f} ({medium['update']})")  # fmt: skip
+        if meta.get("medium_run"):
+            medium_text += " from a from-scratch run"
+        replay = meta.get("replay", {}).get("exported_episodes", 0)
+        finished = "yes" if run["finished"] else "stopped"
+        learner = meta.get("learner", "MAPPO (episode batches)")
+        reevaluated = " re-evaluated" if "selection" in meta else ""
+        if search:
+            reevaluated = (f" with search {search['candidates']},{search['horizon']} (policy "
+                           f"alone {meta['selection']['chosen']['reevaluated_win_rate']:.3f})")
+        lines.append(
+            f"| {name} | {learner} | {'-' if target is None else f'{target:.2f}'}{reached} "
+            f"| {expert_rate:.3f}{reevaluated} ({expert['update']}) | {medium_text} "
+            f"| {run['env_steps']:,} | {run['wall_s'] / 60:.0f} | {finished} "
+            f"| {_sparkline(meta['curve'])} | {replay or '-'} |"
+        )
+        plot_curve(meta, meta_path.parent / "curve.png")
+    return "\n".join(lines) + "\n"
