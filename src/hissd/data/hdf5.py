@@ -60,7 +60,12 @@ COMPRESSIONS: dict[str, dict[str, Any]] = {
     "lzf": {"compression": "lzf", "shuffle": True},
     "none": {},
 }
-COMPRESSION = "gzip-4"  # chosen in benchmarks/results/dataset_io.md (placeholder)
+# gzip level 4 with shuffle, by benchmarks/results/dataset_io.md (2000 9m_vs_10m expert
+# battles, compact, one core): the smallest file (50 MB; gzip-1 56, LZF 79, none 645) and
+# the fastest compressed read (2.9 s verified; gzip-1 3.3, LZF 5.0, none 2.5: reading is
+# mostly the sha256 and the copy, not inflating). Writing costs 1.3 s more than gzip-1,
+# once per file. gzip is also the one filter every HDF5 build reads; LZF needs h5py's.
+COMPRESSION = "gzip-4"
 
 # Attribute holding the step count the arrays had before write_dataset cut them (usually
 # episode_limit + 1). Informational only: files without it (written before the cut) read
