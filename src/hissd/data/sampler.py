@@ -16,11 +16,19 @@ layouts:
 
 Both draw the same episodes for the same key. The sampler does not scale rewards or
 build method-specific targets; methods do.
+
+:meth:`MultiTaskSampler.apply` (what the trainer's step uses) draws those same episodes
+and runs an update on them cut to the smallest of a few fixed horizons (*buckets*) that
+holds every drawn episode. A dataset's longest episode sets the full horizon, but most
+batches are much shorter: one time-limit episode in a medium-replay set would otherwise
+make every update pay for 101 steps. Padded steps are masked, so the cut changes no loss
+for a method whose update treats steps causally and draws nothing per padded step.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -76,8 +84,74 @@ def _task_arrays(data: EpisodeData, horizon: int) -> dict[str, jax.Array]:
     )
 
 
+S = TypeVar("S")
+R = TypeVar("R")
+
 TaskBatches = tuple[Batch, ...]
 """One :class:`Batch` per source task (``N = 1`` each), at the task's own sizes."""
+
+# A bucket is kept only if it saves at least this fraction of the expected per-update
+# cost of running every batch at the full horizons: each bucket is one more branch of
+# the compiled update (compile time and memory grow with the number of buckets).
+MIN_BUCKET_GAIN = 0.05
+
+
+def bucket_horizons(
+    lengths: Sequence[np.ndarray],
+    full: Sequence[int],
+    batch_per_task: int,
+    max_buckets: int,
+    step_costs: Sequence[float] | None = None,
+) -> tuple[tuple[int, ...], ...]:
+    """Per-bucket, per-task horizons ``[bucket][task]``, ascending, the last ``full``.
+
+    A batch runs at the smallest bucket whose horizon holds every drawn episode of every
+    task. Episodes are drawn uniformly with replacement, so the chance that task ``i``'s
+    ``B`` draws all fit ``h`` steps is ``F_i(h) ** B``, with ``F_i`` the fraction of its
+    episodes with ``length + 1 <= h``. Candidate buckets put each task's horizon at the
+    same quantile of its batch maximum; buckets are added greedily, each the candidate
+    that lowers the expected cost (``sum_i step_costs[i] * h_i`` over the bucket drawn)
+    most, while that saves at least :data:`MIN_BUCKET_GAIN` of the full-horizon cost.
+
+    Args:
+        lengths: each task's episode lengths.
+        full: each task's full horizon (its longest episode + 1, or a shorter cap).
+        step_costs: relative cost of one step of each task (default: all equal).
+    """
+    full_h = np.asarray(full, np.int64)
+    costs = np.ones(len(full_h)) if step_costs is None else np.asarray(step_costs, float)
+    steps = [np.minimum(np.asarray(n, np.int64) + 1, h)
+             for n, h in zip(lengths, full_h, strict=True)]  # fmt: skip
+
+    def fit(horizon: np.ndarray) -> float:
+        # P(every draw of every task fits): the tasks are drawn independently
+        return float(np.prod([np.mean(s <= h) ** batch_per_task
+                              for s, h in zip(steps, horizon, strict=True)]))  # fmt: skip
+
+    def expected_cost(buckets: list[np.ndarray]) -> float:
+        chance = np.diff([0.0, *[fit(h) for h in buckets[:-1]], 1.0])
+        return float(sum(p * (costs @ h) for p, h in zip(chance, buckets, strict=True)))
+
+    # every task's horizon at the same quantile of its batch maximum, so candidates are
+    # ordered task by task and any set of them is a valid ascending list of buckets
+    levels = np.linspace(0.02, 0.98, 49) ** (1.0 / (len(steps) * batch_per_task))
+    candidates = {
+        tuple(min(int(np.quantile(s, q, method="inverted_cdf")), int(h))
+              for s, h in zip(steps, full_h, strict=True))
+        for q in levels
+    }  # fmt: skip
+    buckets = [full_h]
+    full_cost = expected_cost(buckets)
+    while len(buckets) < max_buckets:
+        chosen = {tuple(b) for b in buckets}
+        trials = [sorted([*buckets, np.asarray(c)], key=tuple) for c in candidates - chosen]
+        if not trials:
+            break
+        best = min(trials, key=expected_cost)
+        if expected_cost(buckets) - expected_cost(best) < MIN_BUCKET_GAIN * full_cost:
+            break
+        buckets = best
+    return tuple(tuple(int(x) for x in b) for b in buckets)
 
 
 class MultiTaskSampler:
@@ -91,9 +165,12 @@ class MultiTaskSampler:
         horizon: at most this many steps kept per episode (default: each task's longest
             episode + 1, which loses nothing). :meth:`sample` pads every task to the
             longest of them.
+        buckets: at most this many horizons per task for :meth:`apply`
+            (:func:`bucket_horizons`); 1 runs every update at the full horizons.
 
     ``data`` is the pytree of device arrays to pass to the jitted ``sample`` /
-    ``sample_tasks``.
+    ``sample_tasks`` / ``apply``. ``bucket_sizes[j][i]`` is task ``i``'s horizon in
+    bucket ``j``; the last bucket is ``horizons``.
     """
 
     def __init__(
@@ -103,6 +180,7 @@ class MultiTaskSampler:
         max_agents: int | None = None,
         max_enemies: int | None = None,
         horizon: int | None = None,
+        buckets: int = 4,
     ):
         if not datasets:
             raise ValueError("the sampler needs at least one dataset")
@@ -122,6 +200,12 @@ class MultiTaskSampler:
             _task_arrays(d, h) for (_, d), h in zip(datasets, self.horizons, strict=True)
         )
         self.sizes = tuple(d.num_episodes for _, d in datasets)
+        # rough per-step cost: every agent attends over every unit
+        step_costs = [s.num_allies * (s.num_allies + s.num_enemies) for s in self.specs]
+        self.bucket_sizes = bucket_horizons(
+            [d.episode_length for _, d in datasets], self.horizons, batch_per_task,
+            max(buckets, 1), step_costs,
+        )  # fmt: skip
 
     @property
     def task_names(self) -> tuple[str, ...]:
@@ -131,7 +215,7 @@ class MultiTaskSampler:
     def signature(self) -> tuple:
         """Everything the compiled sampling program depends on besides the data values."""
         return (self.task_names, self.batch_per_task, self.horizons, self.horizon,
-                self.max_agents, self.max_enemies)  # fmt: skip
+                self.max_agents, self.max_enemies, self.bucket_sizes)  # fmt: skip
 
     def tokenise(self, task_index: int, episodes: dict[str, jax.Array], native: bool = False):
         """Tokens and fields of ``[B, H]`` raw episodes of one task, padded to the set's
@@ -190,6 +274,58 @@ class MultiTaskSampler:
             parts.append(self._batch(i, episodes, native=False))
         stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *parts)
         return Batch(**stacked)
+
+    def _bucket_of(self, drawn: Sequence[tuple[int, dict[str, jax.Array]]]) -> jax.Array:
+        # each task's smallest bucket holding its longest drawn episode and final step;
+        # the batch runs at the largest of those
+        indices = []
+        for i, episodes in drawn:
+            steps = episodes["filled"].sum(-1).max() + 1
+            horizons = jnp.asarray([b[i] for b in self.bucket_sizes])
+            indices.append(jnp.sum(horizons < steps))
+        return jnp.minimum(jnp.max(jnp.stack(indices)), len(self.bucket_sizes) - 1)
+
+    def bucket(self, data: tuple[dict[str, jax.Array], ...], key: jax.Array) -> jax.Array:
+        """The index into :attr:`bucket_sizes` that :meth:`apply` runs ``key``'s batch at."""
+        return self._bucket_of(list(self._draw(data, key)))
+
+    def apply(
+        self,
+        update: Callable[[S, TaskBatches, jax.Array], R],
+        state: S,
+        data: tuple[dict[str, jax.Array], ...],
+        key: jax.Array,
+        update_key: jax.Array,
+    ) -> R:
+        """``update(state, batches, update_key)`` on the episodes :meth:`sample_tasks` draws
+        for ``key``, each task cut to the smallest bucket that holds the whole batch.
+
+        One ``lax.switch`` over the buckets, one branch per bucket at its static shapes, so
+        the compiled program holds as many updates as there are buckets. Only padding is
+        cut: the batches are :meth:`sample_tasks`'s without their trailing all-padding
+        steps. ``update``'s outputs must not depend on the horizon in shape. Pure and
+        jittable; under ``vmap`` (a batched key) ``lax.switch`` runs every branch.
+        """
+        if len(self.bucket_sizes) == 1:
+            return update(state, self.sample_tasks(data, key), update_key)
+        drawn = list(self._draw(data, key))
+        index = self._bucket_of(drawn)
+
+        def branch(horizons: tuple[int, ...]):
+            def run(state, episodes, update_key):
+                batches = tuple(
+                    Batch(**jax.tree.map(lambda x: x[None], self._batch(
+                        i, {k: a[:, :h] for k, a in task.items()}, native=True)))
+                    for i, (task, h) in enumerate(zip(episodes, horizons, strict=True))
+                )  # fmt: skip
+                return update(state, batches, update_key)
+
+            return run
+
+        episodes = tuple(task for _, task in drawn)
+        return jax.lax.switch(
+            index, [branch(h) for h in self.bucket_sizes], state, episodes, update_key
+        )
 
     def sampler(self) -> Callable[[tuple, jax.Array], Batch]:
         """``jax.jit``-compiled :meth:`sample`."""
