@@ -16,10 +16,9 @@ import time
 import jax
 import numpy as np
 
-from hissd.behavior.mappo import load_actor
-from hissd.behavior.policies import DEFAULT_POLICY_DIR
-from hissd.behavior.rollout import make_episode_rollout
+from hissd.behavior.policies import DEFAULT_POLICY_DIR, load_actor
 from hissd.envs import SmaxTask
+from hissd.rollout import make_episode_rollout
 
 
 def main() -> None:

@@ -25,9 +25,9 @@ def _random_dataset(name: str, episodes: int = 6, seed: int = 0):
     import jax
 
     from hissd.behavior.collect import episodes_to_data
-    from hissd.behavior.rollout import make_episode_rollout
     from hissd.envs import SmaxTask
     from hissd.policy import RandomPolicy
+    from hissd.rollout import make_episode_rollout
 
     task = SmaxTask(name)
     rollout = jax.jit(make_episode_rollout(RandomPolicy(), task, episodes))

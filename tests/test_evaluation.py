@@ -63,3 +63,28 @@ def test_padded_layout_and_task_list_summary():
     assert summary["source_win_rate"] == results["3m"].win_rate
     assert summary["unseen_win_rate"] == results["4m"].win_rate
     assert set(summary["tasks"]["3m"]) >= {"win_rate", "mean_return", "mean_length", "episodes"}
+
+
+def test_evaluation_and_collection_play_the_same_episodes(heuristic_3m):
+    """One episode loop: for the same policy and key the evaluator's outcomes are the
+    recorded episodes' (wins, lengths, returns = summed rewards), and an unavailable
+    action is replaced by stop in the data as in the evaluation."""
+    import jax
+
+    from hissd.envs.smax import SmaxTask
+    from hissd.evaluation import make_evaluator
+    from hissd.rollout import make_episode_rollout
+
+    task = SmaxTask("3m")
+    key = jax.random.PRNGKey(3)
+    for policy in (heuristic_3m, AlwaysAttackFirstEnemy()):
+        outcome = jax.device_get(make_evaluator(policy, task, 16)(None, key))
+        played = jax.device_get(jax.jit(make_episode_rollout(policy, task, 16, greedy=True))(
+            None, key))  # fmt: skip
+        np.testing.assert_array_equal(outcome["won"], played["won"])
+        np.testing.assert_array_equal(outcome["lengths"], played["length"])
+        np.testing.assert_allclose(outcome["returns"], played["reward"].sum(1), rtol=1e-5)
+        steps = played["filled"]
+        chosen = np.take_along_axis(played["avail_actions"], played["actions"][..., None],
+                                    axis=-1)[..., 0]  # fmt: skip
+        assert chosen[steps].all()  # every recorded action was available

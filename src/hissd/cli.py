@@ -384,7 +384,7 @@ def cmd_skills(args: argparse.Namespace) -> None:
 
 
 def cmd_replay(args: argparse.Namespace) -> None:
-    from hissd.experiments.replay import replay_gif
+    from hissd.experiments.battle_gif import replay_gif
 
     out = Path(args.out) if args.out else Path(args.checkpoint) / f"replay_{args.map}.gif"
     path, episode = replay_gif(args.checkpoint, args.map, out, args.seed, args.fps)

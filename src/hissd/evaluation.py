@@ -1,16 +1,13 @@
 """Vectorised, jit-compiled evaluation of any :class:`~hissd.policy.Policy` on SMAX tasks.
 
-All episodes of a task run in parallel: the environment and the policy are vmapped over
-episodes, and a ``lax.while_loop`` steps them until every episode is over (SMAX battles
-end far below the step limit, so stopping early beats scanning the full limit). Dead
-agents always take *stop*; an action the environment marks unavailable is replaced by
-stop and counted, so a policy bug shows up in ``invalid_actions`` instead of silently
-changing the battle. This module never trains anything.
+All episodes of a task run in parallel in the one episode loop of :mod:`hissd.rollout`
+(dead agents take *stop*; an action the environment marks unavailable is replaced by stop
+and counted, so a policy bug shows up in ``invalid_actions`` instead of silently changing
+the battle). This module never trains anything.
 """
 
 from __future__ import annotations
 
-import functools
 import os
 import zlib
 from collections.abc import Callable, Iterator, Sequence
@@ -19,15 +16,15 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from hissd.compilation import jit
-from hissd.envs.maps import STOP_ACTION, MapSpec, get_map
+from hissd.envs.maps import MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.task_sets import TaskSet
-from hissd.envs.tokens import TokenLayout, parallel_step_tokens
-from hissd.policy import Params, Policy, observe_reward
+from hissd.envs.tokens import TokenLayout
+from hissd.policy import Params, Policy
+from hissd.rollout import make_episode_loop
 
 
 @dataclass(frozen=True)
@@ -85,73 +82,13 @@ def make_evaluator(
         policy: any policy; ``act`` is vmapped over episodes.
         task: the SMAX task to play.
         episodes: parallel episodes per call.
-        greedy: passed to ``policy.act`` (the protocol of SPEC section 7 uses greedy).
+        greedy: passed to ``policy.act`` (the paper's protocol, docs/design.md section 7,
+            uses greedy actions).
         layout: token padding (default: the task's own sizes, no padding).
         compile_mode: see :mod:`hissd.compilation`.
     """
-    layout = layout or task.layout()
-    k = task.num_agents
-
-    def run(params: Params, key: jax.Array) -> dict[str, jax.Array]:
-        key, reset_key = jax.random.split(key)
-        env_state, transition = jax.vmap(task.reset)(jax.random.split(reset_key, episodes))
-        carry = jax.vmap(lambda _: policy.initial_carry(layout))(jnp.arange(episodes))
-        zeros = jnp.zeros((episodes,))
-        loop_state = dict(
-            key=key,
-            step=jnp.zeros((), jnp.int32),
-            env_state=env_state,
-            transition=transition,
-            carry=carry,
-            last_actions=jnp.full((episodes, k), -1, jnp.int32),
-            done=jnp.zeros((episodes,), jnp.bool_),
-            won=jnp.zeros((episodes,), jnp.bool_),
-            returns=zeros,
-            lengths=jnp.zeros((episodes,), jnp.int32),
-            invalid=jnp.zeros((episodes,), jnp.int32),
-        )
-
-        def not_finished(s):
-            return (s["step"] <= task.episode_limit) & ~s["done"].all()
-
-        def step(s):
-            key, act_key, env_key = jax.random.split(s["key"], 3)
-            tr, last = s["transition"], s["last_actions"]
-            tokens, avail = parallel_step_tokens(layout, tr.obs, last, tr.avail_actions)
-            actions, carry = jax.vmap(policy.act, in_axes=(None, 0, 0, 0, 0, None))(
-                params, s["carry"], tokens, avail, jax.random.split(act_key, episodes), greedy
-            )
-            actions = actions[:, :k].astype(jnp.int32)
-            alive = tokens.agent_alive[:, :k]
-            actions = jnp.where(alive, actions, STOP_ACTION)
-            env_avail = s["transition"].avail_actions
-            chosen_ok = jnp.take_along_axis(
-                env_avail, jnp.clip(actions, 0, env_avail.shape[-1] - 1)[..., None], axis=-1
-            )[..., 0] & (actions < env_avail.shape[-1]) & (actions >= 0)
-            actions = jnp.where(chosen_ok, actions, STOP_ACTION)
-            env_state, transition = jax.vmap(task.step)(
-                jax.random.split(env_key, episodes), s["env_state"], actions
-            )
-            running = ~s["done"]
-            carry = jax.vmap(functools.partial(observe_reward, policy))(carry, transition.reward)
-            return dict(
-                key=key,
-                step=s["step"] + 1,
-                env_state=env_state,
-                transition=transition,
-                carry=carry,
-                last_actions=actions,
-                done=s["done"] | transition.done,
-                won=jnp.where(running & transition.done, transition.won, s["won"]),
-                returns=s["returns"] + jnp.where(running, transition.reward, 0.0),
-                lengths=s["lengths"] + running.astype(jnp.int32),
-                invalid=s["invalid"] + jnp.where(running, (~chosen_ok).sum(-1), 0),
-            )
-
-        final = jax.lax.while_loop(not_finished, step, loop_state)
-        return {k_: final[k_] for k_ in ("won", "returns", "lengths", "invalid")}
-
-    return jit(run, compile_mode)
+    loop = make_episode_loop(policy, task, episodes, greedy, layout)
+    return jit(loop, compile_mode)
 
 
 def task_key(seed: int, task: str) -> jax.Array:

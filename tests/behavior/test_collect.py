@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from hissd.behavior.collect import episodes_to_data
-from hissd.behavior.rollout import make_episode_rollout
 from hissd.data import DatasetInfo, read_dataset, write_dataset
 from hissd.envs import SmaxTask, TokenLayout, get_map
 from hissd.envs.tokens import episode_tokens
 from hissd.evaluation import evaluate
 from hissd.policy import HeuristicPolicy
+from hissd.rollout import make_episode_rollout
 
 
 @functools.cache

@@ -91,7 +91,7 @@ def test_resumed_training_equals_uninterrupted_training(tmp_path):
         train(dataclasses.replace(config, hidden=32), tmp_path / "cut", progress=False)
     # its checkpoints export, load and summarise like the episode learner's
     from hissd.behavior.export import export_behavior
-    from hissd.behavior.mappo import load_actor
+    from hissd.behavior.policies import load_actor
     from hissd.behavior.summary import summarise_policies
 
     out = export_behavior(tmp_path / "cut", tmp_path / "policies" / "3m", expert_only=True)

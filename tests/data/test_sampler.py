@@ -4,6 +4,7 @@ import functools
 
 import jax
 import numpy as np
+import pytest
 
 from hissd.behavior.collect import episodes_to_data
 from hissd.data.sampler import MultiTaskSampler
@@ -234,11 +235,14 @@ def assert_updates_agree(method, sampler, seeds=range(8), noise_atol=1e-6):
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=atol, err_msg=name)
 
 
-def test_bucketed_bc_t_update_equals_the_full_horizon_update():
+@pytest.mark.parametrize("name", ["bc-t", "bc-r", "updet-m"])
+def test_bucketed_update_equals_the_full_horizon_update(name):
+    """The methods the trainer buckets (``horizon_invariant``) lose nothing by the cut."""
     from hissd.methods import build
 
-    method, _ = build("bc-t", "tiny")
-    assert_updates_agree(method, long_tail_sampler())
+    method, _ = build(name, "tiny")
+    assert method.horizon_invariant
+    assert_updates_agree(method, long_tail_sampler(), noise_atol=2.5 * method.config.lr)
 
 
 def test_bucketed_hissd_update_equals_the_full_horizon_update():

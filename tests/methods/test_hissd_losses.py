@@ -1,17 +1,25 @@
-"""HiSSD's losses against values computed by hand (SPEC section 5)."""
+"""HiSSD's losses against values computed by hand: the per-sample functions the update
+sums (Eqs. 3, 6, 8, 9 of the paper)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from hissd.envs.tokens import StateTokens
+from hissd.methods.common import masked_average, masked_sum, momentum_update
 from hissd.methods.hissd import (
-    behaviour_cloning_loss,
-    expectile_loss,
+    behaviour_cloning_nll,
+    expectile_error,
     info_nce,
-    momentum_update,
     planner_weight,
-    weighted_prediction_loss,
+    prediction_error,
 )
+
+
+def expectile_loss(u, mask, eps):
+    """Eq. 3 as the update computes it: the masked sum of the per-sample term over the
+    number of real samples."""
+    return masked_sum(expectile_error(u, eps), mask) / mask.sum()
 
 
 def test_expectile_weights_fall_on_the_right_signs():
@@ -35,7 +43,32 @@ def test_planner_weight_is_clipped_and_carries_no_gradient():
     error = jnp.array([1.0, 2.0, 3.0, 4.0])
     mask = jnp.array([True, True, True, False])
     expected = (1.0 * 1 + np.e * 2 + 100.0 * 3) / 3
-    np.testing.assert_allclose(weighted_prediction_loss(w, error, mask), expected, rtol=1e-6)
+    np.testing.assert_allclose(masked_average(w * error, mask), expected, rtol=1e-6)
+
+
+def test_prediction_error_averages_units_and_agents_that_exist():
+    # one transition, 2 ally slots (the second does not exist), 1 enemy, 2 features;
+    # local information of width 1 for 2 agents, the second dead
+    states = StateTokens(
+        allies=jnp.array([[1.0, 1.0], [9.0, 9.0]]), enemies=jnp.array([[0.0, 2.0]]),
+        ally_alive=jnp.array([True, False]), enemy_alive=jnp.array([True]),
+    )  # fmt: skip
+    error, state_err, local_err = prediction_error(
+        next_allies=jnp.array([[0.0, 1.0], [0.0, 0.0]]), next_enemies=jnp.array([[0.0, 0.0]]),
+        next_local=jnp.array([[3.0], [100.0]]), states=states,
+        local_target=jnp.array([[1.0], [0.0]]), ally_exists=jnp.array([True, False]),
+        enemy_exists=jnp.array([True]), agent_alive=jnp.array([True, False]),
+    )  # fmt: skip
+    # state: ally 1^2 + enemy 2^2 over 2 existing units; local: (3 - 1)^2 over 1 alive agent
+    np.testing.assert_allclose(state_err, (1.0 + 4.0) / 2, rtol=1e-6)
+    np.testing.assert_allclose(local_err, 4.0, rtol=1e-6)
+    np.testing.assert_allclose(error, 2.5 + 4.0, rtol=1e-6)
+    local_only, _, _ = prediction_error(
+        jnp.zeros((2, 2)), jnp.zeros((1, 2)), jnp.array([[3.0], [100.0]]), states,
+        jnp.array([[1.0], [0.0]]), jnp.array([True, False]), jnp.array([True]),
+        jnp.array([True, False]), state_prediction=False,
+    )  # fmt: skip
+    np.testing.assert_allclose(local_only, 4.0, rtol=1e-6)  # no-prediction: no state term
 
 
 def _numpy_info_nce(query, positive, negatives, temperature):
@@ -73,6 +106,7 @@ def test_behaviour_cloning_masks_unavailable_actions_and_padding():
     logits = jnp.array([[0.0, 0.0, 5.0], [1.0, 2.0, 3.0]])
     avail = jnp.array([[True, True, False], [True, True, True]])
     actions = jnp.array([0, 2])
-    loss, accuracy = behaviour_cloning_loss(logits, avail, actions, jnp.array([True, False]))
-    np.testing.assert_allclose(loss, np.log(2.0), rtol=1e-6)  # action 2 is not available
-    assert float(accuracy) == 1.0  # argmax over the available actions: a tie -> index 0
+    nll, hit = behaviour_cloning_nll(logits, avail, actions)
+    mask = jnp.array([True, False])  # the second agent-step is padding
+    np.testing.assert_allclose(masked_average(nll, mask), np.log(2.0), rtol=1e-6)  # 2 unavailable
+    assert float(masked_average(hit, mask)) == 1.0  # argmax over the available: a tie -> index 0

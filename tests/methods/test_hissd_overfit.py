@@ -6,12 +6,11 @@ import jax
 import pytest
 
 from hissd.behavior.collect import episodes_to_data
-from hissd.behavior.mappo import load_actor
-from hissd.behavior.policies import DEFAULT_POLICY_DIR
-from hissd.behavior.rollout import make_episode_rollout
+from hissd.behavior.policies import DEFAULT_POLICY_DIR, load_actor
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs import SmaxTask
 from hissd.methods.hissd import Hissd, HissdConfig
+from hissd.rollout import make_episode_rollout
 from hissd.training import compiled_programs
 
 EXPERT = DEFAULT_POLICY_DIR / "3m" / "expert.msgpack"

@@ -8,7 +8,7 @@ appendix on datasets, following ODIS).
 - medium-replay: the training episodes the learner kept until it reached the medium
   checkpoint, subsampled to a recorded size.
 
-Collection is the episode-batch rollout of :mod:`hissd.behavior.rollout`, jit-compiled
+Collection is the episode-batch rollout of :mod:`hissd.rollout`, jit-compiled
 and vmapped over episodes, in chunks. Which checkpoints are used is
 :mod:`hissd.behavior.policies`'s decision; where the files go, :mod:`hissd.data.catalog`'s.
 """
@@ -20,26 +20,27 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from hissd.behavior.mappo import load_actor
 from hissd.behavior.policies import (
     DEFAULT_POLICY_DIR,
     describe_behaviour_policy,
     expert_search,
+    load_actor,
     select_checkpoints,
 )
 from hissd.behavior.replay import read_replay
-from hissd.behavior.rollout import make_episode_rollout
 from hissd.compilation import jit
 from hissd.data import DatasetInfo, EpisodeData, dataset_path, read_dataset, write_dataset
+from hissd.data.hdf5 import compact
 from hissd.envs.maps import MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
+from hissd.rollout import make_episode_rollout
 
 DEFAULT_EPISODES = 2000
 
 
 def episodes_to_data(arrays: dict[str, np.ndarray]) -> EpisodeData:
-    """Rollout arrays (see :data:`hissd.behavior.rollout.EpisodeArrays`) as :class:`EpisodeData`."""
+    """Rollout arrays (see :data:`hissd.rollout.EpisodeArrays`) as :class:`EpisodeData`."""
     filled = arrays["filled"].astype(np.int64)
     return EpisodeData(
         obs=arrays["obs"],
@@ -173,6 +174,7 @@ def collect_quality(
     else:
         raise HissdError(f"unknown quality {quality!r}: expected expert, medium, "
                          "medium-expert, medium-replay or all")  # fmt: skip
+    data = compact(data)  # what the file holds, so the card describes it
     info = write_dataset(path, data, info)
     write_card(data, info, path)
     return path

@@ -31,7 +31,6 @@ import numpy as np
 import optax
 from flax import serialization, struct
 
-from hissd.behavior.rollout import make_episode_rollout
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, NUM_NON_ATTACK_ACTIONS, STOP_ACTION, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.tokens import (
@@ -45,6 +44,7 @@ from hissd.envs.tokens import (
 from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, provenance, write_json
 from hissd.policy import masked_logits, select_actions
+from hissd.rollout import make_episode_rollout
 from hissd.runs import (
     CONFIG,
     EVALUATIONS,
@@ -438,24 +438,10 @@ def load_params(path: str | Path, actor_template, critic_template=None):
     return restored["actor"], restored.get("critic")
 
 
-def load_actor(path: str | Path) -> tuple[Any, Any]:
-    """The policy and its parameters of a behaviour checkpoint (of this episode-batch
-    learner or of :mod:`hissd.behavior.ppo`), ready for the evaluator and collector."""
+def load_mappo_actor(path: str | Path, meta: dict) -> tuple[Any, Any]:
+    """The policy and actor parameters of one of this learner's checkpoints (``meta``: its
+    JSON record); :func:`hissd.behavior.policies.load_actor` reads either learner's."""
     path = Path(path)
-    meta_path = path.with_suffix(".json")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, ValueError) as e:
-        raise HissdError(f"{meta_path}: cannot read checkpoint metadata ({e})") from None
-    from hissd.behavior import ppo
-
-    if meta.get("format") == ppo.CHECKPOINT_FORMAT:
-        return ppo.load_policy(path)
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise HissdError(
-            f"{meta_path}: field 'format' is {meta.get('format')!r}, "
-            f"expected {CHECKPOINT_FORMAT!r} or {ppo.CHECKPOINT_FORMAT!r}"
-        )
     hidden = meta["config"]["hidden"]
     spec = get_map(meta["config"]["map"])
     task = SmaxTask(spec)

@@ -17,11 +17,12 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import jax
 import numpy as np
 
-from hissd.behavior.mappo import load_actor
+from hissd.behavior import mappo, ppo
 from hissd.envs.maps import get_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
@@ -33,7 +34,23 @@ MEDIUM_BAND = (0.4, 0.6)  # medium win rate as a fraction of the expert's
 SELECTION_FILE = "selection.json"
 REEVALUATION_EPISODES = 1024
 
-# Expert win-rate targets (SPEC section 3, from the paper's expert data).
+def load_actor(path: str | Path) -> tuple[Any, Any]:
+    """The policy and its parameters of a behaviour checkpoint of either learner (the PPO
+    learner's ``hissd-ppo-v2`` or the episode-batch learner's ``hissd-mappo-v1``), ready
+    for the evaluator and the collector."""
+    path = Path(path)
+    meta = read_json(path.with_suffix(".json"), "behaviour checkpoint record")
+    if meta.get("format") == ppo.CHECKPOINT_FORMAT:
+        return ppo.load_policy(path)
+    if meta.get("format") == mappo.CHECKPOINT_FORMAT:
+        return mappo.load_mappo_actor(path, meta)
+    raise HissdError(
+        f"{path.with_suffix('.json')}: field 'format' is {meta.get('format')!r}, expected "
+        f"{ppo.CHECKPOINT_FORMAT!r} or {mappo.CHECKPOINT_FORMAT!r}"
+    )
+
+
+# Expert win-rate targets (docs/design.md section 3, from the paper's expert data).
 EXPERT_TARGETS = {"3m": 0.95, "5m": 0.95, "10m": 0.95, "2s3z": 0.95, "2s4z": 0.95,
                   "3s5z": 0.95, "9m_vs_10m": 0.90, "5m_vs_6m": 0.70}  # fmt: skip
 

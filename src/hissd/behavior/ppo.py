@@ -428,9 +428,9 @@ def train(
     """Train on ``config.map`` until ``total_env_steps`` (or the target); see the module
     docstring for the files of ``run_dir``. Returns the summary (also ``summary.json``)."""
     from hissd.behavior.replay import ReplayWriter
-    from hissd.behavior.rollout import make_episode_rollout
     from hissd.evaluation import make_evaluator, task_key
     from hissd.progress import progress_bar
+    from hissd.rollout import make_episode_rollout
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

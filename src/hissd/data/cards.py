@@ -1,4 +1,5 @@
-"""Dataset cards: the Markdown page that travels beside every dataset (SPEC section 3).
+"""Dataset cards: the Markdown page that travels beside every dataset (docs/design.md
+section 3).
 
 A card states what a dataset is (task, quality, the behaviour policy and its checkpoint),
 what is in it (trajectories, return, win rate, episode lengths), how to read it (the

@@ -49,7 +49,7 @@ EPISODE_FIELDS: dict[str, tuple[np.dtype, tuple[str, ...]]] = {
 FIELDS: dict[str, tuple[np.dtype, tuple[str, ...]]] = {**STEP_FIELDS, **EPISODE_FIELDS}
 
 # Which MapSpec size each symbol must equal, for messages and for the task check.
-_SPEC_DIMS = {"K": "num_allies", "O": "obs_size", "S": "state_size", "A": "num_actions"}
+_MAP_DIMS = {"K": "num_allies", "O": "obs_size", "S": "state_size", "A": "num_actions"}
 
 
 def castable(src: np.dtype, dst: np.dtype) -> bool:
@@ -112,7 +112,7 @@ def check_against_spec(
     shapes: Mapping[str, tuple[int, ...]], spec: MapSpec, where: str | os.PathLike[str]
 ) -> None:
     """Check the task-dependent sizes (K, O, S, A) against a map's :class:`MapSpec`."""
-    expected = {symbol: int(getattr(spec, attr)) for symbol, attr in _SPEC_DIMS.items()}
+    expected = {symbol: int(getattr(spec, attr)) for symbol, attr in _MAP_DIMS.items()}
     for name, (_, symbols) in STEP_FIELDS.items():
         shape = tuple(int(d) for d in shapes[name])
         for symbol, size in zip(symbols, shape, strict=True):
@@ -121,7 +121,7 @@ def check_against_spec(
                     where,
                     name,
                     f"expected shape {format_shape(symbols, expected)} for task "
-                    f"{spec.name!r} ({symbol} = {_SPEC_DIMS[symbol]} = {expected[symbol]}), "
+                    f"{spec.name!r} ({symbol} = {_MAP_DIMS[symbol]} = {expected[symbol]}), "
                     f"got {shape}",
                 )
 

@@ -1,4 +1,5 @@
-"""The registry of multi-task sets (SPEC section 2): source tasks for training, unseen
+"""The registry of multi-task sets (the paper's section 5, docs/design.md section 2): source
+tasks for training, unseen
 tasks for zero-shot evaluation. Task sets only name maps; sizes come from
 :func:`hissd.envs.maps.get_map`."""
 

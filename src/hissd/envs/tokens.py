@@ -1,4 +1,4 @@
-"""The one definition of the entity-token layout (SPEC section 4).
+"""The one definition of the entity-token layout (docs/design.md section 4).
 
 SMAX observations are flat vectors; population-invariant models need one token per
 entity instead. This module turns a task's per-agent observations, the previous joint

@@ -1,4 +1,4 @@
-"""Paper-style result tables from finished training runs (SPEC section 7).
+"""Paper-style result tables from finished training runs (docs/design.md section 7).
 
 A run is a directory with the trainer's ``summary.json`` (method, task set, quality, seed
 and the final policy's per-task evaluation) and ``evaluations.jsonl`` (the evaluations
@@ -24,7 +24,7 @@ import numpy as np
 from hissd.envs.task_sets import TaskSet, get_task_set
 from hissd.runs import RunResult, group_by_method
 
-# SPEC section 7: Marine-Hard average test win rates (%) of the paper.
+# Marine-Hard average test win rates (%) of the paper (its Table 1; docs/design.md section 7).
 PAPER_MARINE_HARD = {
     "expert": {"bc-best": (81.1, 46.8), "hissd": (84.5, 61.2)},
     "medium": {"bc-best": (50.3, 25.6), "hissd": (55.9, 48.6)},
@@ -102,14 +102,14 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
     """Markdown and JSON of the rliable aggregates of one (task set, quality) group: IQM
     with 95 % CIs, and the probability of improvement over behaviour cloning."""
     from hissd.experiments.statistics import (
-        baseline_of,
         improvement_intervals,
         iqm_intervals,
         score_matrices,
     )
+    from hissd.methods import report_baseline
 
     methods = sorted({r.method for r in group})
-    baseline = baseline_of(methods)
+    baseline = report_baseline(methods)
     data: dict[str, dict] = {}
     for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen)):
         matrices = score_matrices(group, tasks)
@@ -172,7 +172,7 @@ def build_report(
                   "", per_task_table(best, task_set)]  # fmt: skip
         paper = PAPER_MARINE_HARD.get(quality) if set_name == "marine-hard" else None
         if paper:
-            parts += ["Paper (SPEC section 7), average test win rate: "
+            parts += ["Paper (docs/design.md section 7), average test win rate: "
                       + "; ".join(f"{m} source {s:.1f}, unseen {u:.1f}"
                                   for m, (s, u) in paper.items()), ""]  # fmt: skip
         data[f"{set_name}/{quality}"] = {"final": final, "best": best, "statistics": stats,

@@ -31,9 +31,9 @@ def record_skills(
     agents of every step of ``episodes`` greedy episodes of ``task_name``."""
     import jax
 
-    from hissd.behavior.rollout import make_episode_rollout
     from hissd.envs import SmaxTask
     from hissd.evaluation import task_key
+    from hissd.rollout import make_episode_rollout
 
     def extras(params, carry, env_state, tokens, avail):
         return {**policy.skills(params, carry, tokens), "alive": tokens.agent_alive}

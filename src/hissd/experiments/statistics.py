@@ -1,6 +1,7 @@
 """Aggregate statistics over runs and tasks with rliable (Agarwal et al., NeurIPS 2021).
 
-SPEC section 7 asks for the interquartile mean (IQM) of the per-run, per-task scores with
+The protocol (docs/design.md section 7) asks for the interquartile mean (IQM) of the
+per-run, per-task scores with
 95 % stratified-bootstrap confidence intervals, and we add rliable's probability of
 improvement of each method over behaviour cloning. Scores are final win rates in [0, 1];
 the tables print them in percent. The bootstrap resamples runs within each task
@@ -107,8 +108,3 @@ def improvement_intervals(
         )
         out[method] = _interval(points[method], intervals[method])
     return out
-
-
-def baseline_of(methods: Sequence[str]) -> str | None:
-    """The behaviour-cloning baseline the report compares with: BC-t, else BC-r."""
-    return next((m for m in ("bc-t", "bc-r") if m in methods), None)

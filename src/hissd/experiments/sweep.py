@@ -46,12 +46,6 @@ from hissd.runs import SUMMARY, config_differences, jsonable_config, last_step, 
 MANIFEST = "manifest.json"
 TRAIN_LOG = "train.log"
 
-# Relative cost of one run at the same preset (measured per update on Marine-Hard expert
-# data at the small preset: HiSSD 1.2 s, ODIS 0.7 s, BC-t 0.4 s); the lanes start the
-# most expensive runs first so that the last lane does not finish long after the others.
-RELATIVE_COST = {"hissd": 3.0, "odis": 1.8, "updet-m": 1.5, "bc-t": 1.0, "bc-r": 1.0}
-
-
 class SweepError(HissdError):
     """A sweep that cannot start, or runs that failed."""
 
@@ -74,8 +68,11 @@ class RunSpec:
 
     @property
     def cost(self) -> float:
-        base = self.method.split("-")[0] if self.method.startswith("hissd") else self.method
-        return RELATIVE_COST.get(base, 1.0)
+        """The method's relative update cost (the registry's), to start the costliest first."""
+        from hissd.methods import METHODS
+
+        entry = METHODS.get(self.method)
+        return entry.relative_cost if entry is not None else 1.0
 
     def train_argv(self, run_dir: Path, data_dir: str) -> list[str]:
         """The ``hissd train`` command of this run (the interpreter running the sweep)."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,24 +21,49 @@ from hissd.methods.odis import Odis, OdisConfig
 from hissd.methods.updet_m import UpdetConfig, UpdetM
 from hissd.training import TrainConfig
 
-# name -> (method class, config class, the variant's config values)
-METHODS: dict[str, tuple[type, type, dict]] = {
-    "hissd": (Hissd, HissdConfig, {}),
-    # the ablations of SPEC section 6
-    "hissd-no-planning": (Hissd, HissdConfig, {"planning": False}),
-    "hissd-no-prediction": (Hissd, HissdConfig, {"state_prediction": False}),
-    "hissd-half-negative": (Hissd, HissdConfig, {"negative_fraction": 0.5}),
-    "hissd-l2-loss": (Hissd, HissdConfig, {"contrastive": "l2"}),
-    "hissd-no-specific": (Hissd, HissdConfig, {"task_specific": False}),
-    "bc-t": (BehaviourCloning, BcConfig, {}),
-    "bc-r": (BehaviourCloning, BcConfig, {"return_conditioned": True}),
-    "updet-m": (UpdetM, UpdetConfig, {}),
-    "odis": (Odis, OdisConfig, {}),
+
+@dataclass(frozen=True)
+class MethodEntry:
+    """A registered method or variant and the facts the trainer, sweeps and reports need."""
+
+    method: type
+    config: type
+    variant: dict = field(default_factory=dict)  # the variant's config values
+    # Update time relative to BC-t's at the same preset (per update on Marine-Hard expert
+    # data at the small preset: HiSSD 1.2 s, ODIS 0.7 s, BC-t 0.4 s); sweeps start the
+    # costliest runs first so that the last lane does not finish long after the others.
+    relative_cost: float = 1.0
+    # Reports compare every method with the present baseline of the lowest rank.
+    baseline_rank: int | None = None
+
+
+METHODS: dict[str, MethodEntry] = {
+    "hissd": MethodEntry(Hissd, HissdConfig, relative_cost=3.0),
+    # the ablations of the paper's section 6.3 (Table 3)
+    "hissd-no-planning": MethodEntry(Hissd, HissdConfig, {"planning": False}, 3.0),
+    "hissd-no-prediction": MethodEntry(Hissd, HissdConfig, {"state_prediction": False}, 3.0),
+    "hissd-half-negative": MethodEntry(Hissd, HissdConfig, {"negative_fraction": 0.5}, 3.0),
+    "hissd-l2-loss": MethodEntry(Hissd, HissdConfig, {"contrastive": "l2"}, 3.0),
+    "hissd-no-specific": MethodEntry(Hissd, HissdConfig, {"task_specific": False}, 3.0),
+    "bc-t": MethodEntry(BehaviourCloning, BcConfig, baseline_rank=0),
+    "bc-r": MethodEntry(BehaviourCloning, BcConfig, {"return_conditioned": True},
+                        baseline_rank=1),
+    "updet-m": MethodEntry(UpdetM, UpdetConfig, relative_cost=1.5),
+    "odis": MethodEntry(Odis, OdisConfig, relative_cost=1.8),
 }
+
+
+def report_baseline(methods: Iterable[str]) -> str | None:
+    """The baseline a report compares the other methods with (BC-t, else BC-r), if any."""
+    ranked = [(METHODS[m].baseline_rank, m) for m in methods
+              if m in METHODS and METHODS[m].baseline_rank is not None]  # fmt: skip
+    return min(ranked)[1] if ranked else None
+
 
 # preset -> (trainer config, method config values; a method takes those it has)
 PRESETS: dict[str, tuple[TrainConfig, dict]] = {
-    # SPEC section 5: 30000 steps of 32 trajectories per task, width 64, lr 1e-4. HiSSD on 2
+    # The paper's (docs/design.md section 5): 30000 steps of 32 trajectories per task, width
+    # 64, lr 1e-4. HiSSD on 2
     # CPU cores at the reference shapes (Marine-Hard, T = 61/71/141): 37.8 s per update,
     # 4.7 GB peak RSS (benchmarks/results/hissd_update.md), i.e. ~13 days for 30000 updates.
     "paper": (
@@ -77,7 +103,7 @@ def build(
         raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
     if preset not in PRESETS:
         raise ConfigError(f"unknown config {preset!r}: expected one of {', '.join(PRESETS)}")
-    _, config_cls, variant = METHODS[name]
+    config_cls, variant = METHODS[name].config, METHODS[name].variant
     train_config, preset_values = PRESETS[preset]
     fields = {f.name for f in dataclasses.fields(config_cls)}
     # presets size every method alike; a method takes the sizes it has
@@ -98,7 +124,7 @@ def make(name: str, config) -> Method:
     """The method registered as ``name`` with a full config (e.g. read from a run)."""
     if name not in METHODS:
         raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
-    method = METHODS[name][0](config)
+    method = METHODS[name].method(config)
     method.name = name  # variants share a class; runs and reports use the registry name
     return method
 
@@ -118,10 +144,13 @@ def load_trained_policy(run_dir: str | Path) -> tuple[Method, Any, dict]:
     if record.get("method") not in METHODS:
         raise HissdError(f"{path}: field 'method' is {record.get('method')!r}, "
                          f"expected one of {', '.join(METHODS)}")  # fmt: skip
-    config = from_dict(METHODS[record["method"]][1], record["method_config"])
+    config = from_dict(METHODS[record["method"]].config, record["method_config"])
     method = make(record["method"], config)
     batch = example_batch([get_map(name) for name in record["tasks"]])
     return method, load_policy_params(method, run_dir, batch), record
 
 
-__all__ = ["METHODS", "PRESETS", "Method", "build", "load_trained_policy", "make"]
+__all__ = [
+    "METHODS", "PRESETS", "Method", "MethodEntry", "build", "load_trained_policy", "make",
+    "report_baseline",
+]

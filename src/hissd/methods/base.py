@@ -15,12 +15,32 @@ state (PureJaxRL style):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import jax
 
 from hissd.data.sampler import TaskBatches
 from hissd.policy import Params, Policy
+
+
+@dataclass(frozen=True)
+class MethodConfig:
+    """The fields every method's config shares: the entity transformers' sizes and the
+    optimiser (:func:`hissd.methods.common.clipped_adamw`). Defaults are the paper's SMAC
+    values (its appendix table of hyper-parameters)."""
+
+    dim: int = 64  # token width (HiSSD: the skill dimension per token)
+    heads: int = 1
+    layers: int = 1
+    mlp_dim: int = 128
+    lr: float = 1e-4
+    weight_decay: float = 1e-4
+    max_grad_norm: float = 10.0
+    # Recompute the recurrent parts' per-step activations in the backward pass rather
+    # than store them for every step (less memory; see benchmarks/hissd_update.py).
+    remat: bool = True
+
 
 State = Any
 Metrics = dict[str, jax.Array]

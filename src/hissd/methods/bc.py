@@ -1,5 +1,5 @@
 """BC-t and BC-r: transformer behaviour cloning, plain or conditioned on return-to-go
-(SPEC section 6; the multi-task BC baselines of ODIS and HiSSD).
+(docs/design.md section 6; the multi-task BC baselines of ODIS and HiSSD).
 
 The agent is the population-invariant transformer every method here shares: per-kind
 token embeddings of one agent's [own, allies, enemies] plus a history token carried over
@@ -27,6 +27,7 @@ from flax import struct
 
 from hissd.data.sampler import Batch, TaskBatches
 from hissd.envs.tokens import ObservationTokens
+from hissd.methods.base import MethodConfig
 from hissd.methods.common import (
     action_log_likelihood,
     clipped_adamw,
@@ -38,18 +39,10 @@ from hissd.policy import select_actions
 
 
 @dataclass(frozen=True)
-class BcConfig:
+class BcConfig(MethodConfig):
     """Behaviour cloning hyper-parameters (HiSSD's encoder widths and optimiser)."""
 
-    dim: int = 64
-    heads: int = 1
-    layers: int = 1
-    mlp_dim: int = 128
     return_conditioned: bool = False  # BC-r
-    lr: float = 1e-4
-    weight_decay: float = 1e-4
-    max_grad_norm: float = 10.0
-    remat: bool = True  # recompute the scan's per-step activations in the backward pass
 
 
 class TransformerAgent(nn.Module):
@@ -88,6 +81,10 @@ def returns_to_go(reward: jax.Array, filled: jax.Array) -> jax.Array:
 
 class BehaviourCloning:
     """BC-t (``return_conditioned=False``) or BC-r behind the Method interface."""
+
+    # trailing padded steps change nothing (masked sums, no random draws shaped by the
+    # horizon), so the trainer may cut each batch to its length bucket (tested)
+    horizon_invariant = True
 
     def __init__(self, config: BcConfig | None = None):
         self.config = config or BcConfig()

@@ -49,6 +49,17 @@ def flat(arrays: Sequence[jax.Array]) -> jax.Array:
     return jnp.concatenate([a.reshape(-1) for a in arrays])
 
 
+def masked_sum(x: jax.Array, mask: jax.Array) -> jax.Array:
+    """Sum of ``x`` where ``mask`` (the per-slice sums :func:`accumulate` adds up)."""
+    return (x * mask.astype(x.dtype)).sum()
+
+
+def momentum_update(online: Any, target: Any, rate: float) -> Any:
+    """``target <- rate * online + (1 - rate) * target``: the EMA target networks of every
+    method (HiSSD's value net and momentum encoder, ODIS's and UPDeT-m's Q targets)."""
+    return jax.tree.map(lambda o, t: rate * o + (1.0 - rate) * t, online, target)
+
+
 def masked_average(x: jax.Array, mask: jax.Array) -> jax.Array:
     """Mean of ``x`` where ``mask`` (0 when nothing is real)."""
     mask = mask.astype(x.dtype)
@@ -57,10 +68,12 @@ def masked_average(x: jax.Array, mask: jax.Array) -> jax.Array:
 
 def recurrent_unroll(
     module: nn.Module, params: Any, tokens: ObservationTokens, dim: int, remat: bool,
-    *inputs: jax.Array,
+    *inputs: jax.Array, with_history: bool = False,
 ) -> Any:  # fmt: skip
     """``module.apply(params, tokens_t, history, *inputs_t) -> (output, history)`` over the
-    steps of ``[B, H]`` episodes with ``lax.scan``; returns the outputs ``[B, H, ...]``.
+    steps of ``[B, H]`` episodes with ``lax.scan`` from a zero history; returns the outputs
+    ``[B, H, ...]`` (and, ``with_history``, the history each step received, ``[B, H, K,
+    dim]``).
 
     With ``remat`` the backward pass recomputes each step's activations from the carried
     history instead of storing them for all ``H`` steps.
@@ -70,8 +83,8 @@ def recurrent_unroll(
 
     def step(history, step_inputs):
         tokens_t, inputs_t = step_inputs
-        output, history = module.apply(params, tokens_t, history, *inputs_t)
-        return history, output
+        output, new_history = module.apply(params, tokens_t, history, *inputs_t)
+        return new_history, ((output, history) if with_history else output)
 
     if remat:
         step = jax.checkpoint(step)

@@ -1,4 +1,5 @@
-"""HiSSD: hierarchical and separate skill discovery (Liu et al., ICLR 2025), SPEC sections 4-5.
+"""HiSSD: hierarchical and separate skill discovery (Liu et al., ICLR 2025, section 4 and
+Eqs. 3, 6, 8, 9; docs/design.md sections 4-5).
 
 Reads top to bottom: config, networks, the three losses (small pure functions, each
 citing its equation), the update step, the policy.
@@ -20,7 +21,8 @@ output token the logit of attacking it.
 The update optimises the three losses in the paper's order: IQL value (Eq. 3), the
 advantage-weighted prediction loss of the planner (Eq. 6), then behaviour cloning plus
 InfoNCE (Eq. 9); the behaviour-cloning gradient also reaches the planner (end to end).
-Where the authors' code differs from the paper (SPEC section 8) the paper is followed.
+Where the authors' code differs from the paper (docs/design.md section 8) the paper is
+followed.
 """
 
 from __future__ import annotations
@@ -39,13 +41,16 @@ from hissd.config import ConfigError
 from hissd.data.sampler import TaskBatches
 from hissd.envs.maps import STATE_UNIT_FEATURES
 from hissd.envs.tokens import ObservationTokens, StateTokens
+from hissd.methods.base import MethodConfig
 from hissd.methods.common import (
     Transitions,
     accumulate,
     action_log_likelihood,
     agent_step_tokens,
     clipped_adamw,
-    masked_average,
+    masked_sum,
+    momentum_update,
+    recurrent_unroll,
     split_microbatches,
     transitions,
 )
@@ -61,18 +66,15 @@ from hissd.policy import select_actions
 
 # ---------------------------------------------------------------------------------- config
 @dataclass(frozen=True)
-class HissdConfig:
-    """HiSSD hyper-parameters; defaults are the paper's SMAC values (SPEC section 5).
+class HissdConfig(MethodConfig):
+    """HiSSD hyper-parameters; defaults are the paper's SMAC values (its appendix table;
+    docs/design.md section 5).
 
     SMAX rewards are about a tenth of SMAC's, so rewards are multiplied by
     ``reward_scale`` (10) before the losses: ``alpha = 10`` and ``w_max`` then keep the
     meaning they have at SMAC's reward scale.
     """
 
-    dim: int = 64  # token width, skill dim per token
-    heads: int = 1
-    layers: int = 1
-    mlp_dim: int = 128
     gamma: float = 0.99
     expectile: float = 0.9  # eps of Eq. 3
     alpha: float = 10.0  # temperature of the planner weight, Eq. 6
@@ -83,16 +85,10 @@ class HissdConfig:
     target_rate: float = 0.005  # EMA of the value net
     momentum_rate: float = 0.01  # eta: omega_bar <- eta omega + (1 - eta) omega_bar
     reward_scale: float = 10.0
-    lr: float = 1e-4
-    weight_decay: float = 1e-4
-    max_grad_norm: float = 10.0
-    # Recompute the recurrent planner's per-step activations in the backward pass rather
-    # than store them for every step (less memory; see benchmarks/hissd_update.py).
-    remat: bool = True
     # Gradients accumulated over this many slices of each task's episodes (must divide
     # the episodes per task): less memory, the same update.
     microbatches: int = 1
-    # Ablations (SPEC section 6), each a named variant in hissd.methods.METHODS:
+    # Ablations (the paper's Table 3), each a named variant in hissd.methods.METHODS:
     planning: bool = True  # False: no planner objective, no common skill tokens in pi_l
     state_prediction: bool = True  # False: the planner predicts local information only
     negative_fraction: float = 1.0  # 0.5: half the negatives (half-negative)
@@ -216,19 +212,18 @@ class ActionDecoder(nn.Module):
 
 
 # ---------------------------------------------------------------------------------- losses
-def expectile_loss(u: jax.Array, mask: jax.Array, expectile: float) -> jax.Array:
-    """IQL value loss, HiSSD Eq. 3 (Kostrikov et al., 2022, Eq. 5):
-    ``mean(|eps - 1(u < 0)| * u^2)`` over the masked samples, ``u = target - V``.
+# Each equation is a function of one sample (transition or agent-step). The update sums
+# them over the masked samples of every slice and divides by the number of samples of
+# the whole batch (``accumulate``), which is the paper's expectation; the tests check these
+# same functions against values computed by hand.
+def expectile_error(u: jax.Array, expectile: float) -> jax.Array:
+    """The per-sample term of the IQL value loss, HiSSD Eq. 3 (Kostrikov et al., 2022,
+    Eq. 5): ``|eps - 1(u < 0)| * u^2`` with ``u = r + gamma * Vbar(s') - V(s)``.
 
     With ``eps = 0.9``, samples whose target lies above V weigh 0.9 and those below 0.1,
-    so V approaches an upper expectile of the in-data returns (per sample, not averaged
-    to one scalar per batch as in the authors' code).
+    so V approaches an upper expectile of the in-data returns (averaged per sample, not
+    reduced to one scalar per batch first as in the authors' code).
     """
-    return masked_average(expectile_error(u, expectile), mask)
-
-
-def expectile_error(u: jax.Array, expectile: float) -> jax.Array:
-    """The per-sample term of Eq. 3, ``|eps - 1(u < 0)| * u^2``."""
     return jnp.abs(expectile - (u < 0).astype(u.dtype)) * u**2
 
 
@@ -237,12 +232,31 @@ def planner_weight(advantage: jax.Array, alpha: float, w_max: float) -> jax.Arra
     return jax.lax.stop_gradient(jnp.minimum(jnp.exp(advantage / alpha), w_max))
 
 
-def weighted_prediction_loss(
-    weight: jax.Array, prediction_error: jax.Array, mask: jax.Array
-) -> jax.Array:
-    """HiSSD Eq. 6: ``mean(w * (||s' - s||^2 + ||l - sg(e_bar(o'))||^2))`` over the masked
-    transitions; ``prediction_error`` already holds the bracket per transition."""
-    return masked_average(weight * prediction_error, mask)
+def prediction_error(
+    next_allies: jax.Array,  # [..., K, F] predicted ally units of s'_{t+1}
+    next_enemies: jax.Array,  # [..., E, F]
+    next_local: jax.Array,  # [..., K, D] predicted l_{t+1}^k
+    states: StateTokens,  # the data's s_{t+1}
+    local_target: jax.Array,  # [..., K, D] sg(e_bar(o_{t+1}^k))
+    ally_exists: jax.Array,  # [..., K]
+    enemy_exists: jax.Array,  # [..., E]
+    agent_alive: jax.Array,  # [..., K] agents whose local information is predicted
+    state_prediction: bool = True,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The bracket of HiSSD Eq. 6 per transition, ``-log f(s'|c) - log f(l|c)`` as squared
+    errors: ``||s' - s||^2`` (summed over each unit's features, averaged over the units
+    that exist) plus ``||l - sg(e_bar(o'))||^2`` (averaged over the alive agents). Returns
+    ``(error, state_error, local_error)``; without ``state_prediction`` (the
+    no-prediction ablation) the error is the local term alone."""
+    ally_err = ((next_allies - states.allies) ** 2).sum(-1)
+    enemy_err = ((next_enemies - states.enemies) ** 2).sum(-1)
+    units = ally_exists.sum(-1) + enemy_exists.sum(-1)
+    state_err = (ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1)
+    state_err = state_err / jnp.maximum(units, 1)
+    local_err = ((next_local - local_target) ** 2).sum(-1)
+    local_err = (local_err * agent_alive).sum(-1) / jnp.maximum(agent_alive.sum(-1), 1)
+    error = state_err + local_err if state_prediction else local_err
+    return error, state_err, local_err
 
 
 def cosine_similarity(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -272,18 +286,13 @@ def byol_loss(query: jax.Array, positive: jax.Array) -> jax.Array:
     return (2.0 - 2.0 * cosine_similarity(query, positive)).mean()
 
 
-def momentum_update(online: Any, target: Any, rate: float) -> Any:
-    """``target <- rate * online + (1 - rate) * target`` (EMA target / momentum encoder)."""
-    return jax.tree.map(lambda o, t: rate * o + (1.0 - rate) * t, online, target)
-
-
-def behaviour_cloning_loss(
-    logits: jax.Array, avail: jax.Array, actions: jax.Array, mask: jax.Array
+def behaviour_cloning_nll(
+    logits: jax.Array, avail: jax.Array, actions: jax.Array
 ) -> tuple[jax.Array, jax.Array]:
-    """The first term of HiSSD Eq. 9, ``-mean log pi_l(a_t | o_t, c_t, z_t)`` over the
-    masked agent-steps, and the action accuracy."""
-    chosen, correct = action_log_likelihood(logits, avail, actions)
-    return -masked_average(chosen, mask), masked_average(correct, mask)
+    """The first term of HiSSD Eq. 9 per agent-step, ``-log pi_l(a_t | o_t, c_t, z_t)``
+    under the available-action mask, and whether the most likely action is the data's."""
+    log_prob, hit = action_log_likelihood(logits, avail, actions)
+    return -log_prob, hit
 
 
 # ----------------------------------------------------------------------------------- state
@@ -359,23 +368,10 @@ class Hissd:
 
     # -- pieces ----------------------------------------------------------------------------
     def common_skills(self, skill_params, tokens: ObservationTokens):
-        """Run the recurrent planner over time: ``(skills [B,H,K,L,D], history_in [B,H,K,D])``.
-
-        With ``config.remat`` the backward pass recomputes each step's activations from
-        the carried history instead of storing them for all ``H`` steps.
-        """
-        time_major = jax.tree.map(lambda x: jnp.moveaxis(x, 1, 0), tokens)
-        k = tokens.own.shape[-2]
-        history0 = jnp.zeros((tokens.own.shape[0], k, self.config.dim))
-
-        def step(history, tokens_t):
-            skill, new_history = self.skill_encoder.apply(skill_params, tokens_t, history)
-            return new_history, (skill, history)
-
-        if self.config.remat:
-            step = jax.checkpoint(step)
-        _, (skills, histories) = jax.lax.scan(step, history0, time_major)
-        return jnp.moveaxis(skills, 0, 1), jnp.moveaxis(histories, 0, 1)
+        """Run the recurrent planner over time: ``(skills [B,H,K,L,D], history_in [B,H,K,D])``,
+        ``history_in[t]`` being ``h_{t-1}``, what the decoder reads beside ``c_t``."""
+        return recurrent_unroll(self.skill_encoder, skill_params, tokens, self.config.dim,
+                                self.config.remat, with_history=True)  # fmt: skip
 
     def _value_total(self, params, tokens, states, agent_mask):
         return self.value_net.apply(params, tokens, states, agent_mask)
@@ -412,7 +408,7 @@ class Hissd:
                 _, target_next = target_embedding(t)
                 td_target = t.reward + c.gamma * t.not_done * target_next
                 v = self._value_total(params, t.now.tokens, t.now.states, t.agent_now)
-                total += (expectile_error(td_target - v, c.expectile) * t.step_mask).sum()
+                total += masked_sum(expectile_error(td_target - v, c.expectile), t.step_mask)
             return total, {}
 
         v_loss, grads, _ = accumulate(value_sums, state.value, slices, steps)
@@ -433,19 +429,15 @@ class Hissd:
                                                t.agent_next, method=ValueNet.total)  # fmt: skip
                 advantage = t.reward + c.gamma * t.not_done * v_local - v_now
                 weight = planner_weight(advantage, c.alpha, c.w_max)
-                ally_exists, enemy_exists = t.now.tokens.agent_mask, t.now.tokens.enemy_exists
-                ally_err = ((ally_pred - t.nxt.states.allies) ** 2).sum(-1)
-                enemy_err = ((enemy_pred - t.nxt.states.enemies) ** 2).sum(-1)
-                units = ally_exists.sum(-1) + enemy_exists.sum(-1)
-                state_err = (ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1)
-                state_err = state_err / jnp.maximum(units, 1)
-                local_err = ((local_pred - local_target) ** 2).sum(-1)
-                local_err = (local_err * t.agent_now).sum(-1) / jnp.maximum(t.agent_now.sum(-1), 1)
-                error = state_err + local_err if c.state_prediction else local_err
+                error, state_err, local_err = prediction_error(
+                    ally_pred, enemy_pred, local_pred, t.nxt.states, local_target,
+                    t.now.tokens.agent_mask, t.now.tokens.enemy_exists, t.agent_now,
+                    c.state_prediction,
+                )  # fmt: skip
                 terms = dict(loss=weight * error, planner_weight=weight, state_error=state_err,
                              local_error=local_err)  # fmt: skip
                 for name, x in terms.items():
-                    sums[name] += (x * t.step_mask).sum()
+                    sums[name] += masked_sum(x, t.step_mask)
             return sums.pop("loss"), sums
 
         if c.planning:
@@ -467,9 +459,9 @@ class Hissd:
                 z = self.task_encoder.apply(controller["task_encoder"], t.now.tokens)
                 logits = self.decoder.apply(controller["decoder"], t.now.tokens, skills,
                                             histories, z)  # fmt: skip
-                log_prob, hit = action_log_likelihood(logits, t.now.avail_actions, t.now.actions)
-                nll -= (log_prob * t.agent_now).sum()
-                correct += (hit * t.agent_now).sum()
+                step_nll, hit = behaviour_cloning_nll(logits, t.now.avail_actions, t.now.actions)
+                nll += masked_sum(step_nll, t.agent_now)
+                correct += masked_sum(hit, t.agent_now)
             return nll, {"action_accuracy": correct}
 
         params = (planner, state.controller)

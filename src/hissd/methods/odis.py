@@ -1,5 +1,5 @@
 """ODIS: offline multi-task coordination skill discovery (Zhang et al., ICLR 2023),
-SPEC section 6, on the shared entity transformer.
+docs/design.md section 6, on the shared entity transformer.
 
 Two phases in one method (the phase is chosen by the update counter, inside jit):
 
@@ -39,6 +39,7 @@ from flax import struct
 from hissd.data.sampler import TaskBatches
 from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS, STATE_UNIT_FEATURES
 from hissd.envs.tokens import ObservationTokens, StateTokens
+from hissd.methods.base import MethodConfig
 from hissd.methods.common import (
     Transitions,
     action_log_likelihood,
@@ -47,10 +48,10 @@ from hissd.methods.common import (
     conservative_penalty,
     flat,
     masked_average,
+    momentum_update,
     recurrent_unroll,
     transitions,
 )
-from hissd.methods.hissd import momentum_update
 from hissd.nets import (
     MLP,
     AttentionMixer,
@@ -64,11 +65,10 @@ from hissd.policy import select_actions
 
 
 @dataclass(frozen=True)
-class OdisConfig:
-    dim: int = 64
-    heads: int = 1
-    layers: int = 1
-    mlp_dim: int = 128
+class OdisConfig(MethodConfig):
+    """ODIS hyper-parameters: skill discovery for ``pretrain_updates``, then conservative
+    Q-learning over the discovered skills (Zhang et al., ICLR 2023)."""
+
     skills: int = 4
     pretrain_updates: int = 5_000
     gumbel_temperature: float = 1.0
@@ -77,10 +77,6 @@ class OdisConfig:
     conservative: float = 1.0
     target_rate: float = 0.005
     reward_scale: float = 10.0
-    lr: float = 1e-4
-    weight_decay: float = 1e-4
-    max_grad_norm: float = 10.0
-    remat: bool = True
 
 
 def action_features(tokens: ObservationTokens, actions: jax.Array) -> jax.Array:

@@ -1,5 +1,6 @@
 """UPDeT-m: the UPDeT transformer agent with a transformer Q mixer, trained offline with a
-conservative Q term (SPEC section 6; Hu et al., ICLR 2021, multi-task offline as in ODIS).
+conservative Q term (docs/design.md section 6; Hu et al., ICLR 2021, multi-task offline as
+in ODIS).
 
 Agent: the shared entity transformer over [own, allies, enemies, history]; the own
 token's output gives the Q-values of the non-attack actions, enemy token j's output the
@@ -27,34 +28,30 @@ from flax import struct
 
 from hissd.data.sampler import TaskBatches
 from hissd.envs.tokens import ObservationTokens
+from hissd.methods.base import MethodConfig
 from hissd.methods.common import (
     agent_q_values,
     clipped_adamw,
     conservative_penalty,
     flat,
     masked_average,
+    momentum_update,
     recurrent_unroll,
     transitions,
 )
-from hissd.methods.hissd import momentum_update
 from hissd.nets import AttentionMixer, EntityActionHead, RecurrentEntityEncoder
 from hissd.policy import masked_logits, select_actions
 
 
 @dataclass(frozen=True)
-class UpdetConfig:
-    dim: int = 64
-    heads: int = 1
-    layers: int = 1
-    mlp_dim: int = 128
+class UpdetConfig(MethodConfig):
+    """UPDeT-m hyper-parameters: a recurrent entity-transformer Q-network, TD with a
+    conservative (CQL) term, mixed across agents by the attention mixer."""
+
     gamma: float = 0.99
     conservative: float = 1.0  # alpha of the CQL term (see the README's baseline notes)
     target_rate: float = 0.005
     reward_scale: float = 10.0  # SMAX rewards x10, as for HiSSD
-    lr: float = 1e-4
-    weight_decay: float = 1e-4
-    max_grad_norm: float = 10.0
-    remat: bool = True
 
 
 class UpdetAgent(nn.Module):
@@ -84,6 +81,9 @@ class UpdetM:
     """UPDeT-m behind the Method interface."""
 
     name = "updet-m"
+    # trailing padded steps change nothing (masked sums, no random draws shaped by the
+    # horizon), so the trainer may cut each batch to its length bucket (tested)
+    horizon_invariant = True
 
     def __init__(self, config: UpdetConfig | None = None):
         self.config = config or UpdetConfig()

@@ -1,4 +1,5 @@
-"""Shared Flax building blocks of the population-invariant methods (SPEC section 4).
+"""Shared Flax building blocks of the population-invariant methods (the paper's section 4;
+docs/design.md section 4).
 
 - :class:`EntityEmbedding`: one linear embedding per token kind (own, ally, enemy, ...);
 - :class:`EntityTransformer`: pre-norm transformer layers with key masks, so padded,

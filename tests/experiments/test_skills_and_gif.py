@@ -54,7 +54,7 @@ def test_skills_need_a_hissd_run(tmp_path, random_dataset):
 def test_replay_gif_has_one_frame_per_step(hissd_run, tmp_path):
     from PIL import Image
 
-    from hissd.experiments.replay import replay_gif
+    from hissd.experiments.battle_gif import replay_gif
 
     path, episode = replay_gif(hissd_run, "10m_vs_11m", tmp_path / "replay.gif", fps=4)
     assert episode["positions"].shape == (episode["length"] + 1, 21, 2)

@@ -22,9 +22,9 @@ def record_episode(policy, params, task_name: str, seed: int = 0) -> dict[str, n
     [T, N]`` for ``T = length + 1`` frames, plus ``won``, ``length`` and ``num_allies``."""
     import jax
 
-    from hissd.behavior.rollout import make_episode_rollout
     from hissd.envs import SmaxTask
     from hissd.evaluation import task_key
+    from hissd.rollout import make_episode_rollout
 
     task = SmaxTask(task_name)
     max_health = task.env.unit_type_health
