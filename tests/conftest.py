@@ -1,22 +1,41 @@
-"""Shared test settings: JAX on the CPU, every program compiled in the fast mode.
+"""Shared test settings: JAX on the CPU, every program compiled in the fast mode, and one
+compilation cache for the whole run.
 
 The suite compiles SMAX for dozens of maps and runs each program only briefly, so XLA's
 optimising passes cost far more time than they save (hissd.compilation: about 4x less
 compile time). Numbers differ from the optimised build's in the last bits, which no
 test depends on; test_training checks that the two modes agree to float precision.
+
+Many programs are compiled more than once in a run: by both xdist workers, by the
+``hissd train`` subprocesses of the sweep and demo tests (a restarted sweep run compiles
+what the killed one did). JAX's persistent cache, in a directory shared by the workers
+and their subprocesses of this run only, compiles each of them once.
 """
 
 import os
+import tempfile
 
 from hissd.compilation import xla_flags  # imports JAX, which starts no backend yet
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(
+    tempfile.gettempdir(),
+    f"hissd-tests-jax-cache-{os.environ.get('PYTEST_XDIST_TESTRUNUID') or os.getpid()}",
+))  # fmt: skip
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {xla_flags('fast')}".strip()
 
 
 import functools
 
+import jax
 import pytest
+
+# JAX is already imported (above), so its config, not only the environment (which the
+# subprocesses read), takes the cache settings
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
 @functools.cache

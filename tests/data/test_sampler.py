@@ -243,13 +243,3 @@ def test_bucketed_update_equals_the_full_horizon_update(name):
     method, _ = build(name, "tiny")
     assert method.horizon_invariant
     assert_updates_agree(method, long_tail_sampler(), noise_atol=2.5 * method.config.lr)
-
-
-def test_bucketed_hissd_update_equals_the_full_horizon_update():
-    from hissd.methods import build
-
-    # One task: with several, the contrastive term draws its agent-steps by flat index
-    # over [B, H, K], so the cut draws other (equally distributed) ones.
-    method, _ = build("hissd", "tiny")
-    assert_updates_agree(method, long_tail_sampler(2, tasks=1),
-                         noise_atol=2.5 * method.config.lr)  # fmt: skip

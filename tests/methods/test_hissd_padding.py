@@ -1,6 +1,8 @@
 """A HiSSD update at each task's own sizes equals the update on the set-padded batch:
 padding (agents, entities, steps) is masked everywhere."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -13,8 +15,9 @@ def split_tasks(batch):
     return tuple(jax.tree.map(lambda x, i=i: x[i : i + 1], batch) for i in range(batch.num_tasks))
 
 
-@pytest.mark.parametrize("remat", [True, False])
-def test_native_and_padded_updates_agree(random_dataset, remat):
+def test_native_and_padded_updates_agree_with_and_without_remat(random_dataset):
+    """Three updates of one state on one batch: at the tasks' own sizes and padded to the
+    set's (remat, the default), and at their own sizes without remat; they agree."""
     from hissd.data.sampler import MultiTaskSampler
 
     datasets = [random_dataset("3m"), random_dataset("5m_vs_6m")]
@@ -22,16 +25,22 @@ def test_native_and_padded_updates_agree(random_dataset, remat):
     key = jax.random.PRNGKey(0)
     native = sampler.sample_tasks(sampler.data, key)
     padded = split_tasks(sampler.sample(sampler.data, key))
-    method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, remat=remat))
+    config = HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8)
+    method = Hissd(config)
     state = jax.jit(method.init)(key, native)
     update = jax.jit(method.update)
     _, native_metrics = update(state, native, key)
     _, padded_metrics = update(state, padded, key)
+    _, no_remat_metrics = jax.jit(Hissd(dataclasses.replace(config, remat=False)).update)(
+        state, native, key)  # fmt: skip
     # the contrastive term draws its agent-steps by flat index, which padding shifts
     for name in ("value_loss", "planner_loss", "bc_loss", "action_accuracy", "state_error",
                  "local_error", "planner_weight"):  # fmt: skip
         np.testing.assert_allclose(native_metrics[name], padded_metrics[name], rtol=2e-4,
                                    err_msg=name)  # fmt: skip
+    for name in native_metrics:  # remat recomputes, it does not change the update
+        np.testing.assert_allclose(no_remat_metrics[name], native_metrics[name], rtol=1e-5,
+                                   atol=1e-6, err_msg=name)  # fmt: skip
 
 
 def test_microbatched_update_equals_the_whole_batch_update(random_dataset):
