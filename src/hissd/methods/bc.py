@@ -31,8 +31,8 @@ from hissd.methods.base import MethodConfig
 from hissd.methods.common import (
     action_log_likelihood,
     clipped_adamw,
-    masked_average,
     recurrent_unroll,
+    task_mean,
 )
 from hissd.nets import EntityActionHead, RecurrentEntityEncoder
 from hissd.policy import select_actions
@@ -111,21 +111,20 @@ class BehaviourCloning:
         return recurrent_unroll(self.agent, params, tokens, c.dim, c.remat, per_agent)
 
     def update(self, state: BcState, batches: TaskBatches, key: jax.Array):
-        """One behaviour-cloning step, ``-mean log pi(a_t | o_<=t [, R_t])`` over the
-        masked agent-steps of all tasks together."""
+        """One behaviour-cloning step, ``-log pi(a_t | o_<=t [, R_t])`` averaged over each
+        task's masked agent-steps, then over the tasks (every task weighs the same)."""
         episodes: Sequence[Batch] = [jax.tree.map(lambda x: x[0], b) for b in batches]
         rtgs = [returns_to_go(e.reward, e.filled) for e in episodes]
-        mask = jnp.concatenate([e.agent_mask.reshape(-1) for e in episodes])
+        masks = [e.agent_mask for e in episodes]
 
         def loss(params):
             chosen, correct = [], []
             for e, rtg in zip(episodes, rtgs, strict=True):
                 logits = self.unroll(params, e.tokens, rtg)
                 log_prob, hit = action_log_likelihood(logits, e.avail_actions, e.actions)
-                chosen.append(log_prob.reshape(-1))
-                correct.append(hit.reshape(-1))
-            bc = -masked_average(jnp.concatenate(chosen), mask)
-            return bc, masked_average(jnp.concatenate(correct), mask)
+                chosen.append(log_prob)
+                correct.append(hit)
+            return -task_mean(chosen, masks), task_mean(correct, masks)
 
         (bc, accuracy), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
         updates, opt_state = self._optimizer().update(grads, state.opt_state, state.params)

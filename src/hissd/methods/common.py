@@ -1,4 +1,4 @@
-"""Pieces every offline method shares: transitions of a task batch, pooled masked
+"""Pieces every offline method shares: transitions of a task batch, task-weighted masked
 averages, the recurrent unroll over time, and small pure loss functions."""
 
 from __future__ import annotations
@@ -43,15 +43,30 @@ def transitions(batch: Batch, reward_scale: float) -> Transitions:
     )  # fmt: skip
 
 
-def flat(arrays: Sequence[jax.Array]) -> jax.Array:
-    """The tasks' arrays, each ravelled, end to end: losses then pool every sample of every
-    task, as if the tasks were one batch."""
-    return jnp.concatenate([a.reshape(-1) for a in arrays])
-
-
 def masked_sum(x: jax.Array, mask: jax.Array) -> jax.Array:
     """Sum of ``x`` where ``mask`` (the per-slice sums :func:`accumulate` adds up)."""
     return (x * mask.astype(x.dtype)).sum()
+
+
+def task_weights(masks: Sequence[jax.Array]) -> list[jax.Array]:
+    """Per-sample weight of each task, ``1 / (N * n_i)`` for a task with ``n_i`` real samples
+    (``masks[i]`` true) among ``N`` tasks that have any (0 for a task with none).
+
+    The paper's objectives (Eqs. 3, 6, 9) are sums over tasks of per-task expectations, so
+    every task weighs the same whatever its number of agents or steps. The weights come from
+    the whole batch: summing ``weight_i * masked_sum(x, mask)`` over slices of the episodes
+    (:func:`accumulate`) adds up to the whole-batch :func:`task_mean`.
+    """
+    counts = [m.astype(jnp.float32).sum() for m in masks]
+    present = sum((n > 0).astype(jnp.float32) for n in counts)
+    return [(n > 0) / (jnp.maximum(present, 1.0) * jnp.maximum(n, 1.0)) for n in counts]
+
+
+def task_mean(values: Sequence[jax.Array], masks: Sequence[jax.Array]) -> jax.Array:
+    """The mean over tasks of each task's masked mean of ``values[i]`` where ``masks[i]``
+    (tasks without a real sample left out; 0 when no task has one)."""
+    weights = task_weights(masks)
+    return sum(w * masked_sum(v, m) for v, m, w in zip(values, masks, weights, strict=True))
 
 
 def momentum_update(online: Any, target: Any, rate: float) -> Any:
@@ -126,22 +141,19 @@ def split_microbatches(t: Transitions, parts: int) -> Transitions:
 
 def accumulate(
     loss_sum: Callable[[Any, Any], tuple[jax.Array, dict]], params: Any, slices: Any,
-    count: jax.Array,
 ) -> tuple[jax.Array, Any, dict]:  # fmt: skip
-    """``(loss, grads, aux sums)`` of ``loss_sum(params, slice) / count`` summed over the
-    slices (leading axis of every leaf of ``slices``), one slice at a time (``lax.scan``).
+    """``(loss, grads, aux sums)`` of ``loss_sum(params, slice)`` summed over the slices
+    (leading axis of every leaf of ``slices``), one slice at a time (``lax.scan``).
 
-    ``loss_sum`` returns a *sum* over its samples and a dict of other sums; dividing by
-    the number of samples of the whole batch afterwards makes the result equal to the
-    whole-batch average and its gradient.
+    ``loss_sum`` returns a weighted *sum* over its samples and a dict of other sums, each
+    sample weighted by its task's :func:`task_weights` of the whole batch, so that the sum
+    over slices equals the whole-batch :func:`task_mean` and its gradient.
     """
     grad_fn = jax.value_and_grad(loss_sum, has_aux=True)
     first = jax.tree.map(lambda x: x[0], slices)
-    denominator = jnp.maximum(count, 1)
     if jax.tree.leaves(slices)[0].shape[0] == 1:  # one slice: no loop to trace and compile
         (total, aux), grads = grad_fn(params, first)
-        denominator = denominator.astype(total.dtype)
-        return total / denominator, jax.tree.map(lambda g: g / denominator, grads), aux
+        return total, grads, aux
     aux_shape = jax.eval_shape(loss_sum, params, first)[1]
 
     def body(carry, part):
@@ -153,8 +165,7 @@ def accumulate(
     zeros = (jax.tree.map(jnp.zeros_like, params), jnp.zeros(()),
              jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape))  # fmt: skip
     (grads, total, aux), _ = jax.lax.scan(body, zeros, slices)
-    denominator = denominator.astype(total.dtype)
-    return total / denominator, jax.tree.map(lambda g: g / denominator, grads), aux
+    return total, grads, aux
 
 
 def agent_step_tokens(tokens: ObservationTokens, flat_index: jax.Array) -> ObservationTokens:

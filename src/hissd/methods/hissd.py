@@ -52,6 +52,7 @@ from hissd.methods.common import (
     momentum_update,
     recurrent_unroll,
     split_microbatches,
+    task_weights,
     transitions,
 )
 from hissd.nets import (
@@ -213,9 +214,10 @@ class ActionDecoder(nn.Module):
 
 # ---------------------------------------------------------------------------------- losses
 # Each equation is a function of one sample (transition or agent-step). The update sums
-# them over the masked samples of every slice and divides by the number of samples of
-# the whole batch (``accumulate``), which is the paper's expectation; the tests check these
-# same functions against values computed by hand.
+# them over the masked samples of every slice, each task's samples weighted by
+# ``1 / (tasks * that task's samples in the whole batch)`` (``task_weights``,
+# ``accumulate``): the paper's sum over tasks of per-task expectations, every task weighing
+# the same. The tests check these same functions against values computed by hand.
 def expectile_error(u: jax.Array, expectile: float) -> jax.Array:
     """The per-sample term of the IQL value loss, HiSSD Eq. 3 (Kostrikov et al., 2022,
     Eq. 5): ``|eps - 1(u < 0)| * u^2`` with ``u = r + gamma * Vbar(s') - V(s)``.
@@ -379,8 +381,10 @@ class Hissd:
     # -- update ----------------------------------------------------------------------------
     def update(self, state: HissdState, batches: TaskBatches, key: jax.Array):
         """One step on every source task: value loss (Eq. 3), planner loss (Eq. 6),
-        controller loss (Eq. 9). Each task runs at its own sizes; every loss averages over
-        the masked samples of all tasks together.
+        controller loss (Eq. 9). Each task runs at its own sizes; every loss is the mean over
+        the tasks of each task's average over its masked samples (the paper's sums over
+        tasks of per-task expectations: no task weighs more for having more agents or
+        longer episodes).
 
         Each loss's gradient is accumulated over ``config.microbatches`` slices of the
         episodes (a ``lax.scan``), so memory holds one slice's activations at a time; the
@@ -389,8 +393,9 @@ class Hissd:
         c = self.config
         tasks = [transitions(b, c.reward_scale) for b in batches]
         slices = [split_microbatches(t, c.microbatches) for t in tasks]
-        steps = sum(t.step_mask.sum() for t in tasks)
-        agent_steps = sum(t.agent_now.sum() for t in tasks)
+        # per-sample weights of each task from the whole batch, so that slice sums add up
+        step_weights = task_weights([t.step_mask for t in tasks])
+        agent_weights = task_weights([t.agent_now for t in tasks])
         opt = self._optimizer()
 
         def target_embedding(t: Transitions):
@@ -404,21 +409,21 @@ class Hissd:
         # 1. IQL expectile value loss (Eq. 3), Vbar is the EMA target.
         def value_sums(params, part):
             total = 0.0
-            for t in part:
+            for t, w in zip(part, step_weights, strict=True):
                 _, target_next = target_embedding(t)
                 td_target = t.reward + c.gamma * t.not_done * target_next
                 v = self._value_total(params, t.now.tokens, t.now.states, t.agent_now)
-                total += masked_sum(expectile_error(td_target - v, c.expectile), t.step_mask)
+                total += w * masked_sum(expectile_error(td_target - v, c.expectile), t.step_mask)
             return total, {}
 
-        v_loss, grads, _ = accumulate(value_sums, state.value, slices, steps)
+        v_loss, grads, _ = accumulate(value_sums, state.value, slices)
         updates, value_opt = opt.update(grads, state.value_opt, state.value)
         value = optax.apply_updates(state.value, updates)
 
         # 2. Planner: advantage-weighted prediction of next state and local information.
         def planner_sums(planner, part):
             sums = dict(loss=0.0, planner_weight=0.0, state_error=0.0, local_error=0.0)
-            for t in part:
+            for t, w in zip(part, step_weights, strict=True):
                 local_target, _ = target_embedding(t)
                 v_now = self._value_total(value, t.now.tokens, t.now.states, t.agent_now)
                 skills, _ = self.common_skills(planner["skill_encoder"], t.episodes.tokens)
@@ -437,12 +442,11 @@ class Hissd:
                 terms = dict(loss=weight * error, planner_weight=weight, state_error=state_err,
                              local_error=local_err)  # fmt: skip
                 for name, x in terms.items():
-                    sums[name] += masked_sum(x, t.step_mask)
+                    sums[name] += w * masked_sum(x, t.step_mask)
             return sums.pop("loss"), sums
 
         if c.planning:
-            p_loss, grads, p_sums = accumulate(planner_sums, state.planner, slices, steps)
-            p_metrics = {k: v / jnp.maximum(steps, 1) for k, v in p_sums.items()}
+            p_loss, grads, p_metrics = accumulate(planner_sums, state.planner, slices)
             updates, planner_opt = opt.update(grads, state.planner_opt, state.planner)
             planner = optax.apply_updates(state.planner, updates)
         else:  # ablation w/o planning: no planner objective (its encoder learns from BC)
@@ -453,19 +457,19 @@ class Hissd:
         def bc_sums(params, part):
             planner_params, controller = params
             nll, correct = 0.0, 0.0
-            for t in part:
+            for t, w in zip(part, agent_weights, strict=True):
                 skills, histories = self.common_skills(planner_params["skill_encoder"],
                                                        t.now.tokens)  # fmt: skip
                 z = self.task_encoder.apply(controller["task_encoder"], t.now.tokens)
                 logits = self.decoder.apply(controller["decoder"], t.now.tokens, skills,
                                             histories, z)  # fmt: skip
                 step_nll, hit = behaviour_cloning_nll(logits, t.now.avail_actions, t.now.actions)
-                nll += masked_sum(step_nll, t.agent_now)
-                correct += masked_sum(hit, t.agent_now)
+                nll += w * masked_sum(step_nll, t.agent_now)
+                correct += w * masked_sum(hit, t.agent_now)
             return nll, {"action_accuracy": correct}
 
         params = (planner, state.controller)
-        bc, grads, bc_sums_aux = accumulate(bc_sums, params, slices, agent_steps)
+        bc, grads, bc_aux = accumulate(bc_sums, params, slices)
         if c.task_specific:
             contrastive, contrastive_grads = jax.value_and_grad(
                 lambda p: self._contrastive(p[1]["task_encoder"], state.task_target, tasks, key)
@@ -474,8 +478,8 @@ class Hissd:
         else:
             contrastive = jnp.zeros(())
         c_loss = bc + c.beta * contrastive
-        accuracy = bc_sums_aux["action_accuracy"] / jnp.maximum(agent_steps, 1)
-        c_metrics = dict(bc_loss=bc, infonce=contrastive, action_accuracy=accuracy)
+        c_metrics = dict(bc_loss=bc, infonce=contrastive,
+                         action_accuracy=bc_aux["action_accuracy"])  # fmt: skip
         updates, controller_opt = opt.update(grads, state.controller_opt, params)
         planner, controller = optax.apply_updates(params, updates)
 

@@ -46,10 +46,9 @@ from hissd.methods.common import (
     agent_q_values,
     clipped_adamw,
     conservative_penalty,
-    flat,
-    masked_average,
     momentum_update,
     recurrent_unroll,
+    task_mean,
     transitions,
 )
 from hissd.nets import (
@@ -250,18 +249,19 @@ class Odis:
             exists = jnp.concatenate([t.now.states.ally_alive, t.now.states.enemy_alive], -1)
             err = ((nxt - target) ** 2).sum(-1) * exists
             state_err.append(err.sum(-1) / jnp.maximum(exists.sum(-1), 1))
-            probs = jax.nn.softmax(logits) * t.agent_now[..., None]
-            usage.append(probs.reshape(-1, c.skills).sum(0))
-        agent_mask = flat([t.agent_now for t in tasks])
-        step_mask = flat([t.step_mask for t in tasks])
-        reconstruction = -masked_average(flat(chosen), agent_mask)
-        prediction = masked_average(flat(state_err), step_mask)
-        use = sum(usage) / jnp.maximum(sum(usage).sum(), 1.0)
+            usage.append(jax.nn.softmax(logits))
+        agent_masks = [t.agent_now for t in tasks]
+        step_masks = [t.step_mask for t in tasks]
+        reconstruction = -task_mean(chosen, agent_masks)
+        prediction = task_mean(state_err, step_masks)
+        # each task's average skill use, averaged over the tasks
+        use = jnp.stack([task_mean([u[..., z] for u in usage], agent_masks)
+                         for z in range(c.skills)])  # fmt: skip
         skill_entropy = -(use * jnp.log(use + 1e-8)).sum()
         loss = reconstruction + prediction - c.skill_entropy_bonus * skill_entropy
         return loss, dict(bc_loss=reconstruction, state_error=prediction,
                           skill_entropy=skill_entropy,
-                          action_accuracy=masked_average(flat(correct), agent_mask))  # fmt: skip
+                          action_accuracy=task_mean(correct, agent_masks))  # fmt: skip
 
     def _discover(self, state: OdisState, tasks, key):
         (loss, metrics), grads = jax.value_and_grad(self._discovery_loss, has_aux=True)(
@@ -286,8 +286,8 @@ class Odis:
             best = agent_q_values(q_target_next, q_online_next.argmax(-1))
             total_next = self._mix(state.target["mixer"], best, t.nxt.states, t.agent_next)
             targets.append(jax.lax.stop_gradient(t.reward + c.gamma * t.not_done * total_next))
-        agent_mask = flat([t.agent_now for t in tasks])
-        step_mask = flat([t.step_mask for t in tasks])
+        agent_masks = [t.agent_now for t in tasks]
+        step_masks = [t.step_mask for t in tasks]
 
         def loss(params):
             values, decoder = params
@@ -304,12 +304,12 @@ class Odis:
                 log_prob, hit = action_log_likelihood(logits, t.now.avail_actions, t.now.actions)
                 chosen.append(log_prob)
                 correct.append(hit)
-            td_loss = masked_average(flat(td), step_mask)
-            cql = masked_average(flat(penalty), agent_mask)
-            bc = -masked_average(flat(chosen), agent_mask)
+            td_loss = task_mean(td, step_masks)
+            cql = task_mean(penalty, agent_masks)
+            bc = -task_mean(chosen, agent_masks)
             return td_loss + c.conservative * cql + bc, dict(
                 td_loss=td_loss, cql=cql, bc_loss=bc,
-                action_accuracy=masked_average(flat(correct), agent_mask),
+                action_accuracy=task_mean(correct, agent_masks),
             )  # fmt: skip
 
         params = (state.values, state.discovery["decoder"])

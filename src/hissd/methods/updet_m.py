@@ -7,7 +7,8 @@ token's output gives the Q-values of the non-attack actions, enemy token j's out
 Q-value of attacking j (UPDeT's policy decoupling), and the history token's output is the
 next history. Mixer: the monotonic attention mixer over the world-state tokens.
 
-Loss per step, pooled over every task's masked transitions:
+Loss per step, averaged over each task's masked transitions, then over the tasks (every
+task weighs the same):
 
 - TD (double Q): ``(Q_tot(s_t, a_t) - r_t - gamma (1 - d_t) Qbar_tot(s_{t+1}, a*))^2`` with
   ``a* = argmax_a Q(o_{t+1}, a)`` per agent over available actions;
@@ -33,10 +34,9 @@ from hissd.methods.common import (
     agent_q_values,
     clipped_adamw,
     conservative_penalty,
-    flat,
-    masked_average,
     momentum_update,
     recurrent_unroll,
+    task_mean,
     transitions,
 )
 from hissd.nets import AttentionMixer, EntityActionHead, RecurrentEntityEncoder
@@ -129,8 +129,8 @@ class UpdetM:
             total_next = self._mix(state.target["mixer"], chosen_next, t.nxt.states, t.agent_next)
             targets.append(jax.lax.stop_gradient(
                 t.reward + c.gamma * t.not_done * total_next))  # fmt: skip
-        step_mask = flat([t.step_mask for t in tasks])
-        agent_mask = flat([t.agent_now for t in tasks])
+        step_masks = [t.step_mask for t in tasks]
+        agent_masks = [t.agent_now for t in tasks]
 
         def loss(params):
             td, penalty = [], []
@@ -140,8 +140,8 @@ class UpdetM:
                 total = self._mix(params["mixer"], chosen, t.now.states, t.agent_now)
                 td.append((total - y) ** 2)
                 penalty.append(conservative_penalty(q, t.now.avail_actions, t.now.actions))
-            td_loss = masked_average(flat(td), step_mask)
-            cql = masked_average(flat(penalty), agent_mask)
+            td_loss = task_mean(td, step_masks)
+            cql = task_mean(penalty, agent_masks)
             return td_loss + c.conservative * cql, dict(td_loss=td_loss, cql=cql)
 
         (total, metrics), grads = jax.value_and_grad(loss, has_aux=True)(state.params)

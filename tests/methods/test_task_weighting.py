@@ -1,0 +1,66 @@
+"""Every task weighs the same in every method's loss (the paper's Eqs. 3, 6, 9 are sums over
+tasks of per-task expectations): the helper against a hand computation, and each method's
+deterministic loss terms unchanged when one task's batch is duplicated."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hissd.methods import build
+from hissd.methods.common import masked_sum, task_mean, task_weights
+
+
+def test_task_mean_is_the_mean_of_each_tasks_masked_mean():
+    small = jnp.array([1.0, 2.0, 3.0, 50.0])  # 3 real samples, mean 2
+    small_mask = jnp.array([True, True, True, False])
+    large = jnp.concatenate([jnp.full(97, 10.0), jnp.full(3, -99.0)])  # 97 real, mean 10
+    large_mask = jnp.arange(100) < 97
+    empty, empty_mask = jnp.ones(5), jnp.zeros(5, bool)  # no real sample: left out
+    got = task_mean([small, large, empty], [small_mask, large_mask, empty_mask])
+    np.testing.assert_allclose(got, (2.0 + 10.0) / 2, rtol=1e-6)  # pooled would be 9.76
+    np.testing.assert_allclose(
+        task_weights([small_mask, large_mask, empty_mask]), [1 / 6, 1 / 194, 0.0], rtol=1e-6
+    )
+    # weights from the whole batch: slice sums add up to the whole-batch mean
+    w_small, w_large = task_weights([small_mask, large_mask])
+    sliced = sum(w_small * masked_sum(small[i : i + 2], small_mask[i : i + 2]) for i in (0, 2))
+    sliced += sum(w_large * masked_sum(large[i : i + 50], large_mask[i : i + 50]) for i in (0, 50))
+    np.testing.assert_allclose(sliced, 6.0, rtol=1e-6)
+
+
+def duplicate_first_task(batches):
+    """Task 0's episodes twice (along the episode axis), the other tasks as they are."""
+    doubled = jax.tree.map(lambda x: jnp.concatenate([x, x], axis=1), batches[0])
+    return (doubled, *batches[1:])
+
+
+# the terms that do not depend on random draws (HiSSD's InfoNCE and ODIS's Gumbel noise
+# in skill discovery draw samples whose number depends on the batch shape)
+DETERMINISTIC = {
+    "hissd": (
+        "value_loss", "planner_loss", "bc_loss", "state_error", "local_error",
+        "planner_weight", "action_accuracy",
+    ),
+    "bc-t": ("bc_loss", "action_accuracy"),
+    "updet-m": ("td_loss", "cql"),
+    "odis": ("td_loss", "cql", "bc_loss", "action_accuracy"),  # the Q-learning phase
+}
+
+
+@pytest.mark.parametrize("name", sorted(DETERMINISTIC))
+def test_duplicating_one_tasks_batch_does_not_change_the_loss(random_dataset, name):
+    from hissd.data.sampler import MultiTaskSampler
+
+    sampler = MultiTaskSampler([random_dataset("3m"), random_dataset("5m_vs_6m")], 2)
+    key = jax.random.PRNGKey(0)
+    batches = sampler.sample_tasks(sampler.data, key)
+    method, _ = build(name, "tiny")
+    state = jax.jit(method.init)(key, batches)
+    if name == "odis":
+        state = state.replace(step=jnp.asarray(method.config.pretrain_updates, jnp.int32))
+    update = jax.jit(method.update)
+    _, once = update(state, batches, key)
+    _, twice = update(state, duplicate_first_task(batches), key)
+    for term in DETERMINISTIC[name]:
+        np.testing.assert_allclose(once[term], twice[term], rtol=1e-4, atol=1e-6, err_msg=term)
