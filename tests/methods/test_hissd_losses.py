@@ -48,27 +48,31 @@ def test_planner_weight_is_clipped_and_carries_no_gradient():
 
 def test_prediction_error_averages_units_and_agents_that_exist():
     # one transition, 2 ally slots (the second does not exist), 1 enemy, 2 features;
-    # local information of width 1 for 2 agents, the second dead
+    # local information of width 2 for 2 agents, the second dead
     states = StateTokens(
         allies=jnp.array([[1.0, 1.0], [9.0, 9.0]]), enemies=jnp.array([[0.0, 2.0]]),
         ally_alive=jnp.array([True, False]), enemy_alive=jnp.array([True]),
     )  # fmt: skip
+    next_local, local_target = jnp.array([[3.0, 1.0], [100.0, 0.0]]), jnp.zeros((2, 2))
+    local_target = local_target.at[0, 0].set(1.0)
     error, state_err, local_err = prediction_error(
         next_allies=jnp.array([[0.0, 1.0], [0.0, 0.0]]), next_enemies=jnp.array([[0.0, 0.0]]),
-        next_local=jnp.array([[3.0], [100.0]]), states=states,
-        local_target=jnp.array([[1.0], [0.0]]), ally_exists=jnp.array([True, False]),
-        enemy_exists=jnp.array([True]), agent_alive=jnp.array([True, False]),
+        next_local=next_local, states=states, local_target=local_target,
+        ally_exists=jnp.array([True, False]), enemy_exists=jnp.array([True]),
+        agent_alive=jnp.array([True, False]),
     )  # fmt: skip
-    # state: ally 1^2 + enemy 2^2 over 2 existing units; local: (3 - 1)^2 over 1 alive agent
-    np.testing.assert_allclose(state_err, (1.0 + 4.0) / 2, rtol=1e-6)
-    np.testing.assert_allclose(local_err, 4.0, rtol=1e-6)
-    np.testing.assert_allclose(error, 2.5 + 4.0, rtol=1e-6)
+    # one scale, the mean squared error per feature: state, ally (1^2 + 0^2) / 2 and enemy
+    # (0^2 + 2^2) / 2 over the 2 existing units; local, ((3 - 1)^2 + 1^2) / 2 over the one
+    # alive agent
+    np.testing.assert_allclose(state_err, (0.5 + 2.0) / 2, rtol=1e-6)
+    np.testing.assert_allclose(local_err, 2.5, rtol=1e-6)
+    np.testing.assert_allclose(error, 1.25 + 2.5, rtol=1e-6)
     local_only, _, _ = prediction_error(
-        jnp.zeros((2, 2)), jnp.zeros((1, 2)), jnp.array([[3.0], [100.0]]), states,
-        jnp.array([[1.0], [0.0]]), jnp.array([True, False]), jnp.array([True]),
-        jnp.array([True, False]), state_prediction=False,
+        jnp.zeros((2, 2)), jnp.zeros((1, 2)), next_local, states, local_target,
+        jnp.array([True, False]), jnp.array([True]), jnp.array([True, False]),
+        state_prediction=False,
     )  # fmt: skip
-    np.testing.assert_allclose(local_only, 4.0, rtol=1e-6)  # no-prediction: no state term
+    np.testing.assert_allclose(local_only, 2.5, rtol=1e-6)  # no-prediction: no state term
 
 
 def _numpy_info_nce(query, positive, negatives, temperature):

@@ -246,16 +246,24 @@ def prediction_error(
     state_prediction: bool = True,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The bracket of HiSSD Eq. 6 per transition, ``-log f(s'|c) - log f(l|c)`` as squared
-    errors: ``||s' - s||^2`` (summed over each unit's features, averaged over the units
-    that exist) plus ``||l - sg(e_bar(o'))||^2`` (averaged over the alive agents). Returns
-    ``(error, state_error, local_error)``; without ``state_prediction`` (the
-    no-prediction ablation) the error is the local term alone."""
-    ally_err = ((next_allies - states.allies) ** 2).sum(-1)
-    enemy_err = ((next_enemies - states.enemies) ** 2).sum(-1)
+    errors on one scale, the mean squared error per feature: the state term averages over
+    the ``F`` features of every unit that exists, the local term over the ``D`` dimensions
+    of every alive agent's ``l``. Returns ``(error, state_error, local_error)``; without
+    ``state_prediction`` (the no-prediction ablation) the error is the local term alone.
+
+    The paper writes the two log-likelihoods side by side without weights or variances, so
+    their balance is left open. Gaussians of one fixed variance per feature give squared
+    errors summed over features, which lets the term with more numbers dominate: summed over
+    a unit's 12 features and the 64 dimensions of ``l``, the local term was ~5.45 and the
+    state term ~0.18 in a small run (~3% of the loss, so the no-prediction ablation barely
+    differed from HiSSD). Averaging per feature weighs the two predictions alike.
+    """
+    ally_err = ((next_allies - states.allies) ** 2).mean(-1)
+    enemy_err = ((next_enemies - states.enemies) ** 2).mean(-1)
     units = ally_exists.sum(-1) + enemy_exists.sum(-1)
     state_err = (ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1)
     state_err = state_err / jnp.maximum(units, 1)
-    local_err = ((next_local - local_target) ** 2).sum(-1)
+    local_err = ((next_local - local_target) ** 2).mean(-1)
     local_err = (local_err * agent_alive).sum(-1) / jnp.maximum(agent_alive.sum(-1), 1)
     error = state_err + local_err if state_prediction else local_err
     return error, state_err, local_err
