@@ -10,7 +10,7 @@ import pytest
 from hissd.envs import TokenLayout, get_map
 from hissd.envs.tokens import ObservationTokens
 from hissd.evaluation import evaluate
-from hissd.methods.hissd import Hissd, HissdConfig, TaskSkillEncoder
+from hissd.methods.hissd import ForwardPredictor, Hissd, HissdConfig, TaskSkillEncoder
 
 TINY = HissdConfig(dim=16, mlp_dim=32)
 
@@ -91,3 +91,27 @@ def test_same_parameters_act_on_any_map_with_valid_actions(name):
     assert result.invalid_actions == 0
     assert result.episodes == 4
 
+
+
+def test_a_dead_agents_skill_does_not_change_the_others_predictions():
+    layout = TokenLayout.for_map(get_map("5m_vs_6m"))
+    tokens = random_tokens(jax.random.PRNGKey(7), layout)
+    tokens = tokens.replace(agent_alive=tokens.agent_alive.at[1].set(False))
+    k, length = layout.max_agents, 1 + layout.max_allies + layout.max_enemies
+    skill = jax.random.normal(jax.random.PRNGKey(8), (k, length, TINY.dim))
+    predictor = ForwardPredictor(TINY)
+    params = predictor.init(jax.random.PRNGKey(9), skill, tokens)
+    allies, enemies, local = predictor.apply(params, skill, tokens)
+    # other values (not a constant shift, which the layer norms would remove)
+    other = 10.0 * jax.random.normal(jax.random.PRNGKey(10), skill.shape[1:])
+    noisy = predictor.apply(params, skill.at[1].set(other), tokens)
+    others = np.r_[0, 2:k]
+    np.testing.assert_allclose(noisy[0][others], allies[others], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(noisy[1], enemies, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(noisy[2][others], local[others], rtol=1e-5, atol=1e-5)
+    # an alive agent's skill does change them (the test can fail)
+    moved = predictor.apply(params, skill.at[0].set(other), tokens)
+    assert not np.allclose(moved[2][2:], local[2:], atol=1e-3)
+    # no agent alive: every row still has a key, the outputs are finite
+    nobody = tokens.replace(agent_alive=jnp.zeros(k, bool), enemy_exists=jnp.zeros(6, bool))
+    assert all(np.isfinite(x).all() for x in predictor.apply(params, skill, nobody))

@@ -132,11 +132,13 @@ class ForwardPredictor(nn.Module):
         )
         weight = seen[..., None].astype(merged.dtype)
         merged = (merged * weight).sum(-2) / jnp.maximum(weight.sum(-2), 1.0)  # [..., E, D]
-        # stage 2: allies with the merged enemy tokens
+        # stage 2: allies with the merged enemy tokens; dead agents are no keys (their tokens
+        # change nobody's prediction), a row keeps one key so that its softmax is defined
         k = own_skill.shape[-2]
         enemy_exists = jnp.broadcast_to(tokens.enemy_exists, merged.shape[:-1])
         x = jnp.concatenate([own_skill, merged], axis=-2)
-        mask = jnp.concatenate([tokens.agent_mask, enemy_exists], axis=-1)
+        mask = jnp.concatenate([tokens.agent_alive, enemy_exists], axis=-1)
+        mask = mask | (~mask.any(-1, keepdims=True) & (jnp.arange(mask.shape[-1]) == 0))
         out = EntityTransformer(c.dim, c.heads, 1, c.mlp_dim, name="allies_enemies")(x, mask)
         next_allies = MLP((c.mlp_dim, STATE_UNIT_FEATURES), name="ally_state")(out[..., :k, :])
         next_enemies = MLP((c.mlp_dim, STATE_UNIT_FEATURES), name="enemy_state")(out[..., k:, :])
