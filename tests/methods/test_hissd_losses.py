@@ -9,9 +9,11 @@ from hissd.envs.tokens import StateTokens
 from hissd.methods.common import masked_average, masked_sum, momentum_update
 from hissd.methods.hissd import (
     behaviour_cloning_nll,
+    choose_negatives,
     expectile_error,
     info_nce,
     planner_weight,
+    positive_partners,
     prediction_error,
 )
 
@@ -114,3 +116,31 @@ def test_behaviour_cloning_masks_unavailable_actions_and_padding():
     mask = jnp.array([True, False])  # the second agent-step is padding
     np.testing.assert_allclose(masked_average(nll, mask), np.log(2.0), rtol=1e-6)  # 2 unavailable
     assert float(masked_average(hit, mask)) == 1.0  # argmax over the available: a tie -> index 0
+
+
+def test_half_the_negatives_keep_every_other_task():
+    # three tasks of 8 positives each; row r of task j is [j, r]
+    positives = [jnp.stack([jnp.full(8, j), jnp.arange(8)], -1).astype(jnp.float32)
+                 for j in range(3)]  # fmt: skip
+    choose = jax.jit(lambda key: choose_negatives(key, positives, 0, 0.5))
+    subsets = set()
+    for seed in range(5):
+        negatives = np.asarray(choose(jax.random.PRNGKey(seed)))
+        assert len(negatives) == 8  # half of the 16 positives of tasks 1 and 2
+        tasks = negatives[:, 0]
+        assert (tasks != 0).all()  # never the query's own task
+        assert (tasks == 1).sum() == 4 and (tasks == 2).sum() == 4  # half of each other task
+        assert len({tuple(row) for row in negatives}) == 8  # no row twice
+        subsets.add(tuple(map(tuple, negatives)))
+    assert len(subsets) > 1  # a random subset, drawn from the key
+    every = choose_negatives(jax.random.PRNGKey(0), positives, 1, 1.0)
+    np.testing.assert_array_equal(every, jnp.concatenate([positives[0], positives[2]]))
+
+
+def test_the_positive_is_another_alive_agent_of_the_same_step():
+    alive = jnp.array([[True, True, True], [True, False, False], [False, True, True]])
+    agent = jnp.array([0, 0, 2])
+    draws = np.stack([positive_partners(jax.random.PRNGKey(i), alive, agent) for i in range(40)])
+    assert set(draws[:, 0]) == {1, 2}  # another alive agent, uniformly
+    assert set(draws[:, 1]) == {0}  # the only one alive: the agent itself
+    assert set(draws[:, 2]) == {1}  # the other alive agent, not the dead agent 0

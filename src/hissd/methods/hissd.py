@@ -292,10 +292,39 @@ def info_nce(
     return -(positive_logit - jax.nn.logsumexp(logits, axis=1)).mean()
 
 
-def byol_loss(query: jax.Array, positive: jax.Array) -> jax.Array:
+def byol_loss(prediction: jax.Array, target: jax.Array) -> jax.Array:
     """BYOL's regression loss (Grill et al., 2020, Eq. 2), the l2-loss ablation of Eq. 8:
-    ``mean ||q/|q| - k/|k|||^2 = mean(2 - 2 cos(q, k))``, no negatives."""
-    return (2.0 - 2.0 * cosine_similarity(query, positive)).mean()
+    ``mean ||q/|q| - k/|k|||^2 = mean(2 - 2 cos(q, k))`` between the online predictor's
+    output ``q`` on the query's projection and the momentum projection ``k``, no negatives."""
+    return (2.0 - 2.0 * cosine_similarity(prediction, target)).mean()
+
+
+def positive_partners(key: jax.Array, alive: jax.Array, agent: jax.Array) -> jax.Array:
+    """For each query agent ``agent [n]`` with the alive agents of its step ``alive [n, K]``:
+    another alive agent drawn uniformly, or the agent itself where no other is alive."""
+    slots = jnp.arange(alive.shape[-1])
+    others = alive & (slots != agent[:, None])
+    candidates = jnp.where(others.any(-1, keepdims=True), others, slots == agent[:, None])
+    return jax.random.categorical(key, jnp.where(candidates, 0.0, -jnp.inf))
+
+
+def choose_negatives(
+    key: jax.Array, positives: Sequence[jax.Array], task: int, fraction: float
+) -> jax.Array:
+    """The negatives of task ``task``'s queries: from every other task ``j`` a random subset
+    of ``round(fraction * n_j)`` (at least one) of its ``n_j`` positives, so that every
+    other task is among the negatives (the half-negative ablation keeps half of each); all
+    of them, in task order, at ``fraction = 1``."""
+    chosen = []
+    for j, (rows, k) in enumerate(zip(positives, jax.random.split(key, len(positives)),
+                                      strict=True)):  # fmt: skip
+        if j == task:
+            continue
+        if fraction < 1.0:
+            keep = max(1, round(rows.shape[0] * fraction))
+            rows = rows[jax.random.permutation(k, rows.shape[0])[:keep]]
+        chosen.append(rows)
+    return jnp.concatenate(chosen)
 
 
 def behaviour_cloning_nll(
@@ -313,7 +342,7 @@ class HissdState:
     value: Any  # value net parameters
     value_target: Any  # EMA copy (Vbar, e_bar)
     planner: Any  # {"skill_encoder", "predictor"}
-    controller: Any  # {"task_encoder", "decoder"}
+    controller: Any  # {"task_encoder", "decoder"[, "byol_predictor" (l2-loss)]}
     task_target: Any  # momentum copy of the task encoder (g_omega_bar)
     value_opt: Any
     planner_opt: Any
@@ -342,6 +371,9 @@ class Hissd:
         self.predictor = ForwardPredictor(c)
         self.task_encoder = TaskSkillEncoder(c)
         self.decoder = ActionDecoder(c)
+        # BYOL's online predictor q_theta (Grill et al., 2020), for the l2-loss ablation only:
+        # without it, regressing the online projection onto its momentum copy collapses
+        self.byol_predictor = MLP((c.mlp_dim, c.dim)) if c.contrastive == "l2" else None
         self._policy = HissdPolicy(self)
 
     def _optimizer(self) -> optax.GradientTransformation:
@@ -371,6 +403,10 @@ class Hissd:
             "task_encoder": task_params,
             "decoder": self.decoder.init(k_dec, tokens, skill, history, z),
         }
+        if self.byol_predictor is not None:
+            controller["byol_predictor"] = self.byol_predictor.init(
+                jax.random.fold_in(k_task, 1), jnp.zeros(c.dim)
+            )
         opt = self._optimizer()
         return HissdState(
             value=value, value_target=value, planner=planner, controller=controller,
@@ -482,7 +518,7 @@ class Hissd:
         bc, grads, bc_aux = accumulate(bc_sums, params, slices)
         if c.task_specific:
             contrastive, contrastive_grads = jax.value_and_grad(
-                lambda p: self._contrastive(p[1]["task_encoder"], state.task_target, tasks, key)
+                lambda p: self._contrastive(p[1], state.task_target, tasks, key)
             )(params)
             grads = jax.tree.map(lambda g, h: g + c.beta * h, grads, contrastive_grads)
         else:
@@ -510,42 +546,51 @@ class Hissd:
                        controller_loss=c_loss, **p_metrics, **c_metrics)  # fmt: skip
         return new_state, metrics
 
-    def _contrastive(self, online, momentum, tasks: Sequence[Transitions], key):
+    def _contrastive(self, controller, momentum, tasks: Sequence[Transitions], key):
         """InfoNCE over agent-steps (Eq. 8): positives from the same task, negatives from the
-        others (``negative_fraction`` of them); or, for the l2-loss ablation, BYOL's
-        ``||q/|q| - k+/|k+|||^2`` without negatives.
+        others (``negative_fraction`` of each other task's); or, for the l2-loss ablation,
+        BYOL's loss between the online prediction and the target projection, no negatives.
 
-        For each task, ``contrastive_samples`` real agent-steps are drawn as queries (online
-        encoder ``g_omega`` and projection) and as many, drawn again, as positives (momentum
-        encoder ``g_omega_bar``: another agent or step of the same task); the positives of
-        every other task are the negatives. Only the drawn agent-steps are encoded. With one
-        source task there are no negatives and InfoNCE is zero (the authors' code crashes).
+        For each task, ``contrastive_samples`` real agent-steps ``(b, h, k)`` are drawn as
+        queries (online encoder ``g_omega`` and projection); the positive of each is another
+        alive agent ``k' != k`` of the same task at the same ``(b, h)`` (the paper: "another
+        agent of the same task"; the query's own agent where it is the only one alive),
+        encoded by the momentum encoder ``g_omega_bar``. The positives of the other tasks are
+        the negatives (:func:`choose_negatives`). Only the drawn agent-steps are encoded.
+        With one source task there are no negatives and InfoNCE is zero (the authors' code
+        crashes).
         """
         c = self.config
         num_tasks = len(tasks)
         if num_tasks < 2 and c.contrastive == "infonce":
             return jnp.zeros(())
         n = c.contrastive_samples
+        project = TaskSkillEncoder.encode_and_project
+        task_key, negative_key = jax.random.split(key)
         queries, positives = [], []
-        for t, task_key in zip(tasks, jax.random.split(key, num_tasks), strict=True):
-            logits = jnp.where(t.agent_now.reshape(-1), 0.0, -jnp.inf)
-            q_key, p_key = jax.random.split(task_key)
-            draw = lambda k, t=t, logits=logits: agent_step_tokens(
-                t.now.tokens, jax.random.categorical(k, logits, shape=(n,))
+        for t, k in zip(tasks, jax.random.split(task_key, num_tasks), strict=True):
+            q_key, p_key = jax.random.split(k)
+            alive = t.agent_now  # [B, H - 1, K]
+            query = jax.random.categorical(
+                q_key, jnp.where(alive.reshape(-1), 0.0, -jnp.inf), shape=(n,)
             )
-            q_tokens, p_tokens = draw(q_key), draw(p_key)
-            project = TaskSkillEncoder.encode_and_project
-            queries.append(self.task_encoder.apply(online, q_tokens, method=project)[:, 0])
+            b, h, agent = jnp.unravel_index(query, alive.shape)
+            partner = positive_partners(p_key, alive[b, h], agent)
+            positive = (b * alive.shape[1] + h) * alive.shape[2] + partner
+            q_tokens = agent_step_tokens(t.now.tokens, query)
+            p_tokens = agent_step_tokens(t.now.tokens, positive)
+            queries.append(
+                self.task_encoder.apply(controller["task_encoder"], q_tokens, method=project)[:, 0]
+            )
             positives.append(jax.lax.stop_gradient(
                 self.task_encoder.apply(momentum, p_tokens, method=project)[:, 0]))  # fmt: skip
         losses = []
-        for i in range(num_tasks):
+        for i, k in enumerate(jax.random.split(negative_key, num_tasks)):
             if c.contrastive == "l2":
-                losses.append(byol_loss(queries[i], positives[i]))
+                prediction = self.byol_predictor.apply(controller["byol_predictor"], queries[i])
+                losses.append(byol_loss(prediction, positives[i]))
                 continue
-            negatives = jnp.concatenate([positives[j] for j in range(num_tasks) if j != i])
-            # the draws are random, so the first part of them is a random subset
-            negatives = negatives[: max(1, round(len(negatives) * c.negative_fraction))]
+            negatives = choose_negatives(k, positives, i, c.negative_fraction)
             losses.append(info_nce(queries[i], positives[i], negatives, c.temperature))
         return jnp.stack(losses).mean()
 
@@ -555,7 +600,8 @@ class Hissd:
         return self._policy
 
     def policy_params(self, state: HissdState) -> dict:
-        return {"skill_encoder": state.planner["skill_encoder"], **state.controller}
+        acting = {k: v for k, v in state.controller.items() if k != "byol_predictor"}
+        return {"skill_encoder": state.planner["skill_encoder"], **acting}
 
 
 class HissdPolicy:
