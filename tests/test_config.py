@@ -35,3 +35,17 @@ def test_presets_route_overrides_to_trainer_or_method(tmp_path):
     path.write_text("dim: 128\nalpha: 3\n")
     loaded = load_yaml(HissdConfig, path)
     assert loaded.dim == 128 and loaded.alpha == 3.0
+
+
+@pytest.mark.parametrize("name", ["hissd", "bc-t", "odis"])
+def test_paper_preset_uses_the_papers_weight_decay_per_task_set(name):
+    # the paper's appendix: 1e-3 on stalker-zealot, 1e-4 elsewhere
+    for task_set, decay in [("stalker-zealot", 1e-3), ("marine-hard", 1e-4), ("marine-easy", 1e-4)]:
+        method, train = build(name, "paper", task_set=task_set)
+        assert train.task_set == task_set and method.config.weight_decay == decay
+    method, _ = build(name, "paper", ["task_set=stalker-zealot"])  # a trainer override
+    assert method.config.weight_decay == 1e-3
+    method, _ = build(name, "paper", ["weight_decay=0.01"], task_set="stalker-zealot")
+    assert method.config.weight_decay == 0.01  # an explicit override wins
+    method, _ = build(name, "small", task_set="stalker-zealot")  # the paper preset only
+    assert method.config.weight_decay == 1e-4

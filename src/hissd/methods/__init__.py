@@ -95,10 +95,18 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     ),
 }
 
+# (preset, task set) -> method config values that differ on that task set: the paper's
+# appendix uses weight decay 1e-3 on stalker-zealot, 1e-4 (the default) elsewhere
+PER_TASK_SET: dict[tuple[str, str], dict] = {
+    ("paper", "stalker-zealot"): {"weight_decay": 1e-3},
+}
+
+
 def build(
     name: str, preset: str = "small", overrides: Iterable[str] = (), **train_fields
 ) -> tuple[Method, TrainConfig]:
-    """The method ``name`` and a trainer config from a preset plus overrides."""
+    """The method ``name`` and a trainer config from a preset (with its values for the task
+    set of the trainer's config, :data:`PER_TASK_SET`) plus overrides, which win."""
     if name not in METHODS:
         raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
     if preset not in PRESETS:
@@ -106,8 +114,6 @@ def build(
     config_cls, variant = METHODS[name].config, METHODS[name].variant
     train_config, preset_values = PRESETS[preset]
     fields = {f.name for f in dataclasses.fields(config_cls)}
-    # presets size every method alike; a method takes the sizes it has
-    method_values = {k: v for k, v in preset_values.items() if k in fields} | variant
     train_config = dataclasses.replace(train_config, **train_fields)
     train_names = {f.name for f in dataclasses.fields(TrainConfig)}
     train_overrides, method_overrides = [], []
@@ -115,6 +121,9 @@ def build(
         (train_overrides if item.partition("=")[0].strip() in train_names
          else method_overrides).append(item)  # fmt: skip
     train_config = apply_overrides(train_config, train_overrides)
+    # presets size every method alike; a method takes the sizes it has
+    preset_values = preset_values | PER_TASK_SET.get((preset, train_config.task_set), {})
+    method_values = {k: v for k, v in preset_values.items() if k in fields} | variant
     method_config = dataclasses.replace(config_cls(), **method_values)
     method_config = apply_overrides(method_config, method_overrides)
     return make(name, method_config), train_config
