@@ -80,17 +80,22 @@ def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
     key = jax.random.PRNGKey(0)
     init, step = compiled_programs(method, sampler)
     state = init(sampler.data, key)
-    metrics = []
+    metrics, decoders = [], []
     for i in range(14):
         state, m = step(state, sampler.data, key, i)
         metrics.append(jax.device_get(m))
+        decoders.append(jax.device_get(state.discovery["decoder"]))
     # discovery: no TD term yet; then the skill-value phase, whose loss goes down
     assert all(m["td_loss"] == 0 for m in metrics[:3])
     assert all(m["td_loss"] > 0 and m["skill_entropy"] == 0 for m in metrics[3:])
     q_losses = [float(m["loss"]) for m in metrics[3:]]
     assert np.mean(q_losses[-3:]) < np.mean(q_losses[:3])
-    # the decoder keeps learning, and the skills the encoder found are not all one
+    # the skills the encoder found are not all one
     assert metrics[2]["skill_entropy"] > 0.1
+    # the action decoder learns in discovery, then is frozen (no gradient in phase 2)
+    same = lambda a, b: all(jax.tree.leaves(jax.tree.map(np.array_equal, a, b)))
+    assert not same(decoders[0], decoders[2])
+    assert all(same(decoders[2], later) for later in decoders[3:])
 
 
 @pytest.mark.xdist_group("bc-r")

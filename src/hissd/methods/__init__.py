@@ -60,7 +60,9 @@ def report_baseline(methods: Iterable[str]) -> str | None:
     return min(ranked)[1] if ranked else None
 
 
-# preset -> (trainer config, method config values; a method takes those it has)
+# preset -> (trainer config, method config values; a method takes those it has).
+# ODIS's skill discovery (pretrain_updates) is 30% of the updates, as in the authors'
+# config (hissd.methods.odis); the paper preset keeps OdisConfig's 9000 of 30000.
 PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # The paper's (docs/design.md section 5): 30000 steps of 32 trajectories per task, width
     # 64, lr 1e-4. HiSSD on 2
@@ -75,7 +77,7 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # Marine-Hard expert data: 1.2 s per update + ~70 s compilation; BC-t 0.4 s per update.
     "small": (
         TrainConfig(updates=600, batch_per_task=8, eval_every=200, checkpoint_every=100),
-        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 150,
+        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 180,
          "lr": 1e-3},
     ),
     # `hissd demo`: the small preset for 300 updates, evaluated every 100. HiSSD pinned to
@@ -83,7 +85,7 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # plus compilation and three evaluations of the 12 tasks.
     "demo": (
         TrainConfig(updates=300, batch_per_task=8, eval_every=100, checkpoint_every=50),
-        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 75,
+        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 90,
          "lr": 1e-3},
     ),
     # For tests and smoke runs: compile-bound, so compiled fast (hissd.compilation); about

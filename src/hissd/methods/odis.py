@@ -14,15 +14,18 @@ Two phases in one method (the phase is chosen by the update counter, inside jit)
 2. Skill-level conservative Q-learning. The frozen encoder labels each agent-step with
    its skill; a recurrent skill-value network ``Q(o, h, z)`` mixed by the monotonic
    multi-task attention mixer is trained with double-Q TD targets and a CQL(H) penalty
-   over skills, while the action decoder keeps learning from the labels.
+   over skills. The action decoder is frozen too (no gradient reaches it; its
+   reconstruction of the data's actions is still logged), as in the authors' learner.
 
 Execution: each agent picks ``z = argmax_z Q(o, h, z)`` and acts with ``pi(a | o, h, z)``.
 
-Choices (documented in the README): 4 skills (SMAX marine and stalker-zealot micro has
-few distinct modes: focus fire, spread, retreat, advance; more skills split the same
-behaviour and make the skill-level Q-learning harder), CQL coefficient 1.0 (the value
-Kumar et al. use for discrete actions; the skill space is small so the penalty is cheap
-and keeps Q on the skills the data shows).
+Defaults are the authors' reference settings (the ODIS repository, LAMDA-RL/ODIS,
+``src/config/algs/odis.yaml``, SMAC runs): 3 skills (``skill_dim: 3``), CQL coefficient
+5.0 (``coef_conservative: 5.0``), and a skill-discovery phase of 30% of all updates:
+``pretrain_steps: 15000`` before ``t_max: 35000`` (``src/config/envs/sc2_offline.yaml``),
+both counted in task batches and run one after the other (``src/mto.py``), so
+15000 / 50000 of the training; here 9000 of the paper's 30000 updates (the presets scale
+``pretrain_updates`` alike).
 """
 
 from __future__ import annotations
@@ -68,12 +71,12 @@ class OdisConfig(MethodConfig):
     """ODIS hyper-parameters: skill discovery for ``pretrain_updates``, then conservative
     Q-learning over the discovered skills (Zhang et al., ICLR 2023)."""
 
-    skills: int = 4
-    pretrain_updates: int = 5_000
+    skills: int = 3
+    pretrain_updates: int = 9_000  # 30% of the updates, as in the authors' config
     gumbel_temperature: float = 1.0
     skill_entropy_bonus: float = 0.01
     gamma: float = 0.99
-    conservative: float = 1.0
+    conservative: float = 5.0
     target_rate: float = 0.005
     reward_scale: float = 10.0
 
@@ -167,7 +170,7 @@ class OdisState:
     values: Any  # {"q", "mixer"}
     target: Any  # EMA of values
     discovery_opt: Any
-    values_opt: Any  # over (values, decoder)
+    values_opt: Any  # over values (the decoder is frozen after discovery)
     step: jax.Array
 
 
@@ -211,7 +214,7 @@ class Odis:
         opt = self._optimizer()
         return OdisState(
             discovery=discovery, values=values, target=values,
-            discovery_opt=opt.init(discovery), values_opt=opt.init((values, discovery["decoder"])),
+            discovery_opt=opt.init(discovery), values_opt=opt.init(values),
             step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
@@ -289,8 +292,9 @@ class Odis:
         agent_masks = [t.agent_now for t in tasks]
         step_masks = [t.step_mask for t in tasks]
 
-        def loss(params):
-            values, decoder = params
+        decoder = state.discovery["decoder"]  # frozen: no gradient in this phase
+
+        def loss(values):
             td, penalty, chosen, correct = [], [], [], []
             for t, label, y in zip(tasks, labels, targets, strict=True):
                 label_now = label[:, :-1]
@@ -302,22 +306,20 @@ class Odis:
                 penalty.append(conservative_penalty(q, every_skill, label_now))
                 logits = self._decode(decoder, t, jax.nn.one_hot(label_now, c.skills))
                 log_prob, hit = action_log_likelihood(logits, t.now.avail_actions, t.now.actions)
-                chosen.append(log_prob)
+                chosen.append(jax.lax.stop_gradient(log_prob))
                 correct.append(hit)
             td_loss = task_mean(td, step_masks)
             cql = task_mean(penalty, agent_masks)
-            bc = -task_mean(chosen, agent_masks)
-            return td_loss + c.conservative * cql + bc, dict(
-                td_loss=td_loss, cql=cql, bc_loss=bc,
+            return td_loss + c.conservative * cql, dict(
+                td_loss=td_loss, cql=cql, bc_loss=-task_mean(chosen, agent_masks),
                 action_accuracy=task_mean(correct, agent_masks),
             )  # fmt: skip
 
-        params = (state.values, state.discovery["decoder"])
-        (total, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
-        updates, opt = self._optimizer().update(grads, state.values_opt, params)
-        values, decoder = optax.apply_updates(params, updates)
+        (total, metrics), grads = jax.value_and_grad(loss, has_aux=True)(state.values)
+        updates, opt = self._optimizer().update(grads, state.values_opt, state.values)
+        values = optax.apply_updates(state.values, updates)
         new_state = state.replace(
-            values=values, values_opt=opt, discovery={**state.discovery, "decoder": decoder},
+            values=values, values_opt=opt,
             target=momentum_update(values, state.target, c.target_rate),
         )  # fmt: skip
         metrics = dict(loss=total, state_error=jnp.zeros(()), skill_entropy=jnp.zeros(()),

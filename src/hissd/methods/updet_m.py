@@ -49,7 +49,9 @@ class UpdetConfig(MethodConfig):
     conservative (CQL) term, mixed across agents by the attention mixer."""
 
     gamma: float = 0.99
-    conservative: float = 1.0  # alpha of the CQL term (see the README's baseline notes)
+    # alpha of the CQL term: the authors' UPDeT-m setting (LAMDA-RL/ODIS,
+    # src/config/algs/updet-m.yaml, coef_conservative: 5.0)
+    conservative: float = 5.0
     target_rate: float = 0.005
     reward_scale: float = 10.0  # SMAX rewards x10, as for HiSSD
 
