@@ -23,6 +23,22 @@ advantage-weighted prediction loss of the planner (Eq. 6), then behaviour clonin
 InfoNCE (Eq. 9); the behaviour-cloning gradient also reaches the planner (end to end).
 Where the authors' code differs from the paper (docs/design.md section 8) the paper is
 followed.
+
+Two departures, both chosen here:
+
+- History. The paper's appendix appends ``h_{t-1}`` to the skill encoder, the value net
+  and the decoder. Only the common skill encoder is recurrent here; the decoder reads
+  that encoder's ``h_{t-1}`` (the same agent's history, one recurrence instead of two),
+  and the value net has no history. The reason is cost: a recurrent value net would add
+  a scan over time for ``V(o_t)`` in the value and planner losses and for the EMA net's
+  ``Vbar(o_{t+1})`` and ``e_bar(o_{t+1})`` targets, about as much again as the update's
+  present unrolls, on an update that already takes 37.8 s on 2 CPU cores at the paper's
+  shapes (benchmarks/results/hissd_update.md).
+- Two steps on the skill encoder. ``pi_h`` takes one optimiser step per objective in each
+  update: the planner optimiser's for Eq. 6, then the controller optimiser's for the end
+  to end Eq. 9 (each with its own Adam moments). This follows the paper, which trains the
+  planner on Eq. 6 and lets the behaviour-cloning gradient of Eq. 9 reach it too; summing
+  the two into one step would weigh them by an unstated coefficient.
 """
 
 from __future__ import annotations
