@@ -272,9 +272,10 @@ def prediction_error(
     The paper writes the two log-likelihoods side by side without weights or variances, so
     their balance is left open. Gaussians of one fixed variance per feature give squared
     errors summed over features, which lets the term with more numbers dominate: summed over
-    a unit's 12 features and the 64 dimensions of ``l``, the local term was ~5.45 and the
-    state term ~0.18 in a small run (~3% of the loss, so the no-prediction ablation barely
-    differed from HiSSD). Averaging per feature weighs the two predictions alike.
+    a unit's ``STATE_UNIT_FEATURES`` (10) features and the 64 dimensions of ``l``, the local
+    term was ~5.45 and the state term ~0.18 in a small run (~3% of the loss, so the
+    no-prediction ablation barely differed from HiSSD). Averaging per feature weighs the
+    two predictions alike.
     """
     ally_err = ((next_allies - states.allies) ** 2).mean(-1)
     enemy_err = ((next_enemies - states.enemies) ** 2).mean(-1)
