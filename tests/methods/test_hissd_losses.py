@@ -9,9 +9,11 @@ from hissd.envs.tokens import StateTokens
 from hissd.methods.common import masked_average, masked_sum, momentum_update
 from hissd.methods.hissd import (
     behaviour_cloning_nll,
+    choose_negatives,
     expectile_error,
     info_nce,
     planner_weight,
+    positive_partners,
     prediction_error,
 )
 
@@ -48,27 +50,31 @@ def test_planner_weight_is_clipped_and_carries_no_gradient():
 
 def test_prediction_error_averages_units_and_agents_that_exist():
     # one transition, 2 ally slots (the second does not exist), 1 enemy, 2 features;
-    # local information of width 1 for 2 agents, the second dead
+    # local information of width 2 for 2 agents, the second dead
     states = StateTokens(
         allies=jnp.array([[1.0, 1.0], [9.0, 9.0]]), enemies=jnp.array([[0.0, 2.0]]),
         ally_alive=jnp.array([True, False]), enemy_alive=jnp.array([True]),
     )  # fmt: skip
+    next_local, local_target = jnp.array([[3.0, 1.0], [100.0, 0.0]]), jnp.zeros((2, 2))
+    local_target = local_target.at[0, 0].set(1.0)
     error, state_err, local_err = prediction_error(
         next_allies=jnp.array([[0.0, 1.0], [0.0, 0.0]]), next_enemies=jnp.array([[0.0, 0.0]]),
-        next_local=jnp.array([[3.0], [100.0]]), states=states,
-        local_target=jnp.array([[1.0], [0.0]]), ally_exists=jnp.array([True, False]),
-        enemy_exists=jnp.array([True]), agent_alive=jnp.array([True, False]),
+        next_local=next_local, states=states, local_target=local_target,
+        ally_exists=jnp.array([True, False]), enemy_exists=jnp.array([True]),
+        agent_alive=jnp.array([True, False]),
     )  # fmt: skip
-    # state: ally 1^2 + enemy 2^2 over 2 existing units; local: (3 - 1)^2 over 1 alive agent
-    np.testing.assert_allclose(state_err, (1.0 + 4.0) / 2, rtol=1e-6)
-    np.testing.assert_allclose(local_err, 4.0, rtol=1e-6)
-    np.testing.assert_allclose(error, 2.5 + 4.0, rtol=1e-6)
+    # one scale, the mean squared error per feature: state, ally (1^2 + 0^2) / 2 and enemy
+    # (0^2 + 2^2) / 2 over the 2 existing units; local, ((3 - 1)^2 + 1^2) / 2 over the one
+    # alive agent
+    np.testing.assert_allclose(state_err, (0.5 + 2.0) / 2, rtol=1e-6)
+    np.testing.assert_allclose(local_err, 2.5, rtol=1e-6)
+    np.testing.assert_allclose(error, 1.25 + 2.5, rtol=1e-6)
     local_only, _, _ = prediction_error(
-        jnp.zeros((2, 2)), jnp.zeros((1, 2)), jnp.array([[3.0], [100.0]]), states,
-        jnp.array([[1.0], [0.0]]), jnp.array([True, False]), jnp.array([True]),
-        jnp.array([True, False]), state_prediction=False,
+        jnp.zeros((2, 2)), jnp.zeros((1, 2)), next_local, states, local_target,
+        jnp.array([True, False]), jnp.array([True]), jnp.array([True, False]),
+        state_prediction=False,
     )  # fmt: skip
-    np.testing.assert_allclose(local_only, 4.0, rtol=1e-6)  # no-prediction: no state term
+    np.testing.assert_allclose(local_only, 2.5, rtol=1e-6)  # no-prediction: no state term
 
 
 def _numpy_info_nce(query, positive, negatives, temperature):
@@ -110,3 +116,31 @@ def test_behaviour_cloning_masks_unavailable_actions_and_padding():
     mask = jnp.array([True, False])  # the second agent-step is padding
     np.testing.assert_allclose(masked_average(nll, mask), np.log(2.0), rtol=1e-6)  # 2 unavailable
     assert float(masked_average(hit, mask)) == 1.0  # argmax over the available: a tie -> index 0
+
+
+def test_half_the_negatives_keep_every_other_task():
+    # three tasks of 8 positives each; row r of task j is [j, r]
+    positives = [jnp.stack([jnp.full(8, j), jnp.arange(8)], -1).astype(jnp.float32)
+                 for j in range(3)]  # fmt: skip
+    choose = jax.jit(lambda key: choose_negatives(key, positives, 0, 0.5))
+    subsets = set()
+    for seed in range(5):
+        negatives = np.asarray(choose(jax.random.PRNGKey(seed)))
+        assert len(negatives) == 8  # half of the 16 positives of tasks 1 and 2
+        tasks = negatives[:, 0]
+        assert (tasks != 0).all()  # never the query's own task
+        assert (tasks == 1).sum() == 4 and (tasks == 2).sum() == 4  # half of each other task
+        assert len({tuple(row) for row in negatives}) == 8  # no row twice
+        subsets.add(tuple(map(tuple, negatives)))
+    assert len(subsets) > 1  # a random subset, drawn from the key
+    every = choose_negatives(jax.random.PRNGKey(0), positives, 1, 1.0)
+    np.testing.assert_array_equal(every, jnp.concatenate([positives[0], positives[2]]))
+
+
+def test_the_positive_is_another_alive_agent_of_the_same_step():
+    alive = jnp.array([[True, True, True], [True, False, False], [False, True, True]])
+    agent = jnp.array([0, 0, 2])
+    draws = np.stack([positive_partners(jax.random.PRNGKey(i), alive, agent) for i in range(40)])
+    assert set(draws[:, 0]) == {1, 2}  # another alive agent, uniformly
+    assert set(draws[:, 1]) == {0}  # the only one alive: the agent itself
+    assert set(draws[:, 2]) == {1}  # the other alive agent, not the dead agent 0

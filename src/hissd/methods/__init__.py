@@ -60,7 +60,9 @@ def report_baseline(methods: Iterable[str]) -> str | None:
     return min(ranked)[1] if ranked else None
 
 
-# preset -> (trainer config, method config values; a method takes those it has)
+# preset -> (trainer config, method config values; a method takes those it has).
+# ODIS's skill discovery (pretrain_updates) is 30% of the updates, as in the authors'
+# config (hissd.methods.odis); the paper preset keeps OdisConfig's 9000 of 30000.
 PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # The paper's (docs/design.md section 5): 30000 steps of 32 trajectories per task, width
     # 64, lr 1e-4. HiSSD on 2
@@ -75,7 +77,7 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # Marine-Hard expert data: 1.2 s per update + ~70 s compilation; BC-t 0.4 s per update.
     "small": (
         TrainConfig(updates=600, batch_per_task=8, eval_every=200, checkpoint_every=100),
-        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 150,
+        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 180,
          "lr": 1e-3},
     ),
     # `hissd demo`: the small preset for 300 updates, evaluated every 100. HiSSD pinned to
@@ -83,7 +85,7 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # plus compilation and three evaluations of the 12 tasks.
     "demo": (
         TrainConfig(updates=300, batch_per_task=8, eval_every=100, checkpoint_every=50),
-        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 75,
+        {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 90,
          "lr": 1e-3},
     ),
     # For tests and smoke runs: compile-bound, so compiled fast (hissd.compilation); about
@@ -95,10 +97,18 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     ),
 }
 
+# (preset, task set) -> method config values that differ on that task set: the paper's
+# appendix uses weight decay 1e-3 on stalker-zealot, 1e-4 (the default) elsewhere
+PER_TASK_SET: dict[tuple[str, str], dict] = {
+    ("paper", "stalker-zealot"): {"weight_decay": 1e-3},
+}
+
+
 def build(
     name: str, preset: str = "small", overrides: Iterable[str] = (), **train_fields
 ) -> tuple[Method, TrainConfig]:
-    """The method ``name`` and a trainer config from a preset plus overrides."""
+    """The method ``name`` and a trainer config from a preset (with its values for the task
+    set of the trainer's config, :data:`PER_TASK_SET`) plus overrides, which win."""
     if name not in METHODS:
         raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
     if preset not in PRESETS:
@@ -106,8 +116,6 @@ def build(
     config_cls, variant = METHODS[name].config, METHODS[name].variant
     train_config, preset_values = PRESETS[preset]
     fields = {f.name for f in dataclasses.fields(config_cls)}
-    # presets size every method alike; a method takes the sizes it has
-    method_values = {k: v for k, v in preset_values.items() if k in fields} | variant
     train_config = dataclasses.replace(train_config, **train_fields)
     train_names = {f.name for f in dataclasses.fields(TrainConfig)}
     train_overrides, method_overrides = [], []
@@ -115,6 +123,9 @@ def build(
         (train_overrides if item.partition("=")[0].strip() in train_names
          else method_overrides).append(item)  # fmt: skip
     train_config = apply_overrides(train_config, train_overrides)
+    # presets size every method alike; a method takes the sizes it has
+    preset_values = preset_values | PER_TASK_SET.get((preset, train_config.task_set), {})
+    method_values = {k: v for k, v in preset_values.items() if k in fields} | variant
     method_config = dataclasses.replace(config_cls(), **method_values)
     method_config = apply_overrides(method_config, method_overrides)
     return make(name, method_config), train_config

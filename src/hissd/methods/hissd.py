@@ -23,6 +23,22 @@ advantage-weighted prediction loss of the planner (Eq. 6), then behaviour clonin
 InfoNCE (Eq. 9); the behaviour-cloning gradient also reaches the planner (end to end).
 Where the authors' code differs from the paper (docs/design.md section 8) the paper is
 followed.
+
+Two departures, both chosen here:
+
+- History. The paper's appendix appends ``h_{t-1}`` to the skill encoder, the value net
+  and the decoder. Only the common skill encoder is recurrent here; the decoder reads
+  that encoder's ``h_{t-1}`` (the same agent's history, one recurrence instead of two),
+  and the value net has no history. The reason is cost: a recurrent value net would add
+  a scan over time for ``V(o_t)`` in the value and planner losses and for the EMA net's
+  ``Vbar(o_{t+1})`` and ``e_bar(o_{t+1})`` targets, about as much again as the update's
+  present unrolls, on an update that already takes 37.8 s on 2 CPU cores at the paper's
+  shapes (benchmarks/results/hissd_update.md).
+- Two steps on the skill encoder. ``pi_h`` takes one optimiser step per objective in each
+  update: the planner optimiser's for Eq. 6, then the controller optimiser's for the end
+  to end Eq. 9 (each with its own Adam moments). This follows the paper, which trains the
+  planner on Eq. 6 and lets the behaviour-cloning gradient of Eq. 9 reach it too; summing
+  the two into one step would weigh them by an unstated coefficient.
 """
 
 from __future__ import annotations
@@ -52,6 +68,7 @@ from hissd.methods.common import (
     momentum_update,
     recurrent_unroll,
     split_microbatches,
+    task_weights,
     transitions,
 )
 from hissd.nets import (
@@ -131,11 +148,13 @@ class ForwardPredictor(nn.Module):
         )
         weight = seen[..., None].astype(merged.dtype)
         merged = (merged * weight).sum(-2) / jnp.maximum(weight.sum(-2), 1.0)  # [..., E, D]
-        # stage 2: allies with the merged enemy tokens
+        # stage 2: allies with the merged enemy tokens; dead agents are no keys (their tokens
+        # change nobody's prediction), a row keeps one key so that its softmax is defined
         k = own_skill.shape[-2]
         enemy_exists = jnp.broadcast_to(tokens.enemy_exists, merged.shape[:-1])
         x = jnp.concatenate([own_skill, merged], axis=-2)
-        mask = jnp.concatenate([tokens.agent_mask, enemy_exists], axis=-1)
+        mask = jnp.concatenate([tokens.agent_alive, enemy_exists], axis=-1)
+        mask = mask | (~mask.any(-1, keepdims=True) & (jnp.arange(mask.shape[-1]) == 0))
         out = EntityTransformer(c.dim, c.heads, 1, c.mlp_dim, name="allies_enemies")(x, mask)
         next_allies = MLP((c.mlp_dim, STATE_UNIT_FEATURES), name="ally_state")(out[..., :k, :])
         next_enemies = MLP((c.mlp_dim, STATE_UNIT_FEATURES), name="enemy_state")(out[..., k:, :])
@@ -213,9 +232,10 @@ class ActionDecoder(nn.Module):
 
 # ---------------------------------------------------------------------------------- losses
 # Each equation is a function of one sample (transition or agent-step). The update sums
-# them over the masked samples of every slice and divides by the number of samples of
-# the whole batch (``accumulate``), which is the paper's expectation; the tests check these
-# same functions against values computed by hand.
+# them over the masked samples of every slice, each task's samples weighted by
+# ``1 / (tasks * that task's samples in the whole batch)`` (``task_weights``,
+# ``accumulate``): the paper's sum over tasks of per-task expectations, every task weighing
+# the same. The tests check these same functions against values computed by hand.
 def expectile_error(u: jax.Array, expectile: float) -> jax.Array:
     """The per-sample term of the IQL value loss, HiSSD Eq. 3 (Kostrikov et al., 2022,
     Eq. 5): ``|eps - 1(u < 0)| * u^2`` with ``u = r + gamma * Vbar(s') - V(s)``.
@@ -244,16 +264,25 @@ def prediction_error(
     state_prediction: bool = True,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The bracket of HiSSD Eq. 6 per transition, ``-log f(s'|c) - log f(l|c)`` as squared
-    errors: ``||s' - s||^2`` (summed over each unit's features, averaged over the units
-    that exist) plus ``||l - sg(e_bar(o'))||^2`` (averaged over the alive agents). Returns
-    ``(error, state_error, local_error)``; without ``state_prediction`` (the
-    no-prediction ablation) the error is the local term alone."""
-    ally_err = ((next_allies - states.allies) ** 2).sum(-1)
-    enemy_err = ((next_enemies - states.enemies) ** 2).sum(-1)
+    errors on one scale, the mean squared error per feature: the state term averages over
+    the ``F`` features of every unit that exists, the local term over the ``D`` dimensions
+    of every alive agent's ``l``. Returns ``(error, state_error, local_error)``; without
+    ``state_prediction`` (the no-prediction ablation) the error is the local term alone.
+
+    The paper writes the two log-likelihoods side by side without weights or variances, so
+    their balance is left open. Gaussians of one fixed variance per feature give squared
+    errors summed over features, which lets the term with more numbers dominate: summed over
+    a unit's ``STATE_UNIT_FEATURES`` (10) features and the 64 dimensions of ``l``, the local
+    term was ~5.45 and the state term ~0.18 in a small run (~3% of the loss, so the
+    no-prediction ablation barely differed from HiSSD). Averaging per feature weighs the
+    two predictions alike.
+    """
+    ally_err = ((next_allies - states.allies) ** 2).mean(-1)
+    enemy_err = ((next_enemies - states.enemies) ** 2).mean(-1)
     units = ally_exists.sum(-1) + enemy_exists.sum(-1)
     state_err = (ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1)
     state_err = state_err / jnp.maximum(units, 1)
-    local_err = ((next_local - local_target) ** 2).sum(-1)
+    local_err = ((next_local - local_target) ** 2).mean(-1)
     local_err = (local_err * agent_alive).sum(-1) / jnp.maximum(agent_alive.sum(-1), 1)
     error = state_err + local_err if state_prediction else local_err
     return error, state_err, local_err
@@ -280,10 +309,39 @@ def info_nce(
     return -(positive_logit - jax.nn.logsumexp(logits, axis=1)).mean()
 
 
-def byol_loss(query: jax.Array, positive: jax.Array) -> jax.Array:
+def byol_loss(prediction: jax.Array, target: jax.Array) -> jax.Array:
     """BYOL's regression loss (Grill et al., 2020, Eq. 2), the l2-loss ablation of Eq. 8:
-    ``mean ||q/|q| - k/|k|||^2 = mean(2 - 2 cos(q, k))``, no negatives."""
-    return (2.0 - 2.0 * cosine_similarity(query, positive)).mean()
+    ``mean ||q/|q| - k/|k|||^2 = mean(2 - 2 cos(q, k))`` between the online predictor's
+    output ``q`` on the query's projection and the momentum projection ``k``, no negatives."""
+    return (2.0 - 2.0 * cosine_similarity(prediction, target)).mean()
+
+
+def positive_partners(key: jax.Array, alive: jax.Array, agent: jax.Array) -> jax.Array:
+    """For each query agent ``agent [n]`` with the alive agents of its step ``alive [n, K]``:
+    another alive agent drawn uniformly, or the agent itself where no other is alive."""
+    slots = jnp.arange(alive.shape[-1])
+    others = alive & (slots != agent[:, None])
+    candidates = jnp.where(others.any(-1, keepdims=True), others, slots == agent[:, None])
+    return jax.random.categorical(key, jnp.where(candidates, 0.0, -jnp.inf))
+
+
+def choose_negatives(
+    key: jax.Array, positives: Sequence[jax.Array], task: int, fraction: float
+) -> jax.Array:
+    """The negatives of task ``task``'s queries: from every other task ``j`` a random subset
+    of ``round(fraction * n_j)`` (at least one) of its ``n_j`` positives, so that every
+    other task is among the negatives (the half-negative ablation keeps half of each); all
+    of them, in task order, at ``fraction = 1``."""
+    chosen = []
+    for j, (rows, k) in enumerate(zip(positives, jax.random.split(key, len(positives)),
+                                      strict=True)):  # fmt: skip
+        if j == task:
+            continue
+        if fraction < 1.0:
+            keep = max(1, round(rows.shape[0] * fraction))
+            rows = rows[jax.random.permutation(k, rows.shape[0])[:keep]]
+        chosen.append(rows)
+    return jnp.concatenate(chosen)
 
 
 def behaviour_cloning_nll(
@@ -301,7 +359,7 @@ class HissdState:
     value: Any  # value net parameters
     value_target: Any  # EMA copy (Vbar, e_bar)
     planner: Any  # {"skill_encoder", "predictor"}
-    controller: Any  # {"task_encoder", "decoder"}
+    controller: Any  # {"task_encoder", "decoder"[, "byol_predictor" (l2-loss)]}
     task_target: Any  # momentum copy of the task encoder (g_omega_bar)
     value_opt: Any
     planner_opt: Any
@@ -330,6 +388,9 @@ class Hissd:
         self.predictor = ForwardPredictor(c)
         self.task_encoder = TaskSkillEncoder(c)
         self.decoder = ActionDecoder(c)
+        # BYOL's online predictor q_theta (Grill et al., 2020), for the l2-loss ablation only:
+        # without it, regressing the online projection onto its momentum copy collapses
+        self.byol_predictor = MLP((c.mlp_dim, c.dim)) if c.contrastive == "l2" else None
         self._policy = HissdPolicy(self)
 
     def _optimizer(self) -> optax.GradientTransformation:
@@ -359,6 +420,10 @@ class Hissd:
             "task_encoder": task_params,
             "decoder": self.decoder.init(k_dec, tokens, skill, history, z),
         }
+        if self.byol_predictor is not None:
+            controller["byol_predictor"] = self.byol_predictor.init(
+                jax.random.fold_in(k_task, 1), jnp.zeros(c.dim)
+            )
         opt = self._optimizer()
         return HissdState(
             value=value, value_target=value, planner=planner, controller=controller,
@@ -379,8 +444,10 @@ class Hissd:
     # -- update ----------------------------------------------------------------------------
     def update(self, state: HissdState, batches: TaskBatches, key: jax.Array):
         """One step on every source task: value loss (Eq. 3), planner loss (Eq. 6),
-        controller loss (Eq. 9). Each task runs at its own sizes; every loss averages over
-        the masked samples of all tasks together.
+        controller loss (Eq. 9). Each task runs at its own sizes; every loss is the mean over
+        the tasks of each task's average over its masked samples (the paper's sums over
+        tasks of per-task expectations: no task weighs more for having more agents or
+        longer episodes).
 
         Each loss's gradient is accumulated over ``config.microbatches`` slices of the
         episodes (a ``lax.scan``), so memory holds one slice's activations at a time; the
@@ -389,8 +456,9 @@ class Hissd:
         c = self.config
         tasks = [transitions(b, c.reward_scale) for b in batches]
         slices = [split_microbatches(t, c.microbatches) for t in tasks]
-        steps = sum(t.step_mask.sum() for t in tasks)
-        agent_steps = sum(t.agent_now.sum() for t in tasks)
+        # per-sample weights of each task from the whole batch, so that slice sums add up
+        step_weights = task_weights([t.step_mask for t in tasks])
+        agent_weights = task_weights([t.agent_now for t in tasks])
         opt = self._optimizer()
 
         def target_embedding(t: Transitions):
@@ -404,21 +472,21 @@ class Hissd:
         # 1. IQL expectile value loss (Eq. 3), Vbar is the EMA target.
         def value_sums(params, part):
             total = 0.0
-            for t in part:
+            for t, w in zip(part, step_weights, strict=True):
                 _, target_next = target_embedding(t)
                 td_target = t.reward + c.gamma * t.not_done * target_next
                 v = self._value_total(params, t.now.tokens, t.now.states, t.agent_now)
-                total += masked_sum(expectile_error(td_target - v, c.expectile), t.step_mask)
+                total += w * masked_sum(expectile_error(td_target - v, c.expectile), t.step_mask)
             return total, {}
 
-        v_loss, grads, _ = accumulate(value_sums, state.value, slices, steps)
+        v_loss, grads, _ = accumulate(value_sums, state.value, slices)
         updates, value_opt = opt.update(grads, state.value_opt, state.value)
         value = optax.apply_updates(state.value, updates)
 
         # 2. Planner: advantage-weighted prediction of next state and local information.
         def planner_sums(planner, part):
             sums = dict(loss=0.0, planner_weight=0.0, state_error=0.0, local_error=0.0)
-            for t in part:
+            for t, w in zip(part, step_weights, strict=True):
                 local_target, _ = target_embedding(t)
                 v_now = self._value_total(value, t.now.tokens, t.now.states, t.agent_now)
                 skills, _ = self.common_skills(planner["skill_encoder"], t.episodes.tokens)
@@ -437,12 +505,11 @@ class Hissd:
                 terms = dict(loss=weight * error, planner_weight=weight, state_error=state_err,
                              local_error=local_err)  # fmt: skip
                 for name, x in terms.items():
-                    sums[name] += masked_sum(x, t.step_mask)
+                    sums[name] += w * masked_sum(x, t.step_mask)
             return sums.pop("loss"), sums
 
         if c.planning:
-            p_loss, grads, p_sums = accumulate(planner_sums, state.planner, slices, steps)
-            p_metrics = {k: v / jnp.maximum(steps, 1) for k, v in p_sums.items()}
+            p_loss, grads, p_metrics = accumulate(planner_sums, state.planner, slices)
             updates, planner_opt = opt.update(grads, state.planner_opt, state.planner)
             planner = optax.apply_updates(state.planner, updates)
         else:  # ablation w/o planning: no planner objective (its encoder learns from BC)
@@ -453,29 +520,29 @@ class Hissd:
         def bc_sums(params, part):
             planner_params, controller = params
             nll, correct = 0.0, 0.0
-            for t in part:
+            for t, w in zip(part, agent_weights, strict=True):
                 skills, histories = self.common_skills(planner_params["skill_encoder"],
                                                        t.now.tokens)  # fmt: skip
                 z = self.task_encoder.apply(controller["task_encoder"], t.now.tokens)
                 logits = self.decoder.apply(controller["decoder"], t.now.tokens, skills,
                                             histories, z)  # fmt: skip
                 step_nll, hit = behaviour_cloning_nll(logits, t.now.avail_actions, t.now.actions)
-                nll += masked_sum(step_nll, t.agent_now)
-                correct += masked_sum(hit, t.agent_now)
+                nll += w * masked_sum(step_nll, t.agent_now)
+                correct += w * masked_sum(hit, t.agent_now)
             return nll, {"action_accuracy": correct}
 
         params = (planner, state.controller)
-        bc, grads, bc_sums_aux = accumulate(bc_sums, params, slices, agent_steps)
+        bc, grads, bc_aux = accumulate(bc_sums, params, slices)
         if c.task_specific:
             contrastive, contrastive_grads = jax.value_and_grad(
-                lambda p: self._contrastive(p[1]["task_encoder"], state.task_target, tasks, key)
+                lambda p: self._contrastive(p[1], state.task_target, tasks, key)
             )(params)
             grads = jax.tree.map(lambda g, h: g + c.beta * h, grads, contrastive_grads)
         else:
             contrastive = jnp.zeros(())
         c_loss = bc + c.beta * contrastive
-        accuracy = bc_sums_aux["action_accuracy"] / jnp.maximum(agent_steps, 1)
-        c_metrics = dict(bc_loss=bc, infonce=contrastive, action_accuracy=accuracy)
+        c_metrics = dict(bc_loss=bc, infonce=contrastive,
+                         action_accuracy=bc_aux["action_accuracy"])  # fmt: skip
         updates, controller_opt = opt.update(grads, state.controller_opt, params)
         planner, controller = optax.apply_updates(params, updates)
 
@@ -496,42 +563,51 @@ class Hissd:
                        controller_loss=c_loss, **p_metrics, **c_metrics)  # fmt: skip
         return new_state, metrics
 
-    def _contrastive(self, online, momentum, tasks: Sequence[Transitions], key):
+    def _contrastive(self, controller, momentum, tasks: Sequence[Transitions], key):
         """InfoNCE over agent-steps (Eq. 8): positives from the same task, negatives from the
-        others (``negative_fraction`` of them); or, for the l2-loss ablation, BYOL's
-        ``||q/|q| - k+/|k+|||^2`` without negatives.
+        others (``negative_fraction`` of each other task's); or, for the l2-loss ablation,
+        BYOL's loss between the online prediction and the target projection, no negatives.
 
-        For each task, ``contrastive_samples`` real agent-steps are drawn as queries (online
-        encoder ``g_omega`` and projection) and as many, drawn again, as positives (momentum
-        encoder ``g_omega_bar``: another agent or step of the same task); the positives of
-        every other task are the negatives. Only the drawn agent-steps are encoded. With one
-        source task there are no negatives and InfoNCE is zero (the authors' code crashes).
+        For each task, ``contrastive_samples`` real agent-steps ``(b, h, k)`` are drawn as
+        queries (online encoder ``g_omega`` and projection); the positive of each is another
+        alive agent ``k' != k`` of the same task at the same ``(b, h)`` (the paper: "another
+        agent of the same task"; the query's own agent where it is the only one alive),
+        encoded by the momentum encoder ``g_omega_bar``. The positives of the other tasks are
+        the negatives (:func:`choose_negatives`). Only the drawn agent-steps are encoded.
+        With one source task there are no negatives and InfoNCE is zero (the authors' code
+        crashes).
         """
         c = self.config
         num_tasks = len(tasks)
         if num_tasks < 2 and c.contrastive == "infonce":
             return jnp.zeros(())
         n = c.contrastive_samples
+        project = TaskSkillEncoder.encode_and_project
+        task_key, negative_key = jax.random.split(key)
         queries, positives = [], []
-        for t, task_key in zip(tasks, jax.random.split(key, num_tasks), strict=True):
-            logits = jnp.where(t.agent_now.reshape(-1), 0.0, -jnp.inf)
-            q_key, p_key = jax.random.split(task_key)
-            draw = lambda k, t=t, logits=logits: agent_step_tokens(
-                t.now.tokens, jax.random.categorical(k, logits, shape=(n,))
+        for t, k in zip(tasks, jax.random.split(task_key, num_tasks), strict=True):
+            q_key, p_key = jax.random.split(k)
+            alive = t.agent_now  # [B, H - 1, K]
+            query = jax.random.categorical(
+                q_key, jnp.where(alive.reshape(-1), 0.0, -jnp.inf), shape=(n,)
             )
-            q_tokens, p_tokens = draw(q_key), draw(p_key)
-            project = TaskSkillEncoder.encode_and_project
-            queries.append(self.task_encoder.apply(online, q_tokens, method=project)[:, 0])
+            b, h, agent = jnp.unravel_index(query, alive.shape)
+            partner = positive_partners(p_key, alive[b, h], agent)
+            positive = (b * alive.shape[1] + h) * alive.shape[2] + partner
+            q_tokens = agent_step_tokens(t.now.tokens, query)
+            p_tokens = agent_step_tokens(t.now.tokens, positive)
+            queries.append(
+                self.task_encoder.apply(controller["task_encoder"], q_tokens, method=project)[:, 0]
+            )
             positives.append(jax.lax.stop_gradient(
                 self.task_encoder.apply(momentum, p_tokens, method=project)[:, 0]))  # fmt: skip
         losses = []
-        for i in range(num_tasks):
+        for i, k in enumerate(jax.random.split(negative_key, num_tasks)):
             if c.contrastive == "l2":
-                losses.append(byol_loss(queries[i], positives[i]))
+                prediction = self.byol_predictor.apply(controller["byol_predictor"], queries[i])
+                losses.append(byol_loss(prediction, positives[i]))
                 continue
-            negatives = jnp.concatenate([positives[j] for j in range(num_tasks) if j != i])
-            # the draws are random, so the first part of them is a random subset
-            negatives = negatives[: max(1, round(len(negatives) * c.negative_fraction))]
+            negatives = choose_negatives(k, positives, i, c.negative_fraction)
             losses.append(info_nce(queries[i], positives[i], negatives, c.temperature))
         return jnp.stack(losses).mean()
 
@@ -541,7 +617,8 @@ class Hissd:
         return self._policy
 
     def policy_params(self, state: HissdState) -> dict:
-        return {"skill_encoder": state.planner["skill_encoder"], **state.controller}
+        acting = {k: v for k, v in state.controller.items() if k != "byol_predictor"}
+        return {"skill_encoder": state.planner["skill_encoder"], **acting}
 
 
 class HissdPolicy:
