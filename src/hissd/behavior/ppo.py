@@ -436,9 +436,13 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     task = SmaxTask(config.map, config.episode_limit)
     agent = agent_for(config)
-    state = init_state(config, task, agent)
     resume_path = run_dir / "resume.msgpack"
-    if resume and resume_path.exists():
+    resuming = resume and resume_path.exists()
+    # a resumed run's parameters come from its own state: the checkpoint it started from
+    # (init_from) need not exist any more, e.g. on another clone
+    state = init_state(dataclasses.replace(config, init_from=None) if resuming else config,
+                       task, agent)  # fmt: skip
+    if resuming:
         recorded = read_json(run_dir / CONFIG, "behaviour run config")["config"]
         _check_same_run(recorded, config, run_dir)
         state = serialization.from_bytes(state, resume_path.read_bytes())
