@@ -34,6 +34,7 @@ from hissd.runs import (
     append_jsonl,
     jsonable_config,
     load_checkpoint,
+    read_json,
     remove_logs,
     save_checkpoint,
     truncate_logs,
@@ -247,8 +248,6 @@ def train(
 
 def load_policy_params(method: Method, run_dir: str | Path, example_batch: Any) -> Any:
     """The policy parameters of a run's checkpoint (config checked against the method)."""
-    from hissd.runs import read_json
-
     run_dir = Path(run_dir)
     template = jax.eval_shape(method.init, jax.random.PRNGKey(0), example_batch)
     meta = read_json((run_dir / CHECKPOINT).with_suffix(".json"), "checkpoint record")
