@@ -57,3 +57,78 @@ def _random_dataset(name: str, episodes: int = 6, seed: int = 0):
 @pytest.fixture(scope="session")
 def random_dataset():
     return _random_dataset
+
+
+# lr raised so that a handful of steps shows the loss going down; no weight decay, so that
+# a parameter without gradient stays exactly as it was (the ablation tests check that)
+TINY_OVERRIDES = ("lr=0.003", "weight_decay=0.0")
+
+
+@functools.cache
+def _tiny_training(name: str, updates: int = 12):
+    """``updates`` compiled training steps of method ``name`` at the ``tiny`` preset
+    (:data:`TINY_OVERRIDES`) on random 3m and 4m play, each step with the same key.
+
+    Returns ``(method, sampler, states, metrics)``: ``states`` holds the initial state, the
+    state after one update and the final state; ``metrics`` one dict per update. Cached
+    so that the tests of a method (its learning, its acting, its ablation terms) share one
+    compilation: put them in one xdist group.
+    """
+    import jax
+
+    from hissd.data.sampler import MultiTaskSampler
+    from hissd.methods import build
+    from hissd.training import compiled_programs
+
+    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
+    method, _ = build(name, "tiny", TINY_OVERRIDES)
+    key = jax.random.PRNGKey(0)
+    init, step = compiled_programs(method, sampler)
+    states, metrics = [init(sampler.data, key)], []
+    state = states[0]
+    for i in range(updates):
+        state, m = step(state, sampler.data, key, i)
+        metrics.append(jax.device_get(m))
+        if i == 0:
+            states.append(state)
+    states.append(state)
+    return method, sampler, tuple(states), metrics
+
+
+@functools.cache
+def _asymmetric_batches(batch_per_task: int = 4, seed: int = 0):
+    """``(sampler, batches)``: one native-size batch (a tuple, one per task) of random 3m
+    and 5m_vs_6m play, two tasks with different numbers of agents, enemies and steps."""
+    import jax
+
+    from hissd.data.sampler import MultiTaskSampler
+
+    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("5m_vs_6m")],
+                               batch_per_task)  # fmt: skip
+    return sampler, sampler.sample_tasks(sampler.data, jax.random.PRNGKey(seed))
+
+
+@functools.cache
+def _tiny_hissd(**fields):
+    """``(method, jitted update)`` of HiSSD at test sizes (the tiny preset's) with ``fields``
+    changed; cached, so that tests of one xdist group compile each update once."""
+    import jax
+
+    from hissd.methods.hissd import Hissd, HissdConfig
+
+    method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, **fields))
+    return method, jax.jit(method.update)
+
+
+@functools.cache
+def _tiny_hissd_first_update():
+    """``(state, batches, new state, metrics)``: :func:`_tiny_hissd`'s first update on
+    :func:`_asymmetric_batches`, with the key ``PRNGKey(0)`` for init and update."""
+    import jax
+
+    _, batches = _asymmetric_batches()
+    method, update = _tiny_hissd()
+    key = jax.random.PRNGKey(0)
+    state = jax.jit(method.init)(key, batches)
+    new_state, metrics = update(state, batches, key)
+    return state, batches, new_state, jax.device_get(metrics)

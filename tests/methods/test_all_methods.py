@@ -1,8 +1,6 @@
 """Every registered method and variant: it learns on a tiny dataset, and its policy acts
 on a small and a large map with the same parameters, with valid actions only."""
 
-import functools
-
 import jax
 import numpy as np
 import pytest
@@ -12,29 +10,23 @@ from hissd.evaluation import evaluate
 from hissd.methods import METHODS, build
 from hissd.training import compiled_programs
 
-# lr raised so that a handful of steps shows the loss going down
-TINY = ["lr=0.003"]
-# one xdist worker per method, so that each method is trained (and compiled) once
-ALL = [pytest.param(name, marks=pytest.mark.xdist_group(name)) for name in sorted(METHODS)]
+# One xdist worker per method, so that each method is trained (and compiled) once; HiSSD
+# and its ablations share a worker with tests/methods/test_hissd_ablations.py, which reads
+# the same training (conftest._tiny_training) and compares the variants with full HiSSD.
+HISSD_FAMILY = {name for name in METHODS if name.startswith("hissd")}
+ALL = [pytest.param(name, marks=pytest.mark.xdist_group(
+    "hissd-family" if name in HISSD_FAMILY else name)) for name in sorted(METHODS)]  # fmt: skip
 # variants that change only HiSSD's training objective act with HiSSD's own policy code
 OBJECTIVE_ONLY = {"hissd-no-prediction", "hissd-half-negative", "hissd-l2-loss"}
 ACTING = [p for p in ALL if p.values[0] not in OBJECTIVE_ONLY]
 
 
-@functools.cache
-def trained(name: str, updates: int = 12):
-    from conftest import _random_dataset
+def trained(name: str):
+    """``(method, final state, losses)`` of the method's tiny training."""
+    from conftest import _tiny_training
 
-    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
-    method, _ = build(name, "tiny", TINY)
-    key = jax.random.PRNGKey(0)
-    init, step = compiled_programs(method, sampler)
-    state = init(sampler.data, key)
-    losses = []
-    for i in range(updates):
-        state, metrics = step(state, sampler.data, key, i)
-        losses.append(float(metrics["loss"]))
-    return method, state, losses
+    method, _, states, metrics = _tiny_training(name)
+    return method, states[-1], [float(m["loss"]) for m in metrics]
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -46,12 +38,11 @@ def test_a_few_updates_lower_the_training_loss(name):
 
 @pytest.mark.parametrize("name", ALL)
 def test_update_keeps_the_state_types_so_the_step_compiles_once(name):
-    from conftest import _random_dataset
+    from conftest import _tiny_training
 
-    method, state, _ = trained(name)
-    fresh = jax.eval_shape(lambda: state)
+    method, sampler, states, _ = _tiny_training(name)
+    fresh = jax.eval_shape(lambda: states[-1])
     key = jax.random.PRNGKey(0)
-    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
     init = jax.eval_shape(lambda: method.init(key, sampler.sample_tasks(sampler.data, key)))
     # a weakly typed or re-shaped leaf would make the second call compile again
     avals = lambda tree: [(x.shape, x.dtype, x.weak_type) for x in jax.tree.leaves(tree)]
@@ -76,7 +67,9 @@ def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
     from conftest import _random_dataset
 
     sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
-    method, _ = build("odis", "tiny", [*TINY, "pretrain_updates=3"])
+    from conftest import TINY_OVERRIDES
+
+    method, _ = build("odis", "tiny", [*TINY_OVERRIDES, "pretrain_updates=3"])
     key = jax.random.PRNGKey(0)
     init, step = compiled_programs(method, sampler)
     state = init(sampler.data, key)

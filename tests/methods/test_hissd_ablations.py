@@ -3,33 +3,22 @@ absent from the gradient (the parameters only it feeds do not move; weight decay
 zero gradient leaves a parameter exactly as it was) and the other terms equal full HiSSD's
 on the same state, batch and key."""
 
-import functools
-
 import jax
 import numpy as np
 import pytest
 
-from hissd.methods import METHODS
-from hissd.methods.hissd import Hissd, HissdConfig
-
-# one xdist worker runs them all, so that each variant is compiled once
-pytestmark = pytest.mark.xdist_group("hissd-ablations")
-SIZES = dict(dim=16, mlp_dim=32, contrastive_samples=8, weight_decay=0.0, remat=False)
+# with tests/methods/test_all_methods.py's HiSSD tests: each variant is compiled once
+pytestmark = pytest.mark.xdist_group("hissd-family")
 
 
-@functools.cache
 def one_update(name: str):
-    """``(state, new state, metrics)`` of one update of the variant ``name``."""
-    from conftest import _random_dataset
-    from hissd.data.sampler import MultiTaskSampler
+    """``(state, new state, metrics)`` of the first update of the variant ``name``, in the
+    tiny training that test_all_methods checks (conftest._tiny_training: the same key,
+    batch and initial parameters for every variant; no weight decay)."""
+    from conftest import _tiny_training
 
-    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("5m_vs_6m")], 2)
-    key = jax.random.PRNGKey(0)
-    batches = sampler.sample_tasks(sampler.data, key)
-    method = Hissd(HissdConfig(**SIZES, **METHODS[name].variant))
-    state = jax.jit(method.init)(key, batches)
-    new_state, metrics = jax.jit(method.update)(state, batches, key)
-    return state, new_state, jax.device_get(metrics)
+    _, _, states, metrics = _tiny_training(name)
+    return states[0], states[1], metrics[0]
 
 
 # the contrastive gradient is added after these terms are computed

@@ -1,13 +1,15 @@
 """A HiSSD update at each task's own sizes equals the update on the set-padded batch:
 padding (agents, entities, steps) is masked everywhere."""
 
-import dataclasses
-
 import jax
 import numpy as np
 import pytest
 
 from hissd.methods.hissd import Hissd, HissdConfig
+
+# one worker compiles the shared HiSSD update once (conftest._tiny_hissd), with
+# tests/methods/test_task_weighting.py's HiSSD case
+pytestmark = pytest.mark.xdist_group("hissd-updates")
 
 
 def split_tasks(batch):
@@ -15,24 +17,18 @@ def split_tasks(batch):
     return tuple(jax.tree.map(lambda x, i=i: x[i : i + 1], batch) for i in range(batch.num_tasks))
 
 
-def test_native_and_padded_updates_agree_with_and_without_remat(random_dataset):
+def test_native_and_padded_updates_agree_with_and_without_remat():
     """Three updates of one state on one batch: at the tasks' own sizes and padded to the
     set's (remat, the default), and at their own sizes without remat; they agree."""
-    from hissd.data.sampler import MultiTaskSampler
+    from conftest import _asymmetric_batches, _tiny_hissd, _tiny_hissd_first_update
 
-    datasets = [random_dataset("3m"), random_dataset("5m_vs_6m")]
-    sampler = MultiTaskSampler(datasets, batch_per_task=3)
-    key = jax.random.PRNGKey(0)
-    native = sampler.sample_tasks(sampler.data, key)
+    sampler, _ = _asymmetric_batches()
+    state, native, _, native_metrics = _tiny_hissd_first_update()
+    key = jax.random.PRNGKey(0)  # the key that drew the native batch: the same episodes
     padded = split_tasks(sampler.sample(sampler.data, key))
-    config = HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8)
-    method = Hissd(config)
-    state = jax.jit(method.init)(key, native)
-    update = jax.jit(method.update)
-    _, native_metrics = update(state, native, key)
+    _, update = _tiny_hissd()
     _, padded_metrics = update(state, padded, key)
-    _, no_remat_metrics = jax.jit(Hissd(dataclasses.replace(config, remat=False)).update)(
-        state, native, key)  # fmt: skip
+    _, no_remat_metrics = _tiny_hissd(remat=False)[1](state, native, key)
     # the contrastive term draws its agent-steps by flat index, which padding shifts
     for name in ("value_loss", "planner_loss", "bc_loss", "action_accuracy", "state_error",
                  "local_error", "planner_weight"):  # fmt: skip
@@ -43,18 +39,11 @@ def test_native_and_padded_updates_agree_with_and_without_remat(random_dataset):
                                    atol=1e-6, err_msg=name)  # fmt: skip
 
 
-def test_microbatched_update_equals_the_whole_batch_update(random_dataset):
-    from hissd.data.sampler import MultiTaskSampler
+def test_microbatched_update_equals_the_whole_batch_update():
+    from conftest import _tiny_hissd, _tiny_hissd_first_update
 
-    sampler = MultiTaskSampler([random_dataset("3m"), random_dataset("5m_vs_6m")], 4)
-    key = jax.random.PRNGKey(1)
-    batches = sampler.sample_tasks(sampler.data, key)
-    results = []
-    for parts in (1, 2):
-        method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, microbatches=parts))
-        state = jax.jit(method.init)(key, batches)
-        results.append(jax.jit(method.update)(state, batches, key))
-    (state_1, metrics_1), (state_2, metrics_2) = results
+    state, batches, state_1, metrics_1 = _tiny_hissd_first_update()
+    state_2, metrics_2 = _tiny_hissd(microbatches=2)[1](state, batches, jax.random.PRNGKey(0))
     for name in metrics_1:
         np.testing.assert_allclose(metrics_1[name], metrics_2[name], rtol=1e-4, atol=1e-6,
                                    err_msg=name)  # fmt: skip

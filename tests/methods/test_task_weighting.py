@@ -48,19 +48,26 @@ DETERMINISTIC = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(DETERMINISTIC))
-def test_duplicating_one_tasks_batch_does_not_change_the_loss(random_dataset, name):
-    from hissd.data.sampler import MultiTaskSampler
+@pytest.mark.parametrize("name", [
+    pytest.param(name, marks=pytest.mark.xdist_group("hissd-updates")) if name == "hissd"
+    else name for name in sorted(DETERMINISTIC)
+])  # fmt: skip
+def test_duplicating_one_tasks_batch_does_not_change_the_loss(name):
+    from conftest import _asymmetric_batches, _tiny_hissd, _tiny_hissd_first_update
 
-    sampler = MultiTaskSampler([random_dataset("3m"), random_dataset("5m_vs_6m")], 2)
     key = jax.random.PRNGKey(0)
-    batches = sampler.sample_tasks(sampler.data, key)
-    method, _ = build(name, "tiny")
-    state = jax.jit(method.init)(key, batches)
-    if name == "odis":
-        state = state.replace(step=jnp.asarray(method.config.pretrain_updates, jnp.int32))
-    update = jax.jit(method.update)
-    _, once = update(state, batches, key)
+    if name == "hissd":  # the tiny preset's HiSSD, compiled once with the padding tests
+        method, update = _tiny_hissd()
+        assert method.config == build("hissd", "tiny")[0].config
+        state, batches, _, once = _tiny_hissd_first_update()
+    else:
+        _, batches = _asymmetric_batches()
+        method, _ = build(name, "tiny")
+        state = jax.jit(method.init)(key, batches)
+        if name == "odis":
+            state = state.replace(step=jnp.asarray(method.config.pretrain_updates, jnp.int32))
+        update = jax.jit(method.update)
+        _, once = update(state, batches, key)
     _, twice = update(state, duplicate_first_task(batches), key)
     for term in DETERMINISTIC[name]:
         np.testing.assert_allclose(once[term], twice[term], rtol=1e-4, atol=1e-6, err_msg=term)
