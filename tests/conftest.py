@@ -27,6 +27,7 @@ os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {xla_flags('fast')
 
 
 import functools
+from pathlib import Path
 
 import jax
 import pytest
@@ -57,3 +58,19 @@ def _random_dataset(name: str, episodes: int = 6, seed: int = 0):
 @pytest.fixture(scope="session")
 def random_dataset():
     return _random_dataset
+
+
+def shared_data() -> Path:
+    """The project's shared data (``$HISSD_SHARED_DATA``, else ``../shared/data`` beside the
+    repository): the authors' ODIS sample lives there, and is not in the repository."""
+    if "HISSD_SHARED_DATA" in os.environ:
+        return Path(os.environ["HISSD_SHARED_DATA"])
+    return Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def odis_sample(task: str = "3m", quality: str = "medium") -> Path:
+    """``<shared data>/odis-sample/<task>/<quality>``, or skip the test where it is absent."""
+    directory = shared_data() / "odis-sample" / task / quality
+    if not (directory / "part_0.h5").is_file():
+        pytest.skip(f"the ODIS sample is not at {directory}")
+    return directory

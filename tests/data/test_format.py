@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import h5py
@@ -308,18 +307,11 @@ def test_layout_check(written, spec):
 # --------------------------------------------------------------------------- authors' data
 
 
-def shared_data() -> Path:
-    if "HISSD_SHARED_DATA" in os.environ:
-        return Path(os.environ["HISSD_SHARED_DATA"])
-    return Path(__file__).resolve().parents[3] / "shared" / "data"
-
-
 @pytest.fixture(scope="module")
 def odis_medium() -> Path:
-    directory = shared_data() / "odis-sample" / "3m" / "medium"
-    if not (directory / "part_0.h5").is_file():
-        pytest.skip(f"the ODIS sample is not at {directory}")
-    return directory
+    from conftest import odis_sample
+
+    return odis_sample("3m", "medium")
 
 
 def test_odis_sample(odis_medium, spec):

@@ -36,8 +36,18 @@ import numpy as np
 from flax import struct
 
 from hissd.data.episodes import EpisodeData
+from hissd.data.errors import LayoutMismatchError
 from hissd.envs.maps import STOP_ACTION, MapSpec
-from hissd.envs.tokens import ObservationTokens, StateTokens, TokenLayout, episode_tokens
+from hissd.envs.smac_layout import (
+    SmacMapSpec,
+    SmacTokenLayout,
+    common_actions,
+    common_avail,
+    smac_episode_tokens,
+    token_layout,
+    token_widths,
+)
+from hissd.envs.tokens import ObservationTokens, StateTokens, episode_tokens
 
 
 @struct.dataclass
@@ -65,23 +75,51 @@ class Batch:
         return self.filled.shape[0]
 
 
-def _task_arrays(data: EpisodeData, horizon: int) -> dict[str, jax.Array]:
-    """Cut (or zero-pad, for datasets with a shorter step limit) to ``horizon`` steps."""
+def _task_arrays(data: EpisodeData, horizon: int, smac: bool = False) -> dict[str, jax.Array]:
+    """Cut (or zero-pad, for datasets with a shorter step limit) to ``horizon`` steps; SMAC
+    actions and availability in the policies' numbering (:mod:`hissd.envs.smac_layout`)."""
 
     def fit(x: np.ndarray) -> np.ndarray:
         x = x[:, :horizon]
         pad = [(0, 0), (0, horizon - x.shape[1])] + [(0, 0)] * (x.ndim - 2)
         return np.pad(x, pad)
 
+    actions, avail = fit(data.actions)[..., 0], fit(data.avail_actions) > 0
+    if smac:
+        actions, avail = common_actions(actions), common_avail(avail)
     return dict(
         obs=jnp.asarray(fit(data.obs), jnp.float32),
         state=jnp.asarray(fit(data.state), jnp.float32),
-        actions=jnp.asarray(fit(data.actions)[..., 0], jnp.int32),
-        avail_actions=jnp.asarray(fit(data.avail_actions) > 0),
+        actions=jnp.asarray(actions, jnp.int32),
+        avail_actions=jnp.asarray(avail),
         reward=jnp.asarray(fit(data.reward)[..., 0], jnp.float32),
         terminated=jnp.asarray(fit(data.terminated)[..., 0] > 0),
         filled=jnp.asarray(fit(data.filled)[..., 0] > 0),
     )
+
+
+def check_one_layout(specs: Sequence[MapSpec | SmacMapSpec]) -> None:
+    """Refuse tasks whose data are in different observation layouts (SMAX and SMAC), or
+    whose tokens differ in width (a marine map beside a stalker and zealot map of SMAC).
+
+    Raises:
+        LayoutMismatchError: naming the first task that differs from the first task.
+    """
+    first = specs[0]
+    for spec in specs[1:]:
+        if spec.data_layout != first.data_layout:
+            raise LayoutMismatchError(
+                f"<dataset of {spec.name}>", "layout",
+                f"expected {first.data_layout!r} like the dataset of {first.name} (one "
+                f"training run takes one observation layout), got {spec.data_layout!r}",
+            )  # fmt: skip
+        widths, want = token_widths(token_layout(spec)), token_widths(token_layout(first))
+        if widths != want:
+            raise LayoutMismatchError(
+                f"<dataset of {spec.name}>", "layout",
+                f"expected tokens (own, ally, enemy, state) of widths {want} like the "
+                f"dataset of {first.name} (one network takes one set of widths), got {widths}",
+            )  # fmt: skip
 
 
 S = TypeVar("S")
@@ -158,7 +196,10 @@ class MultiTaskSampler:
     """Draws equal numbers of episodes from every task and tokenises them.
 
     Args:
-        datasets: ``(map spec, episodes)`` per source task, in task-id order.
+        datasets: ``(map spec, episodes)`` per source task, in task-id order: SMAX maps
+            (:class:`~hissd.envs.maps.MapSpec`) or SMAC maps
+            (:class:`~hissd.envs.smac_layout.SmacMapSpec`), not both, whose tokens have
+            the same widths (one network takes them all).
         max_agents, max_enemies: the task set's padding for :meth:`sample` (default: the
             largest here).
         batch_per_task: ``B``, episodes drawn from each task per call.
@@ -175,7 +216,7 @@ class MultiTaskSampler:
 
     def __init__(
         self,
-        datasets: Sequence[tuple[MapSpec, EpisodeData]],
+        datasets: Sequence[tuple[MapSpec | SmacMapSpec, EpisodeData]],
         batch_per_task: int,
         max_agents: int | None = None,
         max_enemies: int | None = None,
@@ -185,6 +226,7 @@ class MultiTaskSampler:
         if not datasets:
             raise ValueError("the sampler needs at least one dataset")
         self.specs = tuple(spec for spec, _ in datasets)
+        check_one_layout(self.specs)
         self.max_agents = max_agents or max(s.num_allies for s in self.specs)
         self.max_enemies = max_enemies or max(s.num_enemies for s in self.specs)
         self.horizons = tuple(
@@ -193,11 +235,12 @@ class MultiTaskSampler:
         self.horizon = horizon or max(self.horizons)
         self.batch_per_task = batch_per_task
         self.layouts = tuple(
-            TokenLayout.for_map(s, self.max_agents, self.max_enemies) for s in self.specs
+            token_layout(s, self.max_agents, self.max_enemies) for s in self.specs
         )
-        self.native_layouts = tuple(TokenLayout.for_map(s) for s in self.specs)
+        self.native_layouts = tuple(token_layout(s) for s in self.specs)
         self.data = tuple(
-            _task_arrays(d, h) for (_, d), h in zip(datasets, self.horizons, strict=True)
+            _task_arrays(d, h, isinstance(s, SmacMapSpec))
+            for (s, d), h in zip(datasets, self.horizons, strict=True)
         )
         self.sizes = tuple(d.num_episodes for _, d in datasets)
         # rough per-step cost: every agent attends over every unit
@@ -223,7 +266,8 @@ class MultiTaskSampler:
         layout = (self.native_layouts if native else self.layouts)[task_index]
         k = layout.num_agents
         actions = episodes["actions"]
-        tokens, states, avail = episode_tokens(
+        split = smac_episode_tokens if isinstance(layout, SmacTokenLayout) else episode_tokens
+        tokens, states, avail = split(
             layout, episodes["obs"], episodes["state"], actions, episodes["avail_actions"]
         )
         filled = episodes["filled"]

@@ -17,7 +17,9 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from functools import cache
+from typing import ClassVar
 
+from hissd.data.episodes import SMAX_LAYOUT
 from hissd.errors import HissdError
 
 # SMAX unit type ids (jaxmarl.environments.smax.SMAX.unit_type_names).
@@ -56,6 +58,8 @@ class MapSpec:
     ally_types: tuple[int, ...]
     enemy_types: tuple[int, ...]
     builtin: bool = False
+
+    data_layout: ClassVar[str] = SMAX_LAYOUT  # the observation layout of this map's data
 
     @property
     def num_allies(self) -> int:

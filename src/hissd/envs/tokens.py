@@ -166,6 +166,24 @@ def agent_id_bits(layout: TokenLayout) -> jax.Array:
     return ((ids >> jnp.arange(layout.id_bits)[None, :]) & 1).astype(jnp.float32)
 
 
+def encode_last_actions(last_actions: jax.Array, num_enemies: int) -> tuple[jax.Array, jax.Array]:
+    """``[K]`` previous actions as ``([K, 5]`` one-hot of a non-attack action, ``[K, M]``
+    one-hot of the enemy attacked): ``-1`` (no previous action) is zeros in both."""
+    last_actions = last_actions.astype(jnp.int32)
+    move_code = jax.nn.one_hot(last_actions, NUM_NON_ATTACK_ACTIONS)  # -1 and attacks -> 0
+    attacked = jax.nn.one_hot(last_actions - NUM_NON_ATTACK_ACTIONS, num_enemies)  # moves -> 0
+    return move_code, attacked
+
+
+def decode_last_actions(move_code: jax.Array, attacked: jax.Array) -> jax.Array:
+    """Inverse of :func:`encode_last_actions`: ``[K]`` actions, ``-1`` where both are zero."""
+    return jnp.where(
+        attacked.any(-1),
+        NUM_NON_ATTACK_ACTIONS + attacked.argmax(-1),
+        jnp.where(move_code.any(-1), move_code.argmax(-1), -1),
+    )
+
+
 def observation_tokens(
     layout: TokenLayout, obs: jax.Array, last_actions: jax.Array
 ) -> ObservationTokens:
@@ -190,9 +208,7 @@ def observation_tokens(
     )
     own = obs[:, n_ally_feats + UNIT_FEATURES * m :]
 
-    last_actions = last_actions.astype(jnp.int32)
-    move_code = jax.nn.one_hot(last_actions, NUM_NON_ATTACK_ACTIONS)  # -1 and attacks -> 0
-    attacked = jax.nn.one_hot(last_actions - NUM_NON_ATTACK_ACTIONS, m)  # moves -> 0
+    move_code, attacked = encode_last_actions(last_actions, m)
     enemies = jnp.concatenate([enemies, attacked[..., None]], axis=-1)
     own = jnp.concatenate([own, move_code, agent_id_bits(layout)[:k]], axis=-1)
 
@@ -229,12 +245,7 @@ def tokens_to_observation(
 
     move_code = tokens.own[:k, OWN_FEATURES : OWN_FEATURES + NUM_NON_ATTACK_ACTIONS]
     attacked = tokens.enemies[:k, :m, UNIT_FEATURES]
-    last_actions = jnp.where(
-        attacked.any(-1),
-        NUM_NON_ATTACK_ACTIONS + attacked.argmax(-1),
-        jnp.where(move_code.any(-1), move_code.argmax(-1), -1),
-    )
-    return obs, last_actions
+    return obs, decode_last_actions(move_code, attacked)
 
 
 def state_tokens(layout: TokenLayout, world_state: jax.Array) -> StateTokens:
@@ -315,6 +326,8 @@ __all__ = [
     "StateTokens",
     "TokenLayout",
     "agent_id_bits",
+    "decode_last_actions",
+    "encode_last_actions",
     "episode_tokens",
     "observation_tokens",
     "pad_avail_actions",

@@ -131,12 +131,17 @@ class CommonSkillEncoder(nn.Module):
 
 
 class ForwardPredictor(nn.Module):
-    """``f_phi(c_t^{1:K}) -> (s'_{t+1} ally units, s'_{t+1} enemy units, l_{t+1}^{1:K})``."""
+    """``f_phi(c_t^{1:K}) -> (s'_{t+1} ally units, s'_{t+1} enemy units, l_{t+1}^{1:K})``;
+    a unit's prediction has ``state_features`` numbers, the width of the data's state
+    tokens (SMAX's ``STATE_UNIT_FEATURES``, or a SMAC map's)."""
 
     config: HissdConfig
 
     @nn.compact
-    def __call__(self, skill: jax.Array, tokens: ObservationTokens):
+    def __call__(
+        self, skill: jax.Array, tokens: ObservationTokens,
+        state_features: int = STATE_UNIT_FEATURES,
+    ):  # fmt: skip
         c = self.config
         allies = tokens.allies.shape[-2]
         own_skill = skill[..., 0, :]  # [..., K, D]
@@ -156,8 +161,8 @@ class ForwardPredictor(nn.Module):
         mask = jnp.concatenate([tokens.agent_alive, enemy_exists], axis=-1)
         mask = mask | (~mask.any(-1, keepdims=True) & (jnp.arange(mask.shape[-1]) == 0))
         out = EntityTransformer(c.dim, c.heads, 1, c.mlp_dim, name="allies_enemies")(x, mask)
-        next_allies = MLP((c.mlp_dim, STATE_UNIT_FEATURES), name="ally_state")(out[..., :k, :])
-        next_enemies = MLP((c.mlp_dim, STATE_UNIT_FEATURES), name="enemy_state")(out[..., k:, :])
+        next_allies = MLP((c.mlp_dim, state_features), name="ally_state")(out[..., :k, :])
+        next_enemies = MLP((c.mlp_dim, state_features), name="enemy_state")(out[..., k:, :])
         next_local = MLP((c.mlp_dim, c.dim), name="local_information")(out[..., :k, :])
         return next_allies, next_enemies, next_local
 
@@ -410,7 +415,7 @@ class Hissd:
         skill, _ = self.skill_encoder.apply(skill_params, tokens, history)
         planner = {
             "skill_encoder": skill_params,
-            "predictor": self.predictor.init(k_pred, skill, tokens),
+            "predictor": self.predictor.init(k_pred, skill, tokens, states.allies.shape[-1]),
         }
         task_params = self.task_encoder.init(
             k_task, tokens, method=TaskSkillEncoder.encode_and_project
@@ -491,7 +496,8 @@ class Hissd:
                 v_now = self._value_total(value, t.now.tokens, t.now.states, t.agent_now)
                 skills, _ = self.common_skills(planner["skill_encoder"], t.episodes.tokens)
                 ally_pred, enemy_pred, local_pred = self.predictor.apply(
-                    planner["predictor"], skills[:, :-1], t.now.tokens
+                    planner["predictor"], skills[:, :-1], t.now.tokens,
+                    t.nxt.states.allies.shape[-1],
                 )
                 v_local = self.value_net.apply(state.value_target, local_pred, t.nxt.states,
                                                t.agent_next, method=ValueNet.total)  # fmt: skip

@@ -40,7 +40,7 @@ import optax
 from flax import struct
 
 from hissd.data.sampler import TaskBatches
-from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS, STATE_UNIT_FEATURES
+from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS
 from hissd.envs.tokens import ObservationTokens, StateTokens
 from hissd.methods.base import MethodConfig
 from hissd.methods.common import (
@@ -130,7 +130,8 @@ class StateModel(nn.Module):
         x = jnp.concatenate([allies, enemies], -2)
         mask = jnp.concatenate([states.ally_alive | agent_mask, states.enemy_alive], -1)
         out = EntityTransformer(c.dim, c.heads, 1, c.mlp_dim)(x, mask)
-        return MLP((c.mlp_dim, STATE_UNIT_FEATURES), name="next")(out)
+        # one number per feature of the data's state tokens (SMAX's or a SMAC map's)
+        return MLP((c.mlp_dim, states.allies.shape[-1]), name="next")(out)
 
 
 class SkillDecoder(nn.Module):

@@ -1,0 +1,531 @@
+"""SMAC (StarCraft II) maps and their observations split into the project's entity tokens.
+
+The authors' datasets (ODIS, PyMARL episode batches) hold SMAC's flat vectors, not SMAX's.
+This module is their counterpart of :mod:`hissd.envs.tokens`: it reads SMAC's layout,
+derived from a map's unit counts, races and unit-type bits exactly as
+``smac.env.StarCraft2Env`` builds it (``get_obs_agent``, ``get_state``,
+``get_obs_size``, ``get_state_size``; defaults of PyMARL's ``sc2.yaml``: every unit's
+health observed, no last actions in the observations, last actions in the state), and
+returns the same :class:`~hissd.envs.tokens.ObservationTokens` and
+:class:`~hissd.envs.tokens.StateTokens`, so every method trains on it unchanged.
+
+SMAC's per-agent observation, with ``b`` unit-type bits and ``s`` shield bits (1 for a
+Protoss team, else 0)::
+
+    move (4: can move north, south, east, west)
+    per enemy: available to attack, distance, rel x, rel y, health, [shield], [b type bits]
+    per ally:  visible, distance, rel x, rel y, health, [shield], [b type bits]
+    own:       health, [shield], [b type bits]
+
+Everything of an enemy or ally is zero unless it is alive and in sight range, and a dead
+agent's observation is all zeros. The state::
+
+    per ally:  health, weapon cooldown, x, y, [shield], [b type bits]   (x, y from the centre)
+    per enemy: health, x, y, [shield], [b type bits]
+    last actions: one-hot of every agent's previous SMAC action (zeros at t = 0)
+
+3m: obs 30 = 4 + 3 x 5 + 2 x 5 + 1 and state 48 = 3 x 4 + 3 x 3 + 3 x 9.
+
+Tokens (``F`` fixed across the maps of one map type, so one set of embeddings serves a
+task set):
+
+=========  ==============================================================  ==============
+token      features                                                        width
+=========  ==============================================================  ==============
+own        SMAC move and own features, one-hot of the previous non-attack  4 + 1 + s + b
+           action (4 moves, stop), agent id in ``id_bits`` binary digits   + 5 + id_bits
+ally       SMAC ally features                                              5 + s + b
+enemy      SMAC enemy features, plus 1 if this agent attacked it last      5 + s + b + 1
+state      health, cooldown (0 for enemies), x, y, shield, type bits       4 + s + b
+=========  ==============================================================  ==============
+
+Actions. SMAC numbers them no-op (dead agents only), stop, north, south, east, west,
+attack enemy ``k`` at ``6 + k``; the project's policies use SMAX's numbering, 4 moves,
+stop at 4, attack ``k`` at ``5 + k``. :func:`common_actions` and :func:`common_avail`
+translate the data (no-op becomes stop: dead agents are masked out of every loss), and
+:func:`smac_actions` translates a policy's choice back for StarCraft II.
+
+Masks: ``agent_alive`` is own health > 0, ``ally_mask`` SMAC's "visible" bit,
+``enemy_mask`` enemy health > 0 (SMAC zeroes enemies out of sight or dead), the state's
+``ally_alive`` / ``enemy_alive`` health > 0. Pure, jittable functions; nothing here needs
+StarCraft II or the ``smac`` package (:mod:`hissd.sc2` runs the game).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, replace
+from functools import cache
+from typing import ClassVar
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from hissd.data.episodes import PYMARL_LAYOUT
+from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS, STOP_ACTION, MapSpec, UnknownMapError
+from hissd.envs.tokens import (
+    DEFAULT_ID_BITS,
+    ObservationTokens,
+    StateTokens,
+    TokenLayout,
+    _pad_axis,
+    agent_id_bits,
+    decode_last_actions,
+    encode_last_actions,
+    pad_avail_actions,
+    previous_actions,
+)
+
+SMAC_LAYOUT = PYMARL_LAYOUT  # the dataset cards' name of SMAC's observation layout
+NUM_MOVE_FEATURES = 4  # SMAC's n_actions_move (no pathing grid, no terrain height)
+SMAC_NUM_NON_ATTACK = 6  # no-op, stop, north, south, east, west
+SMAC_NOOP, SMAC_STOP, SMAC_FIRST_MOVE = 0, 1, 2
+
+RACES = ("T", "P", "Z")  # Terran, Protoss, Zerg
+# The map types of the task sets: SMAC's map_type strings (get_unit_type_id) and their
+# unit-type bits. SMAC sets no type bits where a map has a single unit type.
+MAP_TYPES = {"marines": ("T", 0), "stalkers_and_zealots": ("P", 2)}
+
+
+@dataclass(frozen=True)
+class SmacMapSpec:
+    """A SMAC map as ``smac.env.starcraft2.maps`` registers it: what the layout needs.
+
+    Attributes:
+        name: the map name, e.g. ``"5m_vs_6m"`` (StarCraft II's ``SMAC_Maps/<name>.SC2Map``).
+        num_allies, num_enemies: SMAC's ``n_agents`` and ``n_enemies``.
+        ally_race, enemy_race: ``"T"``, ``"P"`` or ``"Z"`` (SMAC's ``a_race``, ``b_race``).
+        unit_type_bits: SMAC's ``unit_type_bits``.
+        map_type: SMAC's ``map_type`` (``"marines"``, ``"stalkers_and_zealots"``).
+        episode_limit: SMAC's ``limit``.
+        state_last_action: whether the state ends with every agent's last action
+            (PyMARL's default, True).
+    """
+
+    name: str
+    num_allies: int
+    num_enemies: int
+    ally_race: str
+    enemy_race: str
+    unit_type_bits: int
+    map_type: str
+    episode_limit: int
+    state_last_action: bool = True
+
+    data_layout: ClassVar[str] = SMAC_LAYOUT
+
+    @property
+    def shield_bits_ally(self) -> int:
+        return int(self.ally_race == "P")
+
+    @property
+    def shield_bits_enemy(self) -> int:
+        return int(self.enemy_race == "P")
+
+    @property
+    def obs_size(self) -> int:
+        return SmacTokenLayout.for_map(self).obs_size
+
+    @property
+    def state_size(self) -> int:
+        return SmacTokenLayout.for_map(self).state_size
+
+    @property
+    def num_actions(self) -> int:
+        """SMAC's ``n_actions``: 6 non-attack actions and one attack per enemy."""
+        return SMAC_NUM_NON_ATTACK + self.num_enemies
+
+    def registry_entry(self) -> dict:
+        """The map as an entry of SMAC's ``map_param_registry``."""
+        return {"n_agents": self.num_allies, "n_enemies": self.num_enemies,
+                "limit": self.episode_limit, "a_race": self.ally_race,
+                "b_race": self.enemy_race, "unit_type_bits": self.unit_type_bits,
+                "map_type": self.map_type}  # fmt: skip
+
+
+# SMAC's own maps of the two map types (smac.env.starcraft2.maps.smac_maps): their limits.
+_SMAC_LIMITS = {
+    "3m": 60, "8m": 120, "25m": 150, "5m_vs_6m": 70, "8m_vs_9m": 120, "10m_vs_11m": 150,
+    "27m_vs_30m": 180, "2s3z": 120, "3s5z": 150, "3s5z_vs_3s6z": 170,
+}  # fmt: skip
+# Maps of the HiSSD/ODIS task sets that SMAC does not ship come with the authors' map files
+# and registry; where the installed smac lacks an entry, hissd.sc2 registers this limit.
+DEFAULT_EPISODE_LIMIT = 150
+
+_MARINES = re.compile(r"(\d+)m(?:_vs_(\d+)m)?")
+_STALKER_ZEALOT = re.compile(r"(\d+)s(\d+)z(?:_vs_(\d+)s(\d+)z)?")
+
+
+@cache
+def get_smac_map(name: str) -> SmacMapSpec:
+    """The :class:`SmacMapSpec` of a marine map (``Nm``, ``Nm_vs_Mm``) or a stalker and
+    zealot map (``XsYz``, ``XsYz_vs_AsBz``), SMAC's own or the authors' custom ones.
+
+    Raises:
+        UnknownMapError: for any other name.
+    """
+    if m := _MARINES.fullmatch(name):
+        allies, enemies, map_type = int(m[1]), int(m[2] or m[1]), "marines"
+    elif m := _STALKER_ZEALOT.fullmatch(name):
+        allies = int(m[1]) + int(m[2])
+        enemies = int(m[3]) + int(m[4]) if m[3] else allies
+        map_type = "stalkers_and_zealots"
+    else:
+        raise UnknownMapError(
+            f"unknown SMAC map {name!r}: expected a marine map (Nm, Nm_vs_Mm) or a stalker "
+            "and zealot map (XsYz, XsYz_vs_AsBz)"
+        )
+    if allies < 1 or enemies < 1:
+        raise UnknownMapError(f"unknown SMAC map {name!r}: every team needs a unit")
+    race, bits = MAP_TYPES[map_type]
+    limit = _SMAC_LIMITS.get(name, DEFAULT_EPISODE_LIMIT)
+    return SmacMapSpec(name, allies, enemies, race, race, bits, map_type, limit)
+
+
+@dataclass(frozen=True)
+class SmacTokenLayout:
+    """Static shapes of one SMAC task's tokens, padded to a task set's sizes.
+
+    The attributes that :class:`~hissd.envs.tokens.TokenLayout` shares (agent and enemy
+    counts, padding, id bits, the common action count, token widths) mean the same, so the
+    sampler, the policies and :func:`~hissd.envs.tokens.pad_avail_actions` take either.
+    """
+
+    num_agents: int
+    num_enemies: int
+    max_agents: int
+    max_enemies: int
+    unit_type_bits: int
+    shield_bits_ally: int
+    shield_bits_enemy: int
+    state_last_action: bool = True
+    id_bits: int = DEFAULT_ID_BITS
+
+    move_features: ClassVar[int] = NUM_MOVE_FEATURES
+
+    def __post_init__(self) -> None:
+        if self.max_agents < self.num_agents or self.max_enemies < self.num_enemies:
+            raise ValueError(
+                f"padding ({self.max_agents} agents, {self.max_enemies} enemies) is smaller "
+                f"than the task ({self.num_agents} agents, {self.num_enemies} enemies)"
+            )
+        if self.max_agents > 2**self.id_bits:
+            raise ValueError(f"{self.max_agents} agents do not fit in {self.id_bits} id bits")
+
+    @classmethod
+    def for_map(
+        cls,
+        spec: SmacMapSpec,
+        max_agents: int | None = None,
+        max_enemies: int | None = None,
+        id_bits: int = DEFAULT_ID_BITS,
+    ) -> SmacTokenLayout:
+        """Layout of ``spec`` padded to ``max_agents`` / ``max_enemies`` (default: unpadded)."""
+        return cls(
+            num_agents=spec.num_allies,
+            num_enemies=spec.num_enemies,
+            max_agents=max_agents or spec.num_allies,
+            max_enemies=max_enemies or spec.num_enemies,
+            unit_type_bits=spec.unit_type_bits,
+            shield_bits_ally=spec.shield_bits_ally,
+            shield_bits_enemy=spec.shield_bits_enemy,
+            state_last_action=spec.state_last_action,
+            id_bits=id_bits,
+        )
+
+    @property
+    def max_allies(self) -> int:
+        """Ally tokens per agent (other agents, padded)."""
+        return max(self.max_agents - 1, 1)
+
+    # SMAC's feature counts (get_obs_size, get_state_size)
+    @property
+    def ally_obs_features(self) -> int:
+        return 5 + self.shield_bits_ally + self.unit_type_bits
+
+    @property
+    def enemy_obs_features(self) -> int:
+        return 5 + self.shield_bits_enemy + self.unit_type_bits
+
+    @property
+    def own_obs_features(self) -> int:
+        return 1 + self.shield_bits_ally + self.unit_type_bits
+
+    @property
+    def ally_state_features(self) -> int:
+        return 4 + self.shield_bits_ally + self.unit_type_bits
+
+    @property
+    def enemy_state_features(self) -> int:
+        return 3 + self.shield_bits_enemy + self.unit_type_bits
+
+    @property
+    def smac_num_actions(self) -> int:
+        return SMAC_NUM_NON_ATTACK + self.num_enemies
+
+    @property
+    def obs_size(self) -> int:
+        k, m = self.num_agents, self.num_enemies
+        return (self.move_features + m * self.enemy_obs_features
+                + (k - 1) * self.ally_obs_features + self.own_obs_features)  # fmt: skip
+
+    @property
+    def state_size(self) -> int:
+        k, m = self.num_agents, self.num_enemies
+        size = k * self.ally_state_features + m * self.enemy_state_features
+        return size + (k * self.smac_num_actions if self.state_last_action else 0)
+
+    @property
+    def num_actions(self) -> int:
+        """Padded action count in the policies' numbering: 5 non-attack, one per enemy slot."""
+        return NUM_NON_ATTACK_ACTIONS + self.max_enemies
+
+    # token widths
+    @property
+    def shield_features(self) -> int:
+        """Shield columns of a state token: one where either team has shields."""
+        return max(self.shield_bits_ally, self.shield_bits_enemy)
+
+    @property
+    def own_features(self) -> int:
+        return self.move_features + self.own_obs_features + NUM_NON_ATTACK_ACTIONS + self.id_bits
+
+    @property
+    def ally_features(self) -> int:
+        return self.ally_obs_features
+
+    @property
+    def enemy_features(self) -> int:
+        return self.enemy_obs_features + 1
+
+    @property
+    def state_features(self) -> int:
+        return 4 + self.shield_features + self.unit_type_bits
+
+    def describe(self) -> str:
+        """The split of the flat vectors, e.g. ``obs 30 = move 4 + enemies 3 x 5 + ...``."""
+        k, m = self.num_agents, self.num_enemies
+        state = (f"state {self.state_size} = allies {k} x {self.ally_state_features} + "
+                 f"enemies {m} x {self.enemy_state_features}")  # fmt: skip
+        if self.state_last_action:
+            state += f" + last actions {k} x {self.smac_num_actions}"
+        return (f"obs {self.obs_size} = move {self.move_features} + enemies {m} x "
+                f"{self.enemy_obs_features} + allies {k - 1} x {self.ally_obs_features} + "
+                f"own {self.own_obs_features}; {state}")  # fmt: skip
+
+
+Layout = TokenLayout | SmacTokenLayout
+Spec = MapSpec | SmacMapSpec
+
+
+def token_layout(
+    spec: Spec, max_agents: int | None = None, max_enemies: int | None = None
+) -> Layout:
+    """The token layout of a SMAX or a SMAC map, padded to ``max_agents`` / ``max_enemies``."""
+    if isinstance(spec, SmacMapSpec):
+        return SmacTokenLayout.for_map(spec, max_agents, max_enemies)
+    return TokenLayout.for_map(spec, max_agents, max_enemies)
+
+
+def token_widths(layout: Layout) -> tuple[int, int, int, int]:
+    """``(own, ally, enemy, state)`` token widths: one network takes one set of them."""
+    return (layout.own_features, layout.ally_features, layout.enemy_features,
+            layout.state_features)  # fmt: skip
+
+
+# ------------------------------------------------------------------------------- actions
+def common_actions(actions: jax.Array) -> jax.Array:
+    """SMAC action numbers to the policies' (moves 0-3, stop 4, attack ``k`` at 5 + k).
+
+    No-op, which SMAC allows only a dead agent, becomes stop (dead agents are masked).
+    """
+    actions = jnp.asarray(actions)
+    return jnp.where(actions >= SMAC_NUM_NON_ATTACK, actions - 1,
+                     jnp.where(actions >= SMAC_FIRST_MOVE, actions - SMAC_FIRST_MOVE,
+                               STOP_ACTION))  # fmt: skip
+
+
+def common_avail(avail: jax.Array) -> jax.Array:
+    """``[..., 6 + M]`` SMAC availability to ``[..., 5 + M]`` in the policies' numbering
+    (stop is available where SMAC allows stop or no-op)."""
+    avail = jnp.asarray(avail).astype(jnp.bool_)
+    stop = avail[..., SMAC_NOOP : SMAC_STOP + 1].any(-1, keepdims=True)
+    moves = avail[..., SMAC_FIRST_MOVE:SMAC_NUM_NON_ATTACK]
+    return jnp.concatenate([moves, stop, avail[..., SMAC_NUM_NON_ATTACK:]], axis=-1)
+
+
+def smac_actions(actions: jax.Array, smac_avail: jax.Array) -> jax.Array:
+    """Inverse of :func:`common_actions` for acting in StarCraft II: stop is SMAC's stop
+    where it is available, else no-op (a dead agent)."""
+    actions = jnp.asarray(actions)
+    stop = jnp.where(jnp.asarray(smac_avail)[..., SMAC_STOP] > 0, SMAC_STOP, SMAC_NOOP)
+    return jnp.where(actions > STOP_ACTION, actions + 1,
+                     jnp.where(actions < STOP_ACTION, actions + SMAC_FIRST_MOVE, stop))  # fmt: skip
+
+
+# -------------------------------------------------------------------------------- tokens
+def _split_obs(layout: SmacTokenLayout, obs: jax.Array):
+    k, m = layout.num_agents, layout.num_enemies
+    move_end = layout.move_features
+    enemy_end = move_end + m * layout.enemy_obs_features
+    ally_end = enemy_end + (k - 1) * layout.ally_obs_features
+    move = obs[:, :move_end]
+    enemies = obs[:, move_end:enemy_end].reshape(k, m, layout.enemy_obs_features)
+    allies = obs[:, enemy_end:ally_end].reshape(k, k - 1, layout.ally_obs_features)
+    return move, enemies, allies, obs[:, ally_end:]
+
+
+def smac_observation_tokens(
+    layout: SmacTokenLayout, obs: jax.Array, last_actions: jax.Array
+) -> ObservationTokens:
+    """Split SMAC observations into padded entity tokens (see the module docstring).
+
+    Args:
+        layout: the task's static token layout.
+        obs: ``[K, obs_size]`` per-agent SMAC observations.
+        last_actions: ``[K]`` previous actions in the policies' numbering
+            (:func:`common_actions`), ``-1`` before the first step.
+    """
+    k, m = layout.num_agents, layout.num_enemies
+    chex.assert_shape(obs, (k, layout.obs_size))
+    chex.assert_shape(last_actions, (k,))
+    move, enemies, allies, own = _split_obs(layout, obs.astype(jnp.float32))
+    move_code, attacked = encode_last_actions(last_actions, m)
+    enemies = jnp.concatenate([enemies, attacked[..., None]], axis=-1)
+    own = jnp.concatenate([move, own, move_code, agent_id_bits(layout)[:k]], axis=-1)
+
+    own = _pad_axis(own, 0, layout.max_agents)
+    allies = _pad_axis(_pad_axis(allies, 1, layout.max_allies), 0, layout.max_agents)
+    enemies = _pad_axis(_pad_axis(enemies, 1, layout.max_enemies), 0, layout.max_agents)
+    agent_mask = jnp.arange(layout.max_agents) < k
+    ally_exists = jnp.arange(layout.max_allies) < k - 1
+    enemy_exists = jnp.arange(layout.max_enemies) < m
+    health = 4  # of an ally or enemy: after available/visible, distance, rel x, rel y
+    return ObservationTokens(
+        own=own,
+        allies=allies,
+        enemies=enemies,
+        agent_mask=agent_mask,
+        agent_alive=agent_mask & (own[:, layout.move_features] > 0),
+        ally_mask=ally_exists[None, :] & (allies[..., 0] > 0),  # SMAC's "visible"
+        enemy_mask=enemy_exists[None, :] & (enemies[..., health] > 0),
+        ally_exists=ally_exists,
+        enemy_exists=enemy_exists,
+    )
+
+
+def smac_tokens_to_observation(
+    layout: SmacTokenLayout, tokens: ObservationTokens
+) -> tuple[jax.Array, jax.Array]:
+    """Inverse of :func:`smac_observation_tokens`: ``([K, obs_size] obs, [K] last actions)``."""
+    k, m = layout.num_agents, layout.num_enemies
+    move_end = layout.move_features
+    own_end = move_end + layout.own_obs_features
+    obs = jnp.concatenate([
+        tokens.own[:k, :move_end],
+        tokens.enemies[:k, :m, : layout.enemy_obs_features].reshape(k, -1),
+        tokens.allies[:k, : k - 1].reshape(k, -1),
+        tokens.own[:k, move_end:own_end],
+    ], axis=-1)  # fmt: skip
+    move_code = tokens.own[:k, own_end : own_end + NUM_NON_ATTACK_ACTIONS]
+    attacked = tokens.enemies[:k, :m, layout.enemy_obs_features]
+    return obs, decode_last_actions(move_code, attacked)
+
+
+def smac_state_tokens(layout: SmacTokenLayout, world_state: jax.Array) -> StateTokens:
+    """Split a SMAC state ``[state_size]`` into one token per unit; enemies get a zero
+    cooldown and a team without shields a zero shield, so both teams' tokens line up. The
+    last-action block is left out, as SMAX's state tokens leave out team and type: the
+    observation tokens carry the previous action."""
+    k, m = layout.num_agents, layout.num_enemies
+    chex.assert_shape(world_state, (layout.state_size,))
+    world_state = world_state.astype(jnp.float32)
+    ally_end = k * layout.ally_state_features
+    allies = world_state[:ally_end].reshape(k, layout.ally_state_features)
+    enemies = world_state[ally_end : ally_end + m * layout.enemy_state_features]
+    enemies = enemies.reshape(m, layout.enemy_state_features)
+    shields = layout.shield_features
+    allies = jnp.concatenate([
+        allies[:, :4], jnp.zeros((k, shields - layout.shield_bits_ally)), allies[:, 4:],
+    ], axis=-1)  # fmt: skip
+    enemies = jnp.concatenate([
+        enemies[:, :1], jnp.zeros((m, 1)), enemies[:, 1:3],
+        jnp.zeros((m, shields - layout.shield_bits_enemy)), enemies[:, 3:],
+    ], axis=-1)  # fmt: skip
+    allies = _pad_axis(allies, 0, layout.max_agents)
+    enemies = _pad_axis(enemies, 0, layout.max_enemies)
+    return StateTokens(
+        allies=allies,
+        enemies=enemies,
+        ally_alive=allies[:, 0] > 0,
+        enemy_alive=enemies[:, 0] > 0,
+    )
+
+
+def smac_tokens_to_state(
+    layout: SmacTokenLayout, tokens: StateTokens, last_actions: jax.Array
+) -> jax.Array:
+    """Inverse of :func:`smac_state_tokens`; the last-action block is rebuilt from
+    ``[K]`` previous actions in SMAC's numbering (``-1`` at ``t = 0``: zeros), as
+    ``StarCraft2Env`` records ``last_action``."""
+    k, m = layout.num_agents, layout.num_enemies
+    shields = layout.shield_features
+    drop_ally = shields - layout.shield_bits_ally
+    allies = jnp.concatenate([
+        tokens.allies[:k, :4], tokens.allies[:k, 4 + drop_ally :]], axis=-1)  # fmt: skip
+    drop_enemy = shields - layout.shield_bits_enemy
+    enemies = jnp.concatenate([
+        tokens.enemies[:m, :1], tokens.enemies[:m, 2:4], tokens.enemies[:m, 4 + drop_enemy :],
+    ], axis=-1)  # fmt: skip
+    parts = [allies.reshape(-1), enemies.reshape(-1)]
+    if layout.state_last_action:
+        parts.append(jax.nn.one_hot(last_actions, layout.smac_num_actions).reshape(-1))
+    return jnp.concatenate(parts)
+
+
+def smac_episode_tokens(
+    layout: SmacTokenLayout,
+    obs: jax.Array,
+    world_state: jax.Array,
+    actions: jax.Array,
+    avail_actions: jax.Array,
+) -> tuple[ObservationTokens, StateTokens, jax.Array]:
+    """:func:`hissd.envs.tokens.episode_tokens` for SMAC: ``[B, T]`` episodes whose actions
+    and availability are already in the policies' numbering (:func:`common_actions`)."""
+
+    def per_step(f):
+        return jax.vmap(jax.vmap(f))
+
+    tokens = per_step(lambda o, a: smac_observation_tokens(layout, o, a))(
+        obs, previous_actions(actions)
+    )
+    states = per_step(lambda s: smac_state_tokens(layout, s))(world_state)
+    avail = per_step(lambda a: pad_avail_actions(layout, a))(avail_actions)
+    return tokens, states, avail
+
+
+def with_state_size(spec: SmacMapSpec, state_size: int) -> SmacMapSpec:
+    """``spec`` without the state's last-action block where ``state_size`` says it was
+    recorded without (``state_last_action=False``); else ``spec`` unchanged."""
+    plain = replace(spec, state_last_action=False)
+    return plain if state_size == plain.state_size != spec.state_size else spec
+
+
+__all__ = [
+    "SMAC_LAYOUT",
+    "SmacMapSpec",
+    "SmacTokenLayout",
+    "common_actions",
+    "common_avail",
+    "get_smac_map",
+    "smac_actions",
+    "smac_episode_tokens",
+    "smac_observation_tokens",
+    "smac_state_tokens",
+    "smac_tokens_to_observation",
+    "smac_tokens_to_state",
+    "token_layout",
+    "token_widths",
+    "with_state_size",
+]
