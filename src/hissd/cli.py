@@ -83,6 +83,8 @@ def _results_markdown(title: str, summary: dict) -> str:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
+    if args.env == "smac":
+        return _evaluate_sc2(args)
     if args.checkpoint:
         return _evaluate_checkpoint(args)
     from hissd.envs import get_map, get_task_set
@@ -323,24 +325,32 @@ def cmd_data_list(args: argparse.Namespace) -> None:
 
 # ---------------------------------------------------------------------------------- train
 def cmd_train(args: argparse.Namespace) -> None:
+    from hissd.data.catalog import parse_data_option
     from hissd.envs import get_task_set
     from hissd.methods import build
     from hissd.training import train
 
     task_set = get_task_set(args.task_set)
+    data_format, data_dir = parse_data_option(args.data)
     method, config = build(
         args.method, args.config, args.overrides,
-        task_set=args.task_set, quality=args.quality, seed=args.seed,
+        task_set=args.task_set, quality=args.quality, seed=args.seed, data_dir=data_dir,
+        data_format=data_format, source_maps=tuple(_names(args.maps or "")),
     )  # fmt: skip
-    out = Path(args.out or f"runs/{args.method}/{args.task_set}/{args.quality}/seed{args.seed}")
+    where = args.task_set + ("-smac" if data_format == "pymarl" else "")
+    out = Path(args.out or f"runs/{args.method}/{where}/{args.quality}/seed{args.seed}")
     summary = train(method, config, out, resume=args.resume)
     _results_from_summary(summary, task_set)
+    if "evaluation" in summary:
+        _console().print(f"evaluation {summary['evaluation']}")
     _console().print(f"wrote {out}")
 
 
 def _results_from_summary(summary: dict, task_set) -> None:
     from rich.table import Table
 
+    if not summary["final"]:
+        return
     table = Table(title=f"{summary['method']} on {task_set.name}, final policy",
                   title_justify="left")  # fmt: skip
     for column in ("map", "split", "win rate", "return", "length"):
@@ -372,6 +382,35 @@ def _evaluate_checkpoint(args: argparse.Namespace) -> None:
 
         write_json(Path(args.out) / "evaluation.json",
                    {"checkpoint": str(run), **summary, "provenance": provenance()})  # fmt: skip
+
+
+def _evaluate_sc2(args: argparse.Namespace) -> None:
+    from hissd.envs import get_task_set
+    from hissd.envs.smac_layout import SMAC_LAYOUT, get_smac_map
+    from hissd.methods import read_run_config
+    from hissd.sc2 import evaluate_on_sc2
+    from hissd.training import TrainConfig
+
+    if not args.checkpoint:
+        raise UserError("evaluate --env smac: give --checkpoint RUN, a run trained on SMAC "
+                        "data (`hissd train --data pymarl:DIR`)")  # fmt: skip
+    run = Path(args.checkpoint)
+    record = read_run_config(run, SMAC_LAYOUT)  # a SMAX policy cannot act in StarCraft II
+    # a field a record lacks has its default (hissd.runs.config_differences)
+    task_set = get_task_set(record["train_config"].get("task_set", TrainConfig.task_set))
+    tasks = _names(args.maps) if args.maps else list(task_set.tasks)
+    for name in tasks:
+        get_smac_map(name)
+    results = evaluate_on_sc2(run, tasks, args.episodes, args.seed, args.workers)
+    title = f"{record['method']} checkpoint {run} on StarCraft II, {args.episodes} episodes"
+    _console().print(_results_table(title, results, task_set))
+    if args.out:
+        from hissd.evaluation import summarise
+        from hissd.io import provenance, write_json
+
+        write_json(Path(args.out) / "evaluation.json",
+                   {"checkpoint": str(run), "env": "smac", **summarise(task_set, results),
+                    "provenance": provenance()})  # fmt: skip
 
 
 # --------------------------------------------------------------------------- skills, replay
@@ -412,6 +451,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=32, help="parallel episodes per task")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="directory for evaluation.json and evaluation.md")
+    p.add_argument("--env", choices=("smax", "smac"), default="smax",
+                   help="smax (default); smac: a SMAC-trained --checkpoint on StarCraft II "
+                   "(needs the [smac] extra and the game; untested in CI)")  # fmt: skip
+    p.add_argument("--workers", type=int, default=1,
+                   help="--env smac: StarCraft II processes sharing each map's episodes")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("train", help="train an offline method on a task set's source data")
@@ -421,6 +465,12 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=("expert", "medium", "medium-expert", "medium-replay"))  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", default="small", help="preset: paper, small or tiny")
+    p.add_argument("--data", default="data", metavar="[pymarl:]DIR",
+                   help="DIR/MAP/QUALITY.h5, our files (default data); pymarl:DIR, the "
+                   "authors' ODIS tree DIR/MAP/QUALITY/part_*.h5 of SMAC observations (the "
+                   "run then skips SMAX evaluation: `hissd evaluate --env smac`)")  # fmt: skip
+    p.add_argument("--maps", help="comma-separated maps to train on instead of the task "
+                   "set's source tasks")  # fmt: skip
     p.add_argument("--out", help="run directory (default runs/METHOD/SET/QUALITY/seedN)")
     p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
     p.add_argument("overrides", nargs="*", metavar="key=value",

@@ -21,9 +21,11 @@ import jax
 
 from hissd.compilation import jit
 from hissd.config import ConfigError
-from hissd.data.episodes import EpisodeData
+from hissd.data.episodes import SMAX_LAYOUT, EpisodeData
+from hissd.data.errors import LayoutMismatchError
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs.maps import MapSpec
+from hissd.envs.smac_layout import SmacMapSpec
 from hissd.io import provenance, write_json
 from hissd.runs import (
     CHECKPOINT,
@@ -62,6 +64,11 @@ class TrainConfig:
     checkpoint_every: int = 500
     log_every: int = 10
     data_dir: str = "data"
+    # "hissd": our files <data_dir>/<map>/<quality>.h5; "pymarl": the authors' ODIS tree
+    # <data_dir>/<map>/<quality>/part_*.h5 of SMAC observations (hissd.data.catalog)
+    data_format: str = "hissd"
+    # the maps trained on (default: the task set's source tasks)
+    source_maps: tuple[str, ...] = ()
     # "fast" compiles ~4x faster and runs ~3.5x slower, for compile-bound tiny runs; the
     # numbers agree to float precision, not bit for bit (hissd.compilation)
     compile: str = "optimized"
@@ -73,10 +80,19 @@ def config_defaults(method: Method) -> dict[str, dict]:
             "train_config": jsonable_config(TrainConfig())}  # fmt: skip
 
 
-def run_record(method: Method, config: TrainConfig, tasks: Sequence[str]) -> dict:
-    """What a run's ``config.json``, checkpoint record and summary say it is."""
-    return {"method": method.name, "method_config": jsonable_config(method.config),
-            "train_config": jsonable_config(config), "tasks": list(tasks)}  # fmt: skip
+def run_record(
+    method: Method, config: TrainConfig, tasks: Sequence[str], layout: str = SMAX_LAYOUT
+) -> dict:
+    """What a run's ``config.json``, checkpoint record and summary say it is; a run on
+    another observation layout than SMAX's names it (``layout``: where its policy acts)."""
+    record = {"method": method.name, "method_config": jsonable_config(method.config),
+              "train_config": jsonable_config(config), "tasks": list(tasks)}  # fmt: skip
+    return record if layout == SMAX_LAYOUT else {**record, "layout": layout}
+
+
+def run_layout(record: dict) -> str:
+    """The observation layout a run's policy was trained on (runs before SMAC: SMAX's)."""
+    return record.get("layout", SMAX_LAYOUT)
 
 
 def evaluation_tasks(config: TrainConfig, trained_on: Sequence[str]) -> list[str]:
@@ -145,7 +161,7 @@ def train(
     method: Method,
     config: TrainConfig,
     run_dir: str | Path,
-    datasets: Sequence[tuple[MapSpec, EpisodeData]] | None = None,
+    datasets: Sequence[tuple[MapSpec | SmacMapSpec, EpisodeData]] | None = None,
     resume: bool = False,
     progress: bool = True,
     evaluate_tasks: Sequence[str] | None = None,
@@ -155,13 +171,18 @@ def train(
 
     Args:
         datasets: ``(map, episodes)`` per source task; default the config's
-            (:func:`hissd.data.load_source_datasets` of ``task_set``, ``quality``,
-            ``data_dir``).
+            (:func:`hissd.data.catalog.load_training_datasets` of ``task_set``,
+            ``quality``, ``data_dir``, ``data_format``, ``source_maps``).
         resume: continue from the run directory's checkpoint (refused when it belongs to
             another config).
-        evaluate_tasks: maps evaluated every ``eval_every`` updates and at the end
+        evaluate_tasks: SMAX maps evaluated every ``eval_every`` updates and at the end
             (default: :func:`evaluation_tasks` of the config).
         on_checkpoint: called with the step after each checkpoint is written.
+
+    A run on SMAC data (:class:`~hissd.envs.smac_layout.SmacMapSpec` datasets) cannot be
+    evaluated in SMAX, whose observations are laid out otherwise: it evaluates nothing
+    (the summary's ``evaluation`` says why; ``hissd evaluate --env smac`` plays it on
+    StarCraft II), and an explicit ``evaluate_tasks`` is refused.
 
     Returns the summary written to ``summary.json``.
     """
@@ -170,15 +191,31 @@ def train(
     from hissd.progress import progress_bar
 
     if datasets is None:
-        from hissd.data.catalog import load_source_datasets
+        from hissd.data.catalog import load_training_datasets
 
-        datasets = load_source_datasets(config.task_set, config.quality, config.data_dir)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    record = run_record(method, config, [spec.name for spec, _ in datasets])
+        datasets = load_training_datasets(config.task_set, config.quality, config.data_dir,
+                                          config.data_format, config.source_maps)  # fmt: skip
+    sampler = MultiTaskSampler(datasets, config.batch_per_task)  # refuses mixed layouts
+    layout = datasets[0][0].data_layout
+    record = run_record(method, config, [spec.name for spec, _ in datasets], layout)
     eval_names = (list(evaluate_tasks) if evaluate_tasks is not None
                   else evaluation_tasks(config, record["tasks"]))  # fmt: skip
-    sampler = MultiTaskSampler(datasets, config.batch_per_task)
+    skipped = None
+    if layout != SMAX_LAYOUT:
+        if evaluate_tasks:
+            raise LayoutMismatchError(
+                f"<dataset of {record['tasks'][0]}>", "layout",
+                f"a policy trained on {layout!r} observations cannot act in SMAX (expected "
+                f"{SMAX_LAYOUT!r}); evaluate it on StarCraft II with "
+                "`hissd evaluate --env smac --checkpoint RUN`",
+            )  # fmt: skip
+        if eval_names:
+            skipped = (f"skipped: the policy was trained on {layout!r} (SMAC) observations "
+                       "and cannot act in SMAX; evaluate it on StarCraft II with "
+                       "`hissd evaluate --env smac --checkpoint RUN`")  # fmt: skip
+        eval_names = []
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
     key = jax.random.PRNGKey(config.seed)
     init_key, loop_key = jax.random.split(key)
     init, step_fn = compiled_programs(method, sampler, config.compile)
@@ -240,6 +277,7 @@ def train(
         "updates": config.updates,
         "wall_s": time.perf_counter() - started,
         "final": final["tasks"],
+        **({"evaluation": skipped} if skipped else {}),
         "provenance": provenance(),
     }
     write_json(run_dir / SUMMARY, summary)

@@ -17,7 +17,9 @@ from hissd.io import temporary_sibling
 
 _LAYOUT_NOTES = {
     SMAX_LAYOUT: "SMAX unit-list observations (jaxmarl 0.2.x), tokenised by hissd.envs.tokens",
-    "pymarl-smac": "SMAC observations as recorded by PyMARL; not tokenisable as SMAX",
+    "pymarl-smac": "SMAC (StarCraft II) observations as recorded by PyMARL/ODIS: move, enemy, "
+    "ally and own features of smac's get_obs_agent, tokenised by hissd.envs.smac_layout; "
+    "not a SMAX layout",
 }
 
 

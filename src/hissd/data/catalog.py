@@ -1,23 +1,46 @@
-"""Where a task set's datasets live: ``<data_dir>/<task>/<quality>.h5`` (card beside it),
-and loading a task set's source datasets for training.
+"""Where a task set's datasets live and loading them for training.
 
-Collection (:mod:`hissd.behavior.collect`) writes these paths; the trainer, the sweep and
-the CLI read them. Nothing here collects or trains.
+Two formats: ours, ``<data_dir>/<task>/<quality>.h5`` (card beside it), which collection
+(:mod:`hissd.behavior.collect`) writes; and the authors' (ODIS/PyMARL),
+``<data_dir>/<task>/<quality>/part_*.h5`` of SMAC observations
+(:func:`~hissd.data.pymarl.read_pymarl_dir`). One training run takes one observation
+layout: its datasets are either SMAX's or SMAC's. The trainer, the sweep and the CLI read
+these paths; nothing here collects or trains.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hissd.data.episodes import QUALITIES, EpisodeData
-from hissd.data.errors import DatasetNotFoundError
+from hissd.data.episodes import (
+    PYMARL_LAYOUT,
+    QUALITIES,
+    SMAX_LAYOUT,
+    EpisodeData,
+    check_against_spec,
+)
+from hissd.data.errors import DatasetNotFoundError, LayoutMismatchError, TaskMismatchError
 from hissd.data.hdf5 import read_dataset
+from hissd.data.pymarl import read_pymarl_dir
 
 if TYPE_CHECKING:
     from hissd.envs.maps import MapSpec
+    from hissd.envs.smac_layout import SmacMapSpec
     from hissd.envs.task_sets import TaskSet
+
+# "hissd": our files; "pymarl": the authors' ODIS/PyMARL directory tree
+DATA_FORMATS = ("hissd", "pymarl")
+
+
+def parse_data_option(text: str) -> tuple[str, str]:
+    """``pymarl:DIR`` or ``hissd:DIR`` (or a bare ``DIR``, ours) as ``(format, DIR)``."""
+    prefix, sep, rest = text.partition(":")
+    if sep and prefix in DATA_FORMATS:
+        return prefix, rest
+    return "hissd", text
 
 
 def dataset_path(data_dir: str | os.PathLike[str], task: str, quality: str) -> Path:
@@ -27,31 +50,116 @@ def dataset_path(data_dir: str | os.PathLike[str], task: str, quality: str) -> P
 
 def load_source_datasets(
     task_set: TaskSet | str, quality: str, data_dir: str | os.PathLike[str]
-) -> list[tuple[MapSpec, EpisodeData]]:
-    """``(map, episodes)`` of every source task of ``task_set``, each read and checked
-    against its map (:func:`~hissd.data.hdf5.read_dataset`).
+) -> list[tuple[MapSpec | SmacMapSpec, EpisodeData]]:
+    """``(map, episodes)`` of every source task of ``task_set`` in our files, each read and
+    checked against its map (:func:`load_training_datasets` in the ``hissd`` format).
 
     Raises:
         DatasetNotFoundError: naming the first missing file and the command that writes it.
         DatasetError: a file that does not hold that task's data.
     """
+    return load_training_datasets(task_set, quality, data_dir)
+
+
+def smac_spec_for(
+    task: str, shapes: dict[str, tuple[int, ...]], where: str | os.PathLike[str]
+) -> SmacMapSpec:
+    """The SMAC map of ``task`` whose layout fits data of these field ``shapes``
+    (a state recorded without last actions is recognised by its size).
+
+    Raises:
+        TaskMismatchError: the task is not a marine or stalker and zealot map.
+        ShapeMismatchError: naming the field whose size does not fit SMAC's layout.
+    """
+    from hissd.envs.maps import UnknownMapError
+    from hissd.envs.smac_layout import get_smac_map, with_state_size
+
+    try:
+        spec = get_smac_map(task)
+    except UnknownMapError as error:
+        raise TaskMismatchError(where, "task", str(error)) from None
+    spec = with_state_size(spec, int(shapes["state"][-1]))
+    check_against_spec(shapes, spec, where)
+    return spec
+
+
+def load_training_datasets(
+    task_set: TaskSet | str,
+    quality: str,
+    data_dir: str | os.PathLike[str],
+    data_format: str = "hissd",
+    tasks: Sequence[str] = (),
+) -> list[tuple[MapSpec | SmacMapSpec, EpisodeData]]:
+    """``(map, episodes)`` of every task of ``tasks`` (default: the task set's source
+    tasks) in ``data_format`` (:data:`DATA_FORMATS`), each checked against its map.
+
+    Our files may hold SMAX or (converted) SMAC data; the authors' tree holds SMAC data.
+    Either way all the datasets of a run must be in one layout.
+
+    Raises:
+        DatasetNotFoundError: naming the first missing file or directory.
+        LayoutMismatchError: naming the first file whose layout is not the first file's.
+        DatasetError: a file that does not hold that task's data.
+    """
+    from hissd.config import ConfigError
     from hissd.envs import get_map, get_task_set
 
     if isinstance(task_set, str):
         task_set = get_task_set(task_set)
+    if data_format not in DATA_FORMATS:
+        raise ConfigError(f"field 'data_format' is {data_format!r}, expected one of "
+                          f"{', '.join(DATA_FORMATS)}")  # fmt: skip
     if quality not in QUALITIES:
         raise DatasetNotFoundError(
             data_dir, "quality", f"expected one of {', '.join(QUALITIES)}, got {quality!r}"
         )
-    datasets = []
-    for name in task_set.source:
-        path = dataset_path(data_dir, name, quality)
-        if not path.exists():
-            raise DatasetNotFoundError(
-                path, None, f"no {quality} dataset for {name}; collect it with "
-                f"`hissd data collect --task-set {task_set.name} --quality {quality}`",
+    datasets, first = [], None
+    for name in list(tasks) or list(task_set.source):
+        if data_format == "pymarl":
+            path = pymarl_dataset_dir(data_dir, name, quality)
+            data, info = read_pymarl_dir(path)
+        else:
+            path = dataset_path(data_dir, name, quality)
+            if not path.exists():
+                which = f"--maps {name}" if tasks else f"--task-set {task_set.name}"
+                raise DatasetNotFoundError(
+                    path, None, f"no {quality} dataset for {name}; collect it with "
+                    f"`hissd data collect {which} --quality {quality}`",
+                )  # fmt: skip
+            # a SMAX-layout file is checked against its own task's sizes here
+            data, info = read_dataset(path)
+        if info.task != name:
+            raise TaskMismatchError(path, "task", f"expected {name!r}, got {info.task!r}")
+        first = first or (path, info.layout)
+        if info.layout != first[1]:
+            raise LayoutMismatchError(
+                path, "layout", f"expected {first[1]!r} like {first[0]} (one training run "
+                f"takes one observation layout), got {info.layout!r}",
             )  # fmt: skip
-        spec = get_map(name)
-        data, _ = read_dataset(path, spec)
+        if info.layout == SMAX_LAYOUT:
+            spec = get_map(name)  # read_dataset checked the sizes against it
+        elif info.layout == PYMARL_LAYOUT:
+            spec = smac_spec_for(name, {k: a.shape for k, a in data.arrays().items()}, path)
+        else:
+            raise LayoutMismatchError(path, "layout", f"expected {SMAX_LAYOUT!r} or "
+                                      f"{PYMARL_LAYOUT!r}, got {info.layout!r}")  # fmt: skip
         datasets.append((spec, data))
     return datasets
+
+
+def pymarl_dataset_dir(data_dir: str | os.PathLike[str], task: str, quality: str) -> Path:
+    """``<data_dir>/<task>/<quality>`` of the authors' tree (``medium_replay`` or
+    ``medium-replay``, whichever is there).
+
+    Raises:
+        DatasetNotFoundError: when neither spelling is a directory.
+    """
+    root = Path(data_dir) / task
+    for spelling in (quality, quality.replace("-", "_")):
+        if (root / spelling).is_dir():
+            return root / spelling
+    raise DatasetNotFoundError(
+        root / quality, None,
+        f"no {quality} data for {task}; expected the ODIS layout "
+        f"{Path(data_dir)}/<map>/<quality>/part_*.h5",
+    )  # fmt: skip

@@ -51,6 +51,7 @@ from hissd.io import temporary_sibling
 
 if TYPE_CHECKING:
     from hissd.envs.maps import MapSpec
+    from hissd.envs.smac_layout import SmacMapSpec
 
 # Filter settings by name, for write_dataset(compression=...) and benchmarks/dataset_io.py.
 # Every one is combined with fletcher32 (see the module docstring).
@@ -180,8 +181,27 @@ def check_smax_layout(
         )
 
 
+def check_layout(
+    info: DatasetInfo, spec: MapSpec | SmacMapSpec, path: str | os.PathLike[str] | None = None
+) -> None:
+    """Refuse a dataset whose observation layout is not ``spec``'s (``spec.data_layout``:
+    SMAX's for a :class:`~hissd.envs.maps.MapSpec`, SMAC's for a
+    :class:`~hissd.envs.smac_layout.SmacMapSpec`).
+
+    Raises:
+        LayoutMismatchError: naming the file and the field ``layout``.
+    """
+    if spec.data_layout == SMAX_LAYOUT:
+        check_smax_layout(info, spec, path)
+    elif info.layout != spec.data_layout:
+        raise LayoutMismatchError(
+            path or info.source or "<dataset>", "layout",
+            f"expected {spec.data_layout!r} for SMAC task {spec.name!r}, got {info.layout!r}",
+        )  # fmt: skip
+
+
 def read_dataset(
-    path: str | os.PathLike[str], spec: MapSpec | None = None, verify: bool = True
+    path: str | os.PathLike[str], spec: MapSpec | SmacMapSpec | None = None, verify: bool = True
 ) -> tuple[EpisodeData, DatasetInfo]:
     """Read and check a dataset file written by :func:`write_dataset`.
 
@@ -204,8 +224,11 @@ def read_dataset(
         if spec is not None:
             task, quality = infer_task_quality(path.parent)
             info = DatasetInfo(task, quality, layout=PYMARL_LAYOUT, source=str(path))
-            check_smax_layout(info, spec)
-        return read_pymarl_dir(path)
+            check_layout(info, spec)
+        data, info = read_pymarl_dir(path)
+        if spec is not None:
+            check_against_spec({n: a.shape for n, a in data.arrays().items()}, spec, path)
+        return data, info
     with open_hdf5(path) as handle, ReadingErrors(path) as reading:
         info = info_from_attrs(dict(handle.attrs), path)
         require_fields(handle, path, FIELDS)
@@ -213,7 +236,8 @@ def read_dataset(
         bind_dims(shapes, {name: handle[name].dtype for name in FIELDS}, path)
         if info.layout != SMAX_LAYOUT:
             if spec is not None:
-                check_smax_layout(info, spec, path)
+                check_layout(info, spec, path)
+                check_against_spec(shapes, spec, path)
         else:
             if spec is None:
                 spec = _spec_for(info.task, path)

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from hissd.config import ConfigError, apply_overrides
+from hissd.data.episodes import SMAX_LAYOUT
 from hissd.methods.base import Method
 from hissd.methods.bc import BcConfig, BehaviourCloning
 from hissd.methods.hissd import Hissd, HissdConfig
@@ -104,11 +105,20 @@ PER_TASK_SET: dict[tuple[str, str], dict] = {
 }
 
 
+# data format -> method config values that differ on it: SMAC's rewards are already on
+# the scale the paper's temperatures were set for (a won episode returns 20; SMAX's ~2 are
+# multiplied by 10, docs/design.md section 2)
+PER_DATA_FORMAT: dict[str, dict] = {
+    "pymarl": {"reward_scale": 1.0},
+}
+
+
 def build(
     name: str, preset: str = "small", overrides: Iterable[str] = (), **train_fields
 ) -> tuple[Method, TrainConfig]:
     """The method ``name`` and a trainer config from a preset (with its values for the task
-    set of the trainer's config, :data:`PER_TASK_SET`) plus overrides, which win."""
+    set and the data format of the trainer's config, :data:`PER_TASK_SET` and
+    :data:`PER_DATA_FORMAT`) plus overrides, which win."""
     if name not in METHODS:
         raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
     if preset not in PRESETS:
@@ -124,7 +134,8 @@ def build(
          else method_overrides).append(item)  # fmt: skip
     train_config = apply_overrides(train_config, train_overrides)
     # presets size every method alike; a method takes the sizes it has
-    preset_values = preset_values | PER_TASK_SET.get((preset, train_config.task_set), {})
+    preset_values = (preset_values | PER_TASK_SET.get((preset, train_config.task_set), {})
+                     | PER_DATA_FORMAT.get(train_config.data_format, {}))  # fmt: skip
     method_values = {k: v for k, v in preset_values.items() if k in fields} | variant
     method_config = dataclasses.replace(config_cls(), **method_values)
     method_config = apply_overrides(method_config, method_overrides)
@@ -140,28 +151,65 @@ def make(name: str, config) -> Method:
     return method
 
 
-def load_trained_policy(run_dir: str | Path) -> tuple[Method, Any, dict]:
+def load_trained_policy(
+    run_dir: str | Path, layout: str = SMAX_LAYOUT
+) -> tuple[Method, Any, dict]:
     """``(method, policy parameters, config record)`` of a training run directory, the
-    method rebuilt from the run's own ``config.json`` (so any method or variant loads)."""
+    method rebuilt from the run's own ``config.json`` (so any method or variant loads).
+
+    Args:
+        layout: the observation layout the caller will feed the policy (SMAX's, or
+            :data:`~hissd.envs.smac_layout.SMAC_LAYOUT` for StarCraft II).
+
+    Raises:
+        LayoutMismatchError: the run was trained on another layout (a SMAC policy cannot
+            act in SMAX, nor a SMAX policy in StarCraft II).
+    """
     from hissd.config import from_dict
     from hissd.data.sampler import example_batch
     from hissd.envs import get_map
+    from hissd.envs.smac_layout import SMAC_LAYOUT, get_smac_map
+    from hissd.training import load_policy_params
+
+    record = read_run_config(run_dir, layout)
+    config = from_dict(METHODS[record["method"]].config, record["method_config"])
+    method = make(record["method"], config)
+    spec_of = get_smac_map if layout == SMAC_LAYOUT else get_map
+    batch = example_batch([spec_of(name) for name in record["tasks"]])
+    return method, load_policy_params(method, run_dir, batch), record
+
+
+def read_run_config(run_dir: str | Path, layout: str = SMAX_LAYOUT) -> dict:
+    """A training run's ``config.json``, checked to be of a known method and trained on
+    ``layout`` (cheap: reads one file, builds nothing).
+
+    Raises:
+        LayoutMismatchError: naming the file and the field ``layout``.
+        HissdError: an unreadable file or an unknown method.
+    """
+    from hissd.data.errors import LayoutMismatchError
+    from hissd.envs.smac_layout import SMAC_LAYOUT
     from hissd.errors import HissdError
     from hissd.runs import CONFIG, read_json
-    from hissd.training import load_policy_params
+    from hissd.training import run_layout
 
     path = Path(run_dir) / CONFIG
     record = read_json(path, "config of a training run")
     if record.get("method") not in METHODS:
         raise HissdError(f"{path}: field 'method' is {record.get('method')!r}, "
                          f"expected one of {', '.join(METHODS)}")  # fmt: skip
-    config = from_dict(METHODS[record["method"]].config, record["method_config"])
-    method = make(record["method"], config)
-    batch = example_batch([get_map(name) for name in record["tasks"]])
-    return method, load_policy_params(method, run_dir, batch), record
+    trained_on = run_layout(record)
+    if trained_on != layout:
+        where = {SMAX_LAYOUT: "in SMAX (`hissd evaluate --checkpoint RUN`)",
+                 SMAC_LAYOUT: "on StarCraft II (`hissd evaluate --env smac --checkpoint RUN`)"}
+        raise LayoutMismatchError(
+            path, "layout", f"expected {layout!r}, got {trained_on!r}: the policy was "
+            f"trained on other observations; evaluate it {where.get(trained_on, 'elsewhere')}",
+        )  # fmt: skip
+    return record
 
 
 __all__ = [
     "METHODS", "PRESETS", "Method", "MethodEntry", "build", "load_trained_policy", "make",
-    "report_baseline",
+    "read_run_config", "report_baseline",
 ]
