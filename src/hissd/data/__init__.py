@@ -1,13 +1,14 @@
 """Offline datasets: the episode arrays (``episodes``), their metadata (``info``), our
 HDF5 files (``hdf5``), the authors' PyMARL files (``pymarl``), dataset cards (``cards``),
-where a task set's files live (``catalog``) and the sampler (``sampler``).
+where a task set's files live and loading them for training (``catalog``) and the sampler
+(``sampler``).
 
 Importing this package is cheap: the SMAX map table (and jaxmarl) is loaded only when a
 file's task has to be looked up.
 """
 
 from hissd.data.cards import card_path, dataset_card, write_card
-from hissd.data.catalog import dataset_path, load_source_datasets
+from hissd.data.catalog import dataset_path, load_source_datasets, load_training_datasets
 from hissd.data.episodes import (
     EPISODE_FIELDS,
     FIELDS,
@@ -31,7 +32,7 @@ from hissd.data.errors import (
     ShapeMismatchError,
     TaskMismatchError,
 )
-from hissd.data.hdf5 import check_smax_layout, read_dataset, write_dataset
+from hissd.data.hdf5 import check_layout, check_smax_layout, read_dataset, write_dataset
 from hissd.data.info import DatasetInfo
 from hissd.data.pymarl import read_pymarl_dir
 
@@ -56,11 +57,13 @@ __all__ = [
     "ShapeMismatchError",
     "TaskMismatchError",
     "card_path",
+    "check_layout",
     "check_smax_layout",
     "compute_checksum",
     "dataset_card",
     "dataset_path",
     "load_source_datasets",
+    "load_training_datasets",
     "read_dataset",
     "read_pymarl_dir",
     "write_card",
