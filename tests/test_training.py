@@ -59,7 +59,9 @@ def test_fast_and_optimized_compilation_agree_to_float_precision(random_dataset)
     from hissd.training import sample_and_init, sample_and_update
 
     method = BehaviourCloning(BcConfig(dim=16, mlp_dim=32))
-    sampler = MultiTaskSampler([random_dataset("3m"), random_dataset("4m")], 2)
+    # one task: the optimised build of a two-task step takes twice as long to compile, and
+    # each task's slice is the same program
+    sampler = MultiTaskSampler([random_dataset("3m")], 2)
     key = jax.random.PRNGKey(0)
     # explicit options: the suite's XLA_FLAGS make every default compilation fast
     optimized = {"xla_backend_optimization_level": 3, "xla_cpu_use_fusion_emitters": True}

@@ -1,4 +1,5 @@
-"""Entity tokens on every map of the three task sets: exact round trip, masks, shapes."""
+"""Entity tokens on the maps of the three task sets: shapes on every map; exact round trip
+and masks against SMAX's own unit state on maps of every kind."""
 
 import functools
 
@@ -74,7 +75,33 @@ def all_maps():
     return sorted({name for task_set in TASK_SETS.values() for name in task_set.tasks})
 
 
+# The token code depends on a map only through its numbers of allies and enemies, their
+# unit types and the task set's padding: the smallest and largest map of each task set,
+# the asymmetric marine maps and a mixed stalker/zealot map cover every case. (Playing
+# SMAX compiles it per map, ~4 s each; every map's shapes are checked below without it.)
+PLAYED = ["3m", "12m", "5m_vs_6m", "13m_vs_15m", "1s3z", "2s3z", "3s5z", "4s6z"]
+
+
 @pytest.mark.parametrize("name", all_maps())
+def test_token_shapes_on_every_map(name):
+    spec = get_map(name)
+    k, (max_agents, max_enemies) = spec.num_allies, PADDING[name]
+    layout = TokenLayout.for_map(spec, max_agents, max_enemies)
+    obs = jax.ShapeDtypeStruct((k, spec.obs_size), jnp.float32)
+    tokens = jax.eval_shape(functools.partial(observation_tokens, layout), obs,
+                            jax.ShapeDtypeStruct((k,), jnp.int32))  # fmt: skip
+    assert tokens.own.shape == (max_agents, 10 + 5 + DEFAULT_ID_BITS)
+    assert tokens.allies.shape == (max_agents, max_agents - 1, 13)
+    assert tokens.enemies.shape == (max_agents, max_enemies, 14)
+    back, _ = jax.eval_shape(functools.partial(tokens_to_observation, layout), tokens)
+    assert back.shape == (k, spec.obs_size)
+    states = jax.eval_shape(functools.partial(state_tokens, layout),
+                            jax.ShapeDtypeStruct((spec.state_size,), jnp.float32))  # fmt: skip
+    world = jax.eval_shape(functools.partial(tokens_to_state, layout), states)
+    assert world.shape == (spec.state_size,)
+
+
+@pytest.mark.parametrize("name", PLAYED)
 def test_tokens_round_trip_and_masks(name):
     task, rec = random_rollout(name)
     spec = task.spec
