@@ -1,9 +1,17 @@
-"""Progress bars for long work (rich): description, bar, count, rate and time left."""
+"""Progress bars for long work (rich): description, bar, count, rate and time left.
+
+On a terminal the bar redraws in place. Written to a file (a background job's log), rich
+draws nothing until the work ends, so the bar then also writes one plain line per update,
+at most every :data:`LOG_EVERY_S` seconds and always at the end of a task: a log shows
+how far a long run is and when it will finish.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import datetime
 import sys
+import time
 from collections.abc import Iterator
 
 from rich.progress import (
@@ -30,10 +38,48 @@ class _Rate(TextColumn):
         return Text("" if speed is None else f"{speed:,.2f} {self.unit}/s", style="cyan")
 
 
+LOG_EVERY_S = 30.0
+
+
+class _LoggingProgress(Progress):
+    """A rich ``Progress`` that also writes plain lines when its console is not a terminal."""
+
+    def __init__(self, *columns, unit: str = "it", **kwargs):
+        super().__init__(*columns, **kwargs)
+        self.unit = unit
+        self._last_line: dict[int, float] = {}
+
+    def update(self, task_id, **kwargs) -> None:  # type: ignore[override]
+        super().update(task_id, **kwargs)
+        self._log(task_id)
+
+    def advance(self, task_id, advance: float = 1) -> None:
+        super().advance(task_id, advance)
+        self._log(task_id)
+
+    def _log(self, task_id) -> None:
+        if self.disable or self.console.is_terminal:
+            return
+        task = self._tasks[task_id]
+        now = time.monotonic()
+        if not task.finished and now - self._last_line.get(task_id, -LOG_EVERY_S) < LOG_EVERY_S:
+            return
+        self._last_line[task_id] = now
+        done = f"{task.completed:,.6g}" + ("" if task.total is None else f"/{task.total:,.6g}")
+        speed = task.finished_speed or task.speed
+        rate = "" if speed is None else f", {speed:,.3g} {self.unit}/s"
+        left = task.time_remaining
+        eta = "" if left is None or task.finished else (
+            f", eta {datetime.timedelta(seconds=round(left))}")  # fmt: skip
+        elapsed = datetime.timedelta(seconds=round(task.elapsed or 0.0))
+        self.console.print(f"{task.description}: {done} {self.unit}{rate}, elapsed {elapsed}"
+                           f"{eta}", markup=False, highlight=False, soft_wrap=True)  # fmt: skip
+
+
 @contextlib.contextmanager
 def progress_bar(enabled: bool = True, unit: str = "it") -> Iterator[Progress]:
     """A rich progress bar on stderr; ``enabled=False`` gives a silent one with the same API."""
-    bar = Progress(
+    bar = _LoggingProgress(
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
@@ -46,6 +92,7 @@ def progress_bar(enabled: bool = True, unit: str = "it") -> Iterator[Progress]:
         redirect_stdout=False,
         redirect_stderr=False,
         expand=False,
+        unit=unit,
     )
     bar.console.file = sys.stderr
     with bar:

@@ -116,3 +116,27 @@ def test_write_report_writes_tables_curves_and_marl_eval_json(results, tmp_path)
     # seed 1 evaluated at steps 5 and 10 and kept only means
     assert [hissd["run_1"][f"step_{i}"]["step_count"] for i in (0, 1)] == [5, 10]
     assert hissd["run_1"]["absolute_metrics"]["win_rate"] == [0.6]
+
+
+def test_ablation_table_says_which_orderings_the_intervals_support(tmp_path):
+    unseen = TASK_SET.unseen
+    for seed in (0, 1, 2):
+        write_run(tmp_path, "hissd", seed, {t: 0.6 + 0.01 * seed for t in unseen})
+        write_run(tmp_path, "hissd-no-planning", seed, {t: 0.1 + 0.01 * seed for t in unseen})
+        # as good as HiSSD on two seeds, worse on one: the intervals overlap
+        write_run(tmp_path, "hissd-l2-loss", seed, {t: (0.62, 0.63, 0.2)[seed] for t in unseen})
+        write_run(tmp_path, "bc-t", seed, {t: 0.3 for t in unseen})
+    markdown, data = build_report(load_runs(tmp_path), reps=200)
+    rows = data["marine-hard/expert"]["ablations"]
+    assert list(rows) == ["hissd", "hissd-no-planning", "hissd-l2-loss"]  # bc-t is no ablation
+    assert rows["hissd-no-planning"]["vs_hissd"] == "below, intervals apart"
+    assert rows["hissd-l2-loss"]["vs_hissd"] == "intervals overlap"
+    assert rows["hissd-no-planning"]["unseen"][0] == pytest.approx(11.0)
+    assert rows["hissd-no-planning"]["paper_unseen"] == 45.8
+    assert rows["hissd"]["paper_unseen"] == 61.2
+    assert "| w/o planning (`hissd-no-planning`) | the planner's objective" in markdown
+
+
+def test_no_ablation_table_without_hissd_and_an_ablation(results):
+    _, data = build_report(load_runs(results), reps=200)
+    assert data["marine-hard/expert"]["ablations"] is None

@@ -33,6 +33,17 @@ PAPER_MARINE_HARD = {
 }
 
 
+# The paper's ablation table (Table 3): average test win rate (%) on Marine-Hard's unseen
+# tasks with expert data. Its "w/o specific" column repeats "w/o prediction" number for
+# number, most likely a copy error (docs/design.md section 7): shown, not a target.
+PAPER_ABLATIONS = {
+    ("marine-hard", "expert"): {
+        "hissd": 61.2, "hissd-no-planning": 45.8, "hissd-no-prediction": 55.0,
+        "hissd-half-negative": 60.9, "hissd-l2-loss": 53.2, "hissd-no-specific": 55.0,
+    },
+}  # fmt: skip
+
+
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
     return float(np.mean(values)), float(np.std(values))
 
@@ -129,6 +140,46 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
     return "\n".join(lines) + "\n", {**data, "baseline": baseline, "reps": reps}
 
 
+def ablation_table(
+    final: dict[str, dict], statistics: dict, set_name: str, quality: str
+) -> tuple[str, dict] | None:
+    """Markdown and JSON of HiSSD beside its ablations in one (task set, quality) group,
+    or ``None`` when the group lacks HiSSD or every ablation: the source and unseen
+    averages (mean ± std over seeds), the unseen IQM with its 95 % interval, whether that
+    interval lies apart from HiSSD's (an ordering the seeds support) or overlaps it, and
+    the paper's number where it has one (:data:`PAPER_ABLATIONS`)."""
+    from hissd.methods import METHODS
+
+    variants = [m for m in METHODS if METHODS[m].ablation and m in final]
+    if "hissd" not in final or not variants:
+        return None
+    paper = PAPER_ABLATIONS.get((set_name, quality), {})
+    iqm = statistics["unseen"]["iqm"]
+    full = iqm.get("hissd")
+    lines = ["| variant | removes | source | unseen | unseen IQM [95% CI] | vs HiSSD (unseen IQM) "
+             "| paper unseen |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    data = {}
+    for m in ["hissd", *variants]:
+        entry = METHODS[m]
+        interval = iqm.get(m)
+        if m == "hissd" or interval is None or full is None:
+            order = "-"
+        elif interval[2] < full[1]:
+            order = "below, intervals apart"
+        elif interval[1] > full[2]:
+            order = "above, intervals apart"
+        else:
+            order = "intervals overlap"
+        name = "HiSSD" if m == "hissd" else f"{entry.ablation} (`{m}`)"
+        cells = [name, entry.removes or "-", _cell(final[m].get("source"), False),
+                 _cell(final[m].get("unseen"), False), _interval_cell(interval), order,
+                 f"{paper[m]:.1f}" if m in paper else "-"]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+        data[m] = dict(source=final[m].get("source"), unseen=final[m].get("unseen"),
+                       unseen_iqm=interval, vs_hissd=order, paper_unseen=paper.get(m))
+    return "\n".join(lines) + "\n", data
+
+
 def group_runs(runs: Sequence[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
     """Runs by (task set, quality), sorted."""
     groups: dict[tuple[str, str], list[RunResult]] = {}
@@ -166,6 +217,12 @@ def build_report(
                   "probability that a run of the method beats a run of the baseline on a task, "
                   "averaged over tasks (on the seeds both have).", "",
                   stats_md]  # fmt: skip
+        ablations = ablation_table(final, stats, set_name, quality)
+        if ablations:
+            parts += [f"### {set_name}, {quality}: HiSSD's ablations (final policies)", "",
+                      "An ordering holds on these seeds where the two IQM intervals lie apart; "
+                      "where they overlap, the seeds do not separate the two.", "",
+                      ablations[0]]  # fmt: skip
         if figures and (set_name, quality) in figures:
             parts += [f"![learning curves]({figures[(set_name, quality)]})", ""]
         parts += [f"## {set_name}, {quality}: best during training (labelled, online choice)",
@@ -175,8 +232,9 @@ def build_report(
             parts += ["Paper (docs/design.md section 7), average test win rate: "
                       + "; ".join(f"{m} source {s:.1f}, unseen {u:.1f}"
                                   for m, (s, u) in paper.items()), ""]  # fmt: skip
-        data[f"{set_name}/{quality}"] = {"final": final, "best": best, "statistics": stats,
-                                         "paper": paper}  # fmt: skip
+        data[f"{set_name}/{quality}"] = dict(final=final, best=best, statistics=stats,
+                                             paper=paper,
+                                             ablations=ablations[1] if ablations else None)
     data["runs"] = [{k: v for k, v in asdict(r).items() if k != "episodes"} for r in runs]
     return "\n".join(parts), data
 

@@ -36,16 +36,30 @@ class MethodEntry:
     relative_cost: float = 1.0
     # Reports compare every method with the present baseline of the lowest rank.
     baseline_rank: int | None = None
+    # An ablation of HiSSD: its name in the paper's Table 3, and what it removes (the
+    # report's ablation table)
+    ablation: str | None = None
+    removes: str = ""
 
 
 METHODS: dict[str, MethodEntry] = {
     "hissd": MethodEntry(Hissd, HissdConfig, relative_cost=3.0),
     # the ablations of the paper's section 6.3 (Table 3)
-    "hissd-no-planning": MethodEntry(Hissd, HissdConfig, {"planning": False}, 3.0),
-    "hissd-no-prediction": MethodEntry(Hissd, HissdConfig, {"state_prediction": False}, 3.0),
-    "hissd-half-negative": MethodEntry(Hissd, HissdConfig, {"negative_fraction": 0.5}, 3.0),
-    "hissd-l2-loss": MethodEntry(Hissd, HissdConfig, {"contrastive": "l2"}, 3.0),
-    "hissd-no-specific": MethodEntry(Hissd, HissdConfig, {"task_specific": False}, 3.0),
+    "hissd-no-planning": MethodEntry(
+        Hissd, HissdConfig, {"planning": False}, 3.0, ablation="w/o planning",
+        removes="the planner's objective (Eq. 6): the controller learns alone"),
+    "hissd-no-prediction": MethodEntry(
+        Hissd, HissdConfig, {"state_prediction": False}, 3.0, ablation="w/o prediction",
+        removes="the state-prediction term of Eq. 6 (local information kept)"),
+    "hissd-half-negative": MethodEntry(
+        Hissd, HissdConfig, {"negative_fraction": 0.5}, 3.0, ablation="half-negative",
+        removes="a random half of each other task's InfoNCE negatives (Eq. 8)"),
+    "hissd-l2-loss": MethodEntry(
+        Hissd, HissdConfig, {"contrastive": "l2"}, 3.0, ablation="L2-loss",
+        removes="the negatives: Eq. 8 becomes BYOL's l2 loss with a predictor"),
+    "hissd-no-specific": MethodEntry(
+        Hissd, HissdConfig, {"task_specific": False}, 3.0, ablation="w/o specific",
+        removes="the task-specific skill and its contrastive term"),
     "bc-t": MethodEntry(BehaviourCloning, BcConfig, baseline_rank=0),
     "bc-r": MethodEntry(BehaviourCloning, BcConfig, {"return_conditioned": True},
                         baseline_rank=1),

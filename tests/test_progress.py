@@ -1,0 +1,27 @@
+"""Progress bars: written to a file (a background job's log), they leave readable lines."""
+
+import io
+
+import hissd.progress as progress
+
+
+def test_a_bar_writes_plain_lines_with_rate_and_eta_when_not_on_a_terminal(monkeypatch):
+    log = io.StringIO()
+    monkeypatch.setattr(progress, "LOG_EVERY_S", 0.0)
+    monkeypatch.setattr(progress.sys, "stderr", log)
+    with progress.progress_bar(unit="updates") as bar:
+        job = bar.add_task("hissd 3m", total=4)
+        for _ in range(4):
+            bar.advance(job)
+    lines = log.getvalue().splitlines()
+    assert lines[0].startswith("hissd 3m: 1/4 updates")
+    assert any("updates/s" in line and "eta" in line for line in lines[1:3])
+    assert any(line.startswith("hissd 3m: 4/4 updates") and "eta" not in line for line in lines)
+
+
+def test_a_disabled_bar_writes_nothing(monkeypatch):
+    log = io.StringIO()
+    monkeypatch.setattr(progress.sys, "stderr", log)
+    with progress.progress_bar(enabled=False) as bar:
+        bar.advance(bar.add_task("quiet", total=2))
+    assert log.getvalue() == ""
