@@ -27,7 +27,7 @@ def greedy_expert_data(name: str, episodes: int = 4):
 
 @pytest.mark.skipif(not EXPERT.exists(), reason="behaviour policy for 3m not present")
 def test_behaviour_cloning_overfits_a_tiny_dataset():
-    sampler = MultiTaskSampler([greedy_expert_data("3m"), greedy_expert_data("4m")], 4)
+    sampler = MultiTaskSampler([greedy_expert_data("3m"), greedy_expert_data("4m")], 2)
     # beta = 0: the controller loss is behaviour cloning only (value and planner steps
     # still run, as in every HiSSD update)
     method = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, beta=0.0, lr=3e-3))

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# HiSSD and its five ablations (the paper's Table 3) at the `small` preset on one task
+# set's expert data, 3 seeds, through `hissd sweep`, pinned to one core. Seed by seed, so
+# that a stopped session leaves whole seeds: after each run finishes its records (config,
+# metrics, evaluations, summary; no checkpoint) are copied into the committed
+# results/small-ablations-TASKSET-expert/, and a restart on a fresh clone copies them back
+# so that the sweep skips them. Missing datasets are collected first (data/).
+#   scripts/run_small_ablations.sh [CORE] [TASK_SET]     (default: 0 stalker-zealot)
+# Log: runs/ablations-TASKSET.log. Report: hissd report results/small-ablations-TASKSET-expert
+set -euo pipefail
+cd "$(dirname "$0")/.."
+core=${1:-0} task_set=${2:-stalker-zealot}
+sweep=runs/ablations-$task_set
+kept=results/small-ablations-$task_set-expert
+methods=hissd,hissd-no-planning,hissd-no-prediction,hissd-half-negative,hissd-l2-loss,hissd-no-specific
+mkdir -p "$sweep" "$kept"
+
+keep_finished() {  # copy finished runs' records into the committed directory
+  local summary run rel
+  for summary in "$sweep"/*/"$task_set"/expert/seed*/summary.json; do
+    [ -f "$summary" ] || continue
+    run=$(dirname "$summary") rel=${run#"$sweep"/}
+    mkdir -p "$kept/$rel"
+    cp "$run"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$kept/$rel/"
+  done
+}
+
+# a fresh clone: the committed records make the sweep skip what is already done
+for summary in "$kept"/*/"$task_set"/expert/seed*/summary.json; do
+  [ -f "$summary" ] || continue
+  run=$(dirname "$summary") rel=${run#"$kept"/}
+  [ -f "$sweep/$rel/summary.json" ] || { mkdir -p "$sweep/$rel"; cp "$run"/* "$sweep/$rel/"; }
+done
+
+for seed in 0 1 2; do  # seeds 0..seed: the finished ones are skipped
+  taskset -c "$core" hissd sweep --methods "$methods" --task-sets "$task_set" \
+    --qualities expert --seeds $((seed + 1)) --config small --results "$sweep" --no-report
+  keep_finished
+done
+taskset -c "$core" hissd report "$kept"
