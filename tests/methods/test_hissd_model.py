@@ -32,53 +32,66 @@ def random_tokens(key, layout: TokenLayout) -> ObservationTokens:
 def policy_params():
     """Randomly initialised policy parameters (sizes do not depend on the map)."""
     method = Hissd(TINY)
-    layout = TokenLayout.for_map(get_map("3m"))
-    tokens = random_tokens(jax.random.PRNGKey(0), layout)
-    history = jnp.zeros((3, TINY.dim))
-    skill_params = method.skill_encoder.init(jax.random.PRNGKey(1), tokens, history)
-    skill, _ = method.skill_encoder.apply(skill_params, tokens, history)
-    task_params = method.task_encoder.init(
-        jax.random.PRNGKey(2), tokens, method=TaskSkillEncoder.encode_and_project
-    )
-    z = method.task_encoder.apply(task_params, tokens)
-    decoder = method.decoder.init(jax.random.PRNGKey(3), tokens, skill, history, z)
-    return method, {"skill_encoder": skill_params, "task_encoder": task_params, "decoder": decoder}
+
+    @jax.jit  # one program, not hundreds of op-by-op compilations
+    def init(key, tokens):
+        keys = jax.random.split(key, 3)
+        history = jnp.zeros((3, TINY.dim))
+        skill_params = method.skill_encoder.init(keys[0], tokens, history)
+        skill, _ = method.skill_encoder.apply(skill_params, tokens, history)
+        task_params = method.task_encoder.init(
+            keys[1], tokens, method=TaskSkillEncoder.encode_and_project
+        )
+        z = method.task_encoder.apply(task_params, tokens)
+        decoder = method.decoder.init(keys[2], tokens, skill, history, z)
+        return {"skill_encoder": skill_params, "task_encoder": task_params, "decoder": decoder}
+
+    tokens = random_tokens(jax.random.PRNGKey(0), TokenLayout.for_map(get_map("3m")))
+    return method, init(jax.random.PRNGKey(1), tokens)
+
+
+@functools.cache
+def policy_logits():
+    """The policy's ``logits(params, carry, tokens)``, jitted (compiled once per shape)."""
+    method, _ = policy_params()
+    return jax.jit(method.policy.logits)
 
 
 def test_permuting_entities_permutes_only_the_matching_logits():
-    method, params = policy_params()
+    _, params = policy_params()
     layout = TokenLayout.for_map(get_map("5m_vs_6m"))
     tokens = random_tokens(jax.random.PRNGKey(4), layout)
     carry = jax.random.normal(jax.random.PRNGKey(5), (5, TINY.dim))
-    logits, history = method.policy.logits(params, carry, tokens)
+    logits_of = policy_logits()
+    logits, history = logits_of(params, carry, tokens)
     assert logits.shape == (5, 5 + 6)
 
     ally_perm = np.array([2, 0, 3, 1])
     permuted = tokens.replace(
         allies=tokens.allies[:, ally_perm], ally_mask=tokens.ally_mask[:, ally_perm]
     )
-    logits_a, history_a = method.policy.logits(params, carry, permuted)
+    logits_a, history_a = logits_of(params, carry, permuted)
     np.testing.assert_allclose(logits_a, logits, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(history_a, history, rtol=1e-5, atol=1e-5)
 
     enemy_perm = np.array([4, 2, 0, 5, 1, 3])
     permuted = tokens.replace(enemies=tokens.enemies[:, enemy_perm],
                               enemy_mask=tokens.enemy_mask[:, enemy_perm])  # fmt: skip
-    logits_e, history_e = method.policy.logits(params, carry, permuted)
+    logits_e, history_e = logits_of(params, carry, permuted)
     np.testing.assert_allclose(logits_e[:, :5], logits[:, :5], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(logits_e[:, 5:], logits[:, 5:][:, enemy_perm], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(history_e, history, rtol=1e-5, atol=1e-5)
 
 
 def test_masked_entities_do_not_change_the_output():
-    method, params = policy_params()
+    _, params = policy_params()
     layout = TokenLayout.for_map(get_map("5m_vs_6m"))
     tokens = random_tokens(jax.random.PRNGKey(6), layout)
     tokens = tokens.replace(enemy_mask=tokens.enemy_mask.at[:, 2].set(False))
     carry = jnp.zeros((5, TINY.dim))
-    logits, _ = method.policy.logits(params, carry, tokens)
+    logits, _ = policy_logits()(params, carry, tokens)
     noisy = tokens.replace(enemies=tokens.enemies.at[:, 2].add(100.0))
-    logits_noisy, _ = method.policy.logits(params, carry, noisy)
+    logits_noisy, _ = policy_logits()(params, carry, noisy)
     # everything but the masked enemy's own attack logit is unchanged
     keep = np.r_[0:7, 8:11]
     np.testing.assert_allclose(logits_noisy[:, keep], logits[:, keep], rtol=1e-5, atol=1e-5)
@@ -100,18 +113,19 @@ def test_a_dead_agents_skill_does_not_change_the_others_predictions():
     k, length = layout.max_agents, 1 + layout.max_allies + layout.max_enemies
     skill = jax.random.normal(jax.random.PRNGKey(8), (k, length, TINY.dim))
     predictor = ForwardPredictor(TINY)
-    params = predictor.init(jax.random.PRNGKey(9), skill, tokens)
-    allies, enemies, local = predictor.apply(params, skill, tokens)
+    params = jax.jit(predictor.init)(jax.random.PRNGKey(9), skill, tokens)
+    apply = jax.jit(predictor.apply)  # every call below has the same shapes
+    allies, enemies, local = apply(params, skill, tokens)
     # other values (not a constant shift, which the layer norms would remove)
     other = 10.0 * jax.random.normal(jax.random.PRNGKey(10), skill.shape[1:])
-    noisy = predictor.apply(params, skill.at[1].set(other), tokens)
+    noisy = apply(params, skill.at[1].set(other), tokens)
     others = np.r_[0, 2:k]
     np.testing.assert_allclose(noisy[0][others], allies[others], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(noisy[1], enemies, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(noisy[2][others], local[others], rtol=1e-5, atol=1e-5)
     # an alive agent's skill does change them (the test can fail)
-    moved = predictor.apply(params, skill.at[0].set(other), tokens)
+    moved = apply(params, skill.at[0].set(other), tokens)
     assert not np.allclose(moved[2][2:], local[2:], atol=1e-3)
     # no agent alive: every row still has a key, the outputs are finite
     nobody = tokens.replace(agent_alive=jnp.zeros(k, bool), enemy_exists=jnp.zeros(6, bool))
-    assert all(np.isfinite(x).all() for x in predictor.apply(params, skill, nobody))
+    assert all(np.isfinite(x).all() for x in apply(params, skill, nobody))
