@@ -31,3 +31,13 @@ def test_evaluate_writes_json_and_markdown(tmp_path, capsys):
     assert record["tasks"]["3m"]["win_rate"] == 0.0
     assert "git_revision" in record["provenance"] and "jax" in record["provenance"]["versions"]
     assert "| 3m |" in (tmp_path / "evaluation.md").read_text()
+
+
+def test_sweep_seeds_are_a_count_or_a_list_and_zero_is_refused(capsys, tmp_path):
+    from hissd.cli import _seeds
+
+    assert _seeds("3") == [0, 1, 2] and _seeds("0,3,7") == [0, 3, 7] and _seeds("4,") == [4]
+    for text in ("0", "2,-1", "x"):
+        assert main(["sweep", "--seeds", text, "--results", str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and f"--seeds {text!r}" in err

@@ -213,11 +213,13 @@ def _names(text: str) -> list[str]:
 def _seeds(text: str) -> list[int]:
     """``5`` means seeds 0-4; ``0,3,7`` those seeds."""
     try:
-        if "," in text:
-            return [int(x) for x in _names(text)]
-        return list(range(int(text)))
+        seeds = [int(x) for x in _names(text)] if "," in text else list(range(int(text)))
     except ValueError:
-        raise UserError(f"--seeds {text!r}: expected a count (5) or a list (0,3,7)") from None
+        seeds = []
+    if not seeds or min(seeds) < 0:  # "--seeds 0" would otherwise run nothing, silently
+        raise UserError(f"--seeds {text!r}: expected a count of at least 1 (5: seeds 0-4) or "
+                        "a list of seeds (0,3,7; one seed: 3,)")  # fmt: skip
+    return seeds
 
 
 def cmd_sweep(args: argparse.Namespace) -> None:

@@ -67,3 +67,21 @@ def test_task_sets_match_the_spec():
         assert len(kinds) == 1  # one unit mix per set, different counts
     assert get_task_set("marine-hard").max_allies == 13
     assert get_task_set("marine-hard").max_enemies == 15
+
+
+def test_importing_the_environments_keeps_pythons_streams(monkeypatch):
+    """jaxmarl resets sys.stdout/sys.stderr to the process's originals when imported; the
+    package restores whatever streams were in place (a notebook's, pytest's capture)."""
+    import importlib
+    import io
+    import sys
+
+    import hissd.envs
+
+    out, err = io.StringIO(), io.StringIO()
+    monkeypatch.setattr(sys, "stdout", out)
+    monkeypatch.setattr(sys, "stderr", err)
+    for name in [m for m in sys.modules if m == "jaxmarl" or m.startswith("jaxmarl.")]:
+        monkeypatch.delitem(sys.modules, name)
+    importlib.reload(hissd.envs)
+    assert sys.stdout is out and sys.stderr is err

@@ -9,6 +9,10 @@ import sys
 def _silenced_stdout():
     # jaxmarl prints two lines about optional submodules when imported, below Python's
     # sys.stdout, so only a file-descriptor redirect keeps the CLI's output (and JSON) clean.
+    # Its MABrax module also sets sys.stdout and sys.stderr back to the process's original
+    # streams, which would take every later print away from whoever had replaced them (a
+    # notebook, pytest's capture): the Python-level streams are restored as they were.
+    streams = sys.stdout, sys.stderr
     sys.stdout.flush()
     saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
@@ -19,6 +23,7 @@ def _silenced_stdout():
         os.dup2(saved, 1)
         os.close(saved)
         os.close(devnull)
+        sys.stdout, sys.stderr = streams
 
 
 with _silenced_stdout():
