@@ -69,11 +69,11 @@ from hissd.envs.tokens import (
     ObservationTokens,
     StateTokens,
     TokenLayout,
-    _pad_axis,
     agent_id_bits,
     decode_last_actions,
     encode_last_actions,
     pad_avail_actions,
+    pad_axis,
     previous_actions,
 )
 
@@ -395,9 +395,9 @@ def smac_observation_tokens(
     enemies = jnp.concatenate([enemies, attacked[..., None]], axis=-1)
     own = jnp.concatenate([move, own, move_code, agent_id_bits(layout)[:k]], axis=-1)
 
-    own = _pad_axis(own, 0, layout.max_agents)
-    allies = _pad_axis(_pad_axis(allies, 1, layout.max_allies), 0, layout.max_agents)
-    enemies = _pad_axis(_pad_axis(enemies, 1, layout.max_enemies), 0, layout.max_agents)
+    own = pad_axis(own, 0, layout.max_agents)
+    allies = pad_axis(pad_axis(allies, 1, layout.max_allies), 0, layout.max_agents)
+    enemies = pad_axis(pad_axis(enemies, 1, layout.max_enemies), 0, layout.max_agents)
     agent_mask = jnp.arange(layout.max_agents) < k
     ally_exists = jnp.arange(layout.max_allies) < k - 1
     enemy_exists = jnp.arange(layout.max_enemies) < m
@@ -453,8 +453,8 @@ def smac_state_tokens(layout: SmacTokenLayout, world_state: jax.Array) -> StateT
         enemies[:, :1], jnp.zeros((m, 1)), enemies[:, 1:3],
         jnp.zeros((m, shields - layout.shield_bits_enemy)), enemies[:, 3:],
     ], axis=-1)  # fmt: skip
-    allies = _pad_axis(allies, 0, layout.max_agents)
-    enemies = _pad_axis(enemies, 0, layout.max_enemies)
+    allies = pad_axis(allies, 0, layout.max_agents)
+    enemies = pad_axis(enemies, 0, layout.max_enemies)
     return StateTokens(
         allies=allies,
         enemies=enemies,

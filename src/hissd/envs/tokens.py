@@ -154,7 +154,8 @@ class StateTokens:
     enemy_alive: jax.Array  # [E]
 
 
-def _pad_axis(x: jax.Array, axis: int, size: int) -> jax.Array:
+def pad_axis(x: jax.Array, axis: int, size: int) -> jax.Array:
+    """``x`` zero-padded at the end of ``axis`` to ``size``."""
     pad = [(0, 0)] * x.ndim
     pad[axis] = (0, size - x.shape[axis])
     return jnp.pad(x, pad)
@@ -212,9 +213,9 @@ def observation_tokens(
     enemies = jnp.concatenate([enemies, attacked[..., None]], axis=-1)
     own = jnp.concatenate([own, move_code, agent_id_bits(layout)[:k]], axis=-1)
 
-    own = _pad_axis(own, 0, layout.max_agents)
-    allies = _pad_axis(_pad_axis(allies, 1, layout.max_allies), 0, layout.max_agents)
-    enemies = _pad_axis(_pad_axis(enemies, 1, layout.max_enemies), 0, layout.max_agents)
+    own = pad_axis(own, 0, layout.max_agents)
+    allies = pad_axis(pad_axis(allies, 1, layout.max_allies), 0, layout.max_agents)
+    enemies = pad_axis(pad_axis(enemies, 1, layout.max_enemies), 0, layout.max_agents)
 
     agent_mask = jnp.arange(layout.max_agents) < k
     ally_exists = jnp.arange(layout.max_allies) < k - 1
@@ -255,8 +256,8 @@ def state_tokens(layout: TokenLayout, world_state: jax.Array) -> StateTokens:
     units = world_state[: STATE_UNIT_FEATURES * (k + m)].reshape(k + m, STATE_UNIT_FEATURES)
     units = units.astype(jnp.float32)
     units = units.at[:, 1:3].divide(jnp.array([layout.map_width, layout.map_height]))
-    allies = _pad_axis(units[:k], 0, layout.max_agents)
-    enemies = _pad_axis(units[k:], 0, layout.max_enemies)
+    allies = pad_axis(units[:k], 0, layout.max_agents)
+    enemies = pad_axis(units[k:], 0, layout.max_enemies)
     return StateTokens(
         allies=allies,
         enemies=enemies,
@@ -282,7 +283,7 @@ def pad_avail_actions(layout: TokenLayout, avail: jax.Array) -> jax.Array:
     """
     k = layout.num_agents
     chex.assert_shape(avail, (k, NUM_NON_ATTACK_ACTIONS + layout.num_enemies))
-    avail = _pad_axis(avail.astype(jnp.bool_), 1, layout.num_actions)
+    avail = pad_axis(avail.astype(jnp.bool_), 1, layout.num_actions)
     padded_agents = jnp.zeros((layout.max_agents - k, layout.num_actions), jnp.bool_)
     padded_agents = padded_agents.at[:, NUM_NON_ATTACK_ACTIONS - 1].set(True)
     return jnp.concatenate([avail, padded_agents], axis=0)
@@ -331,6 +332,7 @@ __all__ = [
     "episode_tokens",
     "observation_tokens",
     "pad_avail_actions",
+    "pad_axis",
     "parallel_step_tokens",
     "previous_actions",
     "state_tokens",
