@@ -5,10 +5,14 @@
 # run goes on (every file is copied whole; resume.msgpack is written atomically by the
 # learner), then commit. scripts/train_behavior_ppo.sh restores from there when
 # runs/behavior/ppo_MAP/ does not exist (a fresh clone).
-#   scripts/save_behavior_run.sh MAP
+#   scripts/save_behavior_run.sh MAP [--no-replay]
+# --no-replay leaves the replay chunks out (they are most of the size: ~2.7 MB per
+# evaluation on 9m_vs_10m): for a run whose medium and medium-replay data come from another
+# run (`hissd behavior export --medium-run`), such as one fine-tuned from another map.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-map=$1
+map=$1 replay=yes
+[ "${2:-}" = "--no-replay" ] && replay=no
 src="runs/behavior/ppo_$map" dst="behavior_runs/ppo_$map"
 [ -f "$src/resume.msgpack" ] || { echo "$src: no resume state yet" >&2; exit 2; }
 mkdir -p "$dst/replay"
@@ -23,5 +27,5 @@ PY
 )
 rm -f "$dst"/ckpt_*
 for name in $keep; do cp "$src/$name.msgpack" "$src/$name.json" "$dst/"; done
-cp "$src"/replay/chunk_*.h5 "$dst/replay/"
+if [ "$replay" = yes ]; then cp "$src"/replay/chunk_*.h5 "$dst/replay/"; fi
 echo "saved $src -> $dst ($(du -sh "$dst" | cut -f1)): $keep"
