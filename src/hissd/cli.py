@@ -36,6 +36,9 @@ def cmd_tasks(args: argparse.Namespace) -> None:
     console = _console()
     for name in names:
         task_set = get_task_set(name)
+        if task_set.kind == "mamujoco":
+            console.print(_mujoco_tasks_table(task_set))
+            continue
         table = Table(title=f"task set {name}", title_justify="left")
         for column in ("map", "split", "allies", "enemies", "obs size", "state size", "actions"):
             table.add_column(column, justify="left" if column in ("map", "split") else "right")
@@ -50,6 +53,25 @@ def cmd_tasks(args: argparse.Namespace) -> None:
                 str(spec.num_actions),
             )
         console.print(table)
+
+
+def _mujoco_tasks_table(task_set):
+    from rich.table import Table
+
+    table = Table(title=f"task set {task_set.name} (MaMuJoCo, continuous actions)",
+                  title_justify="left")  # fmt: skip
+    for column in ("task", "split", "agents", "disabled", "obs sizes", "state size",
+                   "action dims", "episode limit"):  # fmt: skip
+        table.add_column(column, justify="left" if column in ("task", "split", "disabled")
+                         else "right")  # fmt: skip
+    for spec in task_set.mujoco_tasks():
+        table.add_row(
+            spec.name, "source" if task_set.is_source(spec.name) else "unseen",
+            str(spec.num_agents), spec.disabled_name or "none",
+            "/".join(map(str, spec.obs_sizes)), str(spec.state_size),
+            "/".join(map(str, spec.action_dims)), str(spec.episode_limit),
+        )  # fmt: skip
+    return table
 
 
 # ------------------------------------------------------------------------------- evaluate

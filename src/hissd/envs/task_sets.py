@@ -1,14 +1,19 @@
 """The registry of multi-task sets (the paper's section 5, docs/design.md section 2): source
 tasks for training, unseen
-tasks for zero-shot evaluation. Task sets only name maps; sizes come from
-:func:`hissd.envs.maps.get_map`."""
+tasks for zero-shot evaluation. Task sets only name tasks; sizes come from
+:func:`hissd.envs.maps.get_map` for SMAX sets (``kind == "smax"``) and from
+:func:`hissd.envs.mamujoco.get_mujoco_task` for the MaMuJoCo set (``kind == "mamujoco"``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from hissd.envs.maps import MapSpec, get_map
 from hissd.errors import HissdError
+
+if TYPE_CHECKING:
+    from hissd.envs.mamujoco import MujocoTaskSpec
 
 
 class UnknownTaskSetError(HissdError):
@@ -17,11 +22,13 @@ class UnknownTaskSetError(HissdError):
 
 @dataclass(frozen=True)
 class TaskSet:
-    """A named group of maps with the same unit types and different unit counts."""
+    """A named group of tasks: SMAX maps with the same unit types and different unit
+    counts, or MaMuJoCo tasks of one robot with different disabled joints."""
 
     name: str
     source: tuple[str, ...]
     unseen: tuple[str, ...]
+    kind: str = "smax"  # "smax": SMAX maps; "mamujoco": continuous MaMuJoCo tasks
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -29,7 +36,26 @@ class TaskSet:
         return self.source + self.unseen
 
     def maps(self) -> tuple[MapSpec, ...]:
+        """The SMAX maps of a SMAX set.
+
+        Raises:
+            HissdError: for a MaMuJoCo set, whose tasks are no maps (:meth:`mujoco_tasks`).
+        """
+        if self.kind != "smax":
+            raise HissdError(f"task set {self.name!r} holds {self.kind} tasks, not SMAX maps")
         return tuple(get_map(name) for name in self.tasks)
+
+    def mujoco_tasks(self) -> tuple[MujocoTaskSpec, ...]:
+        """The task specs of a MaMuJoCo set (:mod:`hissd.envs.mamujoco`).
+
+        Raises:
+            HissdError: for a SMAX set.
+        """
+        if self.kind != "mamujoco":
+            raise HissdError(f"task set {self.name!r} holds {self.kind} maps, not MaMuJoCo tasks")
+        from hissd.envs.mamujoco import get_mujoco_task
+
+        return tuple(get_mujoco_task(name) for name in self.tasks)
 
     def is_source(self, task: str) -> bool:
         return task in self.source
@@ -66,6 +92,16 @@ TASK_SETS: dict[str, TaskSet] = {
             "1s3z", "1s4z", "1s5z", "2s5z", "3s3z",
             "3s4z", "4s3z", "4s4z", "4s5z", "4s6z",
         ),
+    ),
+    # the paper's MAMuJoCo benchmark (SPEC section 2): HalfCheetah 6x1, one joint disabled
+    "halfcheetah": TaskSet(
+        "halfcheetah",
+        source=(
+            "halfcheetah-complete", "halfcheetah-back-thigh", "halfcheetah-back-foot",
+            "halfcheetah-front-thigh", "halfcheetah-front-shin",
+        ),
+        unseen=("halfcheetah-back-shin", "halfcheetah-front-foot"),
+        kind="mamujoco",
     ),
 }  # fmt: skip
 
