@@ -31,3 +31,18 @@ def test_evaluate_writes_json_and_markdown(tmp_path, capsys):
     assert record["tasks"]["3m"]["win_rate"] == 0.0
     assert "git_revision" in record["provenance"] and "jax" in record["provenance"]["versions"]
     assert "| 3m |" in (tmp_path / "evaluation.md").read_text()
+
+
+def test_mamujoco_reference_policy_evaluation_and_collection(tmp_path, capsys):
+    args = ["--task-set", "halfcheetah", "--episodes", "2", "--episode-limit", "3"]
+    assert main(["evaluate", *args, "--policy", "zero", "--out", str(tmp_path / "ev")]) == 0
+    record = json.loads((tmp_path / "ev" / "evaluation.json").read_text())
+    assert record["tasks"]["halfcheetah-back-shin"]["metric"] == "return"
+    assert "unseen_return" in record
+    assert main(["data", "collect", *args, "--quality", "random", "--maps",
+                 "halfcheetah-front-shin", "--out", str(tmp_path / "data")]) == 0  # fmt: skip
+    assert (tmp_path / "data" / "halfcheetah-front-shin" / "random.h5").exists()
+    capsys.readouterr()
+    assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "expert"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "only --quality random" in err

@@ -115,6 +115,11 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from hissd.policy import scripted_policy
 
     task_set = get_task_set(args.task_set) if args.task_set else None
+    if task_set is not None and task_set.kind == "mamujoco":
+        return _evaluate_mamujoco(args, task_set)
+    if args.policy == "zero":
+        raise UserError("evaluate --policy zero: a continuous policy, for MaMuJoCo task sets "
+                        "(--task-set halfcheetah)")  # fmt: skip
     if args.maps:
         tasks = [m.strip() for m in args.maps.split(",") if m.strip()]
     elif task_set is not None:
@@ -145,6 +150,41 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
             **summary,
             "provenance": provenance(),
         }
+        write_json(out / "evaluation.json", record)
+        atomic_write_text(out / "evaluation.md", _results_markdown(title, summary))
+        console.print(f"wrote {out / 'evaluation.json'} and {out / 'evaluation.md'}")
+
+
+def _evaluate_mamujoco(args: argparse.Namespace, task_set) -> None:
+    """``hissd evaluate --task-set halfcheetah --policy random|zero``: the reference
+    policies on every task (learned continuous policies come with phase 2 of issue 15)."""
+    from hissd.continuous_policy import reference_policy
+    from hissd.evaluation import summarise
+    from hissd.evaluation_mamujoco import evaluate_mujoco_tasks
+    from hissd.io import atomic_write_text, provenance, write_json
+
+    if args.checkpoint or args.maps:
+        raise UserError(f"evaluate --task-set {task_set.name}: only --policy random|zero "
+                        "(no trained continuous methods yet; --maps names SMAX maps)")
+    name = args.policy
+    if name == "heuristic":
+        raise UserError(f"evaluate --task-set {task_set.name}: --policy random or zero (the "
+                        "SMAX heuristic has no MaMuJoCo counterpart)")  # fmt: skip
+    specs = task_set.mujoco_tasks()
+    policy = reference_policy(name, specs[0])
+    results = evaluate_mujoco_tasks(policy, None, task_set.tasks, args.episodes, args.seed,
+                                    episode_limit=args.episode_limit)  # fmt: skip
+    title = f"{name} policy, {args.episodes} episodes per task, seed {args.seed}"
+    console = _console()
+    console.print(_results_table(title, results, task_set))
+    summary = summarise(task_set, results)
+    for split in ("source", "unseen"):
+        if f"{split}_return" in summary:
+            console.print(f"{split} average return: {summary[f'{split}_return']:.1f}")
+    if args.out:
+        out = Path(args.out)
+        record = {"policy": name, "task_set": task_set.name, "episodes": args.episodes,
+                  "seed": args.seed, **summary, "provenance": provenance()}  # fmt: skip
         write_json(out / "evaluation.json", record)
         atomic_write_text(out / "evaluation.md", _results_markdown(title, summary))
         console.print(f"wrote {out / 'evaluation.json'} and {out / 'evaluation.md'}")
@@ -274,7 +314,8 @@ def cmd_demo(args: argparse.Namespace) -> None:
 
 
 # ----------------------------------------------------------------------------------- data
-QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all")
+# "random": uniform-random data, MaMuJoCo task sets only (D4RL's quality of that name)
+QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all", "random")
 
 
 def cmd_data_collect(args: argparse.Namespace) -> None:
@@ -283,6 +324,11 @@ def cmd_data_collect(args: argparse.Namespace) -> None:
     from hissd.data import QUALITIES
     from hissd.envs import get_map, get_task_set
 
+    if args.task_set and get_task_set(args.task_set).kind == "mamujoco":
+        return _collect_mamujoco(args)
+    if args.quality == "random":
+        raise UserError("data collect --quality random: MaMuJoCo task sets only "
+                        "(--task-set halfcheetah)")  # fmt: skip
     if args.maps:
         tasks = [m.strip() for m in args.maps.split(",") if m.strip()]
     elif args.task_set:
@@ -300,6 +346,29 @@ def cmd_data_collect(args: argparse.Namespace) -> None:
                 args.episodes, args.seed,
             )  # fmt: skip
             console.print(f"wrote {path}")
+
+
+def _collect_mamujoco(args: argparse.Namespace) -> None:
+    """``hissd data collect --task-set halfcheetah --quality random``: uniform-random data
+    of every source task (behaviour policies for the other qualities: phase 2 of issue 15)."""
+    from hissd.behavior.collect_mamujoco import collect_reference_dataset
+    from hissd.envs import get_task_set
+
+    if args.quality != "random":
+        raise UserError(f"data collect --task-set {args.task_set}: only --quality random so "
+                        "far (no MaMuJoCo behaviour policies yet)")  # fmt: skip
+    task_set = get_task_set(args.task_set)
+    tasks = _names(args.maps) if args.maps else list(task_set.source)
+    specs = {spec.name: spec for spec in task_set.mujoco_tasks()}
+    console = _console()
+    for task in tasks:
+        if task not in specs:
+            raise UserError(f"data collect: {task!r} is not a task of {task_set.name}")
+        spec = specs[task]
+        if args.episode_limit:
+            spec = spec.with_episode_limit(args.episode_limit)
+        path = collect_reference_dataset(spec, args.out, "random", args.episodes, args.seed)
+        console.print(f"wrote {path}")
 
 
 def cmd_data_card(args: argparse.Namespace) -> None:
@@ -466,7 +535,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_tasks)
 
     p = sub.add_parser("evaluate", help="evaluate a policy on a task set or on maps by name")
-    p.add_argument("--policy", choices=("heuristic", "random"), default="heuristic")
+    p.add_argument("--policy", choices=("heuristic", "random", "zero"), default="heuristic",
+                   help="heuristic (SMAX) or random; MaMuJoCo sets: random or zero")  # fmt: skip
     p.add_argument("--checkpoint", help="a training run directory: evaluate its policy instead")
     p.add_argument("--task-set", help="evaluate every source and unseen task of this set")
     p.add_argument("--maps", help="comma-separated map names (any size, e.g. 20m_vs_22m)")
@@ -478,6 +548,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(needs the [smac] extra and the game; untested in CI)")  # fmt: skip
     p.add_argument("--workers", type=int, default=1,
                    help="--env smac: StarCraft II processes sharing each map's episodes")
+    p.add_argument("--episode-limit", type=int,
+                   help="MaMuJoCo sets: steps per episode (default the task's, 1000)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("train", help="train an offline method on a task set's source data")
@@ -592,6 +664,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="data", help="dataset directory (default data/)")
     p.add_argument("--policies", help="behaviour policy directory (default: the ones "
                    "installed with hissd)")
+    p.add_argument("--episode-limit", type=int,
+                   help="MaMuJoCo sets: steps per episode (default the task's, 1000)")
     p.set_defaults(func=cmd_data_collect)
     p = dsub.add_parser("card", help="print and write the Markdown card of a dataset")
     p.add_argument("path")

@@ -39,10 +39,18 @@ class EvalResult:
     returns: np.ndarray  # [episodes]
     lengths: np.ndarray  # [episodes] env steps
     invalid_actions: int  # unavailable actions the policy chose (replaced by stop)
+    # the headline metric: "win_rate" on SMAX; "return" on MaMuJoCo, which has no wins
+    # (hissd.evaluation_mamujoco; won is then all False)
+    metric: str = "win_rate"
 
     @property
     def episodes(self) -> int:
         return len(self.won)
+
+    @property
+    def score(self) -> float:
+        """The value of :attr:`metric`: the win rate, or the mean return."""
+        return self.mean_return if self.metric == "return" else self.win_rate
 
     @classmethod
     def from_arrays(cls, task: str, out: dict[str, jax.Array]) -> EvalResult:
@@ -186,11 +194,16 @@ def evaluate_tasks(
 
 
 def summarise(task_set: TaskSet | None, results: dict[str, EvalResult]) -> dict[str, Any]:
-    """Per-task scalars plus source and unseen averages of the win rate."""
+    """Per-task scalars plus source and unseen averages of the win rate (and of the mean
+    return where that is the metric, MaMuJoCo's)."""
     out: dict[str, Any] = {"tasks": {name: r.summary() for name, r in results.items()}}
     if task_set is not None:
         for split, names in (("source", task_set.source), ("unseen", task_set.unseen)):
             rates = [results[n].win_rate for n in names if n in results]
             if rates:
                 out[f"{split}_win_rate"] = float(np.mean(rates))
+            returns = [results[n].mean_return for n in names
+                       if n in results and results[n].metric == "return"]  # fmt: skip
+            if returns:
+                out[f"{split}_return"] = float(np.mean(returns))
     return out

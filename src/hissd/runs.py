@@ -186,7 +186,8 @@ def last_step(run_dir: Path) -> int:
 # ------------------------------------------------------------------------ finished runs
 @dataclass(frozen=True)
 class RunResult:
-    """One finished run: final and best-during-training win rate per task."""
+    """One finished run: final and best-during-training score per task (the win rate; the
+    mean return on MaMuJoCo task sets, :func:`score`)."""
 
     path: str
     method: str
@@ -204,13 +205,21 @@ class RunResult:
     episodes: dict[int, dict[str, dict[str, list[float]]]] | None = None
 
 
+def score(record: dict) -> float:
+    """An evaluation record's headline metric (:attr:`hissd.evaluation.EvalResult.metric`):
+    the win rate, or the mean return where the record says ``"metric": "return"``
+    (MaMuJoCo). Records written before the field existed are win rates."""
+    return float(record["mean_return"] if record.get("metric") == "return"
+                 else record["win_rate"])  # fmt: skip
+
+
 def load_run(run_dir: str | Path) -> RunResult:
     """The :class:`RunResult` of a finished offline training run."""
     run_dir = Path(run_dir)
     path = run_dir / SUMMARY
     try:
         summary = json.loads(path.read_text())
-        final = {task: float(r["win_rate"]) for task, r in summary["final"].items()}
+        final = {task: score(r) for task, r in summary["final"].items()}
         train = summary["train_config"]
         method, task_set, quality, seed = (summary["method"], train["task_set"],
                                            train["quality"], int(train["seed"]))  # fmt: skip
@@ -220,12 +229,12 @@ def load_run(run_dir: str | Path) -> RunResult:
     best, best_step = final, None
     entries = read_jsonl(run_dir / EVALUATIONS)
     if entries:
-        top = max(entries, key=lambda e: np.mean([t["win_rate"] for t in e["tasks"].values()]))
-        best = {task: float(r["win_rate"]) for task, r in top["tasks"].items()}
+        top = max(entries, key=lambda e: np.mean([score(t) for t in e["tasks"].values()]))
+        best = {task: score(r) for task, r in top["tasks"].items()}
         best_step = int(top["step"])
     if not entries or int(entries[-1]["step"]) != updates:  # runs that evaluated only at the end
         entries.append({"step": updates, "tasks": summary["final"]})
-    curve = tuple((int(e["step"]), {task: float(r["win_rate"]) for task, r in e["tasks"].items()})
+    curve = tuple((int(e["step"]), {task: score(r) for task, r in e["tasks"].items()})
                   for e in entries)  # fmt: skip
     episodes = {int(e["step"]): {task: {"won": [float(w) for w in r["episode_won"]],
                                         "return": [float(x) for x in r["episode_return"]]}

@@ -33,10 +33,8 @@ def test_task_set_matches_the_spec():
 
 
 def test_spec_sizes_match_the_installed_environment():
-    from gymnasium_robotics import mamujoco_v1
-
-    env = mamujoco_v1.parallel_env("HalfCheetah", "6x1", agent_obsk=1)
     spec = get_mujoco_task("halfcheetah-complete")
+    env = MaMuJoCoEnv(spec).parallel_env  # mamujoco_v1.parallel_env("HalfCheetah", "6x1", 1)
     assert tuple(env.observation_space(a).shape[0] for a in env.possible_agents) == (
         9, 9, 8, 9, 9, 8) == spec.obs_sizes  # fmt: skip
     assert all(env.action_space(a).shape == (1,) for a in env.possible_agents)
@@ -48,9 +46,7 @@ def test_fast_path_equals_the_parallel_environment():
     """Our index maps give what MaMuJoCo's own per-agent functions give."""
     spec = get_mujoco_task("halfcheetah-complete").with_episode_limit(STEPS)
     ours = MaMuJoCoEnv(spec)
-    from gymnasium_robotics import mamujoco_v1
-
-    theirs = mamujoco_v1.parallel_env("HalfCheetah", "6x1", agent_obsk=1)
+    theirs = MaMuJoCoEnv(spec).parallel_env  # an independent MaMuJoCo parallel environment
     obs, info = ours.reset(seed=3)
     ref, _ = theirs.reset(seed=3)
     rng = np.random.default_rng(0)

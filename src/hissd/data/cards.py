@@ -11,7 +11,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from hissd.data.episodes import SMAX_LAYOUT, DatasetSummary, EpisodeData, compute_checksum
+from hissd.data.continuous import FIELDS as CONTINUOUS_FIELDS
+from hissd.data.continuous import MAMUJOCO_LAYOUT, ContinuousEpisodeData
+from hissd.data.episodes import (
+    SMAX_LAYOUT,
+    DatasetSummary,
+    EpisodeData,
+    compute_checksum,
+    field_checksums,
+)
 from hissd.data.info import DatasetInfo
 from hissd.io import temporary_sibling
 
@@ -20,6 +28,9 @@ _LAYOUT_NOTES = {
     "pymarl-smac": "SMAC (StarCraft II) observations as recorded by PyMARL/ODIS: move, enemy, "
     "ally and own features of smac's get_obs_agent, tokenised by hissd.envs.smac_layout; "
     "not a SMAX layout",
+    MAMUJOCO_LAYOUT: "MaMuJoCo local observations zero-padded to the largest agent's "
+    "(obs_mask marks the real features), continuous applied actions (action_mask marks the "
+    "joints they reach; 0 on the disabled agent), hissd.envs.mamujoco",
 }
 
 
@@ -34,15 +45,28 @@ def _cell(text: object) -> str:
     return " ".join(str(text).split()).replace("|", "\\|") or "-"
 
 
-def dataset_card(data: EpisodeData, info: DatasetInfo, path: str | os.PathLike[str]) -> str:
+def dataset_card(
+    data: EpisodeData | ContinuousEpisodeData, info: DatasetInfo, path: str | os.PathLike[str]
+) -> str:
     """The Markdown card of ``data`` (stored at ``path``) described by ``info``.
 
     Statistics are computed from ``data`` itself, so the card cannot disagree with the
     arrays; the checksum is ``info``'s, or computed when ``info`` has none.
     """
     summary = DatasetSummary.of(data, info.win_known)
-    checksum = info.checksum or compute_checksum(data)
+    continuous = isinstance(data, ContinuousEpisodeData)
+    if info.checksum:
+        checksum = info.checksum
+    elif continuous:
+        checksum = field_checksums(data.arrays(), CONTINUOUS_FIELDS)[0]
+    else:
+        checksum = compute_checksum(data)
     win_rate = "unknown" if summary.win_rate is None else f"{summary.win_rate:.3f}"
+    if continuous:
+        win_rate = "none (MaMuJoCo has no wins; the metric is the return)"
+        actions = f"{data.action_dim} continuous per agent"
+    else:
+        actions = str(data.avail_actions.shape[-1])
     layout = info.layout
     if info.layout in _LAYOUT_NOTES:
         layout += f" ({_LAYOUT_NOTES[info.layout]})"
@@ -64,7 +88,7 @@ def dataset_card(data: EpisodeData, info: DatasetInfo, path: str | os.PathLike[s
         ("Observation layout", layout),
         (
             "Observation / state / actions",
-            (f"{data.obs.shape[-1]} / {data.state.shape[-1]} / {data.avail_actions.shape[-1]}"),
+            f"{data.obs.shape[-1]} / {data.state.shape[-1]} / {actions}",
         ),
         ("Environment", info.smax_version),
         ("hissd version", info.hissd_version),

@@ -328,11 +328,14 @@ class DatasetSummary:
         )
 
 
-def field_checksums(arrays: Mapping[str, np.ndarray]) -> tuple[str, dict[str, str]]:
-    """The whole-dataset sha256 and one per field, in one pass over the bytes."""
+def field_checksums(
+    arrays: Mapping[str, np.ndarray], fields: Sequence[str] | Mapping[str, object] = FIELDS
+) -> tuple[str, dict[str, str]]:
+    """The whole-dataset sha256 and one per field (in ``fields`` order, default
+    :data:`FIELDS`), in one pass over the bytes."""
     whole = hashlib.sha256()
     per_field = {}
-    for name in FIELDS:
+    for name in fields:
         array = np.ascontiguousarray(arrays[name])
         # Name, dtype and shape go in too, so a reshaped or recast array changes the sum.
         header = f"{name}|{array.dtype.str}|{array.shape}|".encode()

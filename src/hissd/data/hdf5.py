@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import h5py
 import numpy as np
 
+from hissd.data.continuous import MAMUJOCO_LAYOUT
 from hissd.data.episodes import (
     FIELDS,
     PYMARL_LAYOUT,
@@ -211,7 +212,9 @@ def read_dataset(
     file's task); the task is ``spec``'s; the arrays decode; their checksum (if ``verify``).
 
     An authors' PyMARL part file (no attributes) is read too, as :data:`PYMARL_LAYOUT`
-    (see :func:`read_pymarl_dir`), but only with ``spec=None``.
+    (see :func:`read_pymarl_dir`), but only with ``spec=None``. A MaMuJoCo file (or any
+    file read for a MaMuJoCo task spec) is read by
+    :func:`hissd.data.continuous.read_continuous_dataset`, as continuous episodes.
 
     Raises:
         DatasetError: a subclass naming the file and the field, see the module docstring.
@@ -229,6 +232,13 @@ def read_dataset(
         if spec is not None:
             check_against_spec({n: a.shape for n, a in data.arrays().items()}, spec, path)
         return data, info
+    with open_hdf5(path) as handle, ReadingErrors(path):
+        layout = attr_text(handle.attrs.get("layout", ""))
+    if layout == MAMUJOCO_LAYOUT or getattr(spec, "data_layout", None) == MAMUJOCO_LAYOUT:
+        # continuous MaMuJoCo episodes: their own fields and checks (hissd.data.continuous)
+        from hissd.data.continuous import read_continuous_dataset
+
+        return read_continuous_dataset(path, spec, verify)  # type: ignore[return-value]
     with open_hdf5(path) as handle, ReadingErrors(path) as reading:
         info = info_from_attrs(dict(handle.attrs), path)
         require_fields(handle, path, FIELDS)

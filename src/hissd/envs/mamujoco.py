@@ -28,11 +28,10 @@ from typing import Any, ClassVar
 import gymnasium
 import numpy as np
 
+# The observation layout of MaMuJoCo datasets: per-agent local observations zero-padded to
+# the largest, in MaMuJoCo's agent order (defined with the format, as SMAX_LAYOUT is).
+from hissd.data.continuous import MAMUJOCO_LAYOUT
 from hissd.errors import HissdError
-
-# The observation layout of MaMuJoCo datasets (hissd.data.continuous): per-agent local
-# observations zero-padded to the largest, in MaMuJoCo's agent order.
-MAMUJOCO_LAYOUT = "mamujoco-padded-v1"
 
 # HalfCheetah "6x1": gymnasium-robotics' agent order (agent_0 ... agent_5) and the local
 # observation sizes with agent_obsk=1 (checked against the installed package when an
@@ -223,6 +222,21 @@ def environment_version() -> str:
     return ", ".join(versions)
 
 
+def _route_mujoco_warnings() -> None:
+    # MuJoCo's C warnings (gymnasium's HalfCheetah XML uses a compiler attribute MuJoCo 4
+    # deprecates) otherwise go to stderr and to MUJOCO_LOG.TXT in the working directory,
+    # once per environment built. Python's warnings show each message once; a handler
+    # someone else installed is kept.
+    import warnings
+
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(
+            lambda message: warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
+        )
+
+
 class MaMuJoCoEnv(gymnasium.Env):
     """One MaMuJoCo task as a Gymnasium environment over padded arrays.
 
@@ -245,6 +259,7 @@ class MaMuJoCoEnv(gymnasium.Env):
     def __init__(self, spec: MujocoTaskSpec | str):
         from gymnasium_robotics import mamujoco_v1
 
+        _route_mujoco_warnings()
         self.task = get_mujoco_task(spec)
         self.parallel_env = mamujoco_v1.parallel_env(
             self.task.scenario, self.task.agent_conf, agent_obsk=self.task.agent_obsk
