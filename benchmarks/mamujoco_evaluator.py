@@ -101,6 +101,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--workers", default="1,2")
     parser.add_argument("--out", help="also write the table to this Markdown file")
+    parser.add_argument("--note", default="", help="how the machine was shared, for the file")
+    parser.add_argument("--no-full", dest="full", action="store_false",
+                        help="skip the whole-set evaluation (7 tasks, the default way)")
     args = parser.parse_args()
     spec = get_mujoco_task(TASK).with_episode_limit(args.steps)
     policy = MLPPolicy(hidden=(64, 64))
@@ -144,6 +147,21 @@ def main() -> None:
         add(f"workers {workers}", play(envs, actor, params, spec, n, args.steps), start_s)
         envs.close()
 
+    full = ""
+    if args.full:
+        from hissd.envs import get_task_set
+        from hissd.evaluation_mamujoco import evaluate_mujoco_tasks
+
+        task_set = get_task_set("halfcheetah")
+        start = time.perf_counter()
+        evaluate_mujoco_tasks(policy, params, task_set.tasks, n, episode_limit=args.steps,
+                              progress=False)  # fmt: skip
+        seconds = time.perf_counter() - start
+        steps = len(task_set.tasks) * total
+        full = (f"\nThe whole halfcheetah set the default way (`evaluate_mujoco_tasks`, "
+                f"{len(task_set.tasks)} tasks x {n} episodes x {args.steps} steps, environment "
+                f"construction and the policy's compilation included): {seconds:.1f} s, "
+                f"{steps / seconds:,.0f} env steps/s.\n")  # fmt: skip
     lines = [
         "# MaMuJoCo evaluator throughput",
         "",
@@ -151,7 +169,7 @@ def main() -> None:
         f"--workers {args.workers}`: one evaluation of {TASK} ({n} episodes x {args.steps} "
         "steps, shared MLP 64-64 policy batched over the episodes, compiled beforehand).",
         "",
-        f"machine: {machine()}",
+        f"machine: {machine()}" + (f". {args.note}" if args.note else ""),
         "",
         f"policy call for all {n} episodes: {policy_us:.0f} us; one environment step: "
         f"{env_us:.0f} us",
@@ -160,7 +178,7 @@ def main() -> None:
         "|---|---|---|---|---|",
         *(f"| {' | '.join(row)} |" for row in rows),
     ]
-    text = "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n" + full
     print(text, end="")
     if args.out:
         from hissd.io import atomic_write_text
