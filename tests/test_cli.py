@@ -41,3 +41,18 @@ def test_sweep_seeds_are_a_count_or_a_list_and_zero_is_refused(capsys, tmp_path)
         assert main(["sweep", "--seeds", text, "--results", str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and f"--seeds {text!r}" in err
+
+
+def test_mamujoco_reference_policy_evaluation_and_collection(tmp_path, capsys):
+    args = ["--task-set", "halfcheetah", "--episodes", "2", "--episode-limit", "3"]
+    assert main(["evaluate", *args, "--policy", "zero", "--out", str(tmp_path / "ev")]) == 0
+    record = json.loads((tmp_path / "ev" / "evaluation.json").read_text())
+    assert record["tasks"]["halfcheetah-back-shin"]["metric"] == "return"
+    assert "unseen_return" in record
+    assert main(["data", "collect", *args, "--quality", "random", "--maps",
+                 "halfcheetah-front-shin", "--out", str(tmp_path / "data")]) == 0  # fmt: skip
+    assert (tmp_path / "data" / "halfcheetah-front-shin" / "random.h5").exists()
+    capsys.readouterr()
+    assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "expert"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "only --quality random" in err
