@@ -25,3 +25,19 @@ def test_a_disabled_bar_writes_nothing(monkeypatch):
     with progress.progress_bar(enabled=False) as bar:
         bar.advance(bar.add_task("quiet", total=2))
     assert log.getvalue() == ""
+
+
+def test_rate_and_eta_come_from_the_whole_task_when_updates_are_minutes_apart(monkeypatch):
+    """A learner reports every few minutes and may resume part-way: rich's 30-second rate
+    estimate has nothing, so the line's rate is progress since the first update over time."""
+    log, clock = io.StringIO(), [0.0]
+    monkeypatch.setattr(progress.sys, "stderr", log)
+    monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])
+    with progress.progress_bar(unit="M steps") as bar:
+        job = bar.add_task("mat 5m_vs_6m", total=10.0, completed=2.0)
+        bar.update(job, completed=2.0)  # t = 0: resumed at 2 M steps
+        clock[0] = 100.0
+        bar.update(job, completed=4.0)  # t = 100 s: 2 M steps later
+    line = log.getvalue().splitlines()[1]
+    assert line.startswith("mat 5m_vs_6m: 4/10 M steps, 0.02 M steps/s")
+    assert line.endswith("eta 0:05:00")

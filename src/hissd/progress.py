@@ -48,6 +48,7 @@ class _LoggingProgress(Progress):
         super().__init__(*columns, **kwargs)
         self.unit = unit
         self._last_line: dict[int, float] = {}
+        self._first: dict[int, tuple[float, float]] = {}
 
     def update(self, task_id, **kwargs) -> None:  # type: ignore[override]
         super().update(task_id, **kwargs)
@@ -62,15 +63,19 @@ class _LoggingProgress(Progress):
             return
         task = self._tasks[task_id]
         now = time.monotonic()
+        # the rate over the whole task so far: rich's own estimate keeps only the last
+        # 30 s of updates, and a learner that reports every few minutes has none
+        start_time, start_done = self._first.setdefault(task_id, (now, task.completed))
         if not task.finished and now - self._last_line.get(task_id, -LOG_EVERY_S) < LOG_EVERY_S:
             return
         self._last_line[task_id] = now
         done = f"{task.completed:,.6g}" + ("" if task.total is None else f"/{task.total:,.6g}")
-        speed = task.finished_speed or task.speed
-        rate = "" if speed is None else f", {speed:,.3g} {self.unit}/s"
-        left = task.time_remaining
-        eta = "" if left is None or task.finished else (
-            f", eta {datetime.timedelta(seconds=round(left))}")  # fmt: skip
+        speed = (task.completed - start_done) / (now - start_time) if now > start_time else 0.0
+        rate = f", {speed:,.3g} {self.unit}/s" if speed > 0 else ""
+        eta = ""
+        if speed > 0 and task.total is not None and not task.finished:
+            left = (task.total - task.completed) / speed
+            eta = f", eta {datetime.timedelta(seconds=round(left))}"
         elapsed = datetime.timedelta(seconds=round(task.elapsed or 0.0))
         self.console.print(f"{task.description}: {done} {self.unit}{rate}, elapsed {elapsed}"
                            f"{eta}", markup=False, highlight=False, soft_wrap=True)  # fmt: skip
