@@ -140,3 +140,25 @@ def test_ablation_table_says_which_orderings_the_intervals_support(tmp_path):
 def test_no_ablation_table_without_hissd_and_an_ablation(results):
     _, data = build_report(load_runs(results), reps=200)
     assert data["marine-hard/expert"]["ablations"] is None
+
+
+def test_mamujoco_runs_are_reported_as_average_returns(tmp_path):
+    cheetah = get_task_set("halfcheetah")
+    for seed, offset in ((0, 0.0), (1, 100.0)):
+        run = tmp_path / "bc" / f"seed{seed}"
+        run.mkdir(parents=True)
+        final = {t: {"task": t, "metric": "return", "mean_return": 3000.0 + offset,
+                     "win_rate": 0.0} for t in cheetah.tasks}  # fmt: skip
+        (run / "summary.json").write_text(json.dumps({
+            "method": "bc", "updates": 10, "final": final,
+            "train_config": {"task_set": "halfcheetah", "quality": "expert", "seed": seed},
+        }))  # fmt: skip
+        (run / "evaluations.jsonl").write_text("")
+    markdown, data = build_report(load_runs(tmp_path), reps=200)
+    final = data["halfcheetah/expert"]["final"]["bc"]
+    assert final["unseen"][:2] == pytest.approx((3050.0, 50.0))  # not x100, not a percent
+    assert "score: average return" in markdown and "3050.0 ± 50.0" in markdown
+    from hissd.experiments import write_report
+
+    paths = write_report(load_runs(tmp_path), tmp_path / "report", reps=200)
+    assert paths["curves halfcheetah/expert"].stat().st_size > 0

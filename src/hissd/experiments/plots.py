@@ -1,4 +1,4 @@
-"""PNG figures of the reports: learning curves (win rate against updates).
+"""PNG figures of the reports: learning curves (win rate or return against updates).
 
 Figures are drawn with matplotlib's non-interactive Agg backend and written through
 :func:`hissd.io.atomic_write_bytes`, like every other result file.
@@ -14,7 +14,7 @@ import numpy as np
 
 from hissd.envs.task_sets import TaskSet
 from hissd.io import atomic_write_bytes
-from hissd.runs import RunResult, group_by_method
+from hissd.runs import RunResult, group_by_method, score_display
 
 
 def pyplot():
@@ -35,14 +35,15 @@ def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
 
 
 def curve_points(
-    runs: Sequence[RunResult], tasks: Sequence[str]
+    runs: Sequence[RunResult], tasks: Sequence[str], scale: float = 100.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(steps, mean, std)`` over seeds of the average win rate (in %) over ``tasks``, at
-    the evaluation steps every run has."""
+    """``(steps, mean, std)`` over seeds of the average score over ``tasks`` times
+    ``scale`` (100: win rates in percent), at the evaluation steps every run has."""
     per_run = []
     for run in runs:
         complete = [(step, rates) for step, rates in run.curve if all(t in rates for t in tasks)]
-        per_run.append({step: 100 * np.mean([rates[t] for t in tasks]) for step, rates in complete})
+        per_run.append({step: scale * np.mean([rates[t] for t in tasks])
+                        for step, rates in complete})  # fmt: skip
     steps = sorted(set.intersection(*(set(p) for p in per_run))) if per_run else []
     values = np.array([[p[s] for s in steps] for p in per_run]).reshape(len(per_run), len(steps))
     return np.array(steps), values.mean(0), values.std(0)
@@ -51,15 +52,16 @@ def curve_points(
 def learning_curves(
     runs: Sequence[RunResult], task_set: TaskSet, path: str | Path, title: str
 ) -> Path:
-    """Source and unseen average win rate against updates, mean over seeds with a +-1 std
-    band, one line per method."""
+    """Source and unseen average score (win rate in percent, or average return on
+    MaMuJoCo) against updates, mean over seeds with a +-1 std band, one line per method."""
+    scale, name = score_display(task_set)
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     by_method = group_by_method(runs)
     for ax, (split, tasks) in zip(axes, (("source", task_set.source), ("unseen", task_set.unseen)),
                                   strict=True):  # fmt: skip
         for method, method_runs in sorted(by_method.items()):
-            steps, mean, std = curve_points(method_runs, tasks)
+            steps, mean, std = curve_points(method_runs, tasks, scale)
             if len(steps) == 0:
                 continue
             line = ax.plot(steps, mean, marker="o", label=f"{method} ({len(method_runs)} seeds)")
@@ -67,8 +69,9 @@ def learning_curves(
         ax.set_title(f"{split} tasks ({len(tasks)})")
         ax.set_xlabel("updates")
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("average win rate (%)")
-    axes[0].set_ylim(-2, 102)
+    axes[0].set_ylabel(f"average {name}" if scale == 100.0 else name)
+    if scale == 100.0:
+        axes[0].set_ylim(-2, 102)
     axes[1].legend(loc="best", fontsize="small")
     fig.suptitle(title)
     return save_figure(fig, path)

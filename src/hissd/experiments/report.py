@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from hissd.envs.task_sets import TaskSet, get_task_set
-from hissd.runs import RunResult, group_by_method
+from hissd.runs import RunResult, group_by_method, score_display
 
 # Marine-Hard average test win rates (%) of the paper (its Table 1; docs/design.md section 7).
 PAPER_MARINE_HARD = {
@@ -52,18 +52,20 @@ def aggregate(
     runs: Iterable[RunResult], task_set: TaskSet, which: str = "final"
 ) -> dict[str, dict]:
     """``{method: {"tasks": {task: (mean, std, n)}, "source": ..., "unseen": ...}}`` of the
-    win rate in percent over seeds, for one task set and quality's runs."""
+    score over seeds (:func:`hissd.runs.score_display`: the win rate in percent, or the average
+    return), for one task set and quality's runs."""
+    scale, _ = score_display(task_set)
     out: dict[str, dict] = {}
     for method, method_runs in group_by_method(list(runs)).items():
         rates = [getattr(r, which) for r in method_runs]
         tasks = {}
         for task in task_set.tasks:
-            values = [100 * r[task] for r in rates if task in r]
+            values = [scale * r[task] for r in rates if task in r]
             if values:
                 tasks[task] = (*_mean_std(values), len(values))
         entry = {"tasks": tasks, "seeds": sorted(r.seed for r in method_runs)}
         for split, names in (("source", task_set.source), ("unseen", task_set.unseen)):
-            per_seed = [np.mean([100 * r[t] for t in names]) for r in rates
+            per_seed = [np.mean([scale * r[t] for t in names]) for r in rates
                         if all(t in r for t in names)]  # fmt: skip
             if per_seed:
                 entry[split] = (*_mean_std(per_seed), len(per_seed))
@@ -98,10 +100,10 @@ def per_task_table(aggregated: dict[str, dict], task_set: TaskSet) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _interval_cell(value) -> str:
+def _interval_cell(value, scale: float = 100.0) -> str:
     if value is None:
         return "-"
-    point, low, high = (100 * v for v in value)
+    point, low, high = (scale * v for v in value)
     return f"{point:.1f} [{low:.1f}, {high:.1f}]"
 
 
@@ -121,6 +123,7 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
 
     methods = sorted({r.method for r in group})
     baseline = report_baseline(methods)
+    scale, _ = score_display(task_set)
     data: dict[str, dict] = {}
     for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen)):
         matrices = score_matrices(group, tasks)
@@ -132,7 +135,7 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
     lines = [f"| method | source IQM [95% CI] | unseen IQM [95% CI] | {vs} source | {vs} unseen |",
              "|---|---|---|---|---|"]  # fmt: skip
     for m in methods:
-        cells = [_interval_cell(data[s]["iqm"].get(m)) for s in ("source", "unseen")]
+        cells = [_interval_cell(data[s]["iqm"].get(m), scale) for s in ("source", "unseen")]
         for split in ("source", "unseen"):
             poi = data[split]["improvement"].get(m)
             cells.append("(baseline)" if m == baseline else _probability_cell(poi))
@@ -151,6 +154,7 @@ def ablation_table(
     from hissd.methods import METHODS
 
     variants = [m for m in METHODS if METHODS[m].ablation and m in final]
+    scale, _ = score_display(get_task_set(set_name))
     if "hissd" not in final or not variants:
         return None
     paper = PAPER_ABLATIONS.get((set_name, quality), {})
@@ -172,7 +176,7 @@ def ablation_table(
             order = "intervals overlap"
         name = "HiSSD" if m == "hissd" else f"{entry.ablation} (`{m}`)"
         cells = [name, entry.removes or "-", _cell(final[m].get("source"), False),
-                 _cell(final[m].get("unseen"), False), _interval_cell(interval), order,
+                 _cell(final[m].get("unseen"), False), _interval_cell(interval, scale), order,
                  f"{paper[m]:.1f}" if m in paper else "-"]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
         data[m] = dict(source=final[m].get("source"), unseen=final[m].get("unseen"),
@@ -198,8 +202,9 @@ def build_report(
         figures: ``{(task set, quality): png file name}`` of learning curves to link.
     """
     parts = ["# Results", "",
-             "Win rate in percent, mean ± std over seeds (ddof = 0), 32 greedy episodes per "
-             "task; bold: the best mean of the row. *Final* policies are the headline; "
+             "Win rate in percent (SMAX task sets) or average return (MaMuJoCo), mean ± std "
+             "over seeds (ddof = 0), 32 greedy episodes per task; bold: the best mean of the "
+             "row. *Final* policies are the headline; "
              "*best during training* picks, per run, the evaluation with the highest average "
              "win rate (chosen online, shown only for comparison with the paper).", ""]  # fmt: skip
     data: dict[str, dict] = {}
@@ -210,6 +215,7 @@ def build_report(
         seeds = {m: v["seeds"] for m, v in final.items()}
         stats_md, stats = statistics_table(group, task_set, reps)
         parts += [f"## {set_name}, {quality}: final policy", "",
+                  f"score: {score_display(task_set)[1]}", "",
                   "seeds: " + ", ".join(f"{m} {s}" for m, s in sorted(seeds.items())), "",
                   per_task_table(final, task_set),
                   f"Aggregates of the final policies over runs x tasks (rliable): interquartile "
