@@ -81,5 +81,8 @@ def test_a_run_of_mamujoco_records_reads_back_with_the_return(tmp_path):
     assert loaded.final == {result.task: pytest.approx(result.mean_return)}
     assert loaded.curve[-1][1][result.task] == pytest.approx(result.mean_return)
     exported = to_marl_eval([loaded])
-    entry = next(iter(exported.values()))[result.task]["bc"]["run_0"]
-    assert entry["absolute_metrics"]["return"] == pytest.approx(result.returns.tolist())
+    assert list(exported) == ["mamujoco_halfcheetah_random"]
+    entry = exported["mamujoco_halfcheetah_random"][result.task]["bc"]["run_0"]
+    assert entry["absolute_metrics"] == {"return": pytest.approx(result.returns.tolist())}
+    # no win in MaMuJoCo: a return is never exported as a win rate
+    assert all("win_rate" not in step for step in entry.values())
