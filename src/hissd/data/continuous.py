@@ -46,14 +46,13 @@ from hissd.data.episodes import (
     QUALITIES,
     DatasetSummary,
     bind_dims,
-    castable,
+    cast_fields,
     field_checksums,
     format_shape,
 )
 from hissd.data.errors import (
     ChecksumMismatchError,
     DatasetError,
-    DtypeMismatchError,
     InconsistentDataError,
     LayoutMismatchError,
     ShapeMismatchError,
@@ -115,13 +114,7 @@ class ContinuousEpisodeData:
 
     def __post_init__(self) -> None:
         where = "<ContinuousEpisodeData>"
-        for name, (dtype, _) in FIELDS.items():
-            array = np.asarray(getattr(self, name))
-            if not castable(array.dtype, dtype):
-                raise DtypeMismatchError(
-                    where, name, f"expected dtype {dtype} (or castable), got {array.dtype}"
-                )
-            object.__setattr__(self, name, np.ascontiguousarray(array, dtype=dtype))
+        cast_fields(self, FIELDS, where)
         arrays = self.arrays()
         bind_dims({k: a.shape for k, a in arrays.items()},
                   {k: a.dtype for k, a in arrays.items()}, where, FIELDS)  # fmt: skip

@@ -126,6 +126,18 @@ def check_against_spec(
                 )
 
 
+def cast_fields(record, fields: dict, where: str) -> None:
+    """Set each of ``fields``' attributes of the frozen dataclass ``record`` to a contiguous
+    array of the field's dtype; refuse a value that does not cast safely."""
+    for name, (dtype, _) in fields.items():
+        array = np.asarray(getattr(record, name))
+        if not castable(array.dtype, dtype):
+            raise DtypeMismatchError(
+                where, name, f"expected dtype {dtype} (or castable), got {array.dtype}"
+            )
+        object.__setattr__(record, name, np.ascontiguousarray(array, dtype=dtype))
+
+
 @dataclass(frozen=True, eq=False)
 class EpisodeData:
     """A batch of episodes, episode-major, padded to ``T = episode_limit + 1`` steps.
@@ -166,13 +178,7 @@ class EpisodeData:
 
     def __post_init__(self) -> None:
         where = "<EpisodeData>"
-        for name, (dtype, _) in FIELDS.items():
-            array = np.asarray(getattr(self, name))
-            if not castable(array.dtype, dtype):
-                raise DtypeMismatchError(
-                    where, name, f"expected dtype {dtype} (or castable), got {array.dtype}"
-                )
-            object.__setattr__(self, name, np.ascontiguousarray(array, dtype=dtype))
+        cast_fields(self, FIELDS, where)
         arrays = self.arrays()
         bind_dims(
             {k: a.shape for k, a in arrays.items()}, {k: a.dtype for k, a in arrays.items()}, where

@@ -70,6 +70,7 @@ from hissd.envs.tokens import (
     StateTokens,
     TokenLayout,
     agent_id_bits,
+    check_padding,
     decode_last_actions,
     encode_last_actions,
     pad_avail_actions,
@@ -205,13 +206,7 @@ class SmacTokenLayout:
     move_features: ClassVar[int] = NUM_MOVE_FEATURES
 
     def __post_init__(self) -> None:
-        if self.max_agents < self.num_agents or self.max_enemies < self.num_enemies:
-            raise ValueError(
-                f"padding ({self.max_agents} agents, {self.max_enemies} enemies) is smaller "
-                f"than the task ({self.num_agents} agents, {self.num_enemies} enemies)"
-            )
-        if self.max_agents > 2**self.id_bits:
-            raise ValueError(f"{self.max_agents} agents do not fit in {self.id_bits} id bits")
+        check_padding(self)
 
     @classmethod
     def for_map(

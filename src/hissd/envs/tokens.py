@@ -52,6 +52,17 @@ DEFAULT_ID_BITS = 6  # agent ids up to 63
 SMAX_MAP_SIZE = 32.0  # jaxmarl SMAX default map width and height
 
 
+def check_padding(layout) -> None:
+    """Refuse a token layout (SMAX's or SMAC's) padded below its task or with too few id bits."""
+    if layout.max_agents < layout.num_agents or layout.max_enemies < layout.num_enemies:
+        raise ValueError(
+            f"padding ({layout.max_agents} agents, {layout.max_enemies} enemies) is smaller "
+            f"than the task ({layout.num_agents} agents, {layout.num_enemies} enemies)"
+        )
+    if layout.max_agents > 2**layout.id_bits:
+        raise ValueError(f"{layout.max_agents} agents do not fit in {layout.id_bits} id bits")
+
+
 @dataclass(frozen=True)
 class TokenLayout:
     """Static shapes of the tokens of one task, padded to a task set's sizes.
@@ -76,13 +87,7 @@ class TokenLayout:
     map_height: float = SMAX_MAP_SIZE
 
     def __post_init__(self) -> None:
-        if self.max_agents < self.num_agents or self.max_enemies < self.num_enemies:
-            raise ValueError(
-                f"padding ({self.max_agents} agents, {self.max_enemies} enemies) is smaller "
-                f"than the task ({self.num_agents} agents, {self.num_enemies} enemies)"
-            )
-        if self.max_agents > 2**self.id_bits:
-            raise ValueError(f"{self.max_agents} agents do not fit in {self.id_bits} id bits")
+        check_padding(self)
 
     @classmethod
     def for_map(
