@@ -53,6 +53,10 @@ def test_mamujoco_reference_policy_evaluation_and_collection(tmp_path, capsys):
                  "halfcheetah-front-shin", "--out", str(tmp_path / "data")]) == 0  # fmt: skip
     assert (tmp_path / "data" / "halfcheetah-front-shin" / "random.h5").exists()
     capsys.readouterr()
-    assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "expert"]) == 2
+    assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "expert",
+                 "--policies", str(tmp_path / "none")]) == 2  # fmt: skip
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "only --quality random" in err
+    assert err.count("\n") == 0 and "no expert behaviour policy for halfcheetah-complete" in err
+    assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "medium-replay"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no medium-replay for MaMuJoCo" in err

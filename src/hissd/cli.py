@@ -194,7 +194,10 @@ def _evaluate_mamujoco(args: argparse.Namespace, task_set) -> None:
 def cmd_behavior_train(args: argparse.Namespace) -> None:
     from hissd.config import apply_overrides
     from hissd.envs import get_map
+    from hissd.envs.mamujoco import is_mujoco_task
 
+    if is_mujoco_task(args.map):
+        return _behavior_train_sac(args)
     get_map(args.map)
     if args.learner == "ppo":
         from hissd.behavior.ppo import PPOConfig as Config
@@ -217,6 +220,25 @@ def cmd_behavior_train(args: argparse.Namespace) -> None:
     )
 
 
+def _behavior_train_sac(args: argparse.Namespace) -> None:
+    """``hissd behavior train --map halfcheetah-...``: the SAC learner (hissd.behavior.sac);
+    ``--target`` is a return there."""
+    from hissd.behavior.sac import SACConfig, train
+    from hissd.config import apply_overrides
+
+    config = SACConfig(task=args.map, seed=args.seed, total_env_steps=args.steps,
+                       init_from=args.init_from, target_return=args.target)  # fmt: skip
+    config = apply_overrides(config, args.overrides)
+    out = Path(args.out or f"runs/behavior/sac_{args.map}")
+    summary = train(config, out, resume=args.resume)
+    best = summary["best"]
+    _console().print(
+        f"{args.map}: {summary['updates']:,} updates, {summary['env_steps']:,} env steps, "
+        f"{summary['wall_s'] / 60:.1f} min; best sampled return {best['sampled_return']:,.0f} "
+        f"(greedy {best['greedy_return']:,.0f}) at {best['env_steps']:,} steps; wrote {out}"
+    )
+
+
 def cmd_behavior_export(args: argparse.Namespace) -> None:
     from hissd.behavior.export import export_behavior
     from hissd.behavior.policies import DEFAULT_POLICY_DIR, select_checkpoints
@@ -224,6 +246,8 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     run = Path(args.run)
     config = json.loads((run / "config.json").read_text())["config"] if (
         run / "config.json").exists() else {}
+    if "task" in config:  # a SAC run of a MaMuJoCo task
+        return _behavior_export_sac(args)
     out_dir = Path(args.out) if args.out else DEFAULT_POLICY_DIR / config.get("map", run.name)
     search = None
     if args.search:
@@ -241,6 +265,20 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     _console().print(
         f"{chosen.map}: expert {chosen.expert.name} (win {chosen.expert_win_rate:.3f}), "
         f"{medium} -> {out}"
+    )
+
+
+def _behavior_export_sac(args: argparse.Namespace) -> None:
+    from hissd.behavior.export_sac import export_sac_run
+
+    out = export_sac_run(args.run, args.out, medium_run=args.medium_run,
+                         max_return=None if args.max_return < 0 else args.max_return)
+    meta = json.loads((out / "behavior.json").read_text())
+    expert, medium = meta["expert"], meta["medium"]
+    _console().print(
+        f"{meta['map']}: expert {expert['reevaluated_return']:,.0f} at {expert['env_steps']:,} "
+        f"steps, medium {medium['reevaluated_return']:,.0f} at {medium['env_steps']:,} steps "
+        f"(32 re-evaluated episodes each) -> {out}"
     )
 
 
@@ -345,21 +383,30 @@ def cmd_data_collect(args: argparse.Namespace) -> None:
         for quality in qualities:
             path = collect_quality(
                 task, quality, args.out, args.policies or DEFAULT_POLICY_DIR,
-                args.episodes, args.seed,
+                args.episodes or 2000, args.seed,
             )  # fmt: skip
             console.print(f"wrote {path}")
 
 
 def _collect_mamujoco(args: argparse.Namespace) -> None:
-    """``hissd data collect --task-set halfcheetah --quality random``: uniform-random data
-    of every source task (behaviour policies for the other qualities: phase 2 of issue 15)."""
-    from hissd.behavior.collect_mamujoco import collect_reference_dataset
+    """``hissd data collect --task-set halfcheetah --quality Q``: the committed SAC
+    behaviour policies' data (expert, medium, medium-expert, all of them) or uniform-random
+    data of every source task."""
+    from hissd.behavior.collect_mamujoco import (
+        BEHAVIOUR_QUALITIES,
+        DEFAULT_EPISODES,
+        collect_behaviour_dataset,
+        collect_reference_dataset,
+    )
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR
     from hissd.envs import get_task_set
 
-    if args.quality != "random":
-        raise UserError(f"data collect --task-set {args.task_set}: only --quality random so "
-                        "far (no MaMuJoCo behaviour policies yet)")  # fmt: skip
+    qualities = BEHAVIOUR_QUALITIES if args.quality == "all" else (args.quality,)
+    if args.quality == "medium-replay":
+        raise UserError(f"data collect --task-set {args.task_set}: no medium-replay for "
+                        "MaMuJoCo (expert, medium, medium-expert, random)")  # fmt: skip
     task_set = get_task_set(args.task_set)
+    episodes = args.episodes or DEFAULT_EPISODES
     tasks = _names(args.maps) if args.maps else list(task_set.source)
     specs = {spec.name: spec for spec in task_set.mujoco_tasks()}
     console = _console()
@@ -369,8 +416,15 @@ def _collect_mamujoco(args: argparse.Namespace) -> None:
         spec = specs[task]
         if args.episode_limit:
             spec = spec.with_episode_limit(args.episode_limit)
-        path = collect_reference_dataset(spec, args.out, "random", args.episodes, args.seed)
-        console.print(f"wrote {path}")
+        for quality in qualities:
+            if quality == "random":
+                path = collect_reference_dataset(spec, args.out, "random", episodes,
+                                                 args.seed)  # fmt: skip
+            else:
+                path = collect_behaviour_dataset(spec, quality, args.out,
+                                                 args.policies or DEFAULT_POLICY_DIR,
+                                                 episodes, args.seed)  # fmt: skip
+            console.print(f"wrote {path}")
 
 
 def cmd_data_card(args: argparse.Namespace) -> None:
@@ -620,15 +674,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     behavior = sub.add_parser("behavior", help="behaviour policies (the data makers)")
     bsub = behavior.add_subparsers(dest="behavior_command", required=True, metavar="COMMAND")
-    p = bsub.add_parser("train", help="train a behaviour policy (MAT or MAPPO) on one map")
-    p.add_argument("--map", required=True)
+    p = bsub.add_parser("train", help="train a behaviour policy on one map (PPO: MAT or "
+                         "MAPPO) or MaMuJoCo task (SAC)")
+    p.add_argument("--map", required=True, help="a SMAX map, or a MaMuJoCo task such as "
+                   "halfcheetah-back-thigh (SAC)")  # fmt: skip
     p.add_argument("--learner", choices=("ppo", "episodes"), default="ppo",
                    help="ppo: auto-reset chunks, many updates per compiled call, agent=mat|mappo "
                    "(default); episodes: the earlier episode-batch MAPPO learner")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=1_000_000, help="environment steps")
     p.add_argument("--init-from", help="start from this checkpoint (curriculum, any map)")
-    p.add_argument("--target", type=float, help="stop once the sampled win rate reaches it")
+    p.add_argument("--target", type=float, help="stop once the sampled win rate (MaMuJoCo: "
+                   "the sampled return) reaches it")  # fmt: skip
     p.add_argument("--out", help="run directory (default runs/behavior/MAP)")
     p.add_argument("--no-resume", dest="resume", action="store_false",
                    help="start afresh even if the run directory has a checkpoint")  # fmt: skip
@@ -653,6 +710,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="collect the expert data with rollout search over the expert policy: "
                    "C candidate joint actions per step, each scored by an H-step simulated "
                    "rollout (reads the environment state; the cards say so)")  # fmt: skip
+    p.add_argument("--max-return", type=float, default=3050.0,
+                   help="MaMuJoCo: the expert is the best re-evaluated checkpoint at or below "
+                   "this return (the paper's HalfCheetah data average 2,000-3,050); -1: the "
+                   "best")  # fmt: skip
     p.set_defaults(func=cmd_behavior_export)
 
     data = sub.add_parser("data", help="offline datasets: collect, card, list")
@@ -661,7 +722,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task-set")
     p.add_argument("--maps", help="comma-separated maps instead of a task set's sources")
     p.add_argument("--quality", choices=QUALITY_CHOICES, default="expert")
-    p.add_argument("--episodes", type=int, default=2000)
+    p.add_argument("--episodes", type=int, help="episodes per dataset (default: 2000 on "
+                   "SMAX, 100 of 1000 steps on MaMuJoCo, as in the paper)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="data", help="dataset directory (default data/)")
     p.add_argument("--policies", help="behaviour policy directory (default: the ones "

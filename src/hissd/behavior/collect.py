@@ -22,6 +22,7 @@ import numpy as np
 
 from hissd.behavior.policies import (
     DEFAULT_POLICY_DIR,
+    checkpoint_name,
     describe_behaviour_policy,
     expert_search,
     load_actor,
@@ -133,7 +134,7 @@ def collect_quality(
         info = DatasetInfo(
             task=task, quality=quality,
             behaviour_policy=description,
-            behaviour_checkpoint=_checkpoint_name(ckpt),
+            behaviour_checkpoint=checkpoint_name(ckpt),
             seed=seed, extras={"compile": compile_mode},
         )  # fmt: skip
     elif quality == "medium-expert":
@@ -179,10 +180,3 @@ def collect_quality(
     write_card(data, info, path)
     return path
 
-
-def _checkpoint_name(checkpoint: Path) -> str:
-    """``behavior_policies/<map>/<quality>.msgpack`` for a committed policy (the same on
-    every machine), else the path."""
-    root = DEFAULT_POLICY_DIR.parent
-    resolved = checkpoint.resolve()
-    return str(resolved.relative_to(root)) if resolved.is_relative_to(root) else str(checkpoint)

@@ -1,10 +1,16 @@
 """Datasets of MaMuJoCo tasks: play a continuous policy and record its episodes in our HDF5
 format (:mod:`hissd.data.continuous`) with a card.
 
-Phase 1 of the MAMuJoCo benchmark (issue 15) has no behaviour learner yet, so the policies
-here are the references of :mod:`hissd.continuous_policy` (uniform-random: quality
-``random``; zero actions). A learned behaviour policy (phase 2) plugs in through the same
-``(policy, params)`` pair and a description for the card.
+Qualities (the paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task):
+
+- ``expert`` and ``medium``: sampled actions of the SAC behaviour policies committed in
+  ``behavior_policies/<task>/`` (:mod:`hissd.behavior.sac`, chosen by
+  :mod:`hissd.behavior.export_sac`);
+- ``medium-expert``: the union of the two;
+- ``random``: uniform-random actions (:mod:`hissd.continuous_policy`'s reference).
+
+There is no ``medium-replay`` here: the SAC learner's replay ring keeps transitions, not
+the episodes of a medium run, and the paper's MAMuJoCo table uses expert and medium only.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from hissd.behavior.policies import DEFAULT_POLICY_DIR, checkpoint_name
 from hissd.continuous_policy import ContinuousPolicy, reference_policy
 from hissd.data.catalog import dataset_path
 from hissd.data.continuous import (
@@ -22,6 +29,7 @@ from hissd.data.continuous import (
 )
 from hissd.data.info import DatasetInfo
 from hissd.envs.mamujoco import MujocoTaskSpec, environment_version, get_mujoco_task
+from hissd.errors import HissdError
 from hissd.evaluation_mamujoco import DEFAULT_VECTORISATION, run_episodes
 
 # The paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task (SPEC section 3).
@@ -90,3 +98,62 @@ def collect_reference_dataset(
     description = {"random": "uniform-random actions in [-1, 1] (reference policy)",
                    "zero": "zero actions (reference policy)"}[policy_name]  # fmt: skip
     return write_mujoco_dataset(path, data, spec, quality, description, seed=seed)
+
+
+BEHAVIOUR_QUALITIES = ("expert", "medium", "medium-expert")
+
+
+def collect_behaviour_dataset(
+    task: MujocoTaskSpec | str,
+    quality: str,
+    data_dir: str | Path,
+    policy_dir: str | Path = DEFAULT_POLICY_DIR,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int = 0,
+    vector: str = DEFAULT_VECTORISATION,
+) -> Path:
+    """``<data_dir>/<task>/<quality>.h5`` (and its card) from the committed SAC behaviour
+    policy of ``task`` (``expert``, ``medium``) or the union of those two files
+    (``medium-expert``, collecting a missing part first)."""
+    import json
+
+    from hissd.behavior.sac import load_policy
+    from hissd.data.continuous import read_continuous_dataset
+
+    spec = get_mujoco_task(task)
+    path = dataset_path(data_dir, spec.name, quality)
+    if quality == "medium-expert":
+        parts = []
+        for part in ("expert", "medium"):
+            part_path = dataset_path(data_dir, spec.name, part)
+            if not part_path.exists():
+                collect_behaviour_dataset(spec, part, data_dir, policy_dir, episodes, seed,
+                                          vector)  # fmt: skip
+            parts.append(read_continuous_dataset(part_path, spec))
+        data = ContinuousEpisodeData.concatenate([d for d, _ in parts])
+        return write_mujoco_dataset(
+            path, data, spec, quality, "union of the expert and medium datasets",
+            f"{parts[0][1].behaviour_checkpoint} + {parts[1][1].behaviour_checkpoint}", seed,
+            {"parts": [str(dataset_path(data_dir, spec.name, q)) for q in ("expert", "medium")]},
+        )  # fmt: skip
+    if quality not in ("expert", "medium"):
+        raise HissdError(f"quality {quality!r}: expected one of "
+                         f"{', '.join(BEHAVIOUR_QUALITIES)} or random")  # fmt: skip
+    checkpoint = Path(policy_dir) / spec.name / f"{quality}.msgpack"
+    if not checkpoint.exists():
+        raise HissdError(f"{checkpoint}: no {quality} behaviour policy for {spec.name} (train "
+                         f"one: hissd behavior train --map {spec.name}, then hissd behavior "
+                         "export)")  # fmt: skip
+    policy, actor = load_policy(checkpoint, stochastic=True)
+    record = json.loads(checkpoint.with_suffix(".json").read_text())
+    # distinct seeds so medium-expert never holds the same episode twice
+    data = collect_mujoco_episodes(policy, actor, spec, episodes, seed * 2 + (quality == "medium"),
+                                   vector)  # fmt: skip
+    description = (f"SAC (centralised: all agents' observations -> the joint action; "
+                   f"hissd.behavior.sac) after {record['env_steps']:,} environment steps, "
+                   f"sampled actions, re-evaluated return "
+                   f"{record['reevaluation']['return']:,.0f}")  # fmt: skip
+    return write_mujoco_dataset(path, data, spec, quality, description,
+                                checkpoint_name(checkpoint), seed,
+                                {"behaviour_env_steps": record["env_steps"]})  # fmt: skip
+

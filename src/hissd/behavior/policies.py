@@ -34,6 +34,14 @@ MEDIUM_BAND = (0.4, 0.6)  # medium win rate as a fraction of the expert's
 SELECTION_FILE = "selection.json"
 REEVALUATION_EPISODES = 1024
 
+def checkpoint_name(checkpoint: Path) -> str:
+    """``behavior_policies/<map>/<quality>.msgpack`` for a committed policy (the same on
+    every machine and install), else the path: what a dataset card names."""
+    root = DEFAULT_POLICY_DIR.parent
+    resolved = Path(checkpoint).resolve()
+    return str(resolved.relative_to(root)) if resolved.is_relative_to(root) else str(checkpoint)
+
+
 def load_actor(path: str | Path) -> tuple[Any, Any]:
     """The policy and its parameters of a behaviour checkpoint of either learner (the PPO
     learner's ``hissd-ppo-v2`` or the episode-batch learner's ``hissd-mappo-v1``), ready

@@ -29,16 +29,26 @@ def plot_curve(meta: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     curve = meta["curve"]
-    steps = np.array([e["env_steps"] for e in curve]) / 1e6
+    returns = meta.get("metric") == "return"  # a MaMuJoCo run (hissd.behavior.export_sac)
+    metric = "return" if returns else "win_rate"
+    scale, unit = (1e3, "k") if returns else (1e6, "M")
+    steps = np.array([e["env_steps"] for e in curve]) / scale
     fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
-    ax.plot(steps, [e["sampled_win_rate"] for e in curve], label="sampled")
-    if all("greedy_win_rate" in e for e in curve):
-        ax.plot(steps, [e["greedy_win_rate"] for e in curve], label="greedy", alpha=0.6)
+    ax.plot(steps, [e[f"sampled_{metric}"] for e in curve], label="sampled")
+    if all(f"greedy_{metric}" in e for e in curve):
+        ax.plot(steps, [e[f"greedy_{metric}"] for e in curve], label="greedy", alpha=0.6)
+    if returns:
+        for quality, style in (("expert", "o"), ("medium", "s")):
+            if meta.get(quality):
+                ax.plot(meta[quality]["env_steps"] / scale, meta[quality]["reevaluated_return"],
+                        style, color="black", label=f"{quality} (re-evaluated)")  # fmt: skip
     target = EXPERT_TARGETS.get(meta["map"])
     if target is not None:
         ax.axhline(target, color="grey", linestyle=":", label=f"target {target:.2f}")
-    ax.set(xlabel="environment steps (M)", ylabel="win rate", ylim=(0, 1.02),
+    ax.set(xlabel=f"environment steps ({unit})", ylabel=metric.replace("_", " "),
            title=f"{meta['map']}: {meta.get('learner', 'MAPPO (episode batches)')}")  # fmt: skip
+    if not returns:
+        ax.set_ylim(0, 1.02)
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     buffer = io.BytesIO()
@@ -64,8 +74,12 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
         "| finished | curve | medium-replay episodes |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
-    for meta_path in sorted(policy_dir.glob("*/behavior.json")):
-        meta = json.loads(meta_path.read_text())
+    metas = [(path, json.loads(path.read_text()))
+             for path in sorted(policy_dir.glob("*/behavior.json"))]  # fmt: skip
+    mujoco = [(path, meta) for path, meta in metas if meta.get("metric") == "return"]
+    for meta_path, meta in metas:
+        if meta.get("metric") == "return":
+            continue
         name, run = meta["map"], meta["run"]
         expert, medium = meta["expert"], meta.get("medium")
         target = EXPERT_TARGETS.get(name)
@@ -94,4 +108,34 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
             f"| {_sparkline(meta['curve'])} | {replay or '-'} |"
         )
         plot_curve(meta, meta_path.parent / "curve.png")
+    if mujoco:
+        lines += _returns_table(mujoco)
     return "\n".join(lines) + "\n"
+
+
+def _returns_table(metas: list[tuple[Path, dict]]) -> list[str]:
+    """The MaMuJoCo runs (returns, not win rates; :mod:`hissd.behavior.export_sac`)."""
+    lines = [
+        "", "## MaMuJoCo (returns)", "",
+        "Returns of the sampling policy (the one the datasets are collected with): 10",
+        "episodes per checkpoint on the curve; expert and medium re-evaluated on 32 fresh",
+        "episodes and chosen on that (`selection.json` of the run, `behavior.json` here).",
+        "The expert target is the paper's HalfCheetah data (returns 2,000-3,050), not a",
+        "converged SAC.", "",
+        "| task | learner | expert return (k steps) | medium return (k steps) | env steps "
+        "| wall min | finished | curve |",
+        "|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for meta_path, meta in metas:
+        expert, medium, run = meta["expert"], meta["medium"], meta["run"]
+        points = np.unique(np.linspace(0, len(meta["curve"]) - 1, min(8, len(meta["curve"])))
+                           .round().astype(int))  # fmt: skip
+        curve = " ".join(f"{meta['curve'][i]['sampled_return']:,.0f}" for i in points)
+        lines.append(
+            f"| {meta['map']} | {meta['learner']} | {expert['reevaluated_return']:,.0f} "
+            f"({expert['env_steps'] / 1e3:.0f}) | {medium['reevaluated_return']:,.0f} "
+            f"({medium['env_steps'] / 1e3:.0f}) | {run['env_steps']:,} | {run['wall_s'] / 60:.0f} "
+            f"| {'yes' if run['finished'] else 'stopped'} | {curve} |"
+        )
+        plot_curve(meta, meta_path.parent / "curve.png")
+    return lines
