@@ -345,9 +345,10 @@ def write_continuous_dataset(
 
 
 def read_continuous_dataset(
-    path: str | os.PathLike[str], spec: MujocoTaskSpec | None = None, verify: bool = True
+    path: str | os.PathLike[str], spec: MujocoTaskSpec | str | None = None, verify: bool = True
 ) -> tuple[ContinuousEpisodeData, DatasetInfo]:
-    """Read and check a file written by :func:`write_continuous_dataset`.
+    """Read and check a file written by :func:`write_continuous_dataset` (``spec``: the
+    task it must hold, a spec or a task name).
 
     Checks, in order: the file opens as HDF5; the attributes are there; the layout is
     MaMuJoCo's; every field is there with a castable dtype and N, T, K, O, S, A agree;
@@ -358,6 +359,10 @@ def read_continuous_dataset(
         DatasetError: a subclass naming the file and the field.
     """
     path = Path(path)
+    if isinstance(spec, str):
+        from hissd.envs.mamujoco import get_mujoco_task
+
+        spec = get_mujoco_task(spec)
     with open_hdf5(path) as handle, ReadingErrors(path) as reading:
         info = info_from_attrs(dict(handle.attrs), path)
         if info.layout != MAMUJOCO_LAYOUT:
