@@ -157,6 +157,12 @@ def test_export_chooses_on_reevaluation_and_the_data_follow(tmp_path, monkeypatc
     uncapped = export_sac.select_sac_checkpoints(run, max_return=None)
     assert uncapped["expert"]["env_steps"] == 80 and uncapped["medium"]["env_steps"] == 40
 
+    from hissd.behavior.summary import summarise_policies
+
+    table = summarise_policies(tmp_path / "policies")
+    assert "## MaMuJoCo (returns)" in table
+    assert f"| {TINY.task} | SAC, centralised joint action | 2,950 (0) | 1,450 (0) | 120 |" in table
+
     fresh_returns[40] = 2000.0  # 0.68 of the expert: no medium in the band
     with pytest.raises(HissdError, match=r"no medium checkpoint with a return in \[1,180, 1,770\]"):
         export_sac.export_sac_run(run, tmp_path / "other")

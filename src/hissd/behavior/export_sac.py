@@ -11,11 +11,11 @@ is the luckiest evaluation of many):
   experts are early-stopped, not converged), the candidates are the best checkpoints of
   the curve up to 10 % above it, and the choice the best re-evaluated at or below it
   (the lowest if none is);
-- medium: the :data:`TOP` checkpoints whose curve return is nearest ``MEDIUM_FRACTION``
-  of the expert's re-evaluated return, re-evaluated the same way; the nearest, which must
-  lie in :data:`~hissd.behavior.policies.MEDIUM_BAND` of the expert (OMIGA's HalfCheetah
-  data, which the paper follows: expert 2,785, medium 1,426). From the expert's run
-  (earlier checkpoints) or from a ``medium_run`` of the same task evaluated more often.
+- medium: the :data:`MEDIUM_CANDIDATES` checkpoints whose curve return is nearest
+  ``MEDIUM_FRACTION`` of the expert's re-evaluated return, re-evaluated the same way; the
+  nearest, which must lie in :data:`~hissd.behavior.policies.MEDIUM_BAND` of the expert
+  (OMIGA's HalfCheetah data, which the paper follows: expert 2,785, medium 1,426). From
+  the expert's run (earlier checkpoints) or from a ``medium_run`` of the same task.
 
 The expert of a run that stopped at its target return is the paper's kind of expert
 (its HalfCheetah data average 2,000-3,050), not a converged SAC (7,000 and more).
@@ -38,6 +38,7 @@ from hissd.io import atomic_write_bytes, write_json
 from hissd.runs import CONFIG, EVALUATIONS, SUMMARY, read_json, read_jsonl
 
 TOP = 3
+MEDIUM_CANDIDATES = 5  # more: the return is steep there, so the curve's order is noisy
 REEVALUATION_EPISODES = 32  # the paper's evaluation protocol: 32 episodes per task
 REEVALUATION_SEED = 7  # not a seed of the learning curve's evaluations
 MEDIUM_FRACTION = 0.5
@@ -95,7 +96,7 @@ def select_sac_checkpoints(
     target = MEDIUM_FRACTION * expert["return"]
     earlier = [e for e in medium_curve
                if medium_run or e["env_steps"] < expert["env_steps"]]  # fmt: skip
-    near = sorted(earlier, key=lambda e: abs(e["sampled_return"] - target))[:TOP]
+    near = sorted(earlier, key=lambda e: abs(e["sampled_return"] - target))[:MEDIUM_CANDIDATES]
     mediums = scored(medium_dir, near)
     medium = min(mediums, key=lambda e: abs(e["return"] - target)) if mediums else None
     low, high = (f * expert["return"] for f in MEDIUM_BAND)

@@ -131,11 +131,12 @@ def _returns_table(metas: list[tuple[Path, dict]]) -> list[str]:
         points = np.unique(np.linspace(0, len(meta["curve"]) - 1, min(8, len(meta["curve"])))
                            .round().astype(int))  # fmt: skip
         curve = " ".join(f"{meta['curve'][i]['sampled_return']:,.0f}" for i in points)
+        second = " from a second run" if meta.get("medium_run") else ""
         lines.append(
             f"| {meta['map']} | {meta['learner']} | {expert['reevaluated_return']:,.0f} "
             f"({expert['env_steps'] / 1e3:.0f}) | {medium['reevaluated_return']:,.0f} "
-            f"({medium['env_steps'] / 1e3:.0f}) | {run['env_steps']:,} | {run['wall_s'] / 60:.0f} "
-            f"| {'yes' if run['finished'] else 'stopped'} | {curve} |"
+            f"({medium['env_steps'] / 1e3:.0f}){second} | {run['env_steps']:,} "
+            f"| {run['wall_s'] / 60:.0f} | {'yes' if run['finished'] else 'stopped'} | {curve} |"
         )
         plot_curve(meta, meta_path.parent / "curve.png")
     return lines
