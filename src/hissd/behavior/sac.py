@@ -78,9 +78,10 @@ class SACConfig:
     appendix: 256-unit critics and actor, lr 3e-4, batch 256, gamma 0.99, tau 0.005, one
     update per environment step, 10k uniform-random steps first).
 
-    Cost on one core of this 2-core CPU: ~2.6 ms per update, so ~350 environment steps
-    per second at ``updates_per_step = 1`` (benchmarks/results/sac_behavior.md); 100k
-    steps, where HalfCheetah's returns pass 3,000, take ~5 min.
+    Cost on one core of this 2-core CPU (benchmarks/results/sac_behavior.md): 7.6 ms per
+    update (compute-bound, ~0.76 GFLOP), so ~130 environment steps per second at
+    ``updates_per_step = 1``; acting alone runs ~5,000 steps/s. A HalfCheetah source task
+    passes a return of 2,900 after 30-41k steps: 4-6 min.
     """
 
     task: str = "halfcheetah-complete"
