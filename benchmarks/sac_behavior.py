@@ -29,10 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from mamujoco_evaluator import machine  # noqa: E402
-
-from hissd.behavior.sac import (  # noqa: E402
+from hissd.behavior.sac import (
     SACConfig,
     TaskGeometry,
     init_state,
@@ -41,8 +38,11 @@ from hissd.behavior.sac import (  # noqa: E402
     round_seeds,
     train,
 )
-from hissd.envs.mamujoco import get_mujoco_task  # noqa: E402
-from hissd.evaluation_mamujoco import SyncEpisodes  # noqa: E402
+from hissd.envs.mamujoco import get_mujoco_task
+from hissd.evaluation_mamujoco import SyncEpisodes
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from mamujoco_evaluator import machine
 
 TASK = "halfcheetah-back-thigh"
 
@@ -119,7 +119,8 @@ def main() -> None:
         "`benchmarks/sac_behavior.py`.", "",
         "| part | time | rate |", "|---|---|---|",
         f"| SAC update | {update_s * 1e3:.2f} ms | {1 / update_s:,.0f} updates/s |",
-        f"| acting (env step + actor) | {acting_s * 1e6:.0f} us | {1 / acting_s:,.0f} env steps/s |",
+        f"| acting (env step + actor) | {acting_s * 1e6:.0f} us "
+        f"| {1 / acting_s:,.0f} env steps/s |",
         f"| learner (train, evaluations included) | {1e3 / learner:.2f} ms per env step "
         f"| {learner:,.0f} env steps/s |",
         "", f"Peak resident memory: {peak_mb:,.0f} MB (replay ring of {config.buffer_size:,} "
