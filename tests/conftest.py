@@ -149,3 +149,17 @@ def _tiny_hissd_first_update():
     state = jax.jit(method.init)(key, batches)
     new_state, metrics = update(state, batches, key)
     return state, batches, new_state, jax.device_get(metrics)
+
+
+@functools.cache
+def _random_mujoco_dataset(name: str, episodes: int = 3, steps: int = 20, seed: int = 0):
+    """``(spec, ContinuousEpisodeData)`` of uniformly random play on the MaMuJoCo task
+    ``name`` in ``steps``-step episodes (cached per session)."""
+    from hissd.behavior.collect_mamujoco import collect_mujoco_episodes
+    from hissd.continuous_policy import UniformRandomPolicy
+    from hissd.envs.mamujoco import get_mujoco_task
+
+    spec = get_mujoco_task(name)
+    data = collect_mujoco_episodes(UniformRandomPolicy(), None, spec.with_episode_limit(steps),
+                                   episodes=episodes, seed=seed)  # fmt: skip
+    return spec, data
