@@ -309,15 +309,17 @@ def evaluate_mujoco_tasks(
     workers: int | None = None,
     episode_limit: int | None = None,
     progress: bool = True,
+    actor: Any = None,
 ) -> dict[str, EvalResult]:
     """:func:`evaluate_mujoco` on every task, one after another, with a progress bar;
-    ``episode_limit`` shortens every episode (smoke runs and tests)."""
+    ``episode_limit`` shortens every episode (smoke runs and tests); ``actor``
+    (:func:`make_actor`) reuses one compiled policy across calls (a trainer's evaluations)."""
     from hissd.progress import progress_bar
 
     specs = [get_mujoco_task(t) for t in tasks]
     if episode_limit is not None:
         specs = [s.with_episode_limit(episode_limit) for s in specs]
-    actor = make_actor(policy)  # one compilation for every task (their shapes agree)
+    actor = actor or make_actor(policy)  # one compilation for every task (their shapes agree)
     results: dict[str, EvalResult] = {}
     with progress_bar(enabled=progress, unit="tasks") as bar:
         job = bar.add_task("evaluating", total=len(specs))

@@ -7,6 +7,13 @@ jit-compiled step draws a multi-task batch with the sampler and applies
 ``method.update``; the key of step ``i`` is ``fold_in(key, i)``, so a run resumed from a
 checkpoint (``resume=True``) ends with the same parameters as an uninterrupted one. The
 run directory's files are :mod:`hissd.runs`'s.
+
+The kind of the datasets chooses the two parts that differ between benchmarks, each
+behind a small protocol: the sampler (:class:`Sampler`: SMAX/SMAC episodes as entity
+tokens, :class:`~hissd.data.sampler.MultiTaskSampler`; MaMuJoCo transitions,
+:class:`~hissd.data.continuous_sampler.TransitionSampler`) and the evaluator
+(:class:`TaskEvaluator`: SMAX's vmapped episodes, or MuJoCo's batched policy,
+:mod:`hissd.evaluation_mamujoco`). Everything else is shared.
 """
 
 from __future__ import annotations
@@ -15,12 +22,13 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import jax
 
 from hissd.compilation import jit
 from hissd.config import ConfigError
+from hissd.data.continuous import MAMUJOCO_LAYOUT, ContinuousEpisodeData
 from hissd.data.episodes import SMAX_LAYOUT, EpisodeData
 from hissd.data.errors import LayoutMismatchError
 from hissd.data.sampler import MultiTaskSampler
@@ -43,6 +51,9 @@ from hissd.runs import (
 )
 
 if TYPE_CHECKING:  # methods import the trainer's config; the trainer needs only the type
+    from hissd.data.continuous_sampler import TransitionSampler
+    from hissd.envs.mamujoco import MujocoTaskSpec
+    from hissd.evaluation import EvalResult
     from hissd.methods.base import Method
 
 EVAL_TASK_CHOICES = ("all", "source", "none")
@@ -72,6 +83,9 @@ class TrainConfig:
     # "fast" compiles ~4x faster and runs ~3.5x slower, for compile-bound tiny runs; the
     # numbers agree to float precision, not bit for bit (hissd.compilation)
     compile: str = "optimized"
+    # MaMuJoCo sets: steps per evaluation episode (0: the task's own, 1000); shorter only
+    # for smoke runs and tests
+    eval_episode_limit: int = 0
 
 
 def config_defaults(method: Method) -> dict[str, dict]:
@@ -111,10 +125,96 @@ def evaluation_tasks(config: TrainConfig, trained_on: Sequence[str]) -> list[str
     return tasks
 
 
+class Sampler(Protocol):
+    """What the trainer needs of a sampler: the device arrays it samples from (``data``,
+    passed to the compiled programs as an argument), what its compiled sampling depends
+    on besides their values (``signature``), the tasks in order, and the pure, jittable
+    ``sample_tasks(data, key)`` whose batch ``method.init`` and ``method.update`` take.
+    Samplers whose batches can be cut to a shorter horizon also have ``apply``
+    (:meth:`~hissd.data.sampler.MultiTaskSampler.apply`)."""
+
+    data: Any
+
+    @property
+    def signature(self) -> tuple: ...
+
+    @property
+    def task_names(self) -> tuple[str, ...]: ...
+
+    def sample_tasks(self, data: Any, key: jax.Array) -> Any: ...
+
+
+Datasets = Sequence[
+    tuple[MapSpec | SmacMapSpec, EpisodeData] | tuple["MujocoTaskSpec", ContinuousEpisodeData]
+]
+
+
+def data_kind(datasets: Datasets) -> str:
+    """``"mamujoco"`` for MaMuJoCo datasets, ``"smax"`` for SMAX (or SMAC) ones: the task-set
+    kind (:attr:`~hissd.envs.task_sets.TaskSet.kind`) a method must train on."""
+    return "mamujoco" if datasets[0][0].data_layout == MAMUJOCO_LAYOUT else "smax"
+
+
+def make_sampler(
+    datasets: Datasets, batch_per_task: int
+) -> MultiTaskSampler | TransitionSampler:
+    """The sampler of the datasets' kind: transitions for MaMuJoCo (``batch_per_task``
+    transitions per task), episodes for SMAX and SMAC (``batch_per_task`` episodes per
+    task). Both refuse datasets of mixed layouts."""
+    if data_kind(datasets) == "mamujoco":
+        from hissd.data.continuous_sampler import TransitionSampler
+
+        return TransitionSampler(datasets, batch_per_task)
+    return MultiTaskSampler(datasets, batch_per_task)
+
+
+class TaskEvaluator(Protocol):
+    """``evaluate(params) -> {task: EvalResult}``: the policy with ``params`` on every task
+    the run evaluates (the evaluator holds the policy, tasks, episodes and seed)."""
+
+    def __call__(self, params: Any) -> dict[str, EvalResult]: ...
+
+
+def smax_evaluator(method: Method, tasks: Sequence[str], config: TrainConfig) -> TaskEvaluator:
+    """Greedy SMAX episodes of every task (:mod:`hissd.evaluation`), each task's program
+    compiled at its first evaluation and reused after."""
+    from hissd.envs.smax import SmaxTask
+    from hissd.evaluation import EvalResult, compile_evaluators, make_evaluator, task_key
+
+    evaluators: dict[str, Callable] = {}
+
+    def evaluate(params: Any) -> dict[str, EvalResult]:
+        missing = {name: make_evaluator(method.policy, SmaxTask(name), config.eval_episodes,
+                                        greedy=True, compile_mode=config.compile)
+                   for name in tasks if name not in evaluators}  # fmt: skip
+        evaluators.update(compile_evaluators(missing, params, config.seed))
+        return {name: EvalResult.from_arrays(name, evaluators[name](params,
+                                                                    task_key(config.seed, name)))
+                for name in tasks}  # fmt: skip
+
+    return evaluate
+
+
+def mujoco_evaluator(method: Method, tasks: Sequence[str], config: TrainConfig) -> TaskEvaluator:
+    """MaMuJoCo episodes of every task (:func:`hissd.evaluation_mamujoco.
+    evaluate_mujoco_tasks`, metric ``return``), the policy compiled once for the run;
+    ``config.eval_episode_limit`` shortens the episodes."""
+    from hissd.evaluation_mamujoco import evaluate_mujoco_tasks, make_actor
+
+    actor = make_actor(method.policy)
+
+    def evaluate(params: Any) -> dict[str, EvalResult]:
+        return evaluate_mujoco_tasks(method.policy, params, tasks, config.eval_episodes,
+                                     config.seed, episode_limit=config.eval_episode_limit or None,
+                                     progress=False, actor=actor)  # fmt: skip
+
+    return evaluate
+
+
 _PROGRAMS: dict[tuple, tuple[Method, Callable, Callable]] = {}
 
 
-def sample_and_update(method: Method, sampler: MultiTaskSampler) -> Callable:
+def sample_and_update(method: Method, sampler: Sampler) -> Callable:
     """The pure training step ``step(state, data, key, i)``: draw a batch with the key
     ``fold_in(key, i)`` and update (jit it, or vmap it over seeds).
 
@@ -136,13 +236,13 @@ def sample_and_update(method: Method, sampler: MultiTaskSampler) -> Callable:
     return step
 
 
-def sample_and_init(method: Method, sampler: MultiTaskSampler) -> Callable:
+def sample_and_init(method: Method, sampler: Sampler) -> Callable:
     """The pure ``init(data, key)``: the state of ``method`` for a batch drawn with ``key``."""
     return lambda data, key: method.init(key, sampler.sample_tasks(data, key))
 
 
 def compiled_programs(
-    method: Method, sampler: MultiTaskSampler, compile_mode: str = "optimized"
+    method: Method, sampler: Sampler, compile_mode: str = "optimized"
 ) -> tuple[Callable, Callable]:
     """``(init(data, key), step(state, data, key, i))`` jit-compiled once per method,
     sampler shape and compile mode (runs with the same shapes reuse the programs). One
@@ -161,7 +261,7 @@ def train(
     method: Method,
     config: TrainConfig,
     run_dir: str | Path,
-    datasets: Sequence[tuple[MapSpec | SmacMapSpec, EpisodeData]] | None = None,
+    datasets: Datasets | None = None,
     resume: bool = False,
     progress: bool = True,
     evaluate_tasks: Sequence[str] | None = None,
@@ -170,13 +270,15 @@ def train(
     """Train ``method`` offline on the source tasks and evaluate it.
 
     Args:
-        datasets: ``(map, episodes)`` per source task; default the config's
+        datasets: ``(map, episodes)`` per source task (SMAX or SMAC maps and
+            :class:`~hissd.data.episodes.EpisodeData`, or MaMuJoCo task specs and
+            :class:`~hissd.data.continuous.ContinuousEpisodeData`); default the config's
             (:func:`hissd.data.catalog.load_training_datasets` of ``task_set``,
             ``quality``, ``data_dir``, ``data_format``, ``source_maps``).
         resume: continue from the run directory's checkpoint (refused when it belongs to
             another config).
-        evaluate_tasks: SMAX maps evaluated every ``eval_every`` updates and at the end
-            (default: :func:`evaluation_tasks` of the config).
+        evaluate_tasks: the maps (or MaMuJoCo tasks) evaluated every ``eval_every``
+            updates and at the end (default: :func:`evaluation_tasks` of the config).
         on_checkpoint: called with the step after each checkpoint is written.
 
     A run on SMAC data (:class:`~hissd.envs.smac_layout.SmacMapSpec` datasets) cannot be
@@ -184,10 +286,11 @@ def train(
     (the summary's ``evaluation`` says why; ``hissd evaluate --env smac`` plays it on
     StarCraft II), and an explicit ``evaluate_tasks`` is refused.
 
+    A run on MaMuJoCo data evaluates with the MaMuJoCo evaluator (average return); a
+    method of the other kind (``method.task_kind``, ``"smax"`` when absent) is refused.
+
     Returns the summary written to ``summary.json``.
     """
-    from hissd.envs.smax import SmaxTask
-    from hissd.evaluation import EvalResult, compile_evaluators, make_evaluator, task_key
     from hissd.progress import progress_bar
 
     if datasets is None:
@@ -195,13 +298,17 @@ def train(
 
         datasets = load_training_datasets(config.task_set, config.quality, config.data_dir,
                                           config.data_format, config.source_maps)  # fmt: skip
-    sampler = MultiTaskSampler(datasets, config.batch_per_task)  # refuses mixed layouts
+    kind, method_kind = data_kind(datasets), getattr(method, "task_kind", "smax")
+    if kind != method_kind:
+        raise ConfigError(f"method {method.name!r} trains on {method_kind} task sets, but the "
+                          f"datasets hold {kind} tasks ({datasets[0][0].name}, ...)")  # fmt: skip
+    sampler = make_sampler(datasets, config.batch_per_task)  # refuses mixed layouts
     layout = datasets[0][0].data_layout
     record = run_record(method, config, [spec.name for spec, _ in datasets], layout)
     eval_names = (list(evaluate_tasks) if evaluate_tasks is not None
                   else evaluation_tasks(config, record["tasks"]))  # fmt: skip
     skipped = None
-    if layout != SMAX_LAYOUT:
+    if layout not in (SMAX_LAYOUT, MAMUJOCO_LAYOUT):
         if evaluate_tasks:
             raise LayoutMismatchError(
                 f"<dataset of {record['tasks'][0]}>", "layout",
@@ -232,18 +339,13 @@ def train(
         remove_logs(run_dir)
     write_json(run_dir / CONFIG, {**record, "provenance": provenance()})
 
-    evaluators: dict[str, Callable] = {}
+    evaluator = (mujoco_evaluator if kind == "mamujoco" else smax_evaluator)(
+        method, eval_names, config
+    )
 
     def evaluate_all(step: int) -> dict:
-        params = method.policy_params(state)
-        missing = {name: make_evaluator(method.policy, SmaxTask(name), config.eval_episodes,
-                                        greedy=True, compile_mode=config.compile)
-                   for name in eval_names if name not in evaluators}  # fmt: skip
-        evaluators.update(compile_evaluators(missing, params, config.seed))
         results = {}
-        for name in eval_names:
-            out = evaluators[name](params, task_key(config.seed, name))
-            result = EvalResult.from_arrays(name, out)
+        for name, result in evaluator(method.policy_params(state)).items():
             # per-episode outcomes too: bootstrap statistics and marl-eval want them
             results[name] = {**result.summary(), "episode_won": result.won.tolist(),
                              "episode_return": result.returns.round(4).tolist()}  # fmt: skip

@@ -1,7 +1,8 @@
 """Where a task set's datasets live and loading them for training.
 
 Two formats: ours, ``<data_dir>/<task>/<quality>.h5`` (card beside it), which collection
-(:mod:`hissd.behavior.collect`) writes; and the authors' (ODIS/PyMARL),
+(:mod:`hissd.behavior.collect`, :mod:`hissd.behavior.collect_mamujoco`) writes, for SMAX
+maps and MaMuJoCo tasks alike (:func:`load_mujoco_datasets`); and the authors' (ODIS/PyMARL),
 ``<data_dir>/<task>/<quality>/part_*.h5`` of SMAC observations
 (:func:`~hissd.data.pymarl.read_pymarl_dir`). One training run takes one observation
 layout: its datasets are either SMAX's or SMAC's. The trainer, the sweep and the CLI read
@@ -27,6 +28,8 @@ from hissd.data.hdf5 import read_dataset
 from hissd.data.pymarl import read_pymarl_dir
 
 if TYPE_CHECKING:
+    from hissd.data.continuous import ContinuousEpisodeData
+    from hissd.envs.mamujoco import MujocoTaskSpec
     from hissd.envs.maps import MapSpec
     from hissd.envs.smac_layout import SmacMapSpec
     from hissd.envs.task_sets import TaskSet
@@ -94,7 +97,8 @@ def load_training_datasets(
     tasks) in ``data_format`` (:data:`DATA_FORMATS`), each checked against its map.
 
     Our files may hold SMAX or (converted) SMAC data; the authors' tree holds SMAC data.
-    Either way all the datasets of a run must be in one layout.
+    Either way all the datasets of a run must be in one layout. A MaMuJoCo task set's
+    files are read by :func:`load_mujoco_datasets` (our format only).
 
     Raises:
         DatasetNotFoundError: naming the first missing file or directory.
@@ -109,6 +113,11 @@ def load_training_datasets(
     if data_format not in DATA_FORMATS:
         raise ConfigError(f"field 'data_format' is {data_format!r}, expected one of "
                           f"{', '.join(DATA_FORMATS)}")  # fmt: skip
+    if task_set.kind == "mamujoco":
+        if data_format != "hissd":
+            raise ConfigError(f"field 'data_format' is {data_format!r}: MaMuJoCo data "
+                              f"({task_set.name}) exist only in our format, 'hissd'")  # fmt: skip
+        return load_mujoco_datasets(task_set, quality, data_dir, tasks)
     if quality not in QUALITIES:
         raise DatasetNotFoundError(
             data_dir, "quality", f"expected one of {', '.join(QUALITIES)}, got {quality!r}"
@@ -143,6 +152,51 @@ def load_training_datasets(
         else:
             raise LayoutMismatchError(path, "layout", f"expected {SMAX_LAYOUT!r} or "
                                       f"{PYMARL_LAYOUT!r}, got {info.layout!r}")  # fmt: skip
+        datasets.append((spec, data))
+    return datasets
+
+
+def load_mujoco_datasets(
+    task_set: TaskSet | str,
+    quality: str,
+    data_dir: str | os.PathLike[str],
+    tasks: Sequence[str] = (),
+) -> list[tuple[MujocoTaskSpec, ContinuousEpisodeData]]:
+    """``(task spec, episodes)`` of every task of ``tasks`` (default: the MaMuJoCo task set's
+    source tasks) in our files, each read strictly against its task
+    (:func:`~hissd.data.continuous.read_continuous_dataset`: sizes, action dimension,
+    masks, checksum).
+
+    Raises:
+        DatasetNotFoundError: an unknown quality, or naming the first missing file and the
+            command that writes it.
+        DatasetError: a file that does not hold that task's data (one line naming the file
+            and the field: :class:`~hissd.data.errors.TaskMismatchError`,
+            :class:`~hissd.data.errors.ShapeMismatchError`, ...).
+    """
+    from hissd.data.continuous import MUJOCO_QUALITIES, read_continuous_dataset
+    from hissd.envs import get_task_set
+    from hissd.envs.mamujoco import UnknownMujocoTaskError, get_mujoco_task
+
+    if isinstance(task_set, str):
+        task_set = get_task_set(task_set)
+    if quality not in MUJOCO_QUALITIES:
+        raise DatasetNotFoundError(data_dir, "quality", f"expected one of "
+                                   f"{', '.join(MUJOCO_QUALITIES)}, got {quality!r}")  # fmt: skip
+    datasets = []
+    for name in list(tasks) or list(task_set.source):
+        path = dataset_path(data_dir, name, quality)
+        try:
+            spec = get_mujoco_task(name)
+        except UnknownMujocoTaskError as error:
+            raise TaskMismatchError(path, "task", str(error)) from None
+        if not path.exists():
+            which = f"--maps {name} " if tasks else ""
+            raise DatasetNotFoundError(
+                path, None, f"no {quality} dataset for {name}; collect it with "
+                f"`hissd data collect --task-set {task_set.name} {which}--quality {quality}`",
+            )  # fmt: skip
+        data, _ = read_continuous_dataset(path, spec)
         datasets.append((spec, data))
     return datasets
 
