@@ -456,17 +456,28 @@ def _results_from_summary(summary: dict, task_set) -> None:
 
 
 def _evaluate_checkpoint(args: argparse.Namespace) -> None:
+    from hissd.data.continuous import MAMUJOCO_LAYOUT
+    from hissd.data.episodes import SMAX_LAYOUT
     from hissd.envs import get_map, get_task_set
     from hissd.evaluation import evaluate_tasks, summarise
     from hissd.methods import load_trained_policy
+    from hissd.runs import CONFIG, read_json
+    from hissd.training import run_layout
 
     run = Path(args.checkpoint)
-    method, params, record = load_trained_policy(run)
+    mujoco = run_layout(read_json(run / CONFIG, "config of a training run")) == MAMUJOCO_LAYOUT
+    method, params, record = load_trained_policy(run, MAMUJOCO_LAYOUT if mujoco else SMAX_LAYOUT)
     task_set = get_task_set(record["train_config"]["task_set"])
     tasks = _names(args.maps) if args.maps else list(task_set.tasks)
-    for name in tasks:
-        get_map(name)
-    results = evaluate_tasks(method.policy, params, tasks, args.episodes, args.seed)
+    if mujoco:
+        from hissd.evaluation_mamujoco import evaluate_mujoco_tasks
+
+        results = evaluate_mujoco_tasks(method.policy, params, tasks, args.episodes, args.seed,
+                                        episode_limit=args.episode_limit)  # fmt: skip
+    else:
+        for name in tasks:
+            get_map(name)
+        results = evaluate_tasks(method.policy, params, tasks, args.episodes, args.seed)
     title = f"{record['method']} checkpoint {run}, {args.episodes} episodes per task"
     _console().print(_results_table(title, results, task_set))
     summary = summarise(task_set, results)
@@ -558,7 +569,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="hissd")
     p.add_argument("--task-set", default="marine-hard")
     p.add_argument("--quality", default="expert",
-                   choices=("expert", "medium", "medium-expert", "medium-replay"))  # fmt: skip
+                   choices=("expert", "medium", "medium-expert", "medium-replay", "random"),
+                   help="random: MaMuJoCo sets only")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", default="small", help="preset: paper, small or tiny")
     p.add_argument("--data", default="data", metavar="[pymarl:]DIR",

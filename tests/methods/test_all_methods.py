@@ -1,5 +1,6 @@
-"""Every registered method and variant: it learns on a tiny dataset, and its policy acts
-on a small and a large map with the same parameters, with valid actions only."""
+"""Every registered SMAX method and variant: it learns on a tiny dataset, and its policy
+acts on a small and a large map with the same parameters, with valid actions only (the
+MaMuJoCo methods: tests/methods/test_continuous_methods.py)."""
 
 import jax
 import numpy as np
@@ -14,8 +15,9 @@ from hissd.training import compiled_programs
 # and its ablations share a worker with tests/methods/test_hissd_ablations.py, which reads
 # the same training (conftest._tiny_training) and compares the variants with full HiSSD.
 HISSD_FAMILY = {name for name in METHODS if name.startswith("hissd")}
+SMAX_METHODS = sorted(name for name, entry in METHODS.items() if entry.kind == "smax")
 ALL = [pytest.param(name, marks=pytest.mark.xdist_group(
-    "hissd-family" if name in HISSD_FAMILY else name)) for name in sorted(METHODS)]  # fmt: skip
+    "hissd-family" if name in HISSD_FAMILY else name)) for name in SMAX_METHODS]  # fmt: skip
 # variants that change only HiSSD's training objective act with HiSSD's own policy code
 OBJECTIVE_ONLY = {"hissd-no-prediction", "hissd-half-negative", "hissd-l2-loss"}
 ACTING = [p for p in ALL if p.values[0] not in OBJECTIVE_ONLY]

@@ -93,18 +93,23 @@ def make_grid(
     overrides: Sequence[str] = (),
 ) -> list[RunSpec]:
     """Every combination, checked: unknown methods, task sets, qualities and presets (and
-    overrides that fit no config field) raise before anything runs."""
+    overrides that fit no config field), and a method on a task set of another kind
+    (:func:`hissd.methods.check_kind`), raise before anything runs."""
     from hissd.data import QUALITIES
+    from hissd.data.continuous import MUJOCO_QUALITIES
     from hissd.envs import get_task_set
-    from hissd.methods import build
+    from hissd.methods import build, check_kind
 
     for name in task_sets:
-        get_task_set(name)
-    for quality in qualities:
-        if quality not in QUALITIES:
-            raise SweepError(f"unknown quality {quality!r}: expected one of {', '.join(QUALITIES)}")
+        known = MUJOCO_QUALITIES if get_task_set(name).kind == "mamujoco" else QUALITIES
+        for quality in qualities:
+            if quality not in known:
+                raise SweepError(f"unknown quality {quality!r} for {name}: expected one of "
+                                 f"{', '.join(known)}")  # fmt: skip
     for method in methods:
         build(method, preset, overrides)
+        for name in task_sets:
+            check_kind(method, name)
     return [
         RunSpec(m, t, q, int(s), preset, tuple(overrides))
         for t in task_sets for q in qualities for m in methods for s in seeds
@@ -356,17 +361,23 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
                     episodes: int = 2000, collect: bool = True, console=None,
                     compile_mode: str = "optimized") -> None:  # fmt: skip
     """Collect the source datasets the runs need and that are not on disk yet (or fail with
-    the command that would make them, when ``collect`` is False)."""
+    the command that would make them, when ``collect`` is False). MaMuJoCo datasets are
+    never collected here (their collector has its own sizes): a missing one fails."""
     from hissd.behavior.collect import collect_quality
     from hissd.behavior.policies import DEFAULT_POLICY_DIR
     from hissd.data.catalog import dataset_path
     from hissd.envs import get_task_set
 
-    needed = sorted({(task, spec.quality) for spec in specs
+    needed = sorted({(task, spec.quality, spec.task_set) for spec in specs
                      for task in get_task_set(spec.task_set).source})  # fmt: skip
-    for task, quality in needed:
+    for task, quality, set_name in needed:
         if dataset_path(data_dir, task, quality).exists():
             continue
+        if get_task_set(set_name).kind == "mamujoco":
+            raise SweepError(
+                f"{dataset_path(data_dir, task, quality)}: missing; collect it with "
+                f"`hissd data collect --task-set {set_name} --maps {task} --quality {quality}`"
+            )
         if not collect:
             raise SweepError(
                 f"{dataset_path(data_dir, task, quality)}: missing; collect it with "

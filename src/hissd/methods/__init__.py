@@ -3,6 +3,11 @@
 ``build(name, preset, overrides)`` returns a method and the trainer's config. Presets
 state their cost; ``key=value`` overrides go to the trainer's config when the key is one
 of its fields, to the method's config otherwise.
+
+A method trains on one kind of task set (:attr:`hissd.envs.task_sets.TaskSet.kind`): the
+SMAX methods (entity transformers, discrete actions) on ``smax`` sets, the MaMuJoCo
+methods (per-agent MLPs, continuous actions: ``bc``, ``td3-bc``, ``iql``) on ``mamujoco``
+sets. Each kind has its own presets (:data:`PRESETS`, :data:`MUJOCO_PRESETS`).
 """
 
 from __future__ import annotations
@@ -17,8 +22,11 @@ from hissd.config import ConfigError, apply_overrides
 from hissd.data.episodes import SMAX_LAYOUT
 from hissd.methods.base import Method
 from hissd.methods.bc import BcConfig, BehaviourCloning
+from hissd.methods.bc_continuous import ContinuousBcConfig, ContinuousBehaviourCloning
 from hissd.methods.hissd import Hissd, HissdConfig
+from hissd.methods.iql import Iql, IqlConfig
 from hissd.methods.odis import Odis, OdisConfig
+from hissd.methods.td3bc import Td3Bc, Td3BcConfig
 from hissd.methods.updet_m import UpdetConfig, UpdetM
 from hissd.training import TrainConfig
 
@@ -40,6 +48,8 @@ class MethodEntry:
     # report's ablation table)
     ablation: str | None = None
     removes: str = ""
+    # the kind of task set it trains on (TaskSet.kind): "smax" or "mamujoco"
+    kind: str = "smax"
 
 
 METHODS: dict[str, MethodEntry] = {
@@ -65,6 +75,13 @@ METHODS: dict[str, MethodEntry] = {
                         baseline_rank=1),
     "updet-m": MethodEntry(UpdetM, UpdetConfig, relative_cost=1.5),
     "odis": MethodEntry(Odis, OdisConfig, relative_cost=1.8),
+    # the paper's MAMuJoCo baselines (continuous actions, the halfcheetah set); costs are
+    # relative to this BC's (per update at the small preset: BC 3.1 ms, TD3-BC 11 ms, IQL
+    # 15 ms; benchmarks/results/mamujoco_update.md)
+    "bc": MethodEntry(ContinuousBehaviourCloning, ContinuousBcConfig, baseline_rank=0,
+                      kind="mamujoco"),
+    "td3-bc": MethodEntry(Td3Bc, Td3BcConfig, relative_cost=3.6, kind="mamujoco"),
+    "iql": MethodEntry(Iql, IqlConfig, relative_cost=4.9, kind="mamujoco"),
 }
 
 
@@ -127,18 +144,64 @@ PER_DATA_FORMAT: dict[str, dict] = {
 }
 
 
+# MaMuJoCo (continuous actions) presets: (trainer config, method config values). Batches are
+# transitions per task (TransitionSampler), read from the paper's "batch 128".
+# The paper's MAMuJoCo values (its appendix table) and where they apply here: hidden 256,
+# lr 5e-4, batch 128 and 1e6 steps to every method; gamma 0.99 and target rate 0.005 to
+# TD3-BC and IQL; eps 0.9 is IQL's expectile. alpha 10 (the planner's temperature, Eq. 6)
+# and beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's and apply to none of these
+# baselines; TD3-BC's alpha (2.5) and IQL's inverse temperature (3.0) are their authors'.
+# Costs per update on one core of this 2-core CPU, shared with background jobs
+# (benchmarks/results/mamujoco_update*.md).
+MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
+    # The paper's: BC 18 ms, TD3-BC 89 ms, IQL 131 ms per update, i.e. 5 h, 25 h and 36 h
+    # for the 1e6 updates (the per-agent MLPs see 5 tasks x 128 x 6 agents = 3840 rows)
+    "paper": (
+        TrainConfig(task_set="halfcheetah", updates=1_000_000, batch_per_task=128,
+                    eval_every=100_000, checkpoint_every=10_000, log_every=1_000),
+        {"hidden": (256, 256), "lr": 5e-4, "gamma": 0.99, "target_rate": 0.005,
+         "expectile": 0.9},
+    ),
+    # A 5-method x 3-seed comparison in about an hour on 2 cores (one run per core): width
+    # 128, 64 transitions per task, 20000 updates. BC 3.2 ms, TD3-BC 11 ms, IQL 15 ms per
+    # update (1.1, 3.7, 5.0 minutes of updates), plus ~10 s of compilation and four
+    # evaluations of the 7 tasks x 32 episodes x 1000 steps (~20 s each): 2.5 to 6.5
+    # minutes a run, 15 runs of at most IQL's cost ~50 minutes on two lanes
+    "small": (
+        TrainConfig(task_set="halfcheetah", updates=20_000, batch_per_task=64,
+                    eval_every=5_000, checkpoint_every=5_000, log_every=100),
+        {"hidden": (128, 128), "lr": 5e-4},
+    ),
+    # tests and smoke runs: a few seconds of updates, short evaluations
+    "tiny": (
+        TrainConfig(task_set="halfcheetah", updates=20, batch_per_task=16, eval_every=0,
+                    checkpoint_every=10, eval_episodes=4, compile="fast"),
+        {"hidden": (32, 32), "lr": 1e-3},
+    ),
+}  # fmt: skip
+
+PRESETS_BY_KIND: dict[str, dict[str, tuple[TrainConfig, dict]]] = {
+    "smax": PRESETS, "mamujoco": MUJOCO_PRESETS,
+}
+
+
 def build(
     name: str, preset: str = "small", overrides: Iterable[str] = (), **train_fields
 ) -> tuple[Method, TrainConfig]:
-    """The method ``name`` and a trainer config from a preset (with its values for the task
-    set and the data format of the trainer's config, :data:`PER_TASK_SET` and
-    :data:`PER_DATA_FORMAT`) plus overrides, which win."""
+    """The method ``name`` and a trainer config from a preset of the method's kind
+    (:data:`PRESETS_BY_KIND`, with its values for the task set and the data format of the
+    trainer's config, :data:`PER_TASK_SET` and :data:`PER_DATA_FORMAT`) plus overrides,
+    which win. A method and a task set of different kinds are refused."""
     if name not in METHODS:
         raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
-    if preset not in PRESETS:
-        raise ConfigError(f"unknown config {preset!r}: expected one of {', '.join(PRESETS)}")
-    config_cls, variant = METHODS[name].config, METHODS[name].variant
-    train_config, preset_values = PRESETS[preset]
+    entry = METHODS[name]
+    presets = PRESETS_BY_KIND[entry.kind]
+    if preset not in presets:
+        which = "" if entry.kind == "smax" else f" for the {entry.kind} method {name!r}"
+        raise ConfigError(f"unknown config {preset!r}{which}: expected one of "
+                          f"{', '.join(presets)}")  # fmt: skip
+    config_cls, variant = entry.config, entry.variant
+    train_config, preset_values = presets[preset]
     fields = {f.name for f in dataclasses.fields(config_cls)}
     train_config = dataclasses.replace(train_config, **train_fields)
     train_names = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -147,6 +210,7 @@ def build(
         (train_overrides if item.partition("=")[0].strip() in train_names
          else method_overrides).append(item)  # fmt: skip
     train_config = apply_overrides(train_config, train_overrides)
+    check_kind(name, train_config.task_set)
     # presets size every method alike; a method takes the sizes it has
     preset_values = (preset_values | PER_TASK_SET.get((preset, train_config.task_set), {})
                      | PER_DATA_FORMAT.get(train_config.data_format, {}))  # fmt: skip
@@ -154,6 +218,22 @@ def build(
     method_config = dataclasses.replace(config_cls(), **method_values)
     method_config = apply_overrides(method_config, method_overrides)
     return make(name, method_config), train_config
+
+
+def check_kind(name: str, task_set: str) -> None:
+    """Refuse a method on a task set of another kind (a SMAX method on ``halfcheetah``, a
+    MaMuJoCo method on a SMAX set); unknown task-set names are left to the loaders.
+
+    Raises:
+        ConfigError: naming the methods of the task set's kind.
+    """
+    from hissd.envs.task_sets import TASK_SETS
+
+    entry, spec = METHODS[name], TASK_SETS.get(task_set)
+    if spec is not None and spec.kind != entry.kind:
+        fitting = [m for m, e in METHODS.items() if e.kind == spec.kind]
+        raise ConfigError(f"method {name!r} trains on {entry.kind} task sets, but {task_set!r} "
+                          f"holds {spec.kind} tasks: expected one of {', '.join(fitting)}")
 
 
 def make(name: str, config) -> Method:
@@ -172,14 +252,16 @@ def load_trained_policy(
     method rebuilt from the run's own ``config.json`` (so any method or variant loads).
 
     Args:
-        layout: the observation layout the caller will feed the policy (SMAX's, or
-            :data:`~hissd.envs.smac_layout.SMAC_LAYOUT` for StarCraft II).
+        layout: the observation layout the caller will feed the policy (SMAX's,
+            :data:`~hissd.envs.smac_layout.SMAC_LAYOUT` for StarCraft II, or
+            :data:`~hissd.data.continuous.MAMUJOCO_LAYOUT` for MaMuJoCo).
 
     Raises:
         LayoutMismatchError: the run was trained on another layout (a SMAC policy cannot
             act in SMAX, nor a SMAX policy in StarCraft II).
     """
     from hissd.config import from_dict
+    from hissd.data.continuous import MAMUJOCO_LAYOUT
     from hissd.data.sampler import example_batch
     from hissd.envs import get_map
     from hissd.envs.smac_layout import SMAC_LAYOUT, get_smac_map
@@ -188,8 +270,14 @@ def load_trained_policy(
     record = read_run_config(run_dir, layout)
     config = from_dict(METHODS[record["method"]].config, record["method_config"])
     method = make(record["method"], config)
-    spec_of = get_smac_map if layout == SMAC_LAYOUT else get_map
-    batch = example_batch([spec_of(name) for name in record["tasks"]])
+    if layout == MAMUJOCO_LAYOUT:
+        from hissd.data.continuous_sampler import example_transition_batch
+        from hissd.envs.mamujoco import get_mujoco_task
+
+        batch = example_transition_batch([get_mujoco_task(name) for name in record["tasks"]])
+    else:
+        spec_of = get_smac_map if layout == SMAC_LAYOUT else get_map
+        batch = example_batch([spec_of(name) for name in record["tasks"]])
     return method, load_policy_params(method, run_dir, batch), record
 
 
@@ -201,6 +289,7 @@ def read_run_config(run_dir: str | Path, layout: str = SMAX_LAYOUT) -> dict:
         LayoutMismatchError: naming the file and the field ``layout``.
         HissdError: an unreadable file or an unknown method.
     """
+    from hissd.data.continuous import MAMUJOCO_LAYOUT
     from hissd.data.errors import LayoutMismatchError
     from hissd.envs.smac_layout import SMAC_LAYOUT
     from hissd.errors import HissdError
@@ -215,7 +304,8 @@ def read_run_config(run_dir: str | Path, layout: str = SMAX_LAYOUT) -> dict:
     trained_on = run_layout(record)
     if trained_on != layout:
         where = {SMAX_LAYOUT: "in SMAX (`hissd evaluate --checkpoint RUN`)",
-                 SMAC_LAYOUT: "on StarCraft II (`hissd evaluate --env smac --checkpoint RUN`)"}
+                 SMAC_LAYOUT: "on StarCraft II (`hissd evaluate --env smac --checkpoint RUN`)",
+                 MAMUJOCO_LAYOUT: "on MaMuJoCo (`hissd evaluate --checkpoint RUN`)"}
         raise LayoutMismatchError(
             path, "layout", f"expected {layout!r}, got {trained_on!r}: the policy was "
             f"trained on other observations; evaluate it {where.get(trained_on, 'elsewhere')}",
@@ -224,6 +314,7 @@ def read_run_config(run_dir: str | Path, layout: str = SMAX_LAYOUT) -> dict:
 
 
 __all__ = [
-    "METHODS", "PRESETS", "Method", "MethodEntry", "build", "load_trained_policy", "make",
-    "read_run_config", "report_baseline",
+    "METHODS", "MUJOCO_PRESETS", "PRESETS", "PRESETS_BY_KIND", "Method", "MethodEntry",
+    "build", "check_kind", "load_trained_policy", "make", "read_run_config",
+    "report_baseline",
 ]

@@ -1,0 +1,88 @@
+"""BC on MaMuJoCo (the paper's MAMuJoCo behaviour-cloning baseline): a shared deterministic
+policy regressed onto the dataset's actions.
+
+One MLP with a ``tanh`` output acts for every agent of every task from that agent's
+features (padded local observation + one-hot agent id). The loss is the mean squared error
+to the applied actions on the action mask,
+
+    ``L(pi) = sum_i E_{(o, a) ~ D_i} [ mean_{k, d : m_i[k, d] = 1} (pi(o_k)_d - a_{k, d})^2 ]``
+
+averaged over the source tasks ``i`` (each task's expectation weighs the same), with
+``m_i`` task ``i``'s action mask: the disabled agent's row is 0, so what the data hold for
+it (always 0) and what the policy outputs for it (cut by the environment) never enter the
+loss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from hissd.data.continuous_sampler import TransitionBatch
+from hissd.methods.continuous import (
+    TASK_KIND,
+    Actor,
+    ContinuousConfig,
+    DeterministicPolicy,
+    adam,
+    check_action_dim,
+    per_task_mean,
+)
+
+
+@dataclass(frozen=True)
+class ContinuousBcConfig(ContinuousConfig):
+    """Behaviour cloning on MaMuJoCo: the shared fields only (width, lr, action size)."""
+
+
+@struct.dataclass
+class ContinuousBcState:
+    params: Any
+    opt_state: Any
+    step: jax.Array
+
+
+class ContinuousBehaviourCloning:
+    """BC with a deterministic ``tanh`` MLP behind the Method interface."""
+
+    task_kind = TASK_KIND
+
+    def __init__(self, config: ContinuousBcConfig | None = None):
+        self.config = config or ContinuousBcConfig()
+        self.name = "bc"
+        self.actor = Actor(tuple(self.config.hidden), self.config.action_dim)
+        self._policy = DeterministicPolicy(self.actor, self.config.action_dim)
+
+    def init(self, key: jax.Array, batch: TransitionBatch) -> ContinuousBcState:
+        check_action_dim(self.config, batch)
+        params = self.actor.init(key, batch.obs[0, :1])
+        return ContinuousBcState(params=params, opt_state=adam(self.config).init(params),
+                                 step=jnp.zeros((), jnp.int32))  # fmt: skip
+
+    def loss(self, params: Any, batch: TransitionBatch) -> tuple[jax.Array, dict]:
+        """The masked squared error of the module docstring, and the mean absolute error."""
+        predicted = self.actor.apply(params, batch.obs * batch.feature_mask[:, None])
+        error = predicted - batch.actions
+        mask = batch.action_mask[:, None]  # [N, 1, K, A]
+        return per_task_mean(error**2, mask), {"action_error": per_task_mean(jnp.abs(error), mask)}
+
+    def update(
+        self, state: ContinuousBcState, batch: TransitionBatch, key: jax.Array
+    ) -> tuple[ContinuousBcState, dict]:
+        (loss, aux), grads = jax.value_and_grad(self.loss, has_aux=True)(state.params, batch)
+        updates, opt_state = adam(self.config).update(grads, state.opt_state, state.params)
+        new_state = ContinuousBcState(params=optax.apply_updates(state.params, updates),
+                                      opt_state=opt_state, step=state.step + 1)  # fmt: skip
+        return new_state, {"loss": loss, "bc_loss": loss, **aux}
+
+    @property
+    def policy(self) -> DeterministicPolicy:
+        return self._policy
+
+    def policy_params(self, state: ContinuousBcState) -> Any:
+        return state.params

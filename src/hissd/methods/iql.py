@@ -1,0 +1,190 @@
+"""Multi-agent IQL on MaMuJoCo (Kostrikov, Nair & Levine, "Offline Reinforcement Learning
+with Implicit Q-Learning", ICLR 2022), in the independent form of the paper's MAMuJoCo
+baseline (as in OMIGA's comparisons): every agent ``k`` is an IQL learner on its own
+``(o_k, a_k, r, o'_k)`` with the team reward ``r``, the networks shared across agents and
+tasks.
+
+Per update, in the authors' order (value, policy, Q, then the target Q)::
+
+    value  (Eq. 5)  L(V)  = E[ L2_tau(min_j Q_target_j(o_k, a_k) - V(o_k)) ],
+                    L2_tau(u) = |tau - 1(u < 0)| u^2
+    policy (Eq. 7)  L(pi) = -E[ min(exp(beta (min_j Q_target_j(o_k, a_k) - V(o_k))), 100)
+                               * log pi(a_k | o_k) ]
+    Q      (Eq. 6)  L(Q)  = E[ sum_j (r + gamma (1 - terminated) V(o'_k) - Q_j(o_k, a_k))^2 ]
+
+with the expectile ``tau`` (``expectile``), the inverse temperature ``beta``
+(``temperature``), and the target Q an exponential moving average (rate ``target_rate``).
+The policy is IQL's Gaussian for MuJoCo: a ``tanh`` mean and a state-independent log
+standard deviation (clipped to [-5, 2]); it acts with its mean. Each expectation is the
+mean over tasks of each task's mean (:func:`hissd.methods.continuous.per_task_mean`).
+
+The disabled agent: its critic and value terms stay (its applied action, 0, and the team
+reward are real data), but it is left out of the policy loss; its log-likelihood would
+only teach the policy that agent's forced 0.
+
+Not done: IQL's reward normalisation of D4RL locomotion (rewards times 1000 over the
+datasets' return range) and its cosine learning-rate schedule; rewards are raw
+(``reward_scale``) and the learning rate constant, as for the other methods.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from hissd.data.continuous_sampler import TransitionBatch
+from hissd.methods.common import momentum_update
+from hissd.methods.continuous import (
+    TASK_KIND,
+    Actor,
+    ContinuousConfig,
+    DeterministicPolicy,
+    TwinCritic,
+    Value,
+    adam,
+    check_action_dim,
+    per_task_mean,
+)
+
+LOG_STD_BOUNDS = (-5.0, 2.0)  # IQL's Gaussian policy
+
+
+@dataclass(frozen=True)
+class IqlConfig(ContinuousConfig):
+    """IQL's hyper-parameters: the paper's MAMuJoCo expectile (eps 0.9; IQL's own MuJoCo
+    value is 0.7), gamma and target rate; IQL's inverse temperature for MuJoCo (3.0) and
+    weight clip (100)."""
+
+    gamma: float = 0.99
+    target_rate: float = 0.005  # of the target Q's moving average
+    expectile: float = 0.9
+    temperature: float = 3.0  # beta of exp(beta * advantage)
+    max_weight: float = 100.0
+    reward_scale: float = 1.0  # rewards are used raw (HalfCheetah's own scale)
+
+
+@struct.dataclass
+class IqlState:
+    actor: Any  # {"mean": Actor parameters, "log_std": [A]}
+    critic: Any
+    target_critic: Any
+    value: Any
+    actor_opt: Any
+    critic_opt: Any
+    value_opt: Any
+    step: jax.Array
+
+
+def expectile_loss(u: jax.Array, expectile: float) -> jax.Array:
+    """IQL's asymmetric squared loss ``L2_tau(u) = |tau - 1(u < 0)| u^2`` (Eq. 5)."""
+    return jnp.abs(expectile - (u < 0).astype(u.dtype)) * u**2
+
+
+def gaussian_log_prob(x: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:
+    """Elementwise ``log N(x; mean, exp(log_std)^2)``."""
+    return -0.5 * ((x - mean) * jnp.exp(-log_std)) ** 2 - log_std - 0.5 * jnp.log(2 * jnp.pi)
+
+
+class Iql:
+    """Independent multi-agent IQL behind the Method interface."""
+
+    task_kind = TASK_KIND
+
+    def __init__(self, config: IqlConfig | None = None):
+        self.config = config or IqlConfig()
+        self.name = "iql"
+        hidden = tuple(self.config.hidden)
+        self.actor = Actor(hidden, self.config.action_dim)  # the Gaussian's mean
+        self.critic = TwinCritic(hidden)
+        self.value = Value(hidden)
+        self._policy = DeterministicPolicy(self.actor, self.config.action_dim)
+
+    def init(self, key: jax.Array, batch: TransitionBatch) -> IqlState:
+        check_action_dim(self.config, batch)
+        actor_key, critic_key, value_key = jax.random.split(key, 3)
+        obs, actions = batch.obs[0, :1], batch.actions[0, :1]
+        actor = {"mean": self.actor.init(actor_key, obs),
+                 "log_std": jnp.zeros((self.config.action_dim,), jnp.float32)}  # fmt: skip
+        critic = self.critic.init(critic_key, obs, actions)
+        value = self.value.init(value_key, obs)
+        optimiser = adam(self.config)
+        return IqlState(
+            actor=actor, critic=critic, target_critic=critic, value=value,
+            actor_opt=optimiser.init(actor), critic_opt=optimiser.init(critic),
+            value_opt=optimiser.init(value), step=jnp.zeros((), jnp.int32),
+        )  # fmt: skip
+
+    def value_loss(self, params: Any, target_q: jax.Array, batch: TransitionBatch) -> jax.Array:
+        """Eq. 5: the expectile regression of ``V(o_k)`` onto the target ``min_j Q_j``."""
+        v = self.value.apply(params, batch.obs * batch.feature_mask[:, None])
+        return per_task_mean(expectile_loss(target_q - v, self.config.expectile),
+                             jnp.ones_like(batch.acting()))  # fmt: skip
+
+    def actor_loss(self, params: Any, weight: jax.Array, batch: TransitionBatch) -> jax.Array:
+        """Eq. 7: advantage-weighted log-likelihood of the applied actions, over the acting
+        agents (``weight`` ``[N, B, K]``, already clipped and without gradient)."""
+        mean = self.actor.apply(params["mean"], batch.obs * batch.feature_mask[:, None])
+        log_std = jnp.clip(params["log_std"], *LOG_STD_BOUNDS)
+        mask = batch.action_mask[:, None]
+        # the log-density of the agent's whole action: a sum over its real dimensions
+        log_prob = (gaussian_log_prob(batch.applied_actions(), mean, log_std) * mask).sum(-1)
+        return -per_task_mean(weight * log_prob, batch.acting())
+
+    def critic_loss(self, params: Any, target: jax.Array, batch: TransitionBatch) -> jax.Array:
+        """Eq. 6: both Q functions regressed onto ``r + gamma (1 - terminated) V(o'_k)``."""
+        q = self.critic.apply(params, batch.obs * batch.feature_mask[:, None],
+                              batch.applied_actions())  # fmt: skip
+        return per_task_mean(((q - target) ** 2).sum(0), jnp.ones_like(batch.acting()))
+
+    def update(
+        self, state: IqlState, batch: TransitionBatch, key: jax.Array
+    ) -> tuple[IqlState, dict]:
+        c = self.config
+        optimiser = adam(c)
+        obs = batch.obs * batch.feature_mask[:, None]
+        next_obs = batch.next_obs * batch.feature_mask[:, None]
+
+        def step(params, opt_state, loss_fn, *args):
+            loss, grads = jax.value_and_grad(loss_fn)(params, *args)
+            updates, opt_state = optimiser.update(grads, opt_state, params)
+            return optax.apply_updates(params, updates), opt_state, loss
+
+        target_q = self.critic.apply(state.target_critic, obs, batch.applied_actions()).min(0)
+        value, value_opt, value_loss = step(state.value, state.value_opt, self.value_loss,
+                                            target_q, batch)  # fmt: skip
+        advantage = target_q - self.value.apply(value, obs)
+        weight = jnp.minimum(jnp.exp(c.temperature * advantage), c.max_weight)
+        actor, actor_opt, actor_loss = step(state.actor, state.actor_opt, self.actor_loss,
+                                            weight, batch)  # fmt: skip
+        # terminated only: HalfCheetah's time limit is a truncation, so it bootstraps
+        not_done = 1.0 - batch.terminated.astype(jnp.float32)
+        target = (c.reward_scale * batch.reward[..., None]
+                  + c.gamma * not_done[..., None] * self.value.apply(value, next_obs))  # fmt: skip
+        critic, critic_opt, critic_loss = step(state.critic, state.critic_opt, self.critic_loss,
+                                               target, batch)  # fmt: skip
+        new_state = IqlState(
+            actor=actor, critic=critic, value=value,
+            target_critic=momentum_update(critic, state.target_critic, c.target_rate),
+            actor_opt=actor_opt, critic_opt=critic_opt, value_opt=value_opt, step=state.step + 1,
+        )  # fmt: skip
+        acting = batch.acting()
+        metrics = {
+            "loss": value_loss + actor_loss + critic_loss, "value_loss": value_loss,
+            "actor_loss": actor_loss, "critic_loss": critic_loss,
+            "advantage": per_task_mean(advantage, acting),
+            "weight": per_task_mean(weight, acting),
+            "log_std": jnp.clip(actor["log_std"], *LOG_STD_BOUNDS).mean(),
+        }  # fmt: skip
+        return new_state, metrics
+
+    @property
+    def policy(self) -> DeterministicPolicy:
+        return self._policy
+
+    def policy_params(self, state: IqlState) -> Any:
+        return state.actor["mean"]

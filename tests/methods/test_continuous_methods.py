@@ -1,0 +1,185 @@
+"""The MaMuJoCo methods (BC, TD3-BC, IQL): each learns on a tiny dataset and acts within
+bounds on an unseen task; BC overfits a fixed policy's actions; the disabled agent's data
+action changes nothing; every task weighs the same whatever its size; methods and data
+of other kinds are refused."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hissd.config import ConfigError
+from hissd.data.continuous_sampler import TransitionSampler
+from hissd.methods import METHODS, build
+from hissd.methods.continuous import per_task_mean
+from hissd.training import compiled_programs
+
+CONTINUOUS = sorted(name for name, entry in METHODS.items() if entry.kind == "mamujoco")
+# a higher lr than the tiny preset's, so that a few dozen updates show the loss going down
+OVERRIDES = ("lr=0.003",)
+
+
+def two_tasks(big: int = 6):
+    """The complete task (6 acting agents, 1 short episode) beside back-thigh (5 acting
+    agents, ``big`` episodes): tasks of very different sizes."""
+    from conftest import _random_mujoco_dataset
+
+    return [_random_mujoco_dataset("halfcheetah-complete", episodes=1, steps=20),
+            _random_mujoco_dataset("halfcheetah-back-thigh", episodes=big, steps=20, seed=1)]
+
+
+@functools.cache
+def trained(name: str, updates: int = 40):
+    """``(method, sampler, first state, final state, metrics per update)`` of ``updates``
+    compiled trainer steps at the tiny preset, every step with the same key."""
+    sampler = TransitionSampler(two_tasks(), 32)
+    method, _ = build(name, "tiny", OVERRIDES)
+    key = jax.random.PRNGKey(0)
+    init, step = compiled_programs(method, sampler, "fast")
+    state = first = init(sampler.data, key)
+    metrics = []
+    for i in range(updates):
+        state, m = step(state, sampler.data, key, i)
+        metrics.append(jax.device_get(m))
+    return method, sampler, first, state, metrics
+
+
+@pytest.mark.parametrize("name", CONTINUOUS)
+def test_a_few_updates_lower_the_loss(name):
+    *_, metrics = trained(name)
+    losses = np.array([float(m["loss"]) for m in metrics])
+    assert np.all(np.isfinite(losses))
+    assert np.mean(losses[-5:]) < np.mean(losses[:5])
+
+
+@pytest.mark.parametrize("name", CONTINUOUS)
+def test_policy_acts_within_bounds_on_an_unseen_task(name):
+    from hissd.envs.mamujoco import get_mujoco_task
+    from hissd.evaluation_mamujoco import evaluate_mujoco
+
+    method, _, _, state, _ = trained(name)
+    spec = get_mujoco_task("halfcheetah-front-foot").with_episode_limit(10)
+    result = evaluate_mujoco(method.policy, method.policy_params(state), spec, episodes=2)
+    assert result.metric == "return" and np.isfinite(result.mean_return)
+    assert result.invalid_actions == 0  # tanh outputs: nothing for the environment to clip
+
+
+@pytest.mark.parametrize("name", CONTINUOUS)
+def test_the_disabled_agents_data_action_changes_nothing(name):
+    method, sampler, state, _, _ = trained(name)
+    key = jax.random.PRNGKey(3)
+    batch = sampler.sample_tasks(sampler.data, key)
+    assert float((1 - batch.action_mask).sum()) == 1  # back-thigh's agent 0
+    noise = jax.random.uniform(jax.random.PRNGKey(4), batch.actions.shape, minval=-1, maxval=1)
+    altered = batch.replace(actions=batch.actions + noise * (1 - batch.action_mask[:, None]))
+    assert not np.allclose(altered.actions, batch.actions)
+    # an update that includes TD3-BC's delayed actor step
+    state = state.replace(step=jnp.ones_like(state.step))
+    update = jax.jit(method.update)
+    (new, metrics), (new_altered, metrics_altered) = update(state, batch, key), update(
+        state, altered, key
+    )
+    for term in metrics:
+        np.testing.assert_allclose(metrics[term], metrics_altered[term], rtol=1e-6, err_msg=term)
+    for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(new_altered), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+def split(batch):
+    return [jax.tree.map(lambda x, i=i: x[i : i + 1], batch) for i in range(batch.num_tasks)]
+
+
+@pytest.mark.parametrize("name", CONTINUOUS)
+def test_every_task_weighs_the_same_whatever_its_size(name):
+    """Two tasks, one of 20 transitions and one of 600, one with 6 acting agents and one
+    with 5: every loss term of the two-task batch is the mean of the tasks' own terms."""
+    sampler = TransitionSampler(two_tasks(big=30), 64)
+    assert sampler.sizes == (20, 600)
+    batch = sampler.sample_tasks(sampler.data, jax.random.PRNGKey(0))
+    # the stochastic target smoothing off, so TD3-BC's critic term is a plain function
+    method, _ = build(name, "tiny", ["policy_noise=0.0"] if name == "td3-bc" else [])
+    key = jax.random.PRNGKey(1)
+    state = method.init(key, batch)
+    if name == "td3-bc":
+        state = state.replace(step=jnp.ones_like(state.step))  # this update moves the actor
+    if name == "iql":
+        # value, policy and Q terms at fixed parameters and targets (an IQL update feeds
+        # the updated value network to the others, which mixes the tasks' gradients)
+        ones = jnp.ones((*batch.reward.shape, 6))
+        terms = lambda b: {
+            "value_loss": method.value_loss(state.value, b.reward[..., None] * 0.5, b),
+            "actor_loss": method.actor_loss(state.actor, ones[: b.num_tasks], b),
+            "critic_loss": method.critic_loss(state.critic, b.reward[..., None], b),
+        }  # fmt: skip
+    else:
+        update = jax.jit(method.update)
+        names = ("bc_loss",) if name == "bc" else ("critic_loss", "bc_loss")
+        terms = lambda b: {k: v for k, v in update(state, b, key)[1].items() if k in names}
+    both, alone = terms(batch), [terms(b) for b in split(batch)]
+    for term, value in both.items():
+        np.testing.assert_allclose(value, np.mean([t[term] for t in alone]), rtol=1e-5,
+                                   err_msg=term)  # fmt: skip
+    # the helper itself: tasks of 6 and 5 real values, not the pooled mean of the 11
+    values = jnp.array([[1.0] * 6, [3.0] * 5 + [100.0]])
+    mask = jnp.array([[1.0] * 6, [1.0] * 5 + [0.0]])
+    np.testing.assert_allclose(per_task_mean(values, mask), 2.0)
+
+
+def test_bc_overfits_a_fixed_policys_actions():
+    """BC regresses onto a fixed (randomly initialised) MLP policy's actions: after 400
+    updates on 2 episodes of 25 steps its squared error on the acting agents is below
+    3e-4, 0.3 % of the actions' variance (0.1)."""
+    from hissd.behavior.collect_mamujoco import collect_mujoco_episodes
+    from hissd.continuous_policy import MLPPolicy
+    from hissd.envs.mamujoco import get_mujoco_task, policy_features
+
+    spec = get_mujoco_task("halfcheetah-back-foot")
+    teacher = MLPPolicy(hidden=(16,))
+    data = collect_mujoco_episodes(teacher, teacher.init(jax.random.PRNGKey(7), spec),
+                                   spec.with_episode_limit(25), episodes=2)  # fmt: skip
+    acting = spec.action_mask() > 0
+    variance = float(np.var(data.actions[:, :25][..., acting]))
+    assert variance > 0.05
+    sampler = TransitionSampler([(spec, data)], 50)
+    method, _ = build("bc", "tiny", ["hidden=[64,64]", "lr=0.003"])
+    key = jax.random.PRNGKey(0)
+    init, step = compiled_programs(method, sampler, "fast")
+    state = init(sampler.data, key)
+    for i in range(400):
+        state, metrics = step(state, sampler.data, key, i)
+    assert float(metrics["bc_loss"]) < 3e-4
+    # on every transition of the data, not only the last batch
+    features = jnp.asarray(policy_features(spec, data.obs[:, :25]))
+    predicted = method.policy.act(method.policy_params(state), features.reshape(50, 6, 15),
+                                  jnp.asarray(spec.feature_mask()), key)  # fmt: skip
+    error = (np.asarray(predicted).reshape(2, 25, 6, 1) - data.actions[:, :25]) ** 2
+    assert float(error[..., acting].mean()) < 3e-4
+
+
+def test_an_action_size_other_than_the_datas_is_refused():
+    sampler = TransitionSampler(two_tasks()[:1], 4)
+    batch = sampler.sample_tasks(sampler.data, jax.random.PRNGKey(0))
+    for name in CONTINUOUS:
+        method, _ = build(name, "tiny", ["action_dim=2"])
+        with pytest.raises(ConfigError) as error:
+            method.init(jax.random.PRNGKey(0), batch)
+        text = str(error.value)
+        assert "\n" not in text and "'action_dim' is 2" in text and "1 dimensions" in text
+
+
+def test_a_method_and_a_task_set_of_different_kinds_are_refused(tmp_path):
+    from hissd.methods.bc import BehaviourCloning
+    from hissd.training import TrainConfig, train
+
+    for name, task_set in (("bc", "marine-hard"), ("bc-t", "halfcheetah")):
+        with pytest.raises(ConfigError) as error:
+            build(name, "tiny", task_set=task_set)
+        assert "\n" not in str(error.value) and "expected one of" in str(error.value)
+    with pytest.raises(ConfigError, match="unknown config 'demo' for the mamujoco method"):
+        build("iql", "demo")
+    # the trainer too, before anything is compiled
+    with pytest.raises(ConfigError, match="'bc-t' trains on smax task sets"):
+        train(BehaviourCloning(), TrainConfig(task_set="halfcheetah"), tmp_path, two_tasks(),
+              progress=False)  # fmt: skip

@@ -1,0 +1,115 @@
+"""The trainer on MaMuJoCo data: `hissd train --task-set halfcheetah` writes the run files
+`hissd report` reads, with returns as the metric, and `hissd evaluate --checkpoint` plays
+the run again; a run resumes to the same parameters; the loader refuses files of another
+task or action size in one line."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from hissd.cli import main
+from hissd.data.catalog import dataset_path, load_training_datasets
+from hissd.data.errors import ShapeMismatchError, TaskMismatchError
+from hissd.envs import get_task_set
+from hissd.methods import build
+from hissd.runs import CHECKPOINT, CONFIG, EVALUATIONS, METRICS, SUMMARY
+from hissd.training import train
+
+STEPS = 20  # per episode, of the data and of the evaluations
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    """Uniform-random data of the halfcheetah set's five source tasks, 2 short episodes
+    each, written by `hissd data collect`."""
+    out = tmp_path_factory.mktemp("data")
+    assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "random",
+                 "--episodes", "2", "--episode-limit", str(STEPS), "--out", str(out)]) == 0
+    return out
+
+
+def test_hissd_train_on_halfcheetah_writes_a_run_the_report_reads(data_dir, tmp_path, capsys):
+    run = tmp_path / "results" / "bc" / "halfcheetah" / "random" / "seed0"
+    assert main(["train", "--task-set", "halfcheetah", "--method", "bc", "--quality", "random",
+                 "--config", "tiny", "--data", str(data_dir), "--out", str(run),
+                 f"eval_episode_limit={STEPS}"]) == 0  # fmt: skip
+    for name in (CONFIG, METRICS, EVALUATIONS, CHECKPOINT, SUMMARY):
+        assert (run / name).exists(), name
+    summary = json.loads((run / SUMMARY).read_text())
+    task_set = get_task_set("halfcheetah")
+    assert summary["tasks"] == list(task_set.source)
+    assert summary["layout"] == "mamujoco-padded-v1" and summary["updates"] == 20
+    assert list(summary["final"]) == list(task_set.tasks)  # source and unseen
+    for result in summary["final"].values():
+        assert result["metric"] == "return" and result["mean_length"] == STEPS
+        assert len(result["episode_return"]) == 4  # the tiny preset's episodes
+    metrics = [json.loads(line) for line in (run / METRICS).open()]
+    assert [m["step"] for m in metrics] == [10, 20] and "bc_loss" in metrics[0]
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "results"), "--reps", "20"]) == 0
+    report = (tmp_path / "results" / "report.md").read_text()
+    assert "halfcheetah, random" in report and "average return" in report
+    # the checkpoint plays again, on MaMuJoCo
+    assert main(["evaluate", "--checkpoint", str(run), "--maps", "halfcheetah-front-foot",
+                 "--episodes", "2", "--episode-limit", "5", "--out", str(tmp_path / "ev")]) == 0
+    record = json.loads((tmp_path / "ev" / "evaluation.json").read_text())
+    assert record["tasks"]["halfcheetah-front-foot"]["metric"] == "return"
+
+
+class Interrupted(Exception):
+    pass
+
+
+def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path):
+    # TD3-BC: its delayed actor update and target networks are in the state
+    datasets = load_training_datasets("halfcheetah", "random", data_dir)
+    method, config = build("td3-bc", "tiny", ["updates=6", "checkpoint_every=3",
+                                              "log_every=1", "eval_tasks=none"])  # fmt: skip
+    train(method, config, tmp_path / "full", datasets, progress=False)
+
+    def kill_at_3(step):
+        if step == 3:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        train(method, config, tmp_path / "cut", datasets, progress=False, on_checkpoint=kill_at_3)
+    train(method, config, tmp_path / "cut", datasets, resume=True, progress=False)
+    full = (tmp_path / "full" / CHECKPOINT).read_bytes()
+    assert (tmp_path / "cut" / CHECKPOINT).read_bytes() == full
+
+
+def one_line_naming(error, path, field):
+    text = str(error.value)
+    assert "\n" not in text and str(path) in text and f"field {field!r}" in text
+    return text
+
+
+def test_a_file_of_another_task_or_action_size_is_refused(data_dir, tmp_path):
+    import shutil
+
+    # another task's file where the complete task's should be
+    wrong = tmp_path / "wrong"
+    for task in get_task_set("halfcheetah").source:
+        source = "halfcheetah-front-shin" if task == "halfcheetah-complete" else task
+        path = dataset_path(wrong, task, "random")
+        path.parent.mkdir(parents=True)
+        shutil.copy(dataset_path(data_dir, source, "random"), path)
+    with pytest.raises(TaskMismatchError) as error:
+        load_training_datasets("halfcheetah", "random", wrong)
+    path = dataset_path(wrong, "halfcheetah-complete", "random")
+    text = one_line_naming(error, path, "attrs['task']")
+    assert "expected 'halfcheetah-complete', got 'halfcheetah-front-shin'" in text
+
+    # actions of two dimensions per agent in the complete task's file
+    shutil.copy(dataset_path(data_dir, "halfcheetah-complete", "random"), path)
+    with h5py.File(path, "r+") as handle:
+        for name in ("actions", "action_mask"):
+            array = handle[name][()]
+            del handle[name]
+            handle.create_dataset(name, data=np.concatenate([array, array], axis=-1))
+    with pytest.raises(ShapeMismatchError) as error:
+        load_training_datasets("halfcheetah", "random", wrong)
+    text = one_line_naming(error, path, "actions")
+    assert "A = action_dim = 1" in text
