@@ -41,3 +41,16 @@ def test_rate_and_eta_come_from_the_whole_task_when_updates_are_minutes_apart(mo
     line = log.getvalue().splitlines()[1]
     assert line.startswith("mat 5m_vs_6m: 4/10 M steps, 0.02 M steps/s")
     assert line.endswith("eta 0:05:00")
+
+
+def test_a_task_counts_in_its_own_unit(monkeypatch):
+    log = io.StringIO()
+    monkeypatch.setattr(progress, "LOG_EVERY_S", 0.0)
+    monkeypatch.setattr(progress.sys, "stderr", log)
+    with progress.progress_bar(unit="runs") as bar:  # a sweep: runs, and each run's updates
+        bar.advance(bar.add_task("sweep", total=1))
+        bar.advance(bar.add_task("  bc/seed0", total=10, unit="updates"), 5)
+    lines = log.getvalue().splitlines()
+    assert lines[0].startswith("sweep: 1/1 runs")
+    assert any(line.startswith("  bc/seed0: 5/10 updates") for line in lines)
+    assert not any("bc/seed0" in line and "runs" in line for line in lines)

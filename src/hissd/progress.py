@@ -35,7 +35,8 @@ class _Rate(TextColumn):
         from rich.text import Text
 
         speed = task.finished_speed or task.speed
-        return Text("" if speed is None else f"{speed:,.2f} {self.unit}/s", style="cyan")
+        unit = task.fields.get("unit", self.unit)
+        return Text("" if speed is None else f"{speed:,.2f} {unit}/s", style="cyan")
 
 
 LOG_EVERY_S = 30.0
@@ -69,21 +70,23 @@ class _LoggingProgress(Progress):
         if not task.finished and now - self._last_line.get(task_id, -LOG_EVERY_S) < LOG_EVERY_S:
             return
         self._last_line[task_id] = now
+        unit = task.fields.get("unit", self.unit)  # a task's own unit (add_task(unit=...))
         done = f"{task.completed:,.6g}" + ("" if task.total is None else f"/{task.total:,.6g}")
         speed = (task.completed - start_done) / (now - start_time) if now > start_time else 0.0
-        rate = f", {speed:,.3g} {self.unit}/s" if speed > 0 else ""
+        rate = f", {speed:,.3g} {unit}/s" if speed > 0 else ""
         eta = ""
         if speed > 0 and task.total is not None and not task.finished:
             left = (task.total - task.completed) / speed
             eta = f", eta {datetime.timedelta(seconds=round(left))}"
         elapsed = datetime.timedelta(seconds=round(task.elapsed or 0.0))
-        self.console.print(f"{task.description}: {done} {self.unit}{rate}, elapsed {elapsed}"
+        self.console.print(f"{task.description}: {done} {unit}{rate}, elapsed {elapsed}"
                            f"{eta}", markup=False, highlight=False, soft_wrap=True)  # fmt: skip
 
 
 @contextlib.contextmanager
 def progress_bar(enabled: bool = True, unit: str = "it") -> Iterator[Progress]:
-    """A rich progress bar on stderr; ``enabled=False`` gives a silent one with the same API."""
+    """A rich progress bar on stderr; ``enabled=False`` gives a silent one with the same API.
+    ``unit`` names what is counted; a task added with ``unit=...`` counts its own."""
     bar = _LoggingProgress(
         TextColumn("{task.description}"),
         BarColumn(),

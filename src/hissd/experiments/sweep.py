@@ -456,7 +456,7 @@ def run_sweep(
                 if status == "running" and spec.name not in run_bars:
                     run_bars[spec.name] = bar.add_task(
                         f"  {spec.name}", total=updates[spec.name],
-                        completed=last_step(results / spec.name),
+                        completed=last_step(results / spec.name), unit="updates",
                     )  # fmt: skip
                 if status in ("finished", "failed"):
                     if spec.name in run_bars:
