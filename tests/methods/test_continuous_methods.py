@@ -1,7 +1,8 @@
-"""The MaMuJoCo methods (BC, TD3-BC, IQL): each learns on a tiny dataset and acts within
-bounds on an unseen task; BC overfits a fixed policy's actions; the disabled agent's data
-action changes nothing; every task weighs the same whatever its size; methods and data
-of other kinds are refused."""
+"""The MaMuJoCo methods (BC, TD3-BC, IQL, ODIS): each learns on a tiny dataset and acts
+within bounds on an unseen task; BC overfits a fixed policy's actions; ODIS switches from
+skill discovery to conservative Q-learning; the disabled agent's data action changes
+nothing; every task weighs the same whatever its size; methods and data of other kinds
+are refused."""
 
 import functools
 
@@ -75,16 +76,19 @@ def test_the_disabled_agents_data_action_changes_nothing(name):
     noise = jax.random.uniform(jax.random.PRNGKey(4), batch.actions.shape, minval=-1, maxval=1)
     altered = batch.replace(actions=batch.actions + noise * (1 - batch.action_mask[:, None]))
     assert not np.allclose(altered.actions, batch.actions)
-    # an update that includes TD3-BC's delayed actor step
-    state = state.replace(step=jnp.ones_like(state.step))
+    # step 1: an update with TD3-BC's delayed actor step; ODIS: both of its phases
+    steps = [1, method.config.pretrain_updates] if name == "odis-mujoco" else [1]
     update = jax.jit(method.update)
-    (new, metrics), (new_altered, metrics_altered) = update(state, batch, key), update(
-        state, altered, key
-    )
-    for term in metrics:
-        np.testing.assert_allclose(metrics[term], metrics_altered[term], rtol=1e-6, err_msg=term)
-    for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(new_altered), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+    for step in steps:
+        start = state.replace(step=jnp.full_like(state.step, step))
+        (new, metrics), (new_altered, metrics_altered) = update(start, batch, key), update(
+            start, altered, key
+        )
+        for term in metrics:
+            np.testing.assert_allclose(metrics[term], metrics_altered[term], rtol=1e-6,
+                                       err_msg=term)  # fmt: skip
+        for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(new_altered), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
 def split(batch):
@@ -101,18 +105,22 @@ def test_every_task_weighs_the_same_whatever_its_size(name):
     # the stochastic target smoothing off, so TD3-BC's critic term is a plain function
     method, _ = build(name, "tiny", ["policy_noise=0.0"] if name == "td3-bc" else [])
     key = jax.random.PRNGKey(1)
-    state = method.init(key, batch)
+    state = jax.jit(method.init)(key, batch)
     if name == "td3-bc":
         state = state.replace(step=jnp.ones_like(state.step))  # this update moves the actor
     if name == "iql":
         # value, policy and Q terms at fixed parameters and targets (an IQL update feeds
         # the updated value network to the others, which mixes the tasks' gradients)
         ones = jnp.ones((*batch.reward.shape, 6))
-        terms = lambda b: {
+        terms = jax.jit(lambda b: {
             "value_loss": method.value_loss(state.value, b.reward[..., None] * 0.5, b),
             "actor_loss": method.actor_loss(state.actor, ones[: b.num_tasks], b),
             "critic_loss": method.critic_loss(state.critic, b.reward[..., None], b),
-        }  # fmt: skip
+        })  # fmt: skip
+    elif name == "odis-mujoco":
+        # the Q-learning phase's terms (discovery draws Gumbel noise of the batch's shape)
+        terms = jax.jit(lambda b: method.value_loss(state.values, state.target, state.discovery,
+                                                    b)[1])  # fmt: skip
     else:
         update = jax.jit(method.update)
         names = ("bc_loss",) if name == "bc" else ("critic_loss", "bc_loss")
@@ -125,6 +133,30 @@ def test_every_task_weighs_the_same_whatever_its_size(name):
     values = jnp.array([[1.0] * 6, [3.0] * 5 + [100.0]])
     mask = jnp.array([[1.0] * 6, [1.0] * 5 + [0.0]])
     np.testing.assert_allclose(per_task_mean(values, mask), 2.0)
+
+
+def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
+    sampler = TransitionSampler(two_tasks(), 32)
+    method, _ = build("odis-mujoco", "tiny", [*OVERRIDES, "pretrain_updates=3"])
+    key = jax.random.PRNGKey(0)
+    init, step = compiled_programs(method, sampler, "fast")
+    state = init(sampler.data, key)
+    metrics, decoders = [], []
+    for i in range(20):
+        state, m = step(state, sampler.data, key, i)
+        metrics.append(jax.device_get(m))
+        decoders.append(jax.device_get(state.discovery["decoder"]))
+    # discovery: no TD term yet; then the skill-value phase, whose loss goes down
+    assert all(m["td_loss"] == 0 for m in metrics[:3])
+    assert all(m["td_loss"] > 0 and m["skill_entropy"] == 0 for m in metrics[3:])
+    q_losses = [float(m["loss"]) for m in metrics[3:]]
+    assert np.mean(q_losses[-3:]) < np.mean(q_losses[:3])
+    # the skills the encoder found are not all one
+    assert metrics[2]["skill_entropy"] > 0.1
+    # the action decoder learns in discovery, then is frozen (no gradient in phase 2)
+    same = lambda a, b: all(jax.tree.leaves(jax.tree.map(np.array_equal, a, b)))
+    assert not same(decoders[0], decoders[2])
+    assert all(same(decoders[2], later) for later in decoders[3:])
 
 
 def test_bc_overfits_a_fixed_policys_actions():

@@ -26,6 +26,7 @@ from hissd.methods.bc_continuous import ContinuousBcConfig, ContinuousBehaviourC
 from hissd.methods.hissd import Hissd, HissdConfig
 from hissd.methods.iql import Iql, IqlConfig
 from hissd.methods.odis import Odis, OdisConfig
+from hissd.methods.odis_continuous import OdisContinuous, OdisContinuousConfig
 from hissd.methods.td3bc import Td3Bc, Td3BcConfig
 from hissd.methods.updet_m import UpdetConfig, UpdetM
 from hissd.training import TrainConfig
@@ -76,12 +77,15 @@ METHODS: dict[str, MethodEntry] = {
     "updet-m": MethodEntry(UpdetM, UpdetConfig, relative_cost=1.5),
     "odis": MethodEntry(Odis, OdisConfig, relative_cost=1.8),
     # the paper's MAMuJoCo baselines (continuous actions, the halfcheetah set); costs are
-    # relative to this BC's (per update at the small preset: BC 3.1 ms, TD3-BC 11 ms, IQL
-    # 15 ms; benchmarks/results/mamujoco_update.md)
+    # relative to this BC's, per update at the small preset (BC 7.4 ms, TD3-BC 26 ms, IQL
+    # 36 ms, ODIS 20 ms in one run, benchmarks/results/mamujoco_update.md)
     "bc": MethodEntry(ContinuousBehaviourCloning, ContinuousBcConfig, baseline_rank=0,
                       kind="mamujoco"),
-    "td3-bc": MethodEntry(Td3Bc, Td3BcConfig, relative_cost=3.6, kind="mamujoco"),
+    "td3-bc": MethodEntry(Td3Bc, Td3BcConfig, relative_cost=3.5, kind="mamujoco"),
     "iql": MethodEntry(Iql, IqlConfig, relative_cost=4.9, kind="mamujoco"),
+    # ODIS on MaMuJoCo ("odis" is the SMAX one's name); its two phases cost the same
+    "odis-mujoco": MethodEntry(OdisContinuous, OdisContinuousConfig, relative_cost=2.8,
+                               kind="mamujoco"),
 }
 
 
@@ -151,32 +155,37 @@ PER_DATA_FORMAT: dict[str, dict] = {
 # TD3-BC and IQL; eps 0.9 is IQL's expectile. alpha 10 (the planner's temperature, Eq. 6)
 # and beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's and apply to none of these
 # baselines; TD3-BC's alpha (2.5) and IQL's inverse temperature (3.0) are their authors'.
-# Costs per update on one core of this 2-core CPU, shared with background jobs
-# (benchmarks/results/mamujoco_update*.md).
+# Costs per update on one core of this 2-core CPU, shared with background jobs whose load
+# changes the rates by 2x (benchmarks/mamujoco_update.py; the files of its last runs,
+# benchmarks/results/mamujoco_update*.md, at load average 5-6; an earlier run at load 4
+# measured about half: small BC 3.2 ms, TD3-BC 11 ms, IQL 15 ms; paper 18, 89, 131 ms).
 MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
-    # The paper's: BC 18 ms, TD3-BC 89 ms, IQL 131 ms per update, i.e. 5 h, 25 h and 36 h
-    # for the 1e6 updates (the per-agent MLPs see 5 tasks x 128 x 6 agents = 3840 rows)
+    # The paper's: BC 21 ms, TD3-BC 155 ms, IQL 296 ms, ODIS 144 ms per update, i.e. 6 h,
+    # 43 h, 82 h and 40 h for the 1e6 updates (5 tasks x 128 x 6 agents = 3840 rows per
+    # MLP call); a run of this preset wants a GPU
     "paper": (
         TrainConfig(task_set="halfcheetah", updates=1_000_000, batch_per_task=128,
                     eval_every=100_000, checkpoint_every=10_000, log_every=1_000),
         {"hidden": (256, 256), "lr": 5e-4, "gamma": 0.99, "target_rate": 0.005,
-         "expectile": 0.9},
+         "expectile": 0.9, "pretrain_updates": 300_000},
     ),
     # A 5-method x 3-seed comparison in about an hour on 2 cores (one run per core): width
-    # 128, 64 transitions per task, 20000 updates. BC 3.2 ms, TD3-BC 11 ms, IQL 15 ms per
-    # update (1.1, 3.7, 5.0 minutes of updates), plus ~10 s of compilation and four
-    # evaluations of the 7 tasks x 32 episodes x 1000 steps (~20 s each): 2.5 to 6.5
-    # minutes a run, 15 runs of at most IQL's cost ~50 minutes on two lanes
+    # 128, 64 transitions per task, 20000 updates (ODIS: 6000 of discovery). BC 7.4 ms,
+    # TD3-BC 26 ms, IQL 36 ms, ODIS 20 ms per update at load 5-6 (3.2, 11, 15 ms at load
+    # 4), plus compilation and four evaluations of 7 tasks x 32 episodes x 1000 steps. A
+    # whole run through `hissd sweep` at load 4-5, random data: BC 3.5 min, TD3-BC
+    # 8.6 min, IQL 10.1 min; 15 such runs ~60 minutes on two lanes
     "small": (
         TrainConfig(task_set="halfcheetah", updates=20_000, batch_per_task=64,
                     eval_every=5_000, checkpoint_every=5_000, log_every=100),
-        {"hidden": (128, 128), "lr": 5e-4},
+        {"hidden": (128, 128), "lr": 5e-4, "pretrain_updates": 6_000},
     ),
-    # tests and smoke runs: a few seconds of updates, short evaluations
+    # tests and smoke runs: a few seconds of updates, short evaluations (ODIS: discovery
+    # only, as SMAX's tiny preset)
     "tiny": (
         TrainConfig(task_set="halfcheetah", updates=20, batch_per_task=16, eval_every=0,
                     checkpoint_every=10, eval_episodes=4, compile="fast"),
-        {"hidden": (32, 32), "lr": 1e-3},
+        {"hidden": (32, 32), "lr": 1e-3, "pretrain_updates": 100},
     ),
 }  # fmt: skip
 

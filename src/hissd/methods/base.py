@@ -11,6 +11,12 @@ state (PureJaxRL style):
   the total objective the step minimised;
 - ``policy`` and ``policy_params(state)``: a :class:`~hissd.policy.Policy` and the
   parameters it acts with, for the evaluator (decentralised execution).
+
+The MaMuJoCo methods (``task_kind = "mamujoco"``) have the same four members over
+transitions: their batches are one stacked
+:class:`~hissd.data.continuous_sampler.TransitionBatch` of every source task, and their
+policy a :class:`~hissd.continuous_policy.ContinuousPolicy`. A method without
+``task_kind`` trains on SMAX (or SMAC) data.
 """
 
 from __future__ import annotations

@@ -1,0 +1,325 @@
+"""ODIS on MaMuJoCo (Zhang et al., "Discovering Generalizable Multi-agent Coordination
+Skills from Multi-task Offline Data", ICLR 2023; the paper's MAMuJoCo baseline): the
+SMAX method of :mod:`hissd.methods.odis` with per-agent MLPs and a continuous
+skill-conditioned action decoder.
+
+Two phases in one method (chosen by the update counter, inside jit):
+
+1. Skill discovery (``pretrain_updates`` steps). A skill encoder ``q(z | o_k, a_k, s)``
+   reads one agent's features, its applied action and the global state and picks one of
+   ``skills`` discrete skills with a straight-through Gumbel-softmax. Two decoders make
+   the skills meaningful: the skill-conditioned action decoder ``pi(o_k, z_k)`` (a
+   ``tanh`` MLP, used at execution) reconstructs the agent's action (squared error on the
+   action mask), and a state model ``f(s_t, z^{1:K})`` reconstructs the next global state
+   from the current one and every agent's skill, so that skills carry the team's
+   coordination. A small bonus on the entropy of the batch's average skill use keeps
+   every skill in use::
+
+       L_discovery = E[ ||pi(o_k, z_k) - a_k||^2_mask ] + E[ ||f(s_t, z) - s_{t+1}||^2 ]
+                     - skill_entropy_bonus * H(mean skill use)
+
+2. Skill-level conservative Q-learning. The frozen encoder labels each agent-step with its
+   skill ``z_k``; a skill-value network ``Q(o_k, .)`` (one value per skill) is mixed into
+   ``Q_tot(s, z) = mix_s(Q_1(o_1, z_1), ..., Q_K(o_K, z_K))`` by a monotonic QMIX mixer
+   conditioned on the global state (Rashid et al. 2018: hypernetwork weights made
+   non-negative), trained with double-Q TD targets and ODIS's CQL(H) penalty over skills
+   (Kumar et al. 2020, Eq. 4)::
+
+       y     = r + gamma (1 - terminated) Q_tot_target(s', argmax_z Q(o'_k, z))
+       L_Q   = E[(Q_tot(s, z) - y)^2] + conservative * E[logsumexp_z Q(o_k, z) - Q(o_k, z_k)]
+
+   The action decoder is frozen (no gradient reaches it), as in the authors' learner.
+
+Execution: each agent picks ``z = argmax_z Q(o_k, z)`` and acts with ``pi(o_k, z)``.
+
+Each expectation is the mean over tasks of each task's mean
+(:func:`hissd.methods.continuous.per_task_mean`). The disabled agent (its ``action_mask``
+row is 0): its skill choice changes nothing in the environment, so it is left out of
+every skill and action term (the decoder's error, the mixer's inputs, the CQL penalty);
+the encoder still sees its applied action (0) when labelling it, and the state model
+its label.
+
+Defaults are the authors' SMAC settings (the ODIS repository's ``odis.yaml``: 3 skills,
+CQL 5.0, discovery for 30 % of the updates), with the paper's MAMuJoCo widths, gamma and
+target rate. Choices of this port (ODIS itself has no MaMuJoCo version): per-agent MLPs
+over the padded features instead of the entity transformer (every task has the same
+agents), the global state (HalfCheetah's 17 numbers) instead of state tokens, and a
+QMIX mixer instead of the multi-task attention mixer, which mixes over state tokens.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from hissd.data.continuous_sampler import TransitionBatch
+from hissd.methods.common import agent_q_values, conservative_penalty, momentum_update
+from hissd.methods.continuous import (
+    TASK_KIND,
+    Actor,
+    ContinuousConfig,
+    adam,
+    check_action_dim,
+    per_task_mean,
+)
+from hissd.nets import MLP
+
+
+@dataclass(frozen=True)
+class OdisContinuousConfig(ContinuousConfig):
+    """ODIS hyper-parameters: skill discovery for ``pretrain_updates``, then conservative
+    Q-learning over the discovered skills."""
+
+    skills: int = 3
+    pretrain_updates: int = 300_000  # 30 % of the paper preset's 1e6 updates
+    gumbel_temperature: float = 1.0
+    skill_entropy_bonus: float = 0.01
+    gamma: float = 0.99
+    conservative: float = 5.0
+    target_rate: float = 0.005
+    mixer_dim: int = 32  # QMIX's mixing width
+    reward_scale: float = 1.0  # rewards are used raw (HalfCheetah's own scale)
+
+
+class SkillEncoder(nn.Module):
+    """``q(z | o_k, a_k, s)``: skill logits ``[..., K, skills]``."""
+
+    hidden: Sequence[int]
+    skills: int
+
+    @nn.compact
+    def __call__(self, features: jax.Array, actions: jax.Array, state: jax.Array) -> jax.Array:
+        state = jnp.broadcast_to(state[..., None, :], (*features.shape[:-1], state.shape[-1]))
+        return MLP((*self.hidden, self.skills))(jnp.concatenate([features, actions, state], -1))
+
+
+class StateModel(nn.Module):
+    """``f(s_t, z^{1:K}) -> s_{t+1}``: the next global state from the current one and every
+    agent's skill (one-hot, 0 for agents left out)."""
+
+    hidden: Sequence[int]
+
+    @nn.compact
+    def __call__(self, state: jax.Array, skills: jax.Array) -> jax.Array:
+        x = jnp.concatenate([state, skills.reshape(*skills.shape[:-2], -1)], -1)
+        return MLP((*self.hidden, state.shape[-1]))(x)
+
+
+class SkillDecoder(nn.Module):
+    """``pi(o_k, z_k) -> a_k`` in (-1, 1): the skill-conditioned action decoder."""
+
+    hidden: Sequence[int]
+    action_dim: int
+
+    @nn.compact
+    def __call__(self, features: jax.Array, skill: jax.Array) -> jax.Array:
+        return Actor(self.hidden, self.action_dim)(jnp.concatenate([features, skill], -1))
+
+
+class SkillValue(nn.Module):
+    """``Q(o_k, .)``: one value per skill, ``[..., K, skills]``."""
+
+    hidden: Sequence[int]
+    skills: int
+
+    @nn.compact
+    def __call__(self, features: jax.Array) -> jax.Array:
+        return MLP((*self.hidden, self.skills))(features)
+
+
+class MonotonicMixer(nn.Module):
+    """QMIX's mixer (Rashid et al. 2018): ``Q_tot = w2(s) . elu(q W1(s) + b1(s)) + V(s)``
+    with ``W1, w2 >= 0`` (absolute values of hypernetwork outputs), so ``Q_tot`` never
+    decreases in any agent's value. ``q`` ``[..., K]``, ``state`` ``[..., S]``."""
+
+    dim: int
+
+    @nn.compact
+    def __call__(self, q: jax.Array, state: jax.Array) -> jax.Array:
+        k = q.shape[-1]
+        w1 = jnp.abs(nn.Dense(k * self.dim, name="w1")(state)).reshape(*state.shape[:-1], k,
+                                                                       self.dim)  # fmt: skip
+        b1 = nn.Dense(self.dim, name="b1")(state)
+        hidden = nn.elu(jnp.einsum("...k,...kd->...d", q, w1) + b1)
+        w2 = jnp.abs(nn.Dense(self.dim, name="w2")(state))
+        v = MLP((self.dim, 1), name="v")(state)[..., 0]
+        return (hidden * w2).sum(-1) + v
+
+
+@struct.dataclass
+class OdisContinuousState:
+    discovery: Any  # {"encoder", "decoder", "state_model"}
+    values: Any  # {"q", "mixer"}
+    target: Any  # EMA of values
+    discovery_opt: Any
+    values_opt: Any  # over values (the decoder is frozen after discovery)
+    step: jax.Array
+
+
+class OdisContinuous:
+    """ODIS with a continuous skill-conditioned decoder behind the Method interface."""
+
+    task_kind = TASK_KIND
+
+    def __init__(self, config: OdisContinuousConfig | None = None):
+        self.config = config or OdisContinuousConfig()
+        c = self.config
+        hidden = tuple(c.hidden)
+        self.name = "odis-mujoco"
+        self.encoder = SkillEncoder(hidden, c.skills)
+        self.state_model = StateModel(hidden)
+        self.decoder = SkillDecoder(hidden, c.action_dim)
+        self.q = SkillValue(hidden, c.skills)
+        self.mixer = MonotonicMixer(c.mixer_dim)
+        self._policy = OdisContinuousPolicy(self)
+
+    def init(self, key: jax.Array, batch: TransitionBatch) -> OdisContinuousState:
+        check_action_dim(self.config, batch)
+        c = self.config
+        obs, actions, state = batch.obs[0, :1], batch.actions[0, :1], batch.state[0, :1]
+        skill = jnp.zeros((*obs.shape[:-1], c.skills))
+        keys = jax.random.split(key, 5)
+        discovery = {
+            "encoder": self.encoder.init(keys[0], obs, actions, state),
+            "decoder": self.decoder.init(keys[1], obs, skill),
+            "state_model": self.state_model.init(keys[2], state, skill),
+        }
+        values = {"q": self.q.init(keys[3], obs),
+                  "mixer": self.mixer.init(keys[4], jnp.zeros(obs.shape[:-1]), state)}  # fmt: skip
+        optimiser = adam(c)
+        return OdisContinuousState(
+            discovery=discovery, values=values, target=values,
+            discovery_opt=optimiser.init(discovery), values_opt=optimiser.init(values),
+            step=jnp.zeros((), jnp.int32),
+        )  # fmt: skip
+
+    def labels(self, encoder: Any, batch: TransitionBatch) -> jax.Array:
+        """The encoder's skill of every agent-step, ``[N, B, K]`` (phase 2's actions)."""
+        obs = batch.obs * batch.feature_mask[:, None]
+        return self.encoder.apply(encoder, obs, batch.applied_actions(), batch.state).argmax(-1)
+
+    # -- phase 1 ---------------------------------------------------------------------------
+    def discovery_loss(
+        self, discovery: Any, batch: TransitionBatch, key: jax.Array
+    ) -> tuple[jax.Array, dict]:
+        """``L_discovery`` of the module docstring, and its terms."""
+        c = self.config
+        obs = batch.obs * batch.feature_mask[:, None]
+        actions, mask, acting = batch.applied_actions(), batch.action_mask[:, None], batch.acting()
+        logits = self.encoder.apply(discovery["encoder"], obs, actions, batch.state)
+        soft = jax.nn.softmax((logits + jax.random.gumbel(key, logits.shape))
+                              / c.gumbel_temperature)  # fmt: skip
+        hard = jax.nn.one_hot(soft.argmax(-1), c.skills)
+        skill = soft + jax.lax.stop_gradient(hard - soft)  # straight-through
+        decoded = self.decoder.apply(discovery["decoder"], obs, skill)
+        reconstruction = per_task_mean((decoded - actions) ** 2, mask)
+        predicted = self.state_model.apply(discovery["state_model"], batch.state,
+                                           skill * acting[..., None])  # fmt: skip
+        prediction = per_task_mean(((predicted - batch.next_state) ** 2).mean(-1),
+                                   jnp.ones(batch.reward.shape))  # fmt: skip
+        # each task's average skill use over its acting agents, averaged over the tasks
+        use = jnp.stack([per_task_mean(p, acting) for p in jnp.moveaxis(jax.nn.softmax(logits),
+                                                                       -1, 0)])  # fmt: skip
+        skill_entropy = -(use * jnp.log(use + 1e-8)).sum()
+        loss = reconstruction + prediction - c.skill_entropy_bonus * skill_entropy
+        return loss, dict(bc_loss=reconstruction, state_error=prediction,
+                          skill_entropy=skill_entropy)  # fmt: skip
+
+    def _discover(self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array):
+        (loss, metrics), grads = jax.value_and_grad(self.discovery_loss, has_aux=True)(
+            state.discovery, batch, key
+        )
+        updates, opt = adam(self.config).update(grads, state.discovery_opt, state.discovery)
+        discovery = optax.apply_updates(state.discovery, updates)
+        zero = jnp.zeros(())
+        return state.replace(discovery=discovery, discovery_opt=opt), dict(
+            loss=loss, td_loss=zero, cql=zero, **metrics
+        )
+
+    # -- phase 2 ---------------------------------------------------------------------------
+    def value_loss(
+        self, values: Any, target_values: Any, discovery: Any, batch: TransitionBatch
+    ) -> tuple[jax.Array, dict]:
+        """``L_Q`` of the module docstring (double-Q TD of the mixed skill values plus the
+        CQL penalty over skills), and its terms."""
+        c = self.config
+        acting = batch.acting()
+        obs = batch.obs * batch.feature_mask[:, None]
+        next_obs = batch.next_obs * batch.feature_mask[:, None]
+        label = self.labels(discovery["encoder"], batch)
+        # double Q: the online network picks the next skills, the target values them
+        best_next = jax.lax.stop_gradient(self.q.apply(values["q"], next_obs)).argmax(-1)
+        q_next = agent_q_values(self.q.apply(target_values["q"], next_obs), best_next) * acting
+        total_next = self.mixer.apply(target_values["mixer"], q_next, batch.next_state)
+        not_done = 1.0 - batch.terminated.astype(jnp.float32)
+        target = jax.lax.stop_gradient(c.reward_scale * batch.reward
+                                       + c.gamma * not_done * total_next)  # fmt: skip
+        q = self.q.apply(values["q"], obs)
+        total = self.mixer.apply(values["mixer"], agent_q_values(q, label) * acting, batch.state)
+        td = per_task_mean((total - target) ** 2, jnp.ones(batch.reward.shape))
+        every_skill = jnp.ones(q.shape, jnp.bool_)
+        cql = per_task_mean(conservative_penalty(q, every_skill, label), acting)
+        return td + c.conservative * cql, dict(td_loss=td, cql=cql)
+
+    def _learn_values(self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array):
+        c = self.config
+        (loss, metrics), grads = jax.value_and_grad(self.value_loss, has_aux=True)(
+            state.values, state.target, state.discovery, batch
+        )
+        updates, opt = adam(c).update(grads, state.values_opt, state.values)
+        values = optax.apply_updates(state.values, updates)
+        # the frozen decoder's reconstruction of the data's actions, logged
+        obs = batch.obs * batch.feature_mask[:, None]
+        skill = jax.nn.one_hot(self.labels(state.discovery["encoder"], batch), c.skills)
+        decoded = self.decoder.apply(state.discovery["decoder"], obs, skill)
+        bc = per_task_mean((decoded - batch.applied_actions()) ** 2, batch.action_mask[:, None])
+        new_state = state.replace(values=values, values_opt=opt,
+                                  target=momentum_update(values, state.target, c.target_rate))
+        zero = jnp.zeros(())
+        return new_state, dict(loss=loss, bc_loss=bc, state_error=zero, skill_entropy=zero,
+                               **metrics)  # fmt: skip
+
+    def update(
+        self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array
+    ) -> tuple[OdisContinuousState, dict]:
+        """Skill discovery for the first ``pretrain_updates`` steps, then skill-level
+        conservative Q-learning (both branches are compiled; one runs)."""
+        new_state, metrics = jax.lax.cond(
+            state.step < self.config.pretrain_updates,
+            lambda s: self._discover(s, batch, key),
+            lambda s: self._learn_values(s, batch, key),
+            state,
+        )
+        return new_state.replace(step=state.step + 1), metrics
+
+    @property
+    def policy(self) -> OdisContinuousPolicy:
+        return self._policy
+
+    def policy_params(self, state: OdisContinuousState) -> Any:
+        return {"q": state.values["q"], "decoder": state.discovery["decoder"]}
+
+
+@dataclass(frozen=True)
+class OdisContinuousPolicy:
+    """A :class:`~hissd.continuous_policy.ContinuousPolicy`: each agent picks the skill with
+    the highest Q and acts with the skill-conditioned decoder (greedy; the key is unused)."""
+
+    method: OdisContinuous
+
+    @property
+    def action_dim(self) -> int:
+        return self.method.config.action_dim
+
+    def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
+        m = self.method
+        features = obs * mask
+        skill = m.q.apply(params["q"], features).argmax(-1)
+        return m.decoder.apply(params["decoder"], features, jax.nn.one_hot(skill, m.config.skills))
