@@ -1,4 +1,4 @@
-"""The MaMuJoCo methods (BC, TD3-BC, IQL): each learns on a tiny dataset and acts within
+"""The MaMuJoCo methods (BC, TD3-BC, IQL, HiSSD): each learns on a tiny dataset and acts within
 bounds on an unseen task; BC overfits a fixed policy's actions; the disabled agent's data
 action changes nothing; every task weighs the same whatever its size; methods and data
 of other kinds are refused."""
@@ -113,6 +113,12 @@ def test_every_task_weighs_the_same_whatever_its_size(name):
             "actor_loss": method.actor_loss(state.actor, ones[: b.num_tasks], b),
             "critic_loss": method.critic_loss(state.critic, b.reward[..., None], b),
         }  # fmt: skip
+    elif name == "hissd-mujoco":
+        # value, planner and behaviour-cloning terms at fixed parameters (InfoNCE pairs the
+        # tasks by definition; an update feeds each step's parameters to the next)
+        names = ("value_loss", "planner_loss", "bc_loss")
+        losses = jax.jit(method.losses)
+        terms = lambda b: {k: v for k, v in losses(state, b, key).items() if k in names}
     else:
         update = jax.jit(method.update)
         names = ("bc_loss",) if name == "bc" else ("critic_loss", "bc_loss")

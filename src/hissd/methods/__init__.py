@@ -6,8 +6,8 @@ of its fields, to the method's config otherwise.
 
 A method trains on one kind of task set (:attr:`hissd.envs.task_sets.TaskSet.kind`): the
 SMAX methods (entity transformers, discrete actions) on ``smax`` sets, the MaMuJoCo
-methods (per-agent MLPs, continuous actions: ``bc``, ``td3-bc``, ``iql``) on ``mamujoco``
-sets. Each kind has its own presets (:data:`PRESETS`, :data:`MUJOCO_PRESETS`).
+methods (per-agent MLPs, continuous actions: ``bc``, ``td3-bc``, ``iql``, ``hissd-mujoco``)
+on ``mamujoco`` sets. Each kind has its own presets (:data:`PRESETS`, :data:`MUJOCO_PRESETS`).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from hissd.methods.base import Method
 from hissd.methods.bc import BcConfig, BehaviourCloning
 from hissd.methods.bc_continuous import ContinuousBcConfig, ContinuousBehaviourCloning
 from hissd.methods.hissd import Hissd, HissdConfig
+from hissd.methods.hissd_continuous import HissdMujoco, HissdMujocoConfig
 from hissd.methods.iql import Iql, IqlConfig
 from hissd.methods.odis import Odis, OdisConfig
 from hissd.methods.td3bc import Td3Bc, Td3BcConfig
@@ -82,6 +83,9 @@ METHODS: dict[str, MethodEntry] = {
                       kind="mamujoco"),
     "td3-bc": MethodEntry(Td3Bc, Td3BcConfig, relative_cost=3.6, kind="mamujoco"),
     "iql": MethodEntry(Iql, IqlConfig, relative_cost=4.9, kind="mamujoco"),
+    # HiSSD on MaMuJoCo (hissd.methods.hissd_continuous): "hissd" is the SMAX method's name
+    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=1.0,
+                                kind="mamujoco"),
 }
 
 
