@@ -1,6 +1,6 @@
-"""The MaMuJoCo methods (BC, TD3-BC, IQL, ODIS): each learns on a tiny dataset and acts
-within bounds on an unseen task; BC overfits a fixed policy's actions; ODIS switches from
-skill discovery to conservative Q-learning; the disabled agent's data action changes
+"""The MaMuJoCo methods (BC, TD3-BC, IQL, ODIS, HiSSD): each learns on a tiny dataset and
+acts within bounds on an unseen task; BC overfits a fixed policy's actions; ODIS switches
+from skill discovery to conservative Q-learning; the disabled agent's data action changes
 nothing; every task weighs the same whatever its size; methods and data of other kinds
 are refused."""
 
@@ -121,6 +121,12 @@ def test_every_task_weighs_the_same_whatever_its_size(name):
         # the Q-learning phase's terms (discovery draws Gumbel noise of the batch's shape)
         terms = jax.jit(lambda b: method.value_loss(state.values, state.target, state.discovery,
                                                     b)[1])  # fmt: skip
+    elif name == "hissd-mujoco":
+        # value, planner and behaviour-cloning terms at fixed parameters (InfoNCE pairs the
+        # tasks by definition; an update feeds each step's parameters to the next)
+        names = ("value_loss", "planner_loss", "bc_loss")
+        losses = jax.jit(method.losses)
+        terms = lambda b: {k: v for k, v in losses(state, b, key).items() if k in names}
     else:
         update = jax.jit(method.update)
         names = ("bc_loss",) if name == "bc" else ("critic_loss", "bc_loss")
