@@ -88,7 +88,8 @@ METHODS: dict[str, MethodEntry] = {
     "odis-mujoco": MethodEntry(OdisContinuous, OdisContinuousConfig, relative_cost=2.8,
                                kind="mamujoco"),
     # HiSSD on MaMuJoCo (hissd.methods.hissd_continuous): "hissd" is the SMAX method's name
-    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=1.0,
+    # (239 ms per update at the small preset, 27x BC's: benchmarks/results/hissd_mujoco_update.md)
+    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=27.0,
                                 kind="mamujoco"),
 }
 
@@ -173,12 +174,13 @@ MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
         {"hidden": (256, 256), "lr": 5e-4, "gamma": 0.99, "target_rate": 0.005,
          "expectile": 0.9, "pretrain_updates": 300_000},
     ),
-    # A 5-method x 3-seed comparison in about an hour on 2 cores (one run per core): width
+    # The four baselines x 3 seeds in about an hour on 2 cores (one run per core): width
     # 128, 64 transitions per task, 20000 updates (ODIS: 6000 of discovery). BC 7.4 ms,
     # TD3-BC 26 ms, IQL 36 ms, ODIS 20 ms per update at load 5-6 (3.2, 11, 15 ms at load
     # 4), plus compilation and four evaluations of 7 tasks x 32 episodes x 1000 steps. A
-    # whole run through `hissd sweep` at load 4-5, random data: BC 3.5 min, TD3-BC
-    # 8.6 min, IQL 10.1 min; 15 such runs ~60 minutes on two lanes
+    # whole run through `hissd sweep` on one core, expert data: BC ~2.5 min, TD3-BC
+    # 5.7 min, IQL 7.1 min, ODIS 9.1 min. HiSSD is not in that hour: 239 ms per update
+    # at load 7 (benchmarks/results/hissd_mujoco_update.md), ~40-80 min a run
     "small": (
         TrainConfig(task_set="halfcheetah", updates=20_000, batch_per_task=64,
                     eval_every=5_000, checkpoint_every=5_000, log_every=100),
