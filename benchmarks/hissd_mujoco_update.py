@@ -32,6 +32,15 @@ from hissd.envs.mamujoco import get_mujoco_task
 from hissd.methods import METHODS, build
 from hissd.training import compiled_programs
 
+HEADER = """# Cost of one MaMuJoCo update: HiSSD beside the baselines
+
+Each table is one process: every method's training step (sampling + update) compiled in
+the optimized mode, then timed in rounds taking turns. Synthetic transitions of the
+halfcheetah set's five source tasks at the preset's sizes. Command:
+`taskset -c 0 python benchmarks/hissd_mujoco_update.py --preset P --updates U --out FILE`.
+The other core ran background jobs throughout: compare the methods within a table.
+"""
+
 
 def machine() -> str:
     model = "unknown cpu"
@@ -138,8 +147,9 @@ def main() -> None:
     print(table)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
+        header = "" if args.out.exists() else HEADER
         with args.out.open("a") as handle:
-            handle.write("\n" + table)
+            handle.write(header + "\n" + table)
 
 
 if __name__ == "__main__":

@@ -83,8 +83,10 @@ METHODS: dict[str, MethodEntry] = {
                       kind="mamujoco"),
     "td3-bc": MethodEntry(Td3Bc, Td3BcConfig, relative_cost=3.6, kind="mamujoco"),
     "iql": MethodEntry(Iql, IqlConfig, relative_cost=4.9, kind="mamujoco"),
-    # HiSSD on MaMuJoCo (hissd.methods.hissd_continuous): "hissd" is the SMAX method's name
-    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=1.0,
+    # HiSSD on MaMuJoCo (hissd.methods.hissd_continuous; "hissd" is the SMAX method's
+    # name): 26-29x this BC's update time at the small preset, measured in one process
+    # (benchmarks/results/hissd_mujoco_update.md)
+    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=28.0,
                                 kind="mamujoco"),
 }
 
@@ -152,14 +154,18 @@ PER_DATA_FORMAT: dict[str, dict] = {
 # transitions per task (TransitionSampler), read from the paper's "batch 128".
 # The paper's MAMuJoCo values (its appendix table) and where they apply here: hidden 256,
 # lr 5e-4, batch 128 and 1e6 steps to every method; gamma 0.99 and target rate 0.005 to
-# TD3-BC and IQL; eps 0.9 is IQL's expectile. alpha 10 (the planner's temperature, Eq. 6)
-# and beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's and apply to none of these
-# baselines; TD3-BC's alpha (2.5) and IQL's inverse temperature (3.0) are their authors'.
+# TD3-BC, IQL and HiSSD; eps 0.9 is IQL's and HiSSD's expectile. alpha 10 (the planner's
+# temperature, Eq. 6) and beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's alone:
+# they are hissd-mujoco's config defaults, not values here, since TD3-BC's alpha (2.5,
+# its authors', as IQL's inverse temperature 3.0) shares the name.
 # Costs per update on one core of this 2-core CPU, shared with background jobs
-# (benchmarks/results/mamujoco_update*.md).
+# (benchmarks/results/mamujoco_update*.md; HiSSD's beside the baselines in one process,
+# benchmarks/results/hissd_mujoco_update.md).
 MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # The paper's: BC 18 ms, TD3-BC 89 ms, IQL 131 ms per update, i.e. 5 h, 25 h and 36 h
-    # for the 1e6 updates (the per-agent MLPs see 5 tasks x 128 x 6 agents = 3840 rows)
+    # for the 1e6 updates (the per-agent MLPs see 5 tasks x 128 x 6 agents = 3840 rows).
+    # HiSSD 0.54 to 1.1 s per update (20-27x BC's in the same process, load average 6-7;
+    # three measurements), 6 to 13 days for the 1e6 updates
     "paper": (
         TrainConfig(task_set="halfcheetah", updates=1_000_000, batch_per_task=128,
                     eval_every=100_000, checkpoint_every=10_000, log_every=1_000),
@@ -170,7 +176,11 @@ MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # 128, 64 transitions per task, 20000 updates. BC 3.2 ms, TD3-BC 11 ms, IQL 15 ms per
     # update (1.1, 3.7, 5.0 minutes of updates), plus ~10 s of compilation and four
     # evaluations of the 7 tasks x 32 episodes x 1000 steps (~20 s each): 2.5 to 6.5
-    # minutes a run, 15 runs of at most IQL's cost ~50 minutes on two lanes
+    # minutes a run, 15 runs of at most IQL's cost ~50 minutes on two lanes. HiSSD (the
+    # same updates, batch and width) 157 ms per update, 28.6x BC's 5.5 ms in the same
+    # process at load average 8 (0.16 to 0.24 s, 26-29x BC, in three measurements; 5000
+    # updates of `hissd train` on the expert data took 526 s, its evaluation included):
+    # 35 to 80 minutes of updates and ~30 s of compilation a run
     "small": (
         TrainConfig(task_set="halfcheetah", updates=20_000, batch_per_task=64,
                     eval_every=5_000, checkpoint_every=5_000, log_every=100),

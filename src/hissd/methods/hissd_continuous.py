@@ -4,13 +4,17 @@
 Reads top to bottom: config, networks, the three losses (small per-sample pure functions,
 each citing its equation), the update step, the policy. The SMAX HiSSD
 (:mod:`hissd.methods.hissd`) is the same algorithm on entity tokens; this file shares its
-equation functions (expectile, planner weight, InfoNCE) and differs in the networks only.
+equation functions (expectile, planner weight, the choice of InfoNCE's positives and
+negatives) and differs in the networks, the batch (transitions, not episodes) and one
+rewritten InfoNCE (the same value, computed as a matrix product).
 
 There is no entity decomposition here: every task of a MaMuJoCo set has the same six
 agents, and an agent's whole feature vector (padded local observation + one-hot agent id,
 :func:`hissd.envs.mamujoco.policy_features`) is one token. The per-agent modules are
-MLPs shared across agents and tasks (width ``hidden``, the paper's 256); the forward
-predictor is the one transformer, a single layer across the ``K`` agents' skill tokens.
+MLPs shared across agents and tasks, each with the hidden layers ``hidden`` (two of 256 in
+the paper preset, like the baselines' networks) and a ``dim = hidden[-1]`` output; the
+forward predictor is the one transformer, a single layer across the ``K`` agents' skill
+tokens.
 
 High-level planner
 - common skill encoder ``pi_h(o_k) -> c_k``;
@@ -26,7 +30,7 @@ Low-level controller
 - task-specific skill encoder ``g(o_k) -> z_k`` with a projection head and a momentum copy
   ``g_bar`` (rate ``eta``), trained with InfoNCE (Eq. 8): the positive of a query agent is
   another agent of the same task and transition, the negatives are the positives drawn
-  from the other source tasks' batches;
+  from the other source tasks' batches (one query per transition: ``B`` per task);
 - action decoder ``pi_l``: an MLP over ``[features, c_k]`` gives ``h_k``; ``[h_k, z_k]``
   goes through an MLP head to the action, ``tanh`` into (-1, 1).
 
