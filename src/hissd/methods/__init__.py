@@ -87,9 +87,10 @@ METHODS: dict[str, MethodEntry] = {
     # ODIS on MaMuJoCo ("odis" is the SMAX one's name); its two phases cost the same
     "odis-mujoco": MethodEntry(OdisContinuous, OdisContinuousConfig, relative_cost=2.8,
                                kind="mamujoco"),
-    # HiSSD on MaMuJoCo (hissd.methods.hissd_continuous): "hissd" is the SMAX method's name
-    # (239 ms per update at the small preset, 27x BC's: benchmarks/results/hissd_mujoco_update.md)
-    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=27.0,
+    # HiSSD on MaMuJoCo (hissd.methods.hissd_continuous; "hissd" is the SMAX method's
+    # name): 26-29x this BC's update time at the small preset, measured in one process
+    # (benchmarks/results/hissd_mujoco_update.md)
+    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=28.0,
                                 kind="mamujoco"),
 }
 
@@ -157,17 +158,20 @@ PER_DATA_FORMAT: dict[str, dict] = {
 # transitions per task (TransitionSampler), read from the paper's "batch 128".
 # The paper's MAMuJoCo values (its appendix table) and where they apply here: hidden 256,
 # lr 5e-4, batch 128 and 1e6 steps to every method; gamma 0.99 and target rate 0.005 to
-# TD3-BC and IQL; eps 0.9 is IQL's expectile. alpha 10 (the planner's temperature, Eq. 6)
-# and beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's and apply to none of these
-# baselines; TD3-BC's alpha (2.5) and IQL's inverse temperature (3.0) are their authors'.
+# TD3-BC, IQL, ODIS and HiSSD; eps 0.9 is IQL's and HiSSD's expectile. alpha 10 (the
+# planner's temperature, Eq. 6) and beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's
+# alone: they are hissd-mujoco's config defaults, not values here, since TD3-BC's alpha
+# (2.5, its authors', as IQL's inverse temperature 3.0) shares the name.
 # Costs per update on one core of this 2-core CPU, shared with background jobs whose load
 # changes the rates by 2x (benchmarks/mamujoco_update.py; the files of its last runs,
 # benchmarks/results/mamujoco_update*.md, at load average 5-6; an earlier run at load 4
-# measured about half: small BC 3.2 ms, TD3-BC 11 ms, IQL 15 ms; paper 18, 89, 131 ms).
+# measured about half: small BC 3.2 ms, TD3-BC 11 ms, IQL 15 ms; paper 18, 89, 131 ms;
+# HiSSD's beside the baselines in one process, benchmarks/results/hissd_mujoco_update.md).
 MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # The paper's: BC 21 ms, TD3-BC 155 ms, IQL 296 ms, ODIS 144 ms per update, i.e. 6 h,
     # 43 h, 82 h and 40 h for the 1e6 updates (5 tasks x 128 x 6 agents = 3840 rows per
-    # MLP call); a run of this preset wants a GPU
+    # MLP call); HiSSD 0.54 to 1.1 s per update (20-27x BC's in the same process), 6 to
+    # 13 days: a run of this preset wants a GPU
     "paper": (
         TrainConfig(task_set="halfcheetah", updates=1_000_000, batch_per_task=128,
                     eval_every=100_000, checkpoint_every=10_000, log_every=1_000),
@@ -178,9 +182,11 @@ MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # 128, 64 transitions per task, 20000 updates (ODIS: 6000 of discovery). BC 7.4 ms,
     # TD3-BC 26 ms, IQL 36 ms, ODIS 20 ms per update at load 5-6 (3.2, 11, 15 ms at load
     # 4), plus compilation and four evaluations of 7 tasks x 32 episodes x 1000 steps. A
-    # whole run through `hissd sweep` on one core, expert data: BC ~2.5 min, TD3-BC
-    # 5.7 min, IQL 7.1 min, ODIS 9.1 min. HiSSD is not in that hour: 239 ms per update
-    # at load 7 (benchmarks/results/hissd_mujoco_update.md), ~40-80 min a run
+    # whole run through `hissd sweep` on one core, expert data: BC 2.5-2.7 min, TD3-BC
+    # 5.5-5.8 min, IQL 6.8-7.5 min, ODIS 9.1 min. HiSSD (the same updates, batch and
+    # width) is not in that hour: 157 ms per update, 26-29x BC's in the same process
+    # (5000 updates of `hissd train` on the expert data took 526 s, its evaluation
+    # included): 35 to 80 minutes of updates and ~30 s of compilation a run
     "small": (
         TrainConfig(task_set="halfcheetah", updates=20_000, batch_per_task=64,
                     eval_every=5_000, checkpoint_every=5_000, log_every=100),
