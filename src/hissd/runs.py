@@ -266,3 +266,23 @@ def group_by_method(runs: Sequence[RunResult]) -> dict[str, list[RunResult]]:
     for run in runs:
         out.setdefault(run.method, []).append(run)
     return out
+
+
+def segments_wall(evaluations: Sequence[dict]) -> float:
+    """Wall time of a behaviour run over all its (resumed) segments: each segment's
+    ``wall_s`` restarts from 0."""
+    total, last = 0.0, 0.0
+    for e in evaluations:
+        if e["wall_s"] < last:
+            total += last
+        last = e["wall_s"]
+    return total + last
+
+
+def check_same_run(recorded: dict, config: Any, run_dir: Path, free: set[str]) -> None:
+    """A behaviour run resumes only under the config it was started with, except the
+    ``free`` fields (those that do not change the learner's state)."""
+    for name, value in dataclasses.asdict(config).items():
+        if name not in free and name in recorded and recorded[name] != value:
+            raise HissdError(f"{run_dir / 'config.json'}: field {name!r} is {recorded[name]!r}, "
+                             f"the resumed run asks for {value!r}")  # fmt: skip

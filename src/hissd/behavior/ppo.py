@@ -52,9 +52,11 @@ from hissd.runs import (
     METRICS,
     SUMMARY,
     append_jsonl,
+    check_same_run,
     read_json,
     read_jsonl,
     remove_logs,
+    segments_wall,
     truncate_logs,
 )
 
@@ -512,20 +514,10 @@ def write_summary(run_dir: Path, config: PPOConfig) -> dict:
     metrics = read_jsonl(run_dir / METRICS)
     best = max(evaluations, key=lambda e: e["sampled_win_rate"])
     summary = dict(map=config.map, agent=config.agent, updates=evaluations[-1]["update"],
-                   env_steps=evaluations[-1]["env_steps"], wall_s=_wall(evaluations),
+                   env_steps=evaluations[-1]["env_steps"], wall_s=segments_wall(evaluations),
                    best=best, curve=evaluations, updates_logged=len(metrics))  # fmt: skip
     write_json(run_dir / SUMMARY, summary)
     return summary
-
-
-def _wall(evaluations: list[dict]) -> float:
-    """Wall time over all (resumed) segments of a run."""
-    total, last = 0.0, 0.0
-    for e in evaluations:
-        if e["wall_s"] < last:
-            total += last
-        last = e["wall_s"]
-    return total + last
 
 
 def _check_same_run(recorded: dict, config: PPOConfig, run_dir: Path) -> None:
@@ -533,9 +525,6 @@ def _check_same_run(recorded: dict, config: PPOConfig, run_dir: Path) -> None:
     # none of these changes the learner's state: a run can be extended, its stopping
     # target moved, and the number of kept replay episodes per evaluation changed
     free = {"total_env_steps", "target_win_rate", "replay_episodes", "eval_episodes"}
-    for name, value in dataclasses.asdict(config).items():
-        if name not in free and name in recorded and recorded[name] != value:
-            raise HissdError(f"{run_dir / 'config.json'}: field {name!r} is {recorded[name]!r}, "
-                             f"the resumed run asks for {value!r}")  # fmt: skip
+    check_same_run(recorded, config, run_dir, free)
 
 

@@ -62,9 +62,11 @@ from hissd.runs import (
     METRICS,
     SUMMARY,
     append_jsonl,
+    check_same_run,
     read_json,
     read_jsonl,
     remove_logs,
+    segments_wall,
     truncate_logs,
 )
 
@@ -667,20 +669,10 @@ def write_summary(run_dir: Path, config: SACConfig) -> dict:
     evaluations = read_jsonl(run_dir / EVALUATIONS)
     best = max(evaluations, key=lambda e: e["sampled_return"])
     summary = dict(task=config.task, learner="sac", env_steps=evaluations[-1]["env_steps"],
-                   updates=evaluations[-1]["updates"], wall_s=_wall(evaluations), best=best,
+                   updates=evaluations[-1]["updates"], wall_s=segments_wall(evaluations), best=best,
                    curve=evaluations)  # fmt: skip
     write_json(run_dir / SUMMARY, summary)
     return summary
-
-
-def _wall(evaluations: list[dict]) -> float:
-    """Wall time over all (resumed) segments of a run."""
-    total, last = 0.0, 0.0
-    for e in evaluations:
-        if e["wall_s"] < last:
-            total += last
-        last = e["wall_s"]
-    return total + last
 
 
 def _check_same_run(recorded: dict, config: SACConfig, run_dir: Path) -> None:
@@ -689,7 +681,4 @@ def _check_same_run(recorded: dict, config: SACConfig, run_dir: Path) -> None:
     # run can be extended, evaluated more often, its target moved
     free = {"total_env_steps", "target_return", "eval_episodes", "eval_every_steps",
             "init_from"}  # fmt: skip
-    for name, value in dataclasses.asdict(config).items():
-        if name not in free and name in recorded and recorded[name] != value:
-            raise HissdError(f"{run_dir / 'config.json'}: field {name!r} is {recorded[name]!r}, "
-                             f"the resumed run asks for {value!r}")  # fmt: skip
+    check_same_run(recorded, config, run_dir, free)
