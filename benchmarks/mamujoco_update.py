@@ -15,8 +15,7 @@ preset's updates at that rate. Trailing ``key=value`` overrides change the prese
 from __future__ import annotations
 
 import argparse
-import os
-import platform
+import sys
 import time
 from pathlib import Path
 
@@ -26,25 +25,11 @@ import numpy as np
 from hissd.behavior.collect_mamujoco import collect_mujoco_episodes
 from hissd.continuous_policy import UniformRandomPolicy
 from hissd.envs import get_task_set
-from hissd.envs.mamujoco import environment_version
 from hissd.methods import build
 from hissd.training import compiled_programs, make_sampler
 
-
-def machine() -> str:
-    model = "unknown cpu"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    cores = len(os.sched_getaffinity(0))
-    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
-    return (f"{platform.machine()} {model}, {os.cpu_count()} cpus, this process may use "
-            f"{cores} (affinity), load average {load}; jax {jax.__version__} on "
-            f"{jax.default_backend()}; {environment_version()}")  # fmt: skip
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from mamujoco_evaluator import machine
 
 
 def main() -> None:
