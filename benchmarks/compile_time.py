@@ -49,12 +49,14 @@ def run_one(method_name: str, preset: str, mode: str, maps: list[str]) -> dict:
     key = jax.random.PRNGKey(0)
     init, step = compiled_programs(method, sampler, mode)
     state, init_s = _timed(init, sampler.data, key)
+    cpu = time.process_time()  # CPU seconds: robust to a busy machine, unlike wall time
     lowered, step_lower_s = _timed(step.lower, state, sampler.data, key, 0)
     compiled, step_compile_s = _timed(lowered.compile)
+    step_cpu_s = time.process_time() - cpu
     _timed(compiled, state, sampler.data, key, 0)
     _, step_run_s = _timed(compiled, state, sampler.data, key, 1)
     out = dict(init_s=init_s, step_lower_s=step_lower_s, step_compile_s=step_compile_s,
-               step_run_s=step_run_s, maps={})  # fmt: skip
+               step_run_s=step_run_s, step_cpu_s=step_cpu_s, maps={})  # fmt: skip
     params = method.policy_params(state)
     for name in maps:
         run = make_evaluator(method.policy, SmaxTask(name), config.eval_episodes, True,
@@ -84,8 +86,9 @@ def main() -> None:
     print(f"machine: {platform.machine()}, {os.cpu_count()} cpus, jax {jax.__version__} on "
           f"{jax.default_backend()}; preset {args.preset}; one core per process")  # fmt: skip
     map_cols = " | ".join(f"{m} eval trace / compile / run s" for m in maps)
-    print(f"| method | mode | init s | step trace s | step compile s | update s | {map_cols} |")
-    print("|---" * (6 + len(maps)) + "|")
+    print(f"| method | mode | init s | step trace s | step compile s | step trace + compile "
+          f"CPU s | update s | {map_cols} |")
+    print("|---" * (7 + len(maps)) + "|")
     for method in args.methods.split(","):
         for mode in args.modes.split(","):
             out = subprocess.run(
@@ -97,7 +100,8 @@ def main() -> None:
             cells = " | ".join(f"{r['maps'][m]['lower_s']:.1f} / {r['maps'][m]['compile_s']:.1f}"
                                f" / {r['maps'][m]['run_s']:.2f}" for m in maps)  # fmt: skip
             print(f"| {method} | {mode} | {r['init_s']:.1f} | {r['step_lower_s']:.1f} "
-                  f"| {r['step_compile_s']:.1f} | {r['step_run_s']:.2f} | {cells} |", flush=True)
+                  f"| {r['step_compile_s']:.1f} | {r['step_cpu_s']:.1f} | {r['step_run_s']:.2f} "
+                  f"| {cells} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -42,3 +42,20 @@ def test_a_missing_source_dataset_names_the_file_and_the_command(tmp_path):
     message = str(error.value)
     assert message.startswith(expected) and "\n" not in message
     assert "hissd data collect --task-set marine-easy --quality expert" in message
+
+
+def test_a_checkpoint_of_the_earlier_state_layout_is_refused_by_name(tmp_path):
+    import numpy as np
+
+    from hissd.runs import CHECKPOINT, CheckpointMismatchError, load_checkpoint, save_checkpoint
+
+    state = {"params": np.zeros(3, np.float32)}
+    save_checkpoint(tmp_path, state, 7, {"method": "bc-t"})
+    restored, step = load_checkpoint(tmp_path, state, {"method": "bc-t"})
+    assert step == 7 and np.array_equal(restored["params"], state["params"])
+    record = tmp_path / CHECKPOINT.replace(".msgpack", ".json")
+    meta = json.loads(record.read_text())
+    del meta["state_format"]  # as written before the optimiser state was one flat vector
+    record.write_text(json.dumps(meta))
+    with pytest.raises(CheckpointMismatchError, match=r"checkpoint\.json: field 'state_format'"):
+        load_checkpoint(tmp_path, state, {"method": "bc-t"})

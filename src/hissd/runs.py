@@ -33,6 +33,10 @@ from hissd.io import atomic_write_bytes, atomic_write_text, write_json
 CONFIG = "config.json"
 SUMMARY = "summary.json"
 CHECKPOINT = "checkpoint.msgpack"
+# The layout of a method's training state in its checkpoint. 2: optimiser moments as one
+# flat vector per optimiser (hissd.methods.common.flat); a record without the field was
+# written with per-array moments (1) and cannot be restored into today's state.
+STATE_FORMAT = 2
 METRICS = "metrics.jsonl"
 EVALUATIONS = "evaluations.jsonl"
 LOGS = (METRICS, EVALUATIONS)
@@ -123,7 +127,7 @@ def save_checkpoint(run_dir: Path, state: Any, step: int, record: dict) -> None:
 
     path = Path(run_dir) / CHECKPOINT
     atomic_write_bytes(path, serialization.to_bytes(jax.device_get(state)))
-    write_json(path.with_suffix(".json"), {**record, "step": step})
+    write_json(path.with_suffix(".json"), {**record, "step": step, "state_format": STATE_FORMAT})
 
 
 def load_checkpoint(
@@ -144,6 +148,12 @@ def load_checkpoint(
     run_dir = Path(run_dir)
     meta_path = (run_dir / CHECKPOINT).with_suffix(".json")
     meta = read_json(meta_path, "checkpoint record")
+    if meta.get("state_format", 1) != STATE_FORMAT:
+        raise CheckpointMismatchError(
+            f"{meta_path}: field 'state_format' is {meta.get('state_format', 1)}, expected "
+            f"{STATE_FORMAT} (written by an earlier hissd whose optimiser state is laid out "
+            "otherwise); retrain into another run directory"
+        )
     for key, want in expected.items():
         got = meta.get(key)
         if isinstance(got, dict) and isinstance(want, dict):

@@ -29,9 +29,17 @@ def test_task_mean_is_the_mean_of_each_tasks_masked_mean():
     np.testing.assert_allclose(sliced, 6.0, rtol=1e-6)
 
 
-def duplicate_first_task(batches):
-    """Task 0's episodes twice (along the episode axis), the other tasks as they are."""
-    doubled = jax.tree.map(lambda x: jnp.concatenate([x, x], axis=1), batches[0])
+def first_task_twice(batches, copies_real: bool):
+    """Task 0's first half of episodes twice over (``[e1, e2, e1, e2]``), the copies real or
+    masked out as padding, the other tasks as they are: the same shapes either way, so one
+    compiled update serves both (and :func:`_tiny_hissd`'s, shared with the padding tests)."""
+    first = batches[0]
+    half = first.filled.shape[1] // 2
+    doubled = jax.tree.map(lambda x: jnp.concatenate([x[:, :half], x[:, :half]], axis=1), first)
+    if not copies_real:
+        real = (jnp.arange(2 * half) < half)[None, :, None]
+        doubled = doubled.replace(filled=doubled.filled & real,
+                                  agent_mask=doubled.agent_mask & real[..., None])  # fmt: skip
     return (doubled, *batches[1:])
 
 
@@ -53,13 +61,15 @@ DETERMINISTIC = {
     else name for name in sorted(DETERMINISTIC)
 ])  # fmt: skip
 def test_duplicating_one_tasks_batch_does_not_change_the_loss(name):
+    """Task 0's episodes counted once (copies masked) or twice (copies real): a per-task
+    mean does not change, a mean pooled over agent-steps would (task 0's share doubles)."""
     from conftest import _asymmetric_batches, _tiny_hissd, _tiny_hissd_first_update
 
     key = jax.random.PRNGKey(0)
     if name == "hissd":  # the tiny preset's HiSSD, compiled once with the padding tests
         method, update = _tiny_hissd()
         assert method.config == build("hissd", "tiny")[0].config
-        state, batches, _, once = _tiny_hissd_first_update()
+        state, batches, _, _ = _tiny_hissd_first_update()
     else:
         _, batches = _asymmetric_batches()
         method, _ = build(name, "tiny")
@@ -67,7 +77,7 @@ def test_duplicating_one_tasks_batch_does_not_change_the_loss(name):
         if name == "odis":
             state = state.replace(step=jnp.asarray(method.config.pretrain_updates, jnp.int32))
         update = jax.jit(method.update)
-        _, once = update(state, batches, key)
-    _, twice = update(state, duplicate_first_task(batches), key)
+    _, once = update(state, first_task_twice(batches, copies_real=False), key)
+    _, twice = update(state, first_task_twice(batches, copies_real=True), key)
     for term in DETERMINISTIC[name]:
         np.testing.assert_allclose(once[term], twice[term], rtol=1e-4, atol=1e-6, err_msg=term)

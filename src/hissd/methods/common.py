@@ -182,10 +182,25 @@ def agent_step_tokens(tokens: ObservationTokens, flat_index: jax.Array) -> Obser
     )  # fmt: skip
 
 
+def flat(optimizer: optax.GradientTransformation) -> optax.GradientTransformation:
+    """``optimizer`` applied to all parameters raveled into one vector (``optax.flatten``).
+
+    Adam, weight decay and clipping are elementwise or one global norm, so the update is
+    the same up to the summation order of that norm; but traced leaf by leaf they add ~15
+    operations per parameter array, over half of HiSSD's compiled update (its networks
+    have ~200 arrays per optimiser). One vector cuts the tiny HiSSD update's trace and
+    compile time by ~40 % (18.9k -> 13.0k jaxpr equations; benchmarks/compile_time.py),
+    at the cost of one concatenation and one split per step. The optimiser state is then
+    one vector per moment, so checkpoints of the earlier per-leaf layout do not restore
+    (:data:`hissd.runs.STATE_FORMAT`).
+    """
+    return optax.flatten(optimizer)
+
+
 def clipped_adamw(config: Any) -> optax.GradientTransformation:
-    """The optimiser every method uses: global-norm clipping (``config.max_grad_norm``),
-    then AdamW (``config.lr``, ``config.weight_decay``)."""
-    return optax.chain(
+    """The optimiser every SMAX method uses: global-norm clipping (``config.max_grad_norm``),
+    then AdamW (``config.lr``, ``config.weight_decay``), over one flat vector (:func:`flat`)."""
+    return flat(optax.chain(
         optax.clip_by_global_norm(config.max_grad_norm),
         optax.adamw(config.lr, weight_decay=config.weight_decay),
-    )
+    ))  # fmt: skip

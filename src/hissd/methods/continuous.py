@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from hissd.methods.common import task_mean
+from hissd.methods.common import flat, task_mean
 from hissd.nets import MLP
 
 TASK_KIND = "mamujoco"  # the task-set kind these methods train on (TaskSet.kind)
@@ -44,8 +44,8 @@ class ContinuousConfig:
 
 def adam(config: ContinuousConfig) -> optax.GradientTransformation:
     """Adam at ``config.lr``, the optimiser of TD3-BC and IQL (no weight decay, no clipping,
-    as in their papers)."""
-    return optax.adam(config.lr)
+    as in their papers), over one flat vector (:func:`hissd.methods.common.flat`)."""
+    return flat(optax.adam(config.lr))
 
 
 def check_action_dim(config: ContinuousConfig, batch: Any) -> None:

@@ -85,7 +85,7 @@ import optax
 from flax import struct
 
 from hissd.data.continuous_sampler import TransitionBatch
-from hissd.methods.common import momentum_update
+from hissd.methods.common import flat, momentum_update
 from hissd.methods.continuous import (
     TASK_KIND,
     ContinuousConfig,
@@ -314,8 +314,8 @@ class HissdMujoco:
         self._policy = HissdMujocoPolicy(self)
 
     def _optimizer(self) -> optax.GradientTransformation:
-        return optax.chain(optax.clip_by_global_norm(self.config.max_grad_norm),
-                           optax.adam(self.config.lr))  # fmt: skip
+        return flat(optax.chain(optax.clip_by_global_norm(self.config.max_grad_norm),
+                                optax.adam(self.config.lr)))  # fmt: skip
 
     def value_net(self, batch: TransitionBatch) -> ValueNet:
         return ValueNet(self.config, int(batch.obs.shape[-2]))
