@@ -6,13 +6,15 @@
 # between two evaluations 4000 steps apart, past both the medium band and the paper's
 # expert range (its data average 2,000-3,050). Each run stops at the target return or
 # after STEPS; a run killed at any point continues from its last evaluation when the same
-# command is started again.
+# command is started again. The actor is the learner's default, the decentralised one (a
+# shared per-agent MLP, as the offline methods act); 128-unit networks (actor and
+# critics): a third of the 256-unit decentralised update's time on this CPU.
 #   scripts/train_behavior_sac.sh CORE [STEPS] [TARGET] [TASK ...]
 # then, per task: hissd behavior export --run runs/behavior/sac_TASK
 # Logs: runs/behavior/sac_TASK.log; run directories: runs/behavior/sac_TASK/
 set -euo pipefail
 cd "$(dirname "$0")/.."
-core=$1 steps=${2:-60000} target=${3:-2900}
+core=$1 steps=${2:-150000} target=${3:-2900}
 shift $(( $# < 3 ? $# : 3 ))
 tasks=("$@")
 [ ${#tasks[@]} -gt 0 ] || tasks=(halfcheetah-complete halfcheetah-back-thigh
@@ -20,8 +22,8 @@ tasks=("$@")
 mkdir -p runs/behavior
 (
   for task in "${tasks[@]}"; do
-    taskset -c "$core" hissd behavior train --map "$task" --steps "$steps" --target "$target" \
-      --out "runs/behavior/sac_$task" --seed 1 num_envs=1 eval_every_steps=1000 \
+    nice -n 5 taskset -c "$core" hissd behavior train --map "$task" --steps "$steps" --target "$target" \
+      --out "runs/behavior/sac_$task" --seed 1 num_envs=1 eval_every_steps=1000 hidden=128 actor=decentralised \
       >> "runs/behavior/sac_$task.log" 2>&1
   done
 ) > /dev/null 2>&1 &

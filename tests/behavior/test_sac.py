@@ -1,6 +1,8 @@
 """The SAC behaviour learner of the MaMuJoCo tasks: its losses against hand-computed values,
-the disabled joint kept out of acting and of the entropy, resume bit-identical to an
-uninterrupted run, and checkpoints that refuse another network."""
+the disabled joint kept out of acting and of the entropy, the decentralised actor's
+agents acting on their own features only, resume bit-identical to an uninterrupted run
+(decentralised, the default), checkpoints that refuse another network, and centralised
+checkpoints and configs from before the actor option that still load and act."""
 
 import dataclasses
 import json
@@ -15,10 +17,15 @@ from flax import serialization
 from hissd.behavior.sac import (
     SACConfig,
     TaskGeometry,
+    _check_same_run,
     actor_loss,
+    config_from_record,
     critic_loss,
+    init_state,
     load_policy,
     make_explore,
+    policy_for,
+    save_checkpoint,
     soft_target,
     squashed_sample,
     temperature_loss,
@@ -44,6 +51,45 @@ def test_squashed_log_density_by_hand():
                 - math.log(1 - math.tanh(u) ** 2))  # fmt: skip
     assert float(log_prob[0]) == pytest.approx(expected, rel=1e-5)  # the inactive dim is out
     assert float(action[0, 0]) == pytest.approx(math.tanh(u), rel=1e-6)
+
+
+def test_joint_log_density_sums_the_enabled_agents_only():
+    # three one-joint agents, the middle one disabled: log pi(a) = sum over agents 0 and 2
+    mean, log_std = jnp.array([[0.3, 5.0, -0.2]]), jnp.array([[-0.5, 1.5, 0.1]])
+    key, active = jax.random.PRNGKey(5), jnp.array([1.0, 0.0, 1.0])
+    _, log_prob = squashed_sample(mean, log_std, key, active)
+    eps = np.asarray(jax.random.normal(key, mean.shape))[0]
+    expected = 0.0
+    for k in (0, 2):
+        m, ls = float(mean[0, k]), float(log_std[0, k])
+        u = m + math.exp(ls) * eps[k]
+        expected += (-0.5 * eps[k] ** 2 - ls - 0.5 * math.log(2 * math.pi)
+                     - math.log(1 - math.tanh(u) ** 2))  # fmt: skip
+    assert float(log_prob[0]) == pytest.approx(expected, rel=1e-5)
+    # whatever the disabled agent's Gaussian, the joint density does not move
+    _, other = squashed_sample(mean.at[0, 1].set(-3.0), log_std.at[0, 1].set(-4.0), key, active)
+    assert float(other[0]) == float(log_prob[0])
+
+
+@pytest.mark.parametrize("actor", ["decentralised", "centralised"])
+def test_decentralised_agents_act_on_their_own_features_only(actor):
+    spec = get_mujoco_task("halfcheetah-back-foot")
+    config = dataclasses.replace(TINY, task=spec.name, actor=actor)
+    params = init_state(config, TaskGeometry.of(spec)).actor
+    mask = jnp.asarray(spec.feature_mask())
+    rng = np.random.default_rng(0)
+    obs = jnp.asarray(rng.normal(size=(3, 6, spec.feature_size)), jnp.float32) * mask
+    perturbed = obs.at[:, 4].add(jnp.asarray(rng.normal(size=(3, spec.feature_size))) * mask[4])
+    key = jax.random.PRNGKey(2)
+    for stochastic in (True, False):  # the sample (same key) and the mean, tanh(mean)
+        policy = policy_for(config, spec, stochastic)
+        a, b = (np.asarray(policy.act(params, x, mask, key)) for x in (obs, perturbed))
+        others = [0, 1, 2, 3, 5]
+        if actor == "decentralised":  # agent 4's features reach agent 4's action only
+            np.testing.assert_array_equal(a[:, others], b[:, others])
+            assert np.all(a[:, 4] != b[:, 4])
+        else:  # the centralised actor's every joint reads every agent (the test's power)
+            assert np.all(a[:, others] != b[:, others])
 
 
 def test_losses_by_hand():
@@ -78,8 +124,6 @@ def test_the_disabled_joint_is_never_acted_and_has_no_entropy_target():
     geometry = TaskGeometry.of(spec)
     assert np.asarray(geometry.action_mask).tolist() == [1, 1, 0, 1, 1, 1]
     config = dataclasses.replace(TINY, task=spec.name)
-    from hissd.behavior.sac import init_state
-
     state = init_state(config, geometry)
     explore = make_explore(config, geometry)
     states = jnp.asarray(np.random.default_rng(0).normal(size=(5, spec.state_size)), jnp.float32)
@@ -123,11 +167,36 @@ def test_resume_is_bit_identical_and_checkpoints_load(tmp_path):
         train(dataclasses.replace(TINY, batch_size=9), tmp_path / "whole", progress=False)
 
 
+def test_a_centralised_checkpoint_from_before_the_actor_option_loads_and_acts(tmp_path):
+    # a checkpoint as the committed policies before the option: its config has no "actor"
+    config = dataclasses.replace(TINY, actor="centralised")
+    spec = get_mujoco_task(config.task)
+    state = init_state(config, TaskGeometry.of(spec))
+    path = save_checkpoint(tmp_path, state, config, 40, {})
+    meta = json.loads(path.with_suffix(".json").read_text())
+    del meta["config"]["actor"]
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    assert config_from_record(meta["config"]).actor == "centralised"
+    assert SACConfig().actor == "decentralised"  # while new runs are decentralised
+    policy, actor = load_policy(path, stochastic=False)
+    assert policy.actor == "centralised"
+    result = evaluate_mujoco(policy, actor, spec.with_episode_limit(4), episodes=2)
+    assert result.lengths.tolist() == [4, 4]
+    # its run resumes as centralised only: under the new default, a one-line refusal
+    recorded = {k: v for k, v in dataclasses.asdict(config).items() if k != "actor"}
+    _check_same_run(recorded, config, tmp_path)
+    with pytest.raises(HissdError, match=r"field 'actor' is 'centralised', the resumed run "
+                                         r"asks for 'decentralised'"):  # fmt: skip
+        _check_same_run(recorded, TINY, tmp_path)
+
+
 def test_config_errors_name_the_field():
     with pytest.raises(HissdError, match="field 'update_every' is 7"):
         SACConfig(update_every=7).check()
     with pytest.raises(HissdError, match="field 'random_steps' is 500"):
         SACConfig(random_steps=500, buffer_size=100).check()
+    with pytest.raises(HissdError, match="field 'actor' is 'central'"):
+        SACConfig(actor="central").check()
 
 
 def test_export_chooses_on_reevaluation_and_the_data_follow(tmp_path, monkeypatch):
@@ -161,7 +230,8 @@ def test_export_chooses_on_reevaluation_and_the_data_follow(tmp_path, monkeypatc
 
     table = summarise_policies(tmp_path / "policies")
     assert "## MaMuJoCo (returns)" in table
-    assert f"| {TINY.task} | SAC, centralised joint action | 2,950 (0) | 1,450 (0) | 120 |" in table
+    assert (f"| {TINY.task} | SAC, decentralised actor, centralised critic | 2,950 (0) "
+            "| 1,450 (0) | 120 |") in table  # fmt: skip
 
     fresh_returns[40] = 2000.0  # 0.68 of the expert: no medium in the band
     with pytest.raises(HissdError, match=r"no medium checkpoint with a return in \[1,180, 1,770\]"):
@@ -175,7 +245,8 @@ def test_export_chooses_on_reevaluation_and_the_data_follow(tmp_path, monkeypatc
     assert np.all(data.actions[..., 0, :] == 0.0)  # the back thigh is disabled
     expert, expert_info = read_continuous_dataset(tmp_path / "data" / TINY.task / "expert.h5",
                                                   spec)  # fmt: skip
-    assert "SAC (centralised" in expert_info.behaviour_policy and expert.num_episodes == 3
+    assert "SAC (decentralised actor" in expert_info.behaviour_policy
+    assert expert.num_episodes == 3
     assert (tmp_path / "data" / TINY.task / "expert.md").exists()
     with pytest.raises(HissdError, match=r"no expert behaviour policy for halfcheetah-front-shin"):
         collect_behaviour_dataset("halfcheetah-front-shin", "expert", tmp_path / "data",

@@ -5,7 +5,8 @@ Qualities (the paper's MAMuJoCo data: 100 trajectories of 1000 steps per source 
 
 - ``expert`` and ``medium``: sampled actions of the SAC behaviour policies committed in
   ``behavior_policies/<task>/`` (:mod:`hissd.behavior.sac`, chosen by
-  :mod:`hissd.behavior.export_sac`);
+  :mod:`hissd.behavior.export_sac`), played with the actor their checkpoint's config
+  names (decentralised or centralised), which the card states;
 - ``medium-expert``: the union of the two;
 - ``random``: uniform-random actions (:mod:`hissd.continuous_policy`'s reference).
 
@@ -101,6 +102,13 @@ def collect_reference_dataset(
 
 
 BEHAVIOUR_QUALITIES = ("expert", "medium", "medium-expert")
+# what made the data, for the card (hissd.behavior.sac's two actors; the critic is
+# centralised with either)
+ACTOR_TEXT = {
+    "centralised": "centralised: all agents' observations -> the joint action",
+    "decentralised": "decentralised actor: one shared MLP, each agent's own observation -> "
+                     "its joint; centralised critic",
+}  # fmt: skip
 
 
 def collect_behaviour_dataset(
@@ -117,7 +125,7 @@ def collect_behaviour_dataset(
     (``medium-expert``, collecting a missing part first)."""
     import json
 
-    from hissd.behavior.sac import load_policy
+    from hissd.behavior.sac import config_from_record, load_policy
     from hissd.data.continuous import read_continuous_dataset
 
     spec = get_mujoco_task(task)
@@ -149,7 +157,7 @@ def collect_behaviour_dataset(
     # distinct seeds so medium-expert never holds the same episode twice
     data = collect_mujoco_episodes(policy, actor, spec, episodes, seed * 2 + (quality == "medium"),
                                    vector)  # fmt: skip
-    description = (f"SAC (centralised: all agents' observations -> the joint action; "
+    description = (f"SAC ({ACTOR_TEXT[config_from_record(record['config']).actor]}; "
                    f"hissd.behavior.sac) after {record['env_steps']:,} environment steps, "
                    f"sampled actions, re-evaluated return "
                    f"{record['reevaluation']['return']:,.0f}")  # fmt: skip

@@ -30,7 +30,7 @@ import numpy as np
 from flax import serialization
 
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, MEDIUM_BAND
-from hissd.behavior.sac import load_policy
+from hissd.behavior.sac import config_from_record, load_policy
 from hissd.envs.mamujoco import get_mujoco_task
 from hissd.errors import HissdError
 from hissd.evaluation_mamujoco import run_episodes
@@ -44,7 +44,9 @@ REEVALUATION_SEED = 7  # not a seed of the learning curve's evaluations
 MEDIUM_FRACTION = 0.5
 PAPER_EXPERT_RETURNS = (2000.0, 3050.0)  # the paper's MAMuJoCo data: average returns
 SELECTION_FILE = "selection.json"
-LEARNER = "SAC, centralised joint action"
+# the learner column of behavior.json / the summary table, by the run's actor
+LEARNERS = {"centralised": "SAC, centralised joint action",
+            "decentralised": "SAC, decentralised actor, centralised critic"}  # fmt: skip
 
 
 def _checkpoint(run_dir: Path, env_steps: int) -> Path:
@@ -133,8 +135,8 @@ def export_sac_run(
     from hissd.behavior.summary import plot_curve
 
     run_dir = Path(run_dir)
-    config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
-    task = config["task"]
+    config = config_from_record(read_json(run_dir / CONFIG, "behaviour run config")["config"])
+    task = config.task
     out_dir = Path(out_dir) if out_dir else DEFAULT_POLICY_DIR / task
     selection = select_sac_checkpoints(run_dir, medium_run, max_return)
     if selection["medium"] is None:
@@ -148,7 +150,8 @@ def export_sac_run(
     curves = {str(run_dir): _curve(run_dir)}
     if medium_run:
         curves[str(Path(medium_run))] = _curve(Path(medium_run))
-    meta: dict = {"map": task, "metric": "return", "learner": LEARNER, "selection": selection}
+    meta: dict = {"map": task, "metric": "return", "learner": LEARNERS[config.actor],
+                  "actor": config.actor, "selection": selection}  # fmt: skip
     for quality in ("expert", "medium"):
         chosen = selection[quality]
         ckpt = _checkpoint(Path(chosen["run"]), chosen["env_steps"])

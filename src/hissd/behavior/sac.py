@@ -3,12 +3,27 @@
 Soft actor-critic (Haarnoja et al., 2018, "Soft Actor-Critic Algorithms and
 Applications": twin critics and clipped double-Q, a tanh-squashed Gaussian actor and the
 temperature tuned to a target entropy, its Eqs. 5, 7 and 18) over the *joint* action of a
-task's agents: the actor sees every agent's padded local observation (together they cover
-HalfCheetah's whole state, :attr:`~hissd.envs.mamujoco.MaMuJoCoEnv.observation_index`)
-and outputs all six joints at once. It is a centralised data-making policy, not one of the
-decentralised methods the data train; the cards say so. The disabled joint's output never
-reaches the environment or the critic (the critic sees the *applied* action), and it
-is left out of the log-probability and of the entropy target, so the actor spends no
+task's agents, with one of two actors (:attr:`SACConfig.actor`):
+
+- ``"decentralised"`` (the default): one MLP, shared by all agents, applied to each
+  agent's own :func:`~hissd.envs.mamujoco.policy_features` row (its masked local
+  observation and one-hot id), giving that agent's tanh-Gaussian action; the joint
+  action is the agents' actions stacked, and its log-probability the sum of theirs. The
+  offline methods the data train act exactly so (per agent, on the local observation,
+  shared weights), so they can imitate it; the paper's data came from HAPPO, whose
+  actors are decentralised too. A centralised actor's action depends on joints an agent
+  does not see: per-agent BC on such expert data (returns ~2,650-3,100) reached only
+  1,358 +- 201 on the source tasks (``results/small-halfcheetah-expert/``);
+- ``"centralised"``: one MLP on every agent's padded observation at once (together they
+  cover HalfCheetah's whole state,
+  :attr:`~hissd.envs.mamujoco.MaMuJoCoEnv.observation_index`), outputting all six joints.
+  The earlier data were made so; run configs and checkpoints without the field are
+  read as this one (:func:`config_from_record`).
+
+The twin critics are centralised with either actor (the 17-d state and the applied joint
+action): centralised training, decentralised execution. The disabled joint's output
+never reaches the environment or the critic (the critic sees the *applied* action), and
+it is left out of the log-probability and of the entropy target, so the actor spends no
 entropy on a joint that does nothing.
 
 MuJoCo steps on the CPU outside JAX, so the environment loop is Python: ``num_envs``
@@ -71,6 +86,8 @@ from hissd.runs import (
 )
 
 CHECKPOINT_FORMAT = "hissd-sac-v1"
+ACTORS = ("decentralised", "centralised")
+LEGACY_ACTOR = "centralised"  # what a config or checkpoint without the field was made with
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # the usual clamp (CleanRL, SB3)
 
 
@@ -108,6 +125,9 @@ class SACConfig:
     init_from: str | None = None  # a checkpoint of this learner (fine-tune on another task)
     target_return: float | None = None  # stop once the sampled return reaches it
     compile: str = "optimized"
+    # "decentralised": a shared per-agent MLP on each agent's own features, the kind of
+    # policy the offline methods are (module docstring); "centralised": all agents' at once
+    actor: str = "decentralised"
 
     @property
     def steps_per_round(self) -> int:
@@ -129,14 +149,27 @@ class SACConfig:
         if self.episode_limit % self.update_every:
             raise HissdError(f"SAC config: field 'update_every' is {self.update_every}, "
                              f"expected a divisor of episode_limit {self.episode_limit}")
+        if self.actor not in ACTORS:
+            raise HissdError(f"SAC config: field 'actor' is {self.actor!r}, expected one of "
+                             f"{', '.join(ACTORS)}")  # fmt: skip
         if self.random_steps > self.buffer_size:
             raise HissdError(f"SAC config: field 'random_steps' is {self.random_steps}, "
                              f"expected at most the buffer's {self.buffer_size}")  # fmt: skip
 
 
+def config_from_record(record: dict) -> SACConfig:
+    """The :class:`SACConfig` of a recorded ``config`` (a run's ``config.json``, a
+    checkpoint's ``.json``): unknown fields dropped, and a record without ``actor``
+    (written before the field existed) read as the centralised actor it was made with."""
+    fields = {f.name for f in dataclasses.fields(SACConfig)}
+    return SACConfig(**{"actor": LEGACY_ACTOR,
+                        **{k: v for k, v in record.items() if k in fields}})  # fmt: skip
+
+
 # -------------------------------------------------------------------------------- networks
 class Actor(nn.Module):
-    """Joint features ``[B, K*F]`` -> mean and log-std of the pre-tanh Gaussian ``[B, K*A]``."""
+    """The centralised actor: joint features ``[B, K*F]`` -> mean and log-std of the
+    pre-tanh Gaussian ``[B, K*A]``."""
 
     action_size: int
     hidden: int = 256
@@ -148,6 +181,42 @@ class Actor(nn.Module):
         mean = nn.Dense(self.action_size)(x)
         log_std = jnp.clip(nn.Dense(self.action_size)(x), LOG_STD_MIN, LOG_STD_MAX)
         return mean, log_std
+
+
+class AgentActor(nn.Module):
+    """The decentralised actor, with :class:`Actor`'s signature: joint features
+    ``[B, K*F]`` are split into the ``K`` agents' rows ``[B, K, F]``, one MLP (the same
+    weights for every agent; the one-hot id in the row tells the joints apart) maps each
+    row to that agent's mean and log-std ``[B, K, A]``, stacked back to ``[B, K*A]``. So
+    agent k's action depends on agent k's features only."""
+
+    num_agents: int
+    action_dim: int = 1
+    hidden: int = 256
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+        batch = x.shape[:-1]
+        x = x.reshape(*batch, self.num_agents, -1)  # Dense acts on the last axis: per agent
+        x = nn.relu(nn.Dense(self.hidden)(x))
+        x = nn.relu(nn.Dense(self.hidden)(x))
+        mean = nn.Dense(self.action_dim)(x)
+        log_std = jnp.clip(nn.Dense(self.action_dim)(x), LOG_STD_MIN, LOG_STD_MAX)
+        return mean.reshape(*batch, -1), log_std.reshape(*batch, -1)
+
+
+def actor_network(kind: str, num_agents: int, action_dim: int, hidden: int) -> nn.Module:
+    """The actor of :attr:`SACConfig.actor` for ``num_agents`` agents of ``action_dim``
+    (padded) action dimensions; both map ``[B, K*F]`` to ``[B, K*A]`` means and log-stds."""
+    if kind == "decentralised":
+        return AgentActor(num_agents, action_dim, hidden)
+    if kind == "centralised":
+        return Actor(num_agents * action_dim, hidden)
+    raise HissdError(f"SAC actor {kind!r}: expected one of {', '.join(ACTORS)}")
+
+
+def _actor_of(config: SACConfig, spec: MujocoTaskSpec) -> nn.Module:
+    return actor_network(config.actor, spec.num_agents, spec.action_dim, config.hidden)
 
 
 class Critic(nn.Module):
@@ -255,7 +324,7 @@ def init_state(config: SACConfig, geometry: TaskGeometry) -> LearnerState:
     key, actor_key, critic_key = jax.random.split(key, 3)
     features = jnp.zeros((1, spec.num_agents * spec.feature_size))
     actions = jnp.zeros((1, spec.num_agents * spec.action_dim))
-    actor = Actor(actions.shape[-1], config.hidden).init(actor_key, features)
+    actor = _actor_of(config, spec).init(actor_key, features)
     critic = TwinCritic(config.hidden).init(critic_key, features, actions)
     if config.init_from:
         actor, critic = load_actor_critic(config.init_from, actor, critic)
@@ -301,7 +370,7 @@ def make_learn(config: SACConfig, geometry: TaskGeometry) -> Callable:
     """``learn(state, chunk) -> (state, metrics)``: insert ``chunk`` (flat transitions)
     into the replay ring, then :attr:`SACConfig.updates_per_call` SAC updates (none
     while the buffer holds fewer than ``random_steps`` transitions)."""
-    actor_net = Actor(int(geometry.action_mask.shape[0]), config.hidden)
+    actor_net = _actor_of(config, geometry.spec)
     critic_net = TwinCritic(config.hidden)
     opt = _optimizer(config)
     active = geometry.action_mask
@@ -388,19 +457,21 @@ def make_learn(config: SACConfig, geometry: TaskGeometry) -> Callable:
 @dataclass(frozen=True)
 class SACPolicy:
     """The trained actor as a :class:`~hissd.continuous_policy.ContinuousPolicy`: all
-    agents' features ``[N, K, F]`` in, the joint action ``[N, K, A]`` out; ``stochastic``
-    samples from the squashed Gaussian (the behaviour policy of the datasets), otherwise
-    ``tanh(mean)``."""
+    agents' features ``[N, K, F]`` in, the joint action ``[N, K, A]`` out (each agent's
+    from its own row with the decentralised ``actor``); ``stochastic`` samples from the
+    squashed Gaussian (the behaviour policy of the datasets), otherwise ``tanh(mean)``."""
 
     num_agents: int
     action_dim: int = 1
     hidden: int = 256
     stochastic: bool = True
+    actor: str = LEGACY_ACTOR
 
     def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
         n = obs.shape[0]
         joint = (obs * mask).reshape(n, -1)
-        mean, log_std = Actor(self.num_agents * self.action_dim, self.hidden).apply(params, joint)
+        network = actor_network(self.actor, self.num_agents, self.action_dim, self.hidden)
+        mean, log_std = network.apply(params, joint)
         if self.stochastic:
             action, _ = squashed_sample(mean, log_std, key, jnp.ones_like(mean))
         else:
@@ -409,12 +480,12 @@ class SACPolicy:
 
 
 def policy_for(config: SACConfig, spec: MujocoTaskSpec, stochastic: bool = True) -> SACPolicy:
-    return SACPolicy(spec.num_agents, spec.action_dim, config.hidden, stochastic)
+    return SACPolicy(spec.num_agents, spec.action_dim, config.hidden, stochastic, config.actor)
 
 
 def make_explore(config: SACConfig, geometry: TaskGeometry) -> Callable:
     """``explore(actor, states [N, S], key, uniform) -> applied actions [N, K*A]``."""
-    actor_net = Actor(int(geometry.action_mask.shape[0]), config.hidden)
+    actor_net = _actor_of(config, geometry.spec)
     active = geometry.action_mask
 
     @jax.jit
@@ -479,12 +550,10 @@ def load_policy(path: str | Path, stochastic: bool = True) -> tuple[SACPolicy, A
     and the collector. An exported ``expert.msgpack`` holds the actor only."""
     path = Path(path)
     meta = _read_meta(path)
-    fields = {f.name for f in dataclasses.fields(SACConfig)}
-    config = SACConfig(**{k: v for k, v in meta["config"].items() if k in fields})
+    config = config_from_record(meta["config"])
     spec = get_mujoco_task(config.task)
     joint = jnp.zeros((1, spec.num_agents * spec.feature_size))
-    template = jax.eval_shape(lambda: Actor(spec.num_agents * spec.action_dim,
-                                            config.hidden).init(jax.random.PRNGKey(0), joint))
+    template = jax.eval_shape(lambda: _actor_of(config, spec).init(jax.random.PRNGKey(0), joint))
     try:
         stored = set(serialization.msgpack_restore(path.read_bytes()))
     except (OSError, ValueError) as e:
@@ -681,4 +750,6 @@ def _check_same_run(recorded: dict, config: SACConfig, run_dir: Path) -> None:
     # run can be extended, evaluated more often, its target moved
     free = {"total_env_steps", "target_return", "eval_episodes", "eval_every_steps",
             "init_from"}  # fmt: skip
-    check_same_run(recorded, config, run_dir, free)
+    # a run started before the actor option had the centralised actor: resuming it under
+    # the new default is refused by name, not by a parameter shape
+    check_same_run({"actor": LEGACY_ACTOR, **recorded}, config, run_dir, free)
