@@ -2,7 +2,10 @@
 environment steps per second with the actor in the loop, and the whole learner's rate.
 
     taskset -c 0 python benchmarks/sac_behavior.py [--batch 256] [--hidden 256]
-        [--out benchmarks/results/sac_behavior.md]
+        [--actor centralised|decentralised] [--out benchmarks/results/sac_behavior.md]
+
+``--actor`` defaults to the centralised actor, the one ``benchmarks/results/sac_behavior.md``
+was measured with (the learner's default is now the decentralised one).
 
 Rows:
 
@@ -101,9 +104,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--hidden", type=int, default=256)
+    parser.add_argument("--actor", default="centralised", choices=["centralised",
+                                                                    "decentralised"])
     parser.add_argument("--out", default="benchmarks/results/sac_behavior.md")
     args = parser.parse_args()
-    config = SACConfig(task=TASK, batch_size=args.batch, hidden=args.hidden,
+    config = SACConfig(task=TASK, batch_size=args.batch, hidden=args.hidden, actor=args.actor,
                        random_steps=4000, eval_every_steps=8000, total_env_steps=16000)  # fmt: skip
     geometry = TaskGeometry.of(get_mujoco_task(TASK))
     update_s = time_updates(config, geometry)
@@ -114,7 +119,8 @@ def main() -> None:
         "# SAC behaviour learner throughput", "",
         f"Machine: {machine()}.", "",
         f"Task {TASK}, {config.num_envs} environments, batch {config.batch_size}, hidden "
-        f"{config.hidden} (two layers, actor and twin critics), one update per environment "
+        f"{config.hidden} (two layers, actor and twin critics), {config.actor} actor, one "
+        "update per environment "
         f"step, {config.updates_per_call} updates per compiled call. Written by "
         "`benchmarks/sac_behavior.py`.", "",
         "| part | time | rate |", "|---|---|---|",

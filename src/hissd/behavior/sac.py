@@ -97,10 +97,14 @@ class SACConfig:
     appendix: 256-unit critics and actor, lr 3e-4, batch 256, gamma 0.99, tau 0.005, one
     update per environment step, 10k uniform-random steps first).
 
-    Cost on one core of this 2-core CPU (benchmarks/results/sac_behavior.md): 7.6 ms per
-    update (compute-bound, ~0.76 GFLOP), so ~130 environment steps per second at
-    ``updates_per_step = 1``; acting alone runs ~5,000 steps/s. A HalfCheetah source task
-    passes a return of 2,900 after 30-41k steps: 4-6 min.
+    Cost on one core of this 2-core CPU, centralised actor
+    (benchmarks/results/sac_behavior.md): 7.6 ms per update (compute-bound, ~0.76 GFLOP),
+    so ~130 environment steps per second at ``updates_per_step = 1``; acting alone runs
+    ~5,000 steps/s. A HalfCheetah source task passed a return of 2,900 after 30-41k
+    steps with it: 4-6 min. The decentralised actor applies its two 256-unit layers to
+    each of the six agents: measured side by side on one loaded core, 62 ms per update
+    against the centralised 40 ms, and 21 ms with ``hidden = 128`` (actor and critics),
+    which the HalfCheetah recipe (``scripts/train_behavior_sac.sh``) uses.
     """
 
     task: str = "halfcheetah-complete"
