@@ -237,7 +237,17 @@ def sample_and_update(method: Method, sampler: Sampler) -> Callable:
 
 
 def sample_and_init(method: Method, sampler: Sampler) -> Callable:
-    """The pure ``init(data, key)``: the state of ``method`` for a batch drawn with ``key``."""
+    """The pure ``init(data, key)``: the state of ``method`` for a batch drawn with ``key``.
+
+    A method with a true ``uses_data_statistics`` attribute is also given the sampler's
+    statistics of the whole dataset (:meth:`~hissd.data.continuous_sampler.
+    TransitionSampler.statistics`: IQL's and ODIS's normalisations), which it keeps in its
+    state, so in the checkpoint: a resumed run and ``hissd evaluate --checkpoint`` read
+    them back instead of recomputing them.
+    """
+    if getattr(method, "uses_data_statistics", False):
+        return lambda data, key: method.init(key, sampler.sample_tasks(data, key),
+                                             sampler.statistics(data))  # fmt: skip
     return lambda data, key: method.init(key, sampler.sample_tasks(data, key))
 
 

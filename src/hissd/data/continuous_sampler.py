@@ -89,7 +89,32 @@ def _task_arrays(spec: MujocoTaskSpec, data: ContinuousEpisodeData) -> dict[str,
         index=jnp.asarray(index, jnp.int32),
         feature_mask=jnp.asarray(spec.feature_mask(), jnp.float32),
         action_mask=jnp.asarray(data.action_mask, jnp.float32),
+        # each episode's return, the sum of its filled steps' rewards (DataStatistics)
+        episode_return=jnp.asarray((data.reward[..., 0] * (data.filled[..., 0] > 0)).sum(1),
+                                   jnp.float32),
     )
+
+
+@struct.dataclass
+class DataStatistics:
+    """Statistics of the source datasets, for the methods' normalisations
+    (:class:`hissd.methods.continuous.Normaliser`): the mean and standard deviation of the
+    policy features and of the global state, and the range of the episodes' returns.
+
+    Moments are task-balanced, the mean over tasks of each task's moments over its filled
+    steps (the distribution the sampler draws from: every task equally often). Columns
+    that are not observations (the padding, the one-hot agent id) get mean 0 and standard
+    deviation 1: normalising would leave them as they are (padding) or erase them (the id,
+    constant per agent row).
+    """
+
+    feature_mean: jax.Array  # [K, F]
+    feature_std: jax.Array  # [K, F]
+    observed: jax.Array  # [K, F] bool: the observation columns (not padding, not the id)
+    state_mean: jax.Array  # [S]
+    state_std: jax.Array  # [S]
+    return_min: jax.Array  # [] the lowest episode return of any task
+    return_max: jax.Array  # [] the highest
 
 
 class TransitionSampler:
@@ -175,6 +200,36 @@ class TransitionSampler:
                 action_mask=task["action_mask"],
             ))  # fmt: skip
         return TransitionBatch(**jax.tree.map(lambda *xs: jnp.stack(xs), *parts))
+
+    def statistics(self, data: tuple[dict[str, jax.Array], ...]) -> DataStatistics:
+        """:class:`DataStatistics` of every task's filled steps. Pure and jittable."""
+        from hissd.envs.mamujoco import policy_features
+
+        def moments(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+            return x.mean(0), (x**2).mean(0)
+
+        feature_moments, state_moments = [], []
+        for spec, task in zip(self.specs, data, strict=True):
+            now = task["index"]
+            feature_moments.append(moments(policy_features(spec, task["obs"][now])))
+            state_moments.append(moments(task["state"][now]))
+
+        def mean_std(per_task):
+            first, second = (jnp.stack(m).mean(0) for m in zip(*per_task, strict=True))
+            return first, jnp.sqrt(jnp.maximum(second - first**2, 0.0))
+
+        feature_mean, feature_std = mean_std(feature_moments)
+        # the observation columns (obs_mask is the same for every task of a set)
+        observed = jnp.concatenate([jnp.asarray(self.specs[0].obs_mask(), jnp.bool_),
+                                    jnp.zeros((feature_mean.shape[0],) * 2, jnp.bool_)], -1)
+        state_mean, state_std = mean_std(state_moments)
+        returns = jnp.concatenate([task["episode_return"] for task in data])
+        return DataStatistics(
+            feature_mean=jnp.where(observed, feature_mean, 0.0),
+            feature_std=jnp.where(observed, feature_std, 1.0), observed=observed,
+            state_mean=state_mean, state_std=state_std,
+            return_min=returns.min(), return_max=returns.max(),
+        )  # fmt: skip
 
 
 def example_transition_batch(

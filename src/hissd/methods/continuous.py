@@ -1,6 +1,7 @@
 """Pieces the continuous-action (MaMuJoCo) methods share: their config fields, the per-agent
-MLP networks, the deterministic policy the evaluator plays, and the task-balanced masked
-mean over stacked transition batches.
+MLP networks, the deterministic policy the evaluator plays, the task-balanced masked
+mean over stacked transition batches, and the dataset normalisation of IQL and ODIS
+(:class:`Normaliser`).
 
 The paper's MAMuJoCo baselines (BC, independent TD3-BC, multi-agent IQL) are per-agent
 learners with shared parameters: one network takes one agent's features (padded local
@@ -23,7 +24,9 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
+from flax import struct
 
+from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import task_mean
 from hissd.nets import MLP
 
@@ -63,6 +66,92 @@ def per_task_mean(values: jax.Array, mask: jax.Array) -> jax.Array:
     mask broadcastable to them (:func:`hissd.methods.common.task_mean`, the one helper)."""
     mask = jnp.broadcast_to(mask, values.shape)
     return task_mean(list(values), list(mask))
+
+
+# --------------------------------------------------------------------------- normalisation
+STD_EPS = 1e-3  # TD3-BC's epsilon added to the standard deviation (its Eq. 5 and code)
+
+
+@struct.dataclass
+class Normaliser:
+    """The dataset normalisation a method learns under and acts with, kept in the method's
+    state (so in its checkpoint) and in its policy parameters: evaluation, a resumed run
+    and training all see one set of numbers.
+
+    - Observations (and the global state): ``(x - mean) / (std + eps)`` with the source
+      datasets' task-balanced statistics (:class:`~hissd.data.continuous_sampler.
+      DataStatistics`), TD3-BC's state normalisation (Fujimoto & Gu 2021, Eq. 5, eps
+      1e-3). HalfCheetah's features differ in scale by 100x (joint angles' standard
+      deviation 0.11, the torso's forward velocity 10.5, on the expert data), which the
+      first layer would otherwise have to undo. The one-hot agent id and the padding are
+      left as they are (mean 0, standard deviation 1 in the statistics).
+    - Rewards: times ``reward_scale``, which is ``R / (max return - min return)`` over
+      the datasets' episodes, for a method's target range ``R`` (its config's
+      ``return_range``), times the config's ``reward_scale``: IQL's normalisation of
+      MuJoCo locomotion with ``R = 1000`` (Kostrikov et al. 2022, Appendix B). The range
+      is over every source task's episodes together, since one critic serves them all.
+    """
+
+    feature_mean: jax.Array  # [K, F]
+    feature_std: jax.Array  # [K, F], eps included
+    state_mean: jax.Array  # [S]
+    state_std: jax.Array  # [S], eps included
+    reward_scale: jax.Array  # []
+
+    @staticmethod
+    def identity(batch: TransitionBatch, reward_scale: float = 1.0) -> Normaliser:
+        """No normalisation (raw features and states), rewards times ``reward_scale``: the
+        state of a method initialised without statistics (tests, parameter templates)."""
+        k, f, s = batch.obs.shape[-2], batch.obs.shape[-1], batch.state.shape[-1]
+        return Normaliser(
+            feature_mean=jnp.zeros((k, f)), feature_std=jnp.ones((k, f)),
+            state_mean=jnp.zeros((s,)), state_std=jnp.ones((s,)),
+            reward_scale=jnp.asarray(reward_scale, jnp.float32),
+        )  # fmt: skip
+
+    @staticmethod
+    def from_statistics(
+        statistics: DataStatistics, observations: bool, return_range: float,
+        reward_scale: float = 1.0,
+    ) -> Normaliser:  # fmt: skip
+        """The normalisation of ``statistics``: observations and states when
+        ``observations``; rewards times ``return_range / (max return - min return)`` when
+        ``return_range`` is not 0 (the datasets' range floored at 1e-6 against equal
+        returns), times ``reward_scale``."""
+        scale = jnp.asarray(reward_scale, jnp.float32)
+        if return_range:
+            spread = jnp.maximum(statistics.return_max - statistics.return_min, 1e-6)
+            scale = scale * return_range / spread
+        if not observations:
+            k, f = statistics.feature_mean.shape
+            s = statistics.state_mean.shape[0]
+            return Normaliser(jnp.zeros((k, f)), jnp.ones((k, f)), jnp.zeros((s,)),
+                              jnp.ones((s,)), scale)  # fmt: skip
+        return Normaliser(
+            feature_mean=statistics.feature_mean,
+            # the id and padding columns stay as they are
+            feature_std=jnp.where(statistics.observed, statistics.feature_std + STD_EPS, 1.0),
+            state_mean=statistics.state_mean, state_std=statistics.state_std + STD_EPS,
+            reward_scale=scale,
+        )  # fmt: skip
+
+    def features(self, obs: jax.Array, mask: jax.Array) -> jax.Array:
+        """Policy features ``[..., K, F]`` normalised, masked features 0 (``mask`` ``[K, F]``
+        or broadcastable): the one function training and acting both call."""
+        return (obs - self.feature_mean) / self.feature_std * mask
+
+    def states(self, state: jax.Array) -> jax.Array:
+        return (state - self.state_mean) / self.state_std
+
+    def batch(self, batch: TransitionBatch) -> TransitionBatch:
+        """``batch`` with normalised features (masked features 0) and states, and scaled
+        rewards: what the losses see."""
+        mask = batch.feature_mask[:, None]
+        return batch.replace(
+            obs=self.features(batch.obs, mask), next_obs=self.features(batch.next_obs, mask),
+            state=self.states(batch.state), next_state=self.states(batch.next_state),
+            reward=batch.reward * self.reward_scale,
+        )  # fmt: skip
 
 
 # -------------------------------------------------------------------------------- networks
@@ -123,3 +212,16 @@ class DeterministicPolicy:
 
     def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
         return self.actor.apply(params, obs * mask)
+
+
+@dataclass(frozen=True)
+class NormalisedPolicy:
+    """A :class:`DeterministicPolicy` acting on normalised features: ``params`` is
+    ``{"actor": ..., "normaliser": Normaliser}``, the normaliser the actor learnt under
+    (:meth:`Normaliser.features`, the same function as in training)."""
+
+    actor: Actor
+    action_dim: int = 1
+
+    def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
+        return self.actor.apply(params["actor"], params["normaliser"].features(obs, mask))

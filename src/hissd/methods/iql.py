@@ -22,9 +22,20 @@ The disabled agent: its critic and value terms stay (its applied action, 0, and 
 reward are real data), but it is left out of the policy loss; its log-likelihood would
 only teach the policy that agent's forced 0.
 
-Not done: IQL's reward normalisation of D4RL locomotion (rewards times 1000 over the
-datasets' return range) and its cosine learning-rate schedule; rewards are raw
-(``reward_scale``) and the learning rate constant, as for the other methods.
+Normalisation (:class:`hissd.methods.continuous.Normaliser`, computed once from the whole
+source data and kept in the state, so in the checkpoint and the policy parameters):
+
+- rewards times ``1000 / (max return - min return)`` over the datasets' episodes, IQL's
+  normalisation of MuJoCo locomotion (Kostrikov et al. 2022, Appendix B). The weight
+  ``exp(beta A)`` depends on the scale of ``A``: on HalfCheetah's raw rewards (about 3 a
+  step, Q about 300) the critic's error alone moves ``beta A`` by several units, so the
+  weights are the critic's noise, clipped at 100;
+- observations standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5; IQL
+  leaves it open). HalfCheetah's features span 0.11 to 10.5 in standard deviation.
+
+``return_range=0 normalise_observations=false`` give the raw version. Not done:
+IQL's cosine schedule of the actor's learning rate; it is constant, as for the other
+methods.
 """
 
 from __future__ import annotations
@@ -37,13 +48,14 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import TransitionBatch
+from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import momentum_update
 from hissd.methods.continuous import (
     TASK_KIND,
     Actor,
     ContinuousConfig,
-    DeterministicPolicy,
+    NormalisedPolicy,
+    Normaliser,
     TwinCritic,
     Value,
     adam,
@@ -65,7 +77,10 @@ class IqlConfig(ContinuousConfig):
     expectile: float = 0.9
     temperature: float = 3.0  # beta of exp(beta * advantage)
     max_weight: float = 100.0
-    reward_scale: float = 1.0  # rewards are used raw (HalfCheetah's own scale)
+    # IQL's 1000 / (max return - min return) of the datasets' episodes (Appendix B)
+    return_range: float = 1000.0
+    normalise_observations: bool = True  # TD3-BC's mean / std of the data (Eq. 5)
+    reward_scale: float = 1.0  # a further factor on the rewards
 
 
 @struct.dataclass
@@ -77,6 +92,7 @@ class IqlState:
     actor_opt: Any
     critic_opt: Any
     value_opt: Any
+    normaliser: Normaliser  # of the training data, fixed
     step: jax.Array
 
 
@@ -94,6 +110,7 @@ class Iql:
     """Independent multi-agent IQL behind the Method interface."""
 
     task_kind = TASK_KIND
+    uses_data_statistics = True  # the trainer passes init the data's statistics
 
     def __init__(self, config: IqlConfig | None = None):
         self.config = config or IqlConfig()
@@ -102,10 +119,17 @@ class Iql:
         self.actor = Actor(hidden, self.config.action_dim)  # the Gaussian's mean
         self.critic = TwinCritic(hidden)
         self.value = Value(hidden)
-        self._policy = DeterministicPolicy(self.actor, self.config.action_dim)
+        self._policy = NormalisedPolicy(self.actor, self.config.action_dim)
 
-    def init(self, key: jax.Array, batch: TransitionBatch) -> IqlState:
-        check_action_dim(self.config, batch)
+    def init(
+        self, key: jax.Array, batch: TransitionBatch, statistics: DataStatistics | None = None
+    ) -> IqlState:
+        """The initial state; the normalisation of ``statistics`` (none without them)."""
+        c = self.config
+        check_action_dim(c, batch)
+        normaliser = (Normaliser.identity(batch, c.reward_scale) if statistics is None
+                      else Normaliser.from_statistics(statistics, c.normalise_observations,
+                                                      c.return_range, c.reward_scale))
         actor_key, critic_key, value_key = jax.random.split(key, 3)
         obs, actions = batch.obs[0, :1], batch.actions[0, :1]
         actor = {"mean": self.actor.init(actor_key, obs),
@@ -116,7 +140,8 @@ class Iql:
         return IqlState(
             actor=actor, critic=critic, target_critic=critic, value=value,
             actor_opt=optimiser.init(actor), critic_opt=optimiser.init(critic),
-            value_opt=optimiser.init(value), step=jnp.zeros((), jnp.int32),
+            value_opt=optimiser.init(value), normaliser=normaliser,
+            step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
     def value_loss(self, params: Any, target_q: jax.Array, batch: TransitionBatch) -> jax.Array:
@@ -146,6 +171,7 @@ class Iql:
     ) -> tuple[IqlState, dict]:
         c = self.config
         optimiser = adam(c)
+        batch = state.normaliser.batch(batch)  # normalised features, scaled rewards
         obs = batch.obs * batch.feature_mask[:, None]
         next_obs = batch.next_obs * batch.feature_mask[:, None]
 
@@ -163,14 +189,15 @@ class Iql:
                                             weight, batch)  # fmt: skip
         # terminated only: HalfCheetah's time limit is a truncation, so it bootstraps
         not_done = 1.0 - batch.terminated.astype(jnp.float32)
-        target = (c.reward_scale * batch.reward[..., None]
+        target = (batch.reward[..., None]
                   + c.gamma * not_done[..., None] * self.value.apply(value, next_obs))  # fmt: skip
         critic, critic_opt, critic_loss = step(state.critic, state.critic_opt, self.critic_loss,
                                                target, batch)  # fmt: skip
         new_state = IqlState(
             actor=actor, critic=critic, value=value,
             target_critic=momentum_update(critic, state.target_critic, c.target_rate),
-            actor_opt=actor_opt, critic_opt=critic_opt, value_opt=value_opt, step=state.step + 1,
+            actor_opt=actor_opt, critic_opt=critic_opt, value_opt=value_opt,
+            normaliser=state.normaliser, step=state.step + 1,
         )  # fmt: skip
         acting = batch.acting()
         metrics = {
@@ -179,12 +206,14 @@ class Iql:
             "advantage": per_task_mean(advantage, acting),
             "weight": per_task_mean(weight, acting),
             "log_std": jnp.clip(actor["log_std"], *LOG_STD_BOUNDS).mean(),
+            "q_data": per_task_mean(target_q, jnp.ones_like(acting)),
+            "reward_scale": state.normaliser.reward_scale,
         }  # fmt: skip
         return new_state, metrics
 
     @property
-    def policy(self) -> DeterministicPolicy:
+    def policy(self) -> NormalisedPolicy:
         return self._policy
 
     def policy_params(self, state: IqlState) -> Any:
-        return state.actor["mean"]
+        return {"actor": state.actor["mean"], "normaliser": state.normaliser}

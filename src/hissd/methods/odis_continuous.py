@@ -59,12 +59,13 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import TransitionBatch
+from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import agent_q_values, conservative_penalty, momentum_update
 from hissd.methods.continuous import (
     TASK_KIND,
     Actor,
     ContinuousConfig,
+    Normaliser,
     adam,
     check_action_dim,
     per_task_mean,
@@ -85,7 +86,10 @@ class OdisContinuousConfig(ContinuousConfig):
     conservative: float = 5.0
     target_rate: float = 0.005
     mixer_dim: int = 32  # QMIX's mixing width
-    reward_scale: float = 1.0  # rewards are used raw (HalfCheetah's own scale)
+    # SMAC's scale (module docstring); 0: raw rewards
+    return_range: float = 20.0
+    normalise_observations: bool = True  # observations and states: TD3-BC's mean / std
+    reward_scale: float = 1.0  # a further factor on the rewards
 
 
 class SkillEncoder(nn.Module):
@@ -160,6 +164,7 @@ class OdisContinuousState:
     target: Any  # EMA of values
     discovery_opt: Any
     values_opt: Any  # over values (the decoder is frozen after discovery)
+    normaliser: Normaliser  # of the training data, fixed
     step: jax.Array
 
 
@@ -167,6 +172,7 @@ class OdisContinuous:
     """ODIS with a continuous skill-conditioned decoder behind the Method interface."""
 
     task_kind = TASK_KIND
+    uses_data_statistics = True  # the trainer passes init the data's statistics
 
     def __init__(self, config: OdisContinuousConfig | None = None):
         self.config = config or OdisContinuousConfig()
@@ -180,9 +186,15 @@ class OdisContinuous:
         self.mixer = MonotonicMixer(c.mixer_dim)
         self._policy = OdisContinuousPolicy(self)
 
-    def init(self, key: jax.Array, batch: TransitionBatch) -> OdisContinuousState:
+    def init(
+        self, key: jax.Array, batch: TransitionBatch, statistics: DataStatistics | None = None
+    ) -> OdisContinuousState:
+        """The initial state; the normalisation of ``statistics`` (none without them)."""
         check_action_dim(self.config, batch)
         c = self.config
+        normaliser = (Normaliser.identity(batch, c.reward_scale) if statistics is None
+                      else Normaliser.from_statistics(statistics, c.normalise_observations,
+                                                      c.return_range, c.reward_scale))
         obs, actions, state = batch.obs[0, :1], batch.actions[0, :1], batch.state[0, :1]
         skill = jnp.zeros((*obs.shape[:-1], c.skills))
         keys = jax.random.split(key, 5)
@@ -197,7 +209,7 @@ class OdisContinuous:
         return OdisContinuousState(
             discovery=discovery, values=values, target=values,
             discovery_opt=optimiser.init(discovery), values_opt=optimiser.init(values),
-            step=jnp.zeros((), jnp.int32),
+            normaliser=normaliser, step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
     def labels(self, encoder: Any, batch: TransitionBatch) -> jax.Array:
@@ -240,7 +252,7 @@ class OdisContinuous:
         discovery = optax.apply_updates(state.discovery, updates)
         zero = jnp.zeros(())
         return state.replace(discovery=discovery, discovery_opt=opt), dict(
-            loss=loss, td_loss=zero, cql=zero, **metrics
+            loss=loss, td_loss=zero, cql=zero, q_total=zero, **metrics
         )
 
     # -- phase 2 ---------------------------------------------------------------------------
@@ -259,14 +271,14 @@ class OdisContinuous:
         q_next = agent_q_values(self.q.apply(target_values["q"], next_obs), best_next) * acting
         total_next = self.mixer.apply(target_values["mixer"], q_next, batch.next_state)
         not_done = 1.0 - batch.terminated.astype(jnp.float32)
-        target = jax.lax.stop_gradient(c.reward_scale * batch.reward
-                                       + c.gamma * not_done * total_next)  # fmt: skip
+        target = jax.lax.stop_gradient(batch.reward + c.gamma * not_done * total_next)
         q = self.q.apply(values["q"], obs)
         total = self.mixer.apply(values["mixer"], agent_q_values(q, label) * acting, batch.state)
         td = per_task_mean((total - target) ** 2, jnp.ones(batch.reward.shape))
         every_skill = jnp.ones(q.shape, jnp.bool_)
         cql = per_task_mean(conservative_penalty(q, every_skill, label), acting)
-        return td + c.conservative * cql, dict(td_loss=td, cql=cql)
+        q_total = per_task_mean(total, jnp.ones(batch.reward.shape))
+        return td + c.conservative * cql, dict(td_loss=td, cql=cql, q_total=q_total)
 
     def _learn_values(self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array):
         c = self.config
@@ -290,7 +302,9 @@ class OdisContinuous:
         self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array
     ) -> tuple[OdisContinuousState, dict]:
         """Skill discovery for the first ``pretrain_updates`` steps, then skill-level
-        conservative Q-learning (both branches are compiled; one runs)."""
+        conservative Q-learning (both branches are compiled; one runs), both on the
+        normalised batch (features, states and rewards)."""
+        batch = state.normaliser.batch(batch)
         new_state, metrics = jax.lax.cond(
             state.step < self.config.pretrain_updates,
             lambda s: self._discover(s, batch, key),
@@ -304,7 +318,8 @@ class OdisContinuous:
         return self._policy
 
     def policy_params(self, state: OdisContinuousState) -> Any:
-        return {"q": state.values["q"], "decoder": state.discovery["decoder"]}
+        return {"q": state.values["q"], "decoder": state.discovery["decoder"],
+                "normaliser": state.normaliser}
 
 
 @dataclass(frozen=True)
@@ -320,6 +335,6 @@ class OdisContinuousPolicy:
 
     def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
         m = self.method
-        features = obs * mask
+        features = params["normaliser"].features(obs, mask)
         skill = m.q.apply(params["q"], features).argmax(-1)
         return m.decoder.apply(params["decoder"], features, jax.nn.one_hot(skill, m.config.skills))
