@@ -86,8 +86,9 @@ class OdisContinuousConfig(ContinuousConfig):
     conservative: float = 5.0
     target_rate: float = 0.005
     mixer_dim: int = 32  # QMIX's mixing width
-    # SMAC's scale (module docstring); 0: raw rewards
-    return_range: float = 20.0
+    conservative_form: str = "mixed"
+    # IQL's 1000 / (max return - min return) of the datasets' episodes; 0: raw rewards
+    return_range: float = 1000.0
     normalise_observations: bool = True  # observations and states: TD3-BC's mean / std
     reward_scale: float = 1.0  # a further factor on the rewards
 
@@ -275,8 +276,13 @@ class OdisContinuous:
         q = self.q.apply(values["q"], obs)
         total = self.mixer.apply(values["mixer"], agent_q_values(q, label) * acting, batch.state)
         td = per_task_mean((total - target) ** 2, jnp.ones(batch.reward.shape))
-        every_skill = jnp.ones(q.shape, jnp.bool_)
-        cql = per_task_mean(conservative_penalty(q, every_skill, label), acting)
+        if c.conservative_form == "mixed":
+            greedy = agent_q_values(q, jax.lax.stop_gradient(q).argmax(-1)) * acting
+            greedy_total = self.mixer.apply(values["mixer"], greedy, batch.state)
+            cql = per_task_mean(greedy_total - total, jnp.ones(batch.reward.shape))
+        else:
+            every_skill = jnp.ones(q.shape, jnp.bool_)
+            cql = per_task_mean(conservative_penalty(q, every_skill, label), acting)
         q_total = per_task_mean(total, jnp.ones(batch.reward.shape))
         return td + c.conservative * cql, dict(td_loss=td, cql=cql, q_total=q_total)
 
