@@ -62,10 +62,12 @@ class Interrupted(Exception):
     pass
 
 
-def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path):
-    # TD3-BC: its delayed actor update and target networks are in the state
+# TD3-BC: its delayed actor update and target networks are in the state; IQL: its
+# normalisation of the data, computed at init, too
+@pytest.mark.parametrize("name", ["td3-bc", "iql"])
+def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path, name):
     datasets = load_training_datasets("halfcheetah", "random", data_dir)
-    method, config = build("td3-bc", "tiny", ["updates=6", "checkpoint_every=3",
+    method, config = build(name, "tiny", ["updates=6", "checkpoint_every=3",
                                               "log_every=1", "eval_tasks=none"])  # fmt: skip
     train(method, config, tmp_path / "full", datasets, progress=False)
 
@@ -78,6 +80,38 @@ def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path):
     train(method, config, tmp_path / "cut", datasets, resume=True, progress=False)
     full = (tmp_path / "full" / CHECKPOINT).read_bytes()
     assert (tmp_path / "cut" / CHECKPOINT).read_bytes() == full
+
+
+def test_the_data_normalisation_travels_with_the_checkpoint(data_dir, tmp_path):
+    """IQL's normaliser (the data's statistics) is in its checkpoint: the policy loaded
+    from the run acts on features normalised with exactly those numbers, the function
+    the training batch went through."""
+    import jax
+    import jax.numpy as jnp
+
+    from hissd.data.continuous import MAMUJOCO_LAYOUT
+    from hissd.data.continuous_sampler import TransitionSampler
+    from hissd.methods import load_trained_policy
+    from hissd.methods.continuous import Normaliser
+
+    datasets = load_training_datasets("halfcheetah", "random", data_dir)
+    method, config = build("iql", "tiny", ["updates=2", "eval_tasks=none"])
+    train(method, config, tmp_path, datasets, progress=False)
+    loaded, params, _ = load_trained_policy(tmp_path, MAMUJOCO_LAYOUT)
+    sampler = TransitionSampler(datasets, 8)
+    expected = Normaliser.from_statistics(sampler.statistics(sampler.data), True, 1000.0)
+    for got, want in zip(jax.tree.leaves(params["normaliser"]), jax.tree.leaves(expected),
+                         strict=True):  # fmt: skip
+        np.testing.assert_allclose(got, want, rtol=1e-6)
+    assert float(jnp.abs(expected.feature_mean).max()) > 0.01  # not the identity
+    batch = sampler.sample_tasks(sampler.data, jax.random.PRNGKey(0))
+    obs, mask = batch.obs[0], batch.feature_mask[0]
+    acted = loaded.policy.act(params, obs, mask, jax.random.PRNGKey(0))
+    trained_on = expected.batch(batch).obs[0] * mask  # what the losses saw
+    np.testing.assert_allclose(acted, loaded.actor.apply(params["actor"], trained_on),
+                               rtol=1e-5, atol=1e-6)  # fmt: skip
+    raw = loaded.actor.apply(params["actor"], obs * mask)
+    assert not np.allclose(acted, raw, atol=1e-3)
 
 
 def one_line_naming(error, path, field):

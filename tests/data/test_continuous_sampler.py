@@ -101,3 +101,35 @@ def test_example_batch_has_the_shapes_of_the_tasks():
     specs = [get_mujoco_task("halfcheetah-complete"), get_mujoco_task("halfcheetah-front-foot")]
     batch = example_transition_batch(specs, batch_per_task=2)
     assert batch.obs.shape == (2, 2, 6, 15) and batch.action_mask[1, 5, 0] == 0
+
+
+def test_statistics_are_task_balanced_over_the_filled_steps():
+    """Rewards set by hand: 0.25 a step on the 10-step task (return 2.5), 1 a step on the
+    other's episodes of 20 and 10 steps (returns 20 and 10), so the returns span 2.5 to 20
+    and IQL's reward scale is 1000 / 17.5. The feature moments are the mean of the two
+    tasks' own (one task has 10 transitions, the other 120), padding never counted; the
+    agent id and the padded columns keep mean 0 and standard deviation 1."""
+    from hissd.methods.continuous import Normaliser
+
+    (small_spec, small), (spec, big) = datasets()
+    small = dataclasses.replace(small, reward=np.full_like(small.reward, 0.25))
+    big = dataclasses.replace(big, reward=np.ones_like(big.reward))
+    sampler = TransitionSampler([(small_spec, small), (spec, big)], 4)
+    stats = jax.jit(sampler.statistics)(sampler.data)
+    assert float(stats.return_min) == 2.5 and float(stats.return_max) == 20.0
+    scale = Normaliser.from_statistics(stats, True, 1000.0).reward_scale
+    np.testing.assert_allclose(scale, 1000 / 17.5, rtol=1e-6)
+
+    per_task = [transitions(small_spec, small)[:, :90].reshape(-1, 6, 15),
+                transitions(spec, big)[:, :90].reshape(-1, 6, 15)]
+    assert [len(x) for x in per_task] == [10, 120]
+    mean = np.mean([x.mean(0) for x in per_task], 0)
+    std = np.sqrt(np.mean([(x**2).mean(0) for x in per_task], 0) - mean**2)
+    observed = np.asarray(stats.observed)
+    assert observed.sum() == sum(spec.obs_sizes)  # not the id, not the padding
+    np.testing.assert_allclose(np.asarray(stats.feature_mean)[observed], mean[observed],
+                               rtol=1e-4, atol=1e-5)  # fmt: skip
+    np.testing.assert_allclose(np.asarray(stats.feature_std)[observed], std[observed],
+                               rtol=1e-3, atol=1e-5)  # fmt: skip
+    assert np.all(np.asarray(stats.feature_mean)[~observed] == 0)
+    assert np.all(np.asarray(stats.feature_std)[~observed] == 1)

@@ -221,3 +221,34 @@ def test_a_method_and_a_task_set_of_different_kinds_are_refused(tmp_path):
     with pytest.raises(ConfigError, match="'bc-t' trains on smax task sets"):
         train(BehaviourCloning(), TrainConfig(task_set="halfcheetah"), tmp_path, two_tasks(),
               progress=False)  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["iql", "odis-mujoco"])
+def test_losses_see_the_data_only_through_its_normalisation(name):
+    """IQL and ODIS standardise observations and states and scale rewards by 1000 over the
+    return range (:class:`hissd.methods.continuous.Normaliser`): shifting every feature
+    and state by a constant and multiplying every reward by 10 leaves each loss term of
+    an update as it was (ODIS: both phases), on one scale whatever the data's units."""
+    import dataclasses
+
+    shifted = [(spec, dataclasses.replace(data, obs=data.obs + 5.0, state=data.state - 3.0,
+                                          reward=data.reward * 10.0))
+               for spec, data in two_tasks()]  # fmt: skip
+    method, _ = build(name, "tiny")
+    key = jax.random.PRNGKey(0)
+    init, update = jax.jit(method.init), jax.jit(method.update)
+    steps = [0, method.config.pretrain_updates] if name == "odis-mujoco" else [0]
+    terms = []
+    for datasets in (two_tasks(), shifted):
+        sampler = TransitionSampler(datasets, 32)
+        batch = sampler.sample_tasks(sampler.data, key)
+        state = init(key, batch, sampler.statistics(sampler.data))
+        terms.append([jax.device_get(update(state.replace(step=jnp.full_like(state.step, i)),
+                                            batch, key)[1]) for i in steps])  # fmt: skip
+    for before, after in zip(*terms, strict=True):
+        for term in before:
+            if term == "reward_scale":  # the one number that must move: 10x smaller
+                np.testing.assert_allclose(after[term], before[term] / 10, rtol=1e-5)
+                continue
+            np.testing.assert_allclose(after[term], before[term], rtol=2e-3, atol=1e-5,
+                                       err_msg=term)  # fmt: skip

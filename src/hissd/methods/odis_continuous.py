@@ -22,11 +22,25 @@ Two phases in one method (chosen by the update counter, inside jit):
    skill ``z_k``; a skill-value network ``Q(o_k, .)`` (one value per skill) is mixed into
    ``Q_tot(s, z) = mix_s(Q_1(o_1, z_1), ..., Q_K(o_K, z_K))`` by a monotonic QMIX mixer
    conditioned on the global state (Rashid et al. 2018: hypernetwork weights made
-   non-negative), trained with double-Q TD targets and ODIS's CQL(H) penalty over skills
-   (Kumar et al. 2020, Eq. 4)::
+   non-negative), trained with double-Q TD targets and a conservative penalty::
 
        y     = r + gamma (1 - terminated) Q_tot_target(s', argmax_z Q(o'_k, z))
-       L_Q   = E[(Q_tot(s, z) - y)^2] + conservative * E[logsumexp_z Q(o_k, z) - Q(o_k, z_k)]
+       L_Q   = E[(Q_tot(s, z) - y)^2] + conservative * E[C]
+
+   ``C`` (``conservative_form``) is, by default (``"mixed"``), the authors' term (their
+   learner, ``odis_learner.py``: ``Q_tot`` at every agent's greedy skill minus ``Q_tot``
+   at the data's skills, the greedy skills without gradient), CQL's penalty with a max
+   in place of the log-sum-exp on the *mixed* value; or (``"logsumexp"``) CQL(H) per
+   agent (Kumar et al. 2020, Eq. 4), ``logsumexp_z Q(o_k, z) - Q(o_k, z_k)``. Why the
+   mixed form: the TD error reaches an agent's value through the mixer, whose gain
+   ``dQ_tot / dQ_k`` is not 1, while the per-agent penalty does not; measured on the
+   HalfCheetah expert data, 1000 updates after 1000 of discovery (seed 0, the small
+   preset's sizes, one batch of 64 transitions a task), the per-agent form left the skill
+   values' greedy skill equal to the data's on 52 % of the agent-steps (rewards scaled to
+   a return range of 20), the mixed form on 63 % (range 20 or 1000 alike). The skills
+   are close to bins of the agent's action (the encoder sees it): the decoder's squared
+   error on the data's actions was 0.03 with the data's skills and 0.7 to 1.0 with the
+   greedy ones, so this agreement is what the policy's returns hang on.
 
    The action decoder is frozen (no gradient reaches it), as in the authors' learner.
 
@@ -45,6 +59,18 @@ target rate. Choices of this port (ODIS itself has no MaMuJoCo version): per-age
 over the padded features instead of the entity transformer (every task has the same
 agents), the global state (HalfCheetah's 17 numbers) instead of state tokens, and a
 QMIX mixer instead of the multi-task attention mixer, which mixes over state tokens.
+
+Normalisation (:class:`hissd.methods.continuous.Normaliser`, from the whole source data,
+kept in the state, so in the checkpoint and the policy parameters): the features and the
+global state are standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5),
+and the rewards scaled by ``1000 / (max return - min return)`` of the datasets' episodes
+(IQL's, Kostrikov et al. 2022, Appendix B; ODIS's SMAC rewards come normalised by SMAC,
+HalfCheetah's do not). On raw HalfCheetah states the state model's error was 44 times the
+decoder's at the end of discovery (1.64 against 0.037, the earlier small-preset run of
+``results/small-halfcheetah-expert``), so the skills were fitted to the torso's
+velocities (standard deviation 10.5) rather than to the actions; on standardised states
+the two terms are within a factor 2 (0.064 and 0.031 after 1000 discovery updates,
+seed 0), both logged (``state_error``, ``bc_loss``).
 """
 
 from __future__ import annotations
@@ -86,7 +112,7 @@ class OdisContinuousConfig(ContinuousConfig):
     conservative: float = 5.0
     target_rate: float = 0.005
     mixer_dim: int = 32  # QMIX's mixing width
-    conservative_form: str = "mixed"
+    conservative_form: str = "mixed"  # or "logsumexp" (module docstring)
     # IQL's 1000 / (max return - min return) of the datasets' episodes; 0: raw rewards
     return_range: float = 1000.0
     normalise_observations: bool = True  # observations and states: TD3-BC's mean / std
@@ -186,6 +212,11 @@ class OdisContinuous:
         self.q = SkillValue(hidden, c.skills)
         self.mixer = MonotonicMixer(c.mixer_dim)
         self._policy = OdisContinuousPolicy(self)
+        if c.conservative_form not in ("mixed", "logsumexp"):
+            from hissd.config import ConfigError
+
+            raise ConfigError(f"field 'conservative_form' is {c.conservative_form!r}, "
+                              "expected 'mixed' or 'logsumexp'")  # fmt: skip
 
     def init(
         self, key: jax.Array, batch: TransitionBatch, statistics: DataStatistics | None = None
