@@ -26,10 +26,13 @@ Normalisation (:class:`hissd.methods.continuous.Normaliser`, computed once from 
 source data and kept in the state, so in the checkpoint and the policy parameters):
 
 - rewards times ``1000 / (max return - min return)`` over the datasets' episodes, IQL's
-  normalisation of MuJoCo locomotion (Kostrikov et al. 2022, Appendix B). The weight
-  ``exp(beta A)`` depends on the scale of ``A``: on HalfCheetah's raw rewards (about 3 a
-  step, Q about 300) the critic's error alone moves ``beta A`` by several units, so the
-  weights are the critic's noise, clipped at 100;
+  normalisation of MuJoCo locomotion (Kostrikov et al. 2022, Appendix B; 0.319 on the
+  HalfCheetah expert data, whose returns span 216 to 3,351). The weight ``exp(beta A)``
+  depends on the scale of ``A``: on the raw rewards (about 3 a step) the critic loss of
+  the two Q functions averaged 7.0 over updates 5,000-10,000 of the small preset (seed 0),
+  an error of about 1.9 per Q, which ``beta = 3`` turns into factors of ``exp(5.6)``,
+  beyond the clip at 100: the weights were mostly the critic's noise. Normalised, the
+  same updates averaged 0.62 (0.56 per Q, ``exp(1.7)``);
 - observations standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5; IQL
   leaves it open). HalfCheetah's features span 0.11 to 10.5 in standard deviation.
 
