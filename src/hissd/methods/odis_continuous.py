@@ -166,9 +166,17 @@ class SkillValue(nn.Module):
 
 
 class MonotonicMixer(nn.Module):
-    """QMIX's mixer (Rashid et al. 2018): ``Q_tot = w2(s) . elu(q W1(s) + b1(s)) + V(s)``
-    with ``W1, w2 >= 0`` (absolute values of hypernetwork outputs), so ``Q_tot`` never
-    decreases in any agent's value. ``q`` ``[..., K]``, ``state`` ``[..., S]``."""
+    """QMIX's mixer (Rashid et al. 2018): ``Q_tot = mean_d w2(s)_d elu(q W1(s) + b1(s))_d
+    + V(s)`` with ``W1, w2 >= 0`` (absolute values of hypernetwork outputs), so ``Q_tot``
+    never decreases in any agent's value. ``q`` ``[..., K]``, ``state`` ``[..., S]``.
+
+    A mean over the ``dim`` mixing units where QMIX sums them: summed, the randomly
+    initialised mixer put out 20 to 500 on the standardised HalfCheetah states (median
+    23 to 45 over a batch, before any Q update), against rewards of about 1 a step, and
+    its EMA target fed that offset back for thousands of updates: the TD loss stayed at
+    100-250 over the first 1000 Q updates after discovery (seed 0, the small preset's
+    sizes). Averaged, it starts on the rewards' scale and the same updates' TD loss fell
+    to 0.2-0.4. Monotonicity and the hypernetworks are QMIX's."""
 
     dim: int
 
@@ -181,7 +189,7 @@ class MonotonicMixer(nn.Module):
         hidden = nn.elu(jnp.einsum("...k,...kd->...d", q, w1) + b1)
         w2 = jnp.abs(nn.Dense(self.dim, name="w2")(state))
         v = MLP((self.dim, 1), name="v")(state)[..., 0]
-        return (hidden * w2).sum(-1) + v
+        return (hidden * w2).mean(-1) + v
 
 
 @struct.dataclass
