@@ -22,11 +22,25 @@ Two phases in one method (chosen by the update counter, inside jit):
    skill ``z_k``; a skill-value network ``Q(o_k, .)`` (one value per skill) is mixed into
    ``Q_tot(s, z) = mix_s(Q_1(o_1, z_1), ..., Q_K(o_K, z_K))`` by a monotonic QMIX mixer
    conditioned on the global state (Rashid et al. 2018: hypernetwork weights made
-   non-negative), trained with double-Q TD targets and ODIS's CQL(H) penalty over skills
-   (Kumar et al. 2020, Eq. 4)::
+   non-negative), trained with double-Q TD targets and a conservative penalty::
 
        y     = r + gamma (1 - terminated) Q_tot_target(s', argmax_z Q(o'_k, z))
-       L_Q   = E[(Q_tot(s, z) - y)^2] + conservative * E[logsumexp_z Q(o_k, z) - Q(o_k, z_k)]
+       L_Q   = E[(Q_tot(s, z) - y)^2] + conservative * E[C]
+
+   ``C`` (``conservative_form``) is, by default (``"mixed"``), the authors' term (their
+   learner, ``odis_learner.py``: ``Q_tot`` at every agent's greedy skill minus ``Q_tot``
+   at the data's skills, the greedy skills without gradient), CQL's penalty with a max
+   in place of the log-sum-exp on the *mixed* value; or (``"logsumexp"``) CQL(H) per
+   agent (Kumar et al. 2020, Eq. 4), ``logsumexp_z Q(o_k, z) - Q(o_k, z_k)``. Why the
+   mixed form: the TD error reaches an agent's value through the mixer, whose gain
+   ``dQ_tot / dQ_k`` is not 1, while the per-agent penalty does not; measured on the
+   HalfCheetah expert data, 1000 updates after 1000 of discovery (seed 0, the small
+   preset's sizes, one batch of 64 transitions a task), the per-agent form left the skill
+   values' greedy skill equal to the data's on 52 % of the agent-steps (rewards scaled to
+   a return range of 20), the mixed form on 63 % (range 20 or 1000 alike). The skills
+   are close to bins of the agent's action (the encoder sees it): the decoder's squared
+   error on the data's actions was 0.03 with the data's skills and 0.7 to 1.0 with the
+   greedy ones, so this agreement is what the policy's returns hang on.
 
    The action decoder is frozen (no gradient reaches it), as in the authors' learner.
 
@@ -45,6 +59,18 @@ target rate. Choices of this port (ODIS itself has no MaMuJoCo version): per-age
 over the padded features instead of the entity transformer (every task has the same
 agents), the global state (HalfCheetah's 17 numbers) instead of state tokens, and a
 QMIX mixer instead of the multi-task attention mixer, which mixes over state tokens.
+
+Normalisation (:class:`hissd.methods.continuous.Normaliser`, from the whole source data,
+kept in the state, so in the checkpoint and the policy parameters): the features and the
+global state are standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5),
+and the rewards scaled by ``1000 / (max return - min return)`` of the datasets' episodes
+(IQL's, Kostrikov et al. 2022, Appendix B; ODIS's SMAC rewards come normalised by SMAC,
+HalfCheetah's do not). On raw HalfCheetah states the state model's error was 44 times the
+decoder's at the end of discovery (1.64 against 0.037, the earlier small-preset run of
+``results/small-halfcheetah-expert``), so the skills were fitted to the torso's
+velocities (standard deviation 10.5) rather than to the actions; on standardised states
+the two terms are within a factor 2 (0.064 and 0.031 after 1000 discovery updates,
+seed 0), both logged (``state_error``, ``bc_loss``).
 """
 
 from __future__ import annotations
@@ -59,12 +85,13 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import TransitionBatch
+from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import agent_q_values, conservative_penalty, momentum_update
 from hissd.methods.continuous import (
     TASK_KIND,
     Actor,
     ContinuousConfig,
+    Normaliser,
     adam,
     check_action_dim,
     per_task_mean,
@@ -85,7 +112,11 @@ class OdisContinuousConfig(ContinuousConfig):
     conservative: float = 5.0
     target_rate: float = 0.005
     mixer_dim: int = 32  # QMIX's mixing width
-    reward_scale: float = 1.0  # rewards are used raw (HalfCheetah's own scale)
+    conservative_form: str = "mixed"  # or "logsumexp" (module docstring)
+    # IQL's 1000 / (max return - min return) of the datasets' episodes; 0: raw rewards
+    return_range: float = 1000.0
+    normalise_observations: bool = True  # observations and states: TD3-BC's mean / std
+    reward_scale: float = 1.0  # a further factor on the rewards
 
 
 class SkillEncoder(nn.Module):
@@ -135,9 +166,17 @@ class SkillValue(nn.Module):
 
 
 class MonotonicMixer(nn.Module):
-    """QMIX's mixer (Rashid et al. 2018): ``Q_tot = w2(s) . elu(q W1(s) + b1(s)) + V(s)``
-    with ``W1, w2 >= 0`` (absolute values of hypernetwork outputs), so ``Q_tot`` never
-    decreases in any agent's value. ``q`` ``[..., K]``, ``state`` ``[..., S]``."""
+    """QMIX's mixer (Rashid et al. 2018): ``Q_tot = mean_d w2(s)_d elu(q W1(s) + b1(s))_d
+    + V(s)`` with ``W1, w2 >= 0`` (absolute values of hypernetwork outputs), so ``Q_tot``
+    never decreases in any agent's value. ``q`` ``[..., K]``, ``state`` ``[..., S]``.
+
+    A mean over the ``dim`` mixing units where QMIX sums them: summed, the randomly
+    initialised mixer put out 20 to 500 on the standardised HalfCheetah states (median
+    23 to 45 over a batch, before any Q update), against rewards of about 1 a step, and
+    its EMA target fed that offset back for thousands of updates: the TD loss stayed at
+    100-250 over the first 1000 Q updates after discovery (seed 0, the small preset's
+    sizes). Averaged, it starts on the rewards' scale and the same updates' TD loss fell
+    to 0.2-0.4. Monotonicity and the hypernetworks are QMIX's."""
 
     dim: int
 
@@ -150,7 +189,7 @@ class MonotonicMixer(nn.Module):
         hidden = nn.elu(jnp.einsum("...k,...kd->...d", q, w1) + b1)
         w2 = jnp.abs(nn.Dense(self.dim, name="w2")(state))
         v = MLP((self.dim, 1), name="v")(state)[..., 0]
-        return (hidden * w2).sum(-1) + v
+        return (hidden * w2).mean(-1) + v
 
 
 @struct.dataclass
@@ -160,6 +199,7 @@ class OdisContinuousState:
     target: Any  # EMA of values
     discovery_opt: Any
     values_opt: Any  # over values (the decoder is frozen after discovery)
+    normaliser: Normaliser  # of the training data, fixed
     step: jax.Array
 
 
@@ -167,6 +207,7 @@ class OdisContinuous:
     """ODIS with a continuous skill-conditioned decoder behind the Method interface."""
 
     task_kind = TASK_KIND
+    uses_data_statistics = True  # the trainer passes init the data's statistics
 
     def __init__(self, config: OdisContinuousConfig | None = None):
         self.config = config or OdisContinuousConfig()
@@ -179,10 +220,21 @@ class OdisContinuous:
         self.q = SkillValue(hidden, c.skills)
         self.mixer = MonotonicMixer(c.mixer_dim)
         self._policy = OdisContinuousPolicy(self)
+        if c.conservative_form not in ("mixed", "logsumexp"):
+            from hissd.config import ConfigError
 
-    def init(self, key: jax.Array, batch: TransitionBatch) -> OdisContinuousState:
+            raise ConfigError(f"field 'conservative_form' is {c.conservative_form!r}, "
+                              "expected 'mixed' or 'logsumexp'")  # fmt: skip
+
+    def init(
+        self, key: jax.Array, batch: TransitionBatch, statistics: DataStatistics | None = None
+    ) -> OdisContinuousState:
+        """The initial state; the normalisation of ``statistics`` (none without them)."""
         check_action_dim(self.config, batch)
         c = self.config
+        normaliser = (Normaliser.identity(batch, c.reward_scale) if statistics is None
+                      else Normaliser.from_statistics(statistics, c.normalise_observations,
+                                                      c.return_range, c.reward_scale))
         obs, actions, state = batch.obs[0, :1], batch.actions[0, :1], batch.state[0, :1]
         skill = jnp.zeros((*obs.shape[:-1], c.skills))
         keys = jax.random.split(key, 5)
@@ -197,7 +249,7 @@ class OdisContinuous:
         return OdisContinuousState(
             discovery=discovery, values=values, target=values,
             discovery_opt=optimiser.init(discovery), values_opt=optimiser.init(values),
-            step=jnp.zeros((), jnp.int32),
+            normaliser=normaliser, step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
     def labels(self, encoder: Any, batch: TransitionBatch) -> jax.Array:
@@ -240,7 +292,7 @@ class OdisContinuous:
         discovery = optax.apply_updates(state.discovery, updates)
         zero = jnp.zeros(())
         return state.replace(discovery=discovery, discovery_opt=opt), dict(
-            loss=loss, td_loss=zero, cql=zero, **metrics
+            loss=loss, td_loss=zero, cql=zero, q_total=zero, **metrics
         )
 
     # -- phase 2 ---------------------------------------------------------------------------
@@ -259,14 +311,19 @@ class OdisContinuous:
         q_next = agent_q_values(self.q.apply(target_values["q"], next_obs), best_next) * acting
         total_next = self.mixer.apply(target_values["mixer"], q_next, batch.next_state)
         not_done = 1.0 - batch.terminated.astype(jnp.float32)
-        target = jax.lax.stop_gradient(c.reward_scale * batch.reward
-                                       + c.gamma * not_done * total_next)  # fmt: skip
+        target = jax.lax.stop_gradient(batch.reward + c.gamma * not_done * total_next)
         q = self.q.apply(values["q"], obs)
         total = self.mixer.apply(values["mixer"], agent_q_values(q, label) * acting, batch.state)
         td = per_task_mean((total - target) ** 2, jnp.ones(batch.reward.shape))
-        every_skill = jnp.ones(q.shape, jnp.bool_)
-        cql = per_task_mean(conservative_penalty(q, every_skill, label), acting)
-        return td + c.conservative * cql, dict(td_loss=td, cql=cql)
+        if c.conservative_form == "mixed":
+            greedy = agent_q_values(q, jax.lax.stop_gradient(q).argmax(-1)) * acting
+            greedy_total = self.mixer.apply(values["mixer"], greedy, batch.state)
+            cql = per_task_mean(greedy_total - total, jnp.ones(batch.reward.shape))
+        else:
+            every_skill = jnp.ones(q.shape, jnp.bool_)
+            cql = per_task_mean(conservative_penalty(q, every_skill, label), acting)
+        q_total = per_task_mean(total, jnp.ones(batch.reward.shape))
+        return td + c.conservative * cql, dict(td_loss=td, cql=cql, q_total=q_total)
 
     def _learn_values(self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array):
         c = self.config
@@ -290,7 +347,9 @@ class OdisContinuous:
         self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array
     ) -> tuple[OdisContinuousState, dict]:
         """Skill discovery for the first ``pretrain_updates`` steps, then skill-level
-        conservative Q-learning (both branches are compiled; one runs)."""
+        conservative Q-learning (both branches are compiled; one runs), both on the
+        normalised batch (features, states and rewards)."""
+        batch = state.normaliser.batch(batch)
         new_state, metrics = jax.lax.cond(
             state.step < self.config.pretrain_updates,
             lambda s: self._discover(s, batch, key),
@@ -304,7 +363,8 @@ class OdisContinuous:
         return self._policy
 
     def policy_params(self, state: OdisContinuousState) -> Any:
-        return {"q": state.values["q"], "decoder": state.discovery["decoder"]}
+        return {"q": state.values["q"], "decoder": state.discovery["decoder"],
+                "normaliser": state.normaliser}
 
 
 @dataclass(frozen=True)
@@ -320,6 +380,6 @@ class OdisContinuousPolicy:
 
     def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
         m = self.method
-        features = obs * mask
+        features = params["normaliser"].features(obs, mask)
         skill = m.q.apply(params["q"], features).argmax(-1)
         return m.decoder.apply(params["decoder"], features, jax.nn.one_hot(skill, m.config.skills))
