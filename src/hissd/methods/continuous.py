@@ -103,11 +103,13 @@ class Normaliser:
         """No normalisation (raw features and states), rewards times ``reward_scale``: the
         state of a method initialised without statistics (tests, parameter templates)."""
         k, f, s = batch.obs.shape[-2], batch.obs.shape[-1], batch.state.shape[-1]
-        return Normaliser(
-            feature_mean=jnp.zeros((k, f)), feature_std=jnp.ones((k, f)),
-            state_mean=jnp.zeros((s,)), state_std=jnp.ones((s,)),
-            reward_scale=jnp.asarray(reward_scale, jnp.float32),
-        )  # fmt: skip
+        return Normaliser._unit(k, f, s, jnp.asarray(reward_scale, jnp.float32))
+
+    @staticmethod
+    def _unit(k: int, f: int, s: int, reward_scale: jax.Array) -> Normaliser:
+        """Features and states as they are, rewards times ``reward_scale``."""
+        return Normaliser(jnp.zeros((k, f)), jnp.ones((k, f)), jnp.zeros((s,)),
+                          jnp.ones((s,)), reward_scale)  # fmt: skip
 
     @staticmethod
     def from_statistics(
@@ -123,10 +125,8 @@ class Normaliser:
             spread = jnp.maximum(statistics.return_max - statistics.return_min, 1e-6)
             scale = scale * return_range / spread
         if not observations:
-            k, f = statistics.feature_mean.shape
-            s = statistics.state_mean.shape[0]
-            return Normaliser(jnp.zeros((k, f)), jnp.ones((k, f)), jnp.zeros((s,)),
-                              jnp.ones((s,)), scale)  # fmt: skip
+            return Normaliser._unit(*statistics.feature_mean.shape,
+                                    statistics.state_mean.shape[0], scale)  # fmt: skip
         return Normaliser(
             feature_mean=statistics.feature_mean,
             # the id and padding columns stay as they are
