@@ -87,3 +87,26 @@ def test_importing_the_environments_keeps_pythons_streams(monkeypatch):
         monkeypatch.delitem(sys.modules, name)
     importlib.reload(hissd.envs)
     assert sys.stdout is out and sys.stderr is err
+
+
+def test_the_environments_import_smax_alone_and_leave_jaxmarl_importable():
+    """``hissd.envs`` imports SMAX's modules without jaxmarl's other environments (seconds
+    of every process's start); a later ``import jaxmarl`` is jaxmarl's own, ``make``
+    included, and shares the SMAX modules already imported."""
+    import subprocess
+    import sys
+
+    script = (
+        "import sys\n"
+        "import hissd.envs\n"
+        "loaded = {m for m in sys.modules if m.startswith('jaxmarl')}\n"
+        "assert 'jaxmarl.environments.smax' in loaded, loaded\n"
+        "assert 'jaxmarl' not in loaded and 'jaxmarl.environments' not in loaded, loaded\n"
+        "assert not any(m.startswith(('jaxmarl.environments.mpe', 'jaxmarl.environments.storm'))"
+        " for m in loaded), loaded\n"
+        "smax = sys.modules['jaxmarl.environments.smax']\n"
+        "import jaxmarl\n"
+        "from jaxmarl.environments import HeuristicEnemySMAX\n"
+        "assert callable(jaxmarl.make) and HeuristicEnemySMAX is smax.HeuristicEnemySMAX\n"
+    )
+    subprocess.run([sys.executable, "-c", script], check=True, capture_output=True)

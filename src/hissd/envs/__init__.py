@@ -1,33 +1,51 @@
 """Environments: SMAX maps and task sets, the entity-token layout, SMAX as pure functions."""
 
-import contextlib
-import os
+import importlib
+import importlib.util
 import sys
+import types
 
 
-@contextlib.contextmanager
-def _silenced_stdout():
-    # jaxmarl prints two lines about optional submodules when imported, below Python's
-    # sys.stdout, so only a file-descriptor redirect keeps the CLI's output (and JSON) clean.
-    # Its MABrax module also sets sys.stdout and sys.stderr back to the process's original
-    # streams, which would take every later print away from whoever had replaced them (a
-    # notebook, pytest's capture): the Python-level streams are restored as they were.
-    streams = sys.stdout, sys.stderr
-    sys.stdout.flush()
-    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
+def _import_smax() -> None:
+    """Import ``jaxmarl.environments.smax`` without the rest of jaxmarl.
+
+    ``import jaxmarl`` imports every environment it ships (MPE, STORM, Overcooked, Hanabi,
+    MABrax, ...): 4.2 s of a process's start on this project's 2-core CPU, against 0.3 s
+    for SMAX's own modules, and a cost every ``hissd`` command and every subprocess of a
+    sweep pays. It also prints to the process's stdout and sets ``sys.stdout`` and
+    ``sys.stderr`` back to the original streams (MABrax), which takes output away from a
+    notebook or pytest. SMAX needs only ``jaxmarl.environments.{multi_agent_env, spaces,
+    smax}``, so its two parent packages stand in as empty packages (their real search
+    paths, their ``__init__`` not run) while SMAX is imported, and are taken out of
+    ``sys.modules`` afterwards: a later ``import jaxmarl`` (a user's, or ``jaxmarl.make``)
+    runs jaxmarl's own ``__init__`` then, and finds the SMAX modules already imported.
+    Where jaxmarl is already imported, it is used as it is.
+    """
+    if "jaxmarl.environments.smax" in sys.modules:
+        return
+    if "jaxmarl" in sys.modules:
+        importlib.import_module("jaxmarl.environments.smax")
+        return
+    spec = importlib.util.find_spec("jaxmarl")
+    if spec is None or not spec.submodule_search_locations:
+        raise ImportError("hissd needs jaxmarl (SMAX): pip install jaxmarl")
+    stand_ins = {}
+    for name, path in (("jaxmarl", list(spec.submodule_search_locations)),
+                       ("jaxmarl.environments",
+                        [p + "/environments" for p in spec.submodule_search_locations])):
+        package = types.ModuleType(name)
+        package.__path__ = path
+        package.__package__ = name
+        stand_ins[name] = sys.modules[name] = package
     try:
-        yield
+        importlib.import_module("jaxmarl.environments.smax")
     finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-        sys.stdout, sys.stderr = streams
+        for name, package in stand_ins.items():
+            if sys.modules.get(name) is package:
+                del sys.modules[name]
 
 
-with _silenced_stdout():
-    import jaxmarl.environments  # noqa: F401
+_import_smax()
 
 from hissd.envs.maps import MapSpec, UnknownMapError, get_map
 from hissd.envs.smax import SmaxTask, Transition, make_task

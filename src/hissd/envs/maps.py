@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from functools import cache
 from typing import ClassVar
 
+import numpy as np
+
 from hissd.data.episodes import SMAX_LAYOUT
 from hissd.errors import HissdError
 
@@ -121,7 +123,9 @@ def _builtin_specs() -> dict[str, MapSpec]:
     for name, scenario in MAP_NAME_TO_SCENARIO.items():
         if scenario.smacv2_position_generation or scenario.smacv2_unit_type_generation:
             continue  # random unit generation: not a fixed map
-        types = tuple(int(t) for t in scenario.unit_types)
+        # np.asarray, not iteration: iterating a jax array compiles an unstack program per
+        # distinct length (2.8 s of every process's first map look-up, 16 programs)
+        types = tuple(np.asarray(scenario.unit_types).tolist())
         specs[name] = MapSpec(
             name,
             types[: scenario.num_allies],
