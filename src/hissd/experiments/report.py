@@ -9,8 +9,9 @@ percent (std with ``ddof = 0``), the best mean of each row in bold, and the sour
 unseen averages (each seed's average over tasks, then mean +- std over seeds).
 
 The *final* policy is the headline. "Best during training" (the evaluation with the
-highest average win rate over all tasks, chosen online, so it leaks online data into
-offline RL) is reported beside it, labelled, for comparison with the paper.
+highest average score over all tasks, win rate or return on MaMuJoCo, chosen online, so
+it leaks online data into offline RL) is reported beside it, labelled, for comparison
+with the paper.
 """
 
 from __future__ import annotations
@@ -206,7 +207,8 @@ def build_report(
              "over seeds (ddof = 0), 32 greedy episodes per task; bold: the best mean of the "
              "row. *Final* policies are the headline; "
              "*best during training* picks, per run, the evaluation with the highest average "
-             "win rate (chosen online, shown only for comparison with the paper).", ""]  # fmt: skip
+             "score over all tasks (win rate, or return on MaMuJoCo; chosen online, shown "
+             "only for comparison with the paper).", ""]  # fmt: skip
     data: dict[str, dict] = {}
     for (set_name, quality), group in group_runs(runs).items():
         task_set = get_task_set(set_name)
