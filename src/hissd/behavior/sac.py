@@ -13,7 +13,7 @@ task's agents, with one of two actors (:attr:`SACConfig.actor`):
   shared weights), so they can imitate it; the paper's data came from HAPPO, whose
   actors are decentralised too. A centralised actor's action depends on joints an agent
   does not see: per-agent BC on such expert data (returns ~2,650-3,100) reached only
-  1,358 +- 201 on the source tasks (``results/small-halfcheetah-expert/``);
+  1,358 +- 201 on the source tasks (``results/small-halfcheetah-expert-centralised/``);
 - ``"centralised"``: one MLP on every agent's padded observation at once (together they
   cover HalfCheetah's whole state,
   :attr:`~hissd.envs.mamujoco.MaMuJoCoEnv.observation_index`), outputting all six joints.

@@ -67,7 +67,7 @@ and the rewards scaled by ``1000 / (max return - min return)`` of the datasets' 
 (IQL's, Kostrikov et al. 2022, Appendix B; ODIS's SMAC rewards come normalised by SMAC,
 HalfCheetah's do not). On raw HalfCheetah states the state model's error was 44 times the
 decoder's at the end of discovery (1.64 against 0.037, the earlier small-preset run of
-``results/small-halfcheetah-expert``), so the skills were fitted to the torso's
+``results/small-halfcheetah-expert-centralised``), so the skills were fitted to the torso's
 velocities (standard deviation 10.5) rather than to the actions; on standardised states
 the two terms are within a factor 2 (0.064 and 0.031 after 1000 discovery updates,
 seed 0), both logged (``state_error``, ``bc_loss``).
