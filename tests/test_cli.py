@@ -52,7 +52,15 @@ def test_mamujoco_reference_policy_evaluation_and_collection(tmp_path, capsys):
     assert main(["data", "collect", *args, "--quality", "random", "--maps",
                  "halfcheetah-front-shin", "--out", str(tmp_path / "data")]) == 0  # fmt: skip
     assert (tmp_path / "data" / "halfcheetah-front-shin" / "random.h5").exists()
+    # --maps of MaMuJoCo tasks alone finds their task set; SMAX maps with them are refused
+    assert main(["data", "collect", *args[2:], "--quality", "random", "--maps",
+                 "halfcheetah-back-shin", "--out", str(tmp_path / "data")]) == 0  # fmt: skip
+    assert (tmp_path / "data" / "halfcheetah-back-shin" / "random.h5").exists()
     capsys.readouterr()
+    assert main(["data", "collect", "--quality", "random", "--maps",
+                 "3m,halfcheetah-back-shin", "--out", str(tmp_path / "data")]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "3m and halfcheetah-back-shin are SMAX maps" in err
     assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "expert",
                  "--policies", str(tmp_path / "none")]) == 2  # fmt: skip
     err = capsys.readouterr().err.strip()

@@ -364,6 +364,8 @@ def cmd_data_collect(args: argparse.Namespace) -> None:
     from hissd.data import QUALITIES
     from hissd.envs import get_map, get_task_set
 
+    if not args.task_set and args.maps:
+        args.task_set = _mujoco_task_set_of(_names(args.maps))
     if args.task_set and get_task_set(args.task_set).kind == "mamujoco":
         return _collect_mamujoco(args)
     if args.quality == "random":
@@ -386,6 +388,25 @@ def cmd_data_collect(args: argparse.Namespace) -> None:
                 args.episodes or 2000, args.seed,
             )  # fmt: skip
             console.print(f"wrote {path}")
+
+
+def _mujoco_task_set_of(tasks: Sequence[str]) -> str | None:
+    """The MaMuJoCo task set holding every one of ``tasks`` (``--maps`` without
+    ``--task-set``), or None when they are SMAX maps; a mix is refused."""
+    from hissd.envs import TASK_SETS
+    from hissd.envs.mamujoco import is_mujoco_task
+
+    mujoco = [t for t in tasks if is_mujoco_task(t)]
+    if not mujoco:
+        return None
+    if len(mujoco) != len(tasks):
+        smax = ", ".join(t for t in tasks if t not in mujoco)
+        raise UserError(f"data collect --maps: {smax} and {', '.join(mujoco)} are SMAX maps "
+                        "and MaMuJoCo tasks; collect them in separate calls")  # fmt: skip
+    for task_set in TASK_SETS.values():
+        if task_set.kind == "mamujoco" and set(tasks) <= set(task_set.tasks):
+            return task_set.name
+    raise UserError(f"data collect --maps: no MaMuJoCo task set holds all of {', '.join(tasks)}")
 
 
 def _collect_mamujoco(args: argparse.Namespace) -> None:
@@ -732,7 +753,8 @@ def build_parser() -> argparse.ArgumentParser:
     dsub = data.add_subparsers(dest="data_command", required=True, metavar="COMMAND")
     p = dsub.add_parser("collect", help="collect datasets of the source tasks of a task set")
     p.add_argument("--task-set")
-    p.add_argument("--maps", help="comma-separated maps instead of a task set's sources")
+    p.add_argument("--maps", help="comma-separated maps (or MaMuJoCo tasks, whose task set is "
+                   "then found) instead of a task set's sources")  # fmt: skip
     p.add_argument("--quality", choices=QUALITY_CHOICES, default="expert")
     p.add_argument("--episodes", type=int, help="episodes per dataset (default: 2000 on "
                    "SMAX, 100 of 1000 steps on MaMuJoCo, as in the paper)")  # fmt: skip
