@@ -40,7 +40,14 @@ Two phases in one method (chosen by the update counter, inside jit):
    a return range of 20), the mixed form on 63 % (range 20 or 1000 alike). The skills
    are close to bins of the agent's action (the encoder sees it): the decoder's squared
    error on the data's actions was 0.03 with the data's skills and 0.7 to 1.0 with the
-   greedy ones, so this agreement is what the policy's returns hang on.
+   greedy ones, so this agreement is what the policy's returns hang on. Those data came
+   from a centralised SAC actor, whose action depends on joints an agent does not see; on
+   the decentralised actor's data (the committed ones), seed 0 of the small preset at
+   10,000 updates (4,000 of Q-learning) picks the data's skill on 76 % of the agent-steps
+   (the decoder's squared error 0.019 with the data's skills, 0.24 with the greedy ones;
+   the middle skill, actions near -0.2, is chosen on 3 % of the agent-steps against the
+   data's 14 %), and returns 1,884 on the complete task where the centralised data gave
+   166 at the end of training.
 
    The action decoder is frozen (no gradient reaches it), as in the authors' learner.
 
