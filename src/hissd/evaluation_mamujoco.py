@@ -14,7 +14,7 @@ then every episode's environment steps. Two ways to hold the environments:
   ``gymnasium.vector.AsyncVectorEnv``, with several environments per process), talking
   over pipes; it pays off only with idle cores to spread the physics over.
 
-The paper's protocol (SPEC section 7): 32 episodes of 1000 steps per task; the metric is
+The paper's protocol (docs/design.md section 7): 32 episodes of 1000 steps per task; the metric is
 the average episode return. Same policy, parameters, task, episode count and seed give
 the same result, whichever vectorisation runs them. This module never trains anything.
 """

@@ -33,7 +33,8 @@ from hissd.envs.mamujoco import MujocoTaskSpec, environment_version, get_mujoco_
 from hissd.errors import HissdError
 from hissd.evaluation_mamujoco import DEFAULT_VECTORISATION, run_episodes
 
-# The paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task (SPEC section 3).
+# The paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task
+# (docs/design.md section 3).
 DEFAULT_EPISODES = 100
 
 

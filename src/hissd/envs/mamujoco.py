@@ -1,5 +1,6 @@
 """MaMuJoCo HalfCheetah multi-task (the paper's second benchmark, its appendix on MAMuJoCo;
-SPEC section 2): task specs, the padded observation layout and the environment wrapper.
+docs/design.md section 2): task specs, the padded observation layout and the environment
+wrapper.
 
 HalfCheetah is split into six agents, one joint each (``mamujoco_v1.parallel_env(
 "HalfCheetah", "6x1", agent_obsk=1)``, Gymnasium's HalfCheetah-v5 underneath; the paper

@@ -93,7 +93,7 @@ TASK_SETS: dict[str, TaskSet] = {
             "3s4z", "4s3z", "4s4z", "4s5z", "4s6z",
         ),
     ),
-    # the paper's MAMuJoCo benchmark (SPEC section 2): HalfCheetah 6x1, one joint disabled
+    # the paper's MAMuJoCo benchmark (docs/design.md section 2): HalfCheetah 6x1, one joint disabled
     "halfcheetah": TaskSet(
         "halfcheetah",
         source=(
