@@ -35,3 +35,18 @@ def test_the_wheel_ships_every_committed_policy_file(tmp_path):
         for path in DEFAULT_POLICY_DIR.rglob("*") if path.is_file()
     }  # fmt: skip
     assert committed and committed <= shipped, sorted(committed - shipped)[:5]
+
+
+def test_the_code_cites_only_what_the_repository_holds():
+    """References point at the paper or at docs/design.md (in the repository), never at a
+    project-internal spec that users do not have; the design note's cited sections exist."""
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    design = (root / "docs" / "design.md").read_text()
+    sections = set(re.findall(r"^## (\d+)\.", design, flags=re.M))
+    for path in sorted((root / "src" / "hissd").rglob("*.py")):
+        text = path.read_text()
+        assert not re.search(r"\bSPEC\b", text), f"{path}: cites SPEC"
+        for number in re.findall(r"design\.md,? section (\d+)", text):
+            assert number in sections, f"{path}: cites docs/design.md section {number}"
