@@ -35,6 +35,10 @@ def test_the_wheel_ships_every_committed_policy_file(tmp_path):
         for path in DEFAULT_POLICY_DIR.rglob("*") if path.is_file()
     }  # fmt: skip
     assert committed and committed <= shipped, sorted(committed - shipped)[:5]
+    # the licence text travels with the wheel, and its metadata names it
+    assert any(name.endswith(".dist-info/licenses/LICENSE") for name in shipped)
+    metadata = next(n for n in shipped if n.endswith(".dist-info/METADATA"))
+    assert "License-Expression: Apache-2.0" in zipfile.ZipFile(wheel).read(metadata).decode()
 
 
 def test_the_code_cites_only_what_the_repository_holds():
