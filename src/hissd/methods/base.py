@@ -17,6 +17,16 @@ transitions: their batches are one stacked
 :class:`~hissd.data.continuous_sampler.TransitionBatch` of every source task, and their
 policy a :class:`~hissd.continuous_policy.ContinuousPolicy`. A method without
 ``task_kind`` trains on SMAX (or SMAC) data.
+
+Two optional class attributes tell the trainer (:mod:`hissd.training`) more, both false
+when absent:
+
+- ``horizon_invariant``: trailing padded steps never change the update, so batches may
+  be cut to the sampler's smallest bucket that holds them (same numbers, less compute);
+- ``uses_data_statistics``: ``init`` takes a third argument, the
+  :class:`~hissd.data.continuous_sampler.DataStatistics` of the whole training data
+  (IQL's and ODIS's normalisations), and keeps what it needs in the state, so that a
+  checkpoint carries it.
 """
 
 from __future__ import annotations
