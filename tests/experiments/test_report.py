@@ -142,7 +142,7 @@ def test_no_ablation_table_without_hissd_and_an_ablation(results):
     assert data["marine-hard/expert"]["ablations"] is None
 
 
-def test_mamujoco_runs_are_reported_as_average_returns(tmp_path):
+def test_mamujoco_runs_are_reported_as_average_returns(tmp_path, monkeypatch):
     cheetah = get_task_set("halfcheetah")
     for seed, offset in ((0, 0.0), (1, 100.0)):
         run = tmp_path / "bc" / f"seed{seed}"
@@ -158,7 +158,12 @@ def test_mamujoco_runs_are_reported_as_average_returns(tmp_path):
     final = data["halfcheetah/expert"]["final"]["bc"]
     assert final["unseen"][:2] == pytest.approx((3050.0, 50.0))  # not x100, not a percent
     assert "score: average return" in markdown and "3050.0 ± 50.0" in markdown
-    from hissd.experiments import write_report
+    assert "average score over all tasks (win rate, or return on MaMuJoCo" in markdown
+    from hissd.experiments import plots, write_report
 
+    titles, draw = [], plots.learning_curves
+    monkeypatch.setattr(plots, "learning_curves",
+                        lambda *a: titles.append(a[3]) or draw(*a))  # fmt: skip
     paths = write_report(load_runs(tmp_path), tmp_path / "report", reps=200)
     assert paths["curves halfcheetah/expert"].stat().st_size > 0
+    assert titles == ["halfcheetah, expert data: greedy average return during training"]

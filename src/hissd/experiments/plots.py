@@ -64,7 +64,8 @@ def learning_curves(
             steps, mean, std = curve_points(method_runs, tasks, scale)
             if len(steps) == 0:
                 continue
-            line = ax.plot(steps, mean, marker="o", label=f"{method} ({len(method_runs)} seeds)")
+            seeds = f"{len(method_runs)} seed{'s' if len(method_runs) > 1 else ''}"
+            line = ax.plot(steps, mean, marker="o", label=f"{method} ({seeds})")
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line[0].get_color())
         ax.set_title(f"{split} tasks ({len(tasks)})")
         ax.set_xlabel("updates")

@@ -259,8 +259,10 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) 
     figures, paths = {}, {}
     for (set_name, quality), group in group_runs(runs).items():
         name = f"curves_{set_name}_{quality}.png"
-        learning_curves(group, get_task_set(set_name), out / name,
-                        f"{set_name}, {quality} data: greedy win rate during training")  # fmt: skip
+        task_set = get_task_set(set_name)
+        score_name = "average return" if task_set.kind == "mamujoco" else "win rate"
+        title = f"{set_name}, {quality} data: greedy {score_name} during training"
+        learning_curves(group, task_set, out / name, title)
         figures[(set_name, quality)] = name
         paths[f"curves {set_name}/{quality}"] = out / name
     markdown, data = build_report(runs, reps, figures)
