@@ -9,6 +9,7 @@
 # Log: runs/ablations-TASKSET.log. Report: hissd report results/small-ablations-TASKSET-expert
 set -euo pipefail
 cd "$(dirname "$0")/.."
+command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
 core=${1:-0} task_set=${2:-stalker-zealot}
 sweep=runs/ablations-$task_set
 kept=results/small-ablations-$task_set-expert

@@ -8,6 +8,7 @@
 # HiSSD 45-60 min (the sweep starts the costliest first).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
 quality=${1:-expert}
 [ -f "data/halfcheetah-complete/$quality.h5" ] \
   || hissd data collect --task-set halfcheetah --quality "$quality" --out data

@@ -5,6 +5,7 @@
 # population-invariant). Logs: runs/behavior/chain_{marine,sz}.log
 set -euo pipefail
 cd "$(dirname "$0")/.."
+command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
 mkdir -p runs/behavior
 run() { hissd behavior train "$@"; }
 marine() {

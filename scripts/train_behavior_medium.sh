@@ -6,6 +6,7 @@
 # (`hissd behavior export --run runs/behavior/MAP --medium-run runs/behavior/MAP_scratch`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
 for map in "$@"; do
   hissd behavior train --map "$map" --steps 800000 --target 0.62 --out "runs/behavior/${map}_scratch"
 done

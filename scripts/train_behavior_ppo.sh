@@ -7,6 +7,7 @@
 # Log: runs/behavior/ppo_MAP.log; run directory: runs/behavior/ppo_MAP/
 set -euo pipefail
 cd "$(dirname "$0")/.."
+command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
 map=$1 core=$2 steps=${3:-20000000}
 shift $(( $# < 3 ? $# : 3 ))
 mkdir -p runs/behavior
