@@ -6,8 +6,7 @@
 #   scripts/collect_small_results.sh runs/halfcheetah-small-expert halfcheetah expert \
 #     results/small-halfcheetah-expert
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 runs=${1:-runs} task_set=${2:-marine-hard} quality=${3:-expert}
 dest=${4:-results/small-$task_set-$quality}
 mkdir -p "$dest"

@@ -8,8 +8,7 @@
 #   scripts/run_small_ablations.sh [CORE] [TASK_SET]     (default: 0 stalker-zealot)
 # Log: runs/ablations-TASKSET.log. Report: hissd report results/small-ablations-TASKSET-expert
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 core=${1:-0} task_set=${2:-stalker-zealot}
 sweep=runs/ablations-$task_set
 kept=results/small-ablations-$task_set-expert

@@ -7,8 +7,7 @@
 # Cost on this 2-core CPU, one core per run: BC ~5 min, TD3-BC ~10, IQL ~13, ODIS ~12,
 # HiSSD 45-60 min (the sweep starts the costliest first).
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 quality=${1:-expert}
 [ -f "data/halfcheetah-complete/$quality.h5" ] \
   || hissd data collect --task-set halfcheetah --quality "$quality" --out data

@@ -4,8 +4,7 @@
 # slower than alone). Finished runs (summary.json) are skipped; killed ones resume from
 # their checkpoint. Runs: runs/METHOD/marine-hard/expert/seedN, logs beside them.
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 run() {
   local core=$1 method=$2 seed=$3 out="runs/$2/marine-hard/expert/seed$3"
   [[ -f "$out/summary.json" ]] && { echo "skip $out"; return; }

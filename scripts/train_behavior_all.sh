@@ -4,8 +4,7 @@
 # or larger maps start from a neighbour's policy (a curriculum: the networks are
 # population-invariant). Logs: runs/behavior/chain_{marine,sz}.log
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 mkdir -p runs/behavior
 run() { hissd behavior train "$@"; }
 marine() {

@@ -4,8 +4,7 @@
 # 5m policy collapsed to a deterministic losing strategy on 5m_vs_6m (entropy 0.19 -> 0.04,
 # win rate ~0.01 after 155k steps). Logs: runs/behavior/chain_hard_*.log
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 mkdir -p runs/behavior
 STEPS=${STEPS:-300000}
 hissd behavior train --map 5m_vs_6m --out runs/behavior/5m_vs_6m_ent --steps "$STEPS" \

@@ -5,8 +5,7 @@
 # about 0.6 of the expert's: the medium checkpoint and the replay episodes come from here
 # (`hissd behavior export --run runs/behavior/MAP --medium-run runs/behavior/MAP_scratch`).
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 for map in "$@"; do
   hissd behavior train --map "$map" --steps 800000 --target 0.62 --out "runs/behavior/${map}_scratch"
 done

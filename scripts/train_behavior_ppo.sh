@@ -6,8 +6,7 @@
 # e.g. scripts/train_behavior_ppo.sh 5m_vs_6m 1 30000000 agent=mat
 # Log: runs/behavior/ppo_MAP.log; run directory: runs/behavior/ppo_MAP/
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 map=$1 core=$2 steps=${3:-20000000}
 shift $(( $# < 3 ? $# : 3 ))
 mkdir -p runs/behavior

@@ -13,8 +13,7 @@
 # then, per task: hissd behavior export --run runs/behavior/sac_TASK
 # Logs: runs/behavior/sac_TASK.log; run directories: runs/behavior/sac_TASK/
 set -euo pipefail
-cd "$(dirname "$0")/.."
-command -v hissd >/dev/null || { echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2; exit 2; }
+. "$(dirname "$0")/common.sh"
 core=$1 steps=${2:-150000} target=${3:-2900}
 shift $(( $# < 3 ? $# : 3 ))
 tasks=("$@")
