@@ -79,17 +79,21 @@ def odis_sample(task: str = "3m", quality: str = "medium") -> Path:
 # lr raised so that a handful of steps shows the loss going down; no weight decay, so that
 # a parameter without gradient stays exactly as it was (the ablation tests check that)
 TINY_OVERRIDES = ("lr=0.003", "weight_decay=0.0")
+# methods trained in phases: the tiny training goes through all of them (ODIS: 3 updates of
+# skill discovery, then skill-level conservative Q-learning)
+TINY_PHASES = {"odis": ("pretrain_updates=3",)}
 
 
 @functools.cache
 def _tiny_training(name: str, updates: int = 12):
     """``updates`` compiled training steps of method ``name`` at the ``tiny`` preset
-    (:data:`TINY_OVERRIDES`) on random 3m and 4m play, each step with the same key.
+    (:data:`TINY_OVERRIDES`, and :data:`TINY_PHASES`) on random 3m and 4m play, each step
+    with the same key.
 
-    Returns ``(method, sampler, states, metrics)``: ``states`` holds the initial state, the
-    state after one update and the final state; ``metrics`` one dict per update. Cached
-    so that the tests of a method (its learning, its acting, its ablation terms) share one
-    compilation: put them in one xdist group.
+    Returns ``(method, sampler, states, metrics)``: ``states`` holds the initial state and
+    the state after each update (``updates + 1``); ``metrics`` one dict per update. Cached
+    so that the tests of a method (its learning, its phases, its acting, its ablation
+    terms) share one compilation: put them in one xdist group.
     """
     import jax
 
@@ -98,17 +102,14 @@ def _tiny_training(name: str, updates: int = 12):
     from hissd.training import compiled_programs
 
     sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
-    method, _ = build(name, "tiny", TINY_OVERRIDES)
+    method, _ = build(name, "tiny", [*TINY_OVERRIDES, *TINY_PHASES.get(name, ())])
     key = jax.random.PRNGKey(0)
     init, step = compiled_programs(method, sampler)
     states, metrics = [init(sampler.data, key)], []
-    state = states[0]
     for i in range(updates):
-        state, m = step(state, sampler.data, key, i)
+        state, m = step(states[-1], sampler.data, key, i)
+        states.append(jax.device_get(state))
         metrics.append(jax.device_get(m))
-        if i == 0:
-            states.append(state)
-    states.append(state)
     return method, sampler, tuple(states), metrics
 
 
@@ -163,3 +164,49 @@ def _random_mujoco_dataset(name: str, episodes: int = 3, steps: int = 20, seed: 
     data = collect_mujoco_episodes(UniformRandomPolicy(), None, spec.with_episode_limit(steps),
                                    episodes=episodes, seed=seed)  # fmt: skip
     return spec, data
+
+
+# --------------------------------------------------------------------- where the time goes
+# HISSD_TEST_PROFILE=DIR: each worker writes DIR/<worker>.jsonl, one line per test with its
+# wall seconds and the seconds JAX spent tracing, lowering and compiling in this process
+# (nested traces counted once; subprocesses not seen). benchmarks/suite_profile.py runs
+# the suite so and sums it up.
+if os.environ.get("HISSD_TEST_PROFILE"):
+    import json
+    import time
+
+    from jax._src import dispatch, monitoring
+
+    _PHASES = {dispatch.JAXPR_TRACE_EVENT: "trace",
+               dispatch.JAXPR_TO_MLIR_MODULE_EVENT: "lower",
+               dispatch.BACKEND_COMPILE_EVENT: "compile"}  # fmt: skip
+    _spans: dict[str, list[tuple[float, float]]] = {name: [] for name in _PHASES.values()}
+
+    def _record(event: str, duration: float, **_: object) -> None:
+        if event in _PHASES:
+            end = time.perf_counter()
+            _spans[_PHASES[event]].append((end - duration, end))
+
+    monitoring.register_event_duration_secs_listener(_record)
+
+    def _union(spans: list[tuple[float, float]]) -> float:
+        total, reach = 0.0, float("-inf")
+        for start, end in sorted(spans):
+            if end > reach:
+                total += end - max(start, reach)
+                reach = end
+        return total
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        for spans in _spans.values():
+            spans.clear()
+        started = time.perf_counter()
+        yield
+        record = {"test": item.nodeid, "wall": time.perf_counter() - started,
+                  **{name: _union(spans) for name, spans in _spans.items()}}  # fmt: skip
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        path = Path(os.environ["HISSD_TEST_PROFILE"]) / f"{worker}.jsonl"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("a") as log:
+            log.write(json.dumps(record) + "\n")

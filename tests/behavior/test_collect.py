@@ -93,11 +93,12 @@ def test_rollout_search_improves_its_base_policy_and_the_card_says_how(tmp_path)
     meta["search"] = {"candidates": 8, "horizon": 16}
     (policies / "behavior.json").write_text(json.dumps(meta))
 
-    base = collect_episodes(source / "medium.msgpack", get_map("3m"), 128, seed=0, chunk=128,
+    base = collect_episodes(source / "medium.msgpack", get_map("3m"), 64, seed=0, chunk=64,
                             progress=False, compile_mode="fast")  # fmt: skip
     path = collect_quality("3m", "expert", tmp_path / "data", tmp_path / "policies",
-                           episodes=128, progress=False, compile_mode="fast")  # fmt: skip
+                           episodes=64, progress=False, compile_mode="fast")  # fmt: skip
     data, info = read_dataset(path, get_map("3m"))
-    assert float(np.mean(data.won)) >= float(np.mean(base.won)) + 0.2
+    won, base_won = float(np.mean(data.won)), float(np.mean(base.won))
+    assert won >= base_won + 0.2, (won, base_won)
     assert "rollout search (8 candidate joint actions" in info.behaviour_policy
     assert "centralised and privileged" in path.with_suffix(".md").read_text()

@@ -6,10 +6,8 @@ import jax
 import numpy as np
 import pytest
 
-from hissd.data.sampler import MultiTaskSampler
 from hissd.evaluation import evaluate
 from hissd.methods import METHODS, build
-from hissd.training import compiled_programs
 
 # One xdist worker per method, so that each method is trained (and compiled) once; HiSSD
 # and its ablations share a worker with tests/methods/test_hissd_ablations.py, which reads
@@ -24,11 +22,14 @@ ACTING = [p for p in ALL if p.values[0] not in OBJECTIVE_ONLY]
 
 
 def trained(name: str):
-    """``(method, final state, losses)`` of the method's tiny training."""
+    """``(method, final state, losses)`` of the method's tiny training; the losses of its
+    last phase for a method trained in phases (ODIS: after skill discovery)."""
     from conftest import _tiny_training
 
     method, _, states, metrics = _tiny_training(name)
-    return method, states[-1], [float(m["loss"]) for m in metrics]
+    switch = getattr(method.config, "pretrain_updates", 0)
+    last_phase = switch if switch < len(metrics) else 0
+    return method, states[-1], [float(m["loss"]) for m in metrics[last_phase:]]
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -65,21 +66,13 @@ def test_variant_names_are_the_registry_names():
         assert method.name == name
 
 
+@pytest.mark.xdist_group("odis")
 def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
-    from conftest import _random_dataset
+    from conftest import _tiny_training
 
-    sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
-    from conftest import TINY_OVERRIDES
-
-    method, _ = build("odis", "tiny", [*TINY_OVERRIDES, "pretrain_updates=3"])
-    key = jax.random.PRNGKey(0)
-    init, step = compiled_programs(method, sampler)
-    state = init(sampler.data, key)
-    metrics, decoders = [], []
-    for i in range(14):
-        state, m = step(state, sampler.data, key, i)
-        metrics.append(jax.device_get(m))
-        decoders.append(jax.device_get(state.discovery["decoder"]))
+    method, _, states, metrics = _tiny_training("odis")  # 3 updates of discovery, then Q
+    assert method.config.pretrain_updates == 3 and len(metrics) >= 9
+    decoders = [state.discovery["decoder"] for state in states[1:]]
     # discovery: no TD term yet; then the skill-value phase, whose loss goes down
     assert all(m["td_loss"] == 0 for m in metrics[:3])
     assert all(m["td_loss"] > 0 and m["skill_entropy"] == 0 for m in metrics[3:])

@@ -25,6 +25,7 @@ Reads top to bottom: config, state, rollout, GAE, loss, update, evaluation, loop
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import time
@@ -430,14 +431,13 @@ def train(
     """Train on ``config.map`` until ``total_env_steps`` (or the target); see the module
     docstring for the files of ``run_dir``. Returns the summary (also ``summary.json``)."""
     from hissd.behavior.replay import ReplayWriter
-    from hissd.evaluation import make_evaluator, task_key
+    from hissd.evaluation import task_key
     from hissd.progress import progress_bar
-    from hissd.rollout import make_episode_rollout
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    task = SmaxTask(config.map, config.episode_limit)
-    agent = agent_for(config)
+    task, agent, train_fn, greedy_eval, sampled_eval, replay_rollout = _programs(
+        _program_key(config))
     resume_path = run_dir / "resume.msgpack"
     resuming = resume and resume_path.exists()
     # a resumed run's parameters come from its own state: the checkpoint it started from
@@ -452,11 +452,6 @@ def train(
         write_json(run_dir / CONFIG,
                    {"config": dataclasses.asdict(config), "provenance": provenance()})  # fmt: skip
         remove_logs(run_dir, SUMMARY)
-    train_fn = make_train(config, task, agent)
-    policy = agent.policy()
-    greedy_eval = make_evaluator(policy, task, config.eval_episodes, greedy=True)
-    sampled_eval = make_evaluator(policy, task, config.eval_episodes, greedy=False)
-    replay_rollout = jax.jit(make_episode_rollout(policy, task, config.replay_episodes))
     replay = ReplayWriter(run_dir / "replay", task.spec, config.episode_limit)
     replay.truncate(int(state.update))
     truncate_logs(run_dir, int(state.update), key="update")
@@ -507,6 +502,33 @@ def train(
                 break
     replay.close()
     return write_summary(run_dir, config)
+
+
+def _program_key(config: PPOConfig) -> PPOConfig:
+    """``config`` without the settings its compiled programs do not depend on: the seed and
+    the evaluation key are arguments, the budget enters only the annealed learning rate,
+    the evaluation interval only the static number of updates per call."""
+    return dataclasses.replace(
+        config, seed=0, init_from=None, target_win_rate=None, eval_every_steps=0,
+        total_env_steps=config.total_env_steps if config.anneal_lr else 0,
+    )  # fmt: skip
+
+
+@functools.lru_cache(maxsize=4)
+def _programs(key: PPOConfig):
+    """``(task, agent, train, greedy evaluator, sampled evaluator, replay rollout)`` of a
+    :func:`_program_key`, jitted once per process: a run resumed, extended or repeated in
+    the same process (a notebook, the tests) is not traced and compiled again."""
+    from hissd.evaluation import make_evaluator
+    from hissd.rollout import make_episode_rollout
+
+    task = SmaxTask(key.map, key.episode_limit)
+    agent = agent_for(key)
+    policy = agent.policy()
+    return (task, agent, make_train(key, task, agent),
+            make_evaluator(policy, task, key.eval_episodes, greedy=True),
+            make_evaluator(policy, task, key.eval_episodes, greedy=False),
+            jax.jit(make_episode_rollout(policy, task, key.replay_episodes)))  # fmt: skip
 
 
 def write_summary(run_dir: Path, config: PPOConfig) -> dict:
