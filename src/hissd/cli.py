@@ -239,6 +239,21 @@ def _behavior_train_sac(args: argparse.Namespace) -> None:
     )
 
 
+def cmd_behavior_distill(args: argparse.Namespace) -> None:
+    from hissd.behavior.distill import DistillConfig, distill
+    from hissd.config import apply_overrides
+
+    config = apply_overrides(DistillConfig(), args.overrides)
+    record = distill(args.init, args.data, args.out, config)
+    curve, evaluation = record["distilled"]["curve"], record["evaluation"]
+    won = f"; sampled win rate {evaluation['sampled_win_rate']:.3f}" if evaluation else ""
+    _console().print(
+        f"distilled {record['distilled']['recorded_steps']:,} recorded steps in "
+        f"{len(curve)} epochs (nll {curve[0]['nll']:.3f} -> {curve[-1]['nll']:.3f}){won}; "
+        f"wrote {Path(args.out) / 'distilled.msgpack'}"
+    )
+
+
 def cmd_behavior_export(args: argparse.Namespace) -> None:
     from hissd.behavior.export import export_behavior
     from hissd.behavior.policies import DEFAULT_POLICY_DIR, select_checkpoints
@@ -748,6 +763,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "this return (the paper's HalfCheetah data average 2,000-3,050); -1: the "
                    "best")  # fmt: skip
     p.set_defaults(func=cmd_behavior_export)
+
+    p = bsub.add_parser("distill", help="behaviour-clone a PPO-learner checkpoint on datasets "
+                        "of its map (expert iteration: imitate the search's data)")
+    p.add_argument("--init", required=True, help="a PPO-learner checkpoint (ckpt_*.msgpack)")
+    p.add_argument("--data", required=True, action="append",
+                   help="an HDF5 dataset of the checkpoint's map (repeatable)")
+    p.add_argument("--out", required=True, help="directory for distilled.msgpack and .json")
+    p.add_argument("overrides", nargs="*", metavar="key=value",
+                   help="DistillConfig overrides, e.g. epochs=20 lr=1e-4")
+    p.set_defaults(func=cmd_behavior_distill)
 
     data = sub.add_parser("data", help="offline datasets: collect, card, list")
     dsub = data.add_subparsers(dest="data_command", required=True, metavar="COMMAND")
