@@ -9,8 +9,9 @@ base policy?
 2. How often the base policy's greedy action is the search's (per living agent-step and
    per joint action): the room there is for imitation to change anything.
 3. ``hissd behavior distill`` from the base on those episodes, at each ``--settings``
-   (epochs:lr), and the distilled policy's sampled win rate on ``--eval`` episodes and
-   its agreement with the search.
+   (epochs:lr[:w], w weighting the agent-steps where the search changed the base's greedy
+   action), and the distilled policy's sampled win rate on ``--eval`` episodes and its
+   agreement with the search.
 
 Writes ``benchmarks/results/expert_iteration.md`` (``--out``).
 """
@@ -68,7 +69,7 @@ def main() -> None:
     parser.add_argument("--data", help="reuse a search dataset instead of collecting")
     parser.add_argument("--episodes", type=int, default=768)
     parser.add_argument("--search", default="8,24", metavar="C,H")
-    parser.add_argument("--settings", default="10:3e-4,60:1e-3", help="epochs:lr,...")
+    parser.add_argument("--settings", default="10:3e-4,60:1e-3", help="epochs:lr[:w],...")
     parser.add_argument("--eval", type=int, default=1024, help="evaluation episodes")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--work", default="runs/expert_iteration")
@@ -110,16 +111,18 @@ def main() -> None:
     rows.append((f"rollout search C = {candidates}, H = {horizon} (the data)",
                  f"{np.mean(data.won):.3f}", "1", "1", "", ""))  # fmt: skip
     for setting in args.settings.split(","):
-        epochs, lr = setting.split(":")
-        config = DistillConfig(epochs=int(epochs), lr=float(lr), eval_episodes=0)
-        out = work / f"distill_e{epochs}_lr{lr}"
+        epochs, lr, weight = (setting.split(":") + ["1"])[:3]
+        config = DistillConfig(epochs=int(epochs), lr=float(lr), changed_weight=float(weight),
+                               eval_episodes=0)  # fmt: skip
+        out = work / f"distill_e{epochs}_lr{lr}_w{weight}"
         started = time.perf_counter()
         record = distill(base, [data_path], out, config, progress=False)
         wall = time.perf_counter() - started
         curve = record["distilled"]["curve"]
         won = sampled_win_rate(out / "distilled.msgpack", map_name, args.eval, args.seed + 100)
         a, j = agreement(out / "distilled.msgpack", steps, map_name)
-        rows.append((f"distilled, {epochs} epochs at lr {lr}", f"{won:.3f}", f"{a:.3f}",
+        weighted = f", changed decisions x{weight}" if float(weight) != 1 else ""
+        rows.append((f"distilled, {epochs} epochs at lr {lr}{weighted}", f"{won:.3f}", f"{a:.3f}",
                      f"{j:.3f}", f"{curve[0]['nll']:.3f} -> {curve[-1]['nll']:.3f}",
                      f"{wall:.0f}"))  # fmt: skip
     text = "\n".join([

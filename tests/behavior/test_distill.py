@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hissd.behavior.collect import episodes_to_data
-from hissd.behavior.distill import DistillConfig, distill, recorded_steps
+from hissd.behavior.distill import DistillConfig, distill, recorded_steps, step_weights
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, load_actor
 from hissd.behavior.ppo import PPOConfig, agent_for, init_state, load_policy
 from hissd.data import DatasetInfo, write_dataset
@@ -70,3 +70,20 @@ def test_a_dataset_of_another_map_is_refused(tmp_path):
         distill(POLICIES / "medium.msgpack", [other], tmp_path / "out",
                 DistillConfig(epochs=1, eval_episodes=0), progress=False)  # fmt: skip
     assert not (tmp_path / "out").exists()
+
+
+def test_changed_decisions_are_weighted_where_the_data_leave_the_starting_policy(tmp_path):
+    """The expert's own greedy play: nothing changed for the expert, some of it for the
+    medium policy, and exactly those agent-steps carry the weight."""
+    steps = recorded_steps([_greedy_dataset(tmp_path / "expert.h5", episodes=2)], "3m")
+    task = SmaxTask("3m")
+    for name, expect_changed in (("expert", False), ("medium", True)):
+        ppo = PPOConfig(map="3m", agent="mappo", hidden=128, entity_width=32, num_envs=1,
+                        init_from=str(POLICIES / f"{name}.msgpack"))  # fmt: skip
+        agent = agent_for(ppo)
+        params = init_state(ppo, task, agent).params
+        weight = step_weights(agent, task, params, steps, 10.0)
+        assert weight.shape == steps["actions"].shape
+        assert set(np.unique(weight)) <= {1.0, 10.0}
+        assert bool((weight == 10.0).any()) == expect_changed
+        np.testing.assert_array_equal(step_weights(agent, task, params, steps, 1.0), 1.0)

@@ -55,6 +55,9 @@ class DistillConfig:
     minibatch: int = 1024  # recorded steps (each with all its agents) per gradient step
     lr: float = 3e-4
     max_grad_norm: float = 0.5
+    # weight of the agent-steps whose recorded action is not the starting policy's greedy
+    # one (the decisions a search changed), against 1 for the others
+    changed_weight: float = 1.0
     seed: int = 0
     eval_episodes: int = 256  # sampled-action episodes of the distilled policy; 0: none
     compile: str = "optimized"
@@ -110,8 +113,9 @@ def make_epoch(agent: Any, task: SmaxTask, config: DistillConfig, steps: int):
         actions = jnp.pad(batch["actions"], ((0, 0), (0, layout.max_agents - task.num_agents)))
         log_prob, _, _ = jax.vmap(agent.evaluate, in_axes=(None, 0, 0, 0, 0))(
             params, tokens, avail, states, actions)
-        acting = tokens.agent_alive.astype(jnp.float32)
-        return -(log_prob * acting).sum() / jnp.maximum(acting.sum(), 1.0)
+        weight = tokens.agent_alive * jnp.pad(batch["weight"], ((0, 0), (0, actions.shape[1]
+                                                                         - task.num_agents)))
+        return -(log_prob * weight).sum() / jnp.maximum(weight.sum(), 1e-6)
 
     def epoch(params, opt_state, data, key):
         order = jax.random.permutation(key, steps)[: batches * size].reshape(batches, size)
@@ -127,6 +131,31 @@ def make_epoch(agent: Any, task: SmaxTask, config: DistillConfig, steps: int):
         return params, opt_state, {"nll": losses.mean()}
 
     return optimizer, jit(epoch, config.compile)
+
+
+def _greedy_actions(agent: Any, task: SmaxTask, params: Any, data: dict) -> np.ndarray:
+    """The starting policy's greedy action at every recorded step, ``[M, K]``."""
+    policy, layout = agent.policy(), task.layout()
+    policy_params = agent.policy_params(params)
+
+    def greedy(obs, last, avail):
+        tokens = observation_tokens(layout, obs, last)
+        action, _ = policy.act(policy_params, policy.initial_carry(layout), tokens,
+                               pad_avail_actions(layout, avail), jax.random.PRNGKey(0), True)
+        return action[: task.num_agents]
+
+    return np.asarray(jax.jit(jax.vmap(greedy))(data["obs"], data["last"], data["avail"]))
+
+
+def step_weights(agent: Any, task: SmaxTask, params: Any, data: dict,
+                 changed_weight: float) -> np.ndarray:  # fmt: skip
+    """``[M, K]`` weights of the recorded agent-steps in the imitation loss:
+    ``changed_weight`` where the recorded action is not the starting policy's greedy one,
+    1 elsewhere (all 1 when ``changed_weight`` is 1)."""
+    weight = np.ones(data["actions"].shape, np.float32)
+    if changed_weight != 1.0:
+        weight[_greedy_actions(agent, task, params, data) != data["actions"]] = changed_weight
+    return weight
 
 
 def distill(
@@ -153,6 +182,7 @@ def distill(
                                                                            -1)),
                           state_tokens(layout, tr.world_state))  # fmt: skip
     params = load_params(init, template)
+    data["weight"] = step_weights(agent, task, params, data, config.changed_weight)
     optimizer, epoch = make_epoch(agent, task, config, steps)
     opt_state = optimizer.init(params)
     device_data = jax.device_put(data)
