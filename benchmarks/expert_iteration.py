@@ -111,7 +111,7 @@ def main() -> None:
     rows.append((f"rollout search C = {candidates}, H = {horizon} (the data)",
                  f"{np.mean(data.won):.3f}", "1", "1", "", ""))  # fmt: skip
     for setting in args.settings.split(","):
-        epochs, lr, weight = (setting.split(":") + ["1"])[:3]
+        epochs, lr, weight = [*setting.split(":"), "1"][:3]
         config = DistillConfig(epochs=int(epochs), lr=float(lr), changed_weight=float(weight),
                                eval_episodes=0)  # fmt: skip
         out = work / f"distill_e{epochs}_lr{lr}_w{weight}"
