@@ -6,10 +6,11 @@
 # results/small-ablations-TASKSET-expert/, and a restart on a fresh clone copies them back
 # so that the sweep skips them. Missing datasets are collected first (data/).
 #   scripts/run_small_ablations.sh [CORE] [TASK_SET]     (default: 0 stalker-zealot)
-# Cost, measured on Stalker-Zealot (one core of the 2-core CPU, the other busy): ~10 s per
-# HiSSD update at the small preset (its expert episodes average 57-64 steps, 3-4x
-# Marine-Hard's), so ~100 min per run and ~30 core-hours for the 18; a killed run resumes
-# from its last checkpoint (every 100 updates), so the sweep carries over sessions.
+# Cost, measured on Stalker-Zealot (one core of the 2-core CPU): ~6 s per HiSSD update at
+# the small preset with the core to itself, ~10 s beside other work (its expert episodes
+# average 57-64 steps, 3-4x Marine-Hard's), and 11 GB of memory: 60-100 min per run,
+# 18-30 core-hours for the 18; a killed run resumes from its last checkpoint (every 100
+# updates), so the sweep carries over sessions.
 # Log: runs/ablations-TASKSET.log. Report: hissd report results/small-ablations-TASKSET-expert
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
