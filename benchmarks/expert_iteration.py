@@ -33,22 +33,12 @@ RUN = "behavior_runs/ppo_9m_vs_10m/ckpt_00896.msgpack"
 def agreement(checkpoint: Path, steps: dict, map_name: str) -> tuple[float, float]:
     """``(agent-step, joint-action)`` agreement of the checkpoint's greedy actions with the
     recorded actions, over living agents."""
+    from hissd.behavior.distill import greedy_actions
     from hissd.behavior.ppo import load_policy
     from hissd.envs import SmaxTask
-    from hissd.envs.tokens import observation_tokens, pad_avail_actions
 
     policy, params = load_policy(checkpoint)
-    task = SmaxTask(map_name)
-    layout = task.layout()
-
-    def greedy(obs, last, avail):
-        tokens = observation_tokens(layout, obs, last)
-        action, _ = policy.act(params, policy.initial_carry(layout), tokens,
-                               pad_avail_actions(layout, avail), jax.random.PRNGKey(0), True)
-        return action[: task.num_agents], tokens.agent_alive[: task.num_agents]
-
-    actions, alive = jax.jit(jax.vmap(greedy))(steps["obs"], steps["last"], steps["avail"])
-    actions, alive = np.asarray(actions), np.asarray(alive)
+    actions, alive = greedy_actions(policy, params, SmaxTask(map_name), steps)
     same = actions == steps["actions"]
     return float(same[alive].mean()), float(np.all(same | ~alive, axis=1).mean())
 
@@ -78,12 +68,12 @@ def main() -> None:
 
     from hissd.behavior.collect import collect_episodes
     from hissd.behavior.distill import DistillConfig, distill, recorded_steps
-    from hissd.behavior.ppo import _read_meta
+    from hissd.behavior.ppo import checkpoint_config
     from hissd.data import DatasetInfo, read_dataset, write_dataset
     from hissd.envs import get_map
 
     base = Path(args.checkpoint)
-    map_name = _read_meta(base.with_suffix(".json"))["config"]["map"]
+    map_name = checkpoint_config(base)[1].map
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     candidates, horizon = (int(x) for x in args.search.split(","))

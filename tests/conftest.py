@@ -108,7 +108,7 @@ def _tiny_training(name: str, updates: int = 12):
     states, metrics = [init(sampler.data, key)], []
     for i in range(updates):
         state, m = step(states[-1], sampler.data, key, i)
-        states.append(jax.device_get(state))
+        states.append(state)
         metrics.append(jax.device_get(m))
     return method, sampler, tuple(states), metrics
 

@@ -7,12 +7,17 @@ import numpy as np
 import pytest
 
 from hissd.behavior.collect import episodes_to_data
-from hissd.behavior.distill import DistillConfig, distill, recorded_steps, step_weights
+from hissd.behavior.distill import (
+    DistillConfig,
+    distill,
+    greedy_actions,
+    recorded_steps,
+    step_weights,
+)
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, load_actor
 from hissd.behavior.ppo import PPOConfig, agent_for, init_state, load_policy
 from hissd.data import DatasetInfo, write_dataset
 from hissd.envs import SmaxTask
-from hissd.envs.tokens import observation_tokens, pad_avail_actions
 from hissd.errors import HissdError
 from hissd.rollout import make_episode_rollout
 
@@ -43,17 +48,8 @@ def test_distilled_medium_policy_takes_the_experts_actions_and_ppo_continues_fro
     policy, params = load_policy(tmp_path / "out" / "distilled.msgpack")
     steps = recorded_steps([data_path], "3m")
     task = SmaxTask("3m")
-    layout = task.layout()
-
-    def greedy(obs, last, avail):
-        tokens = observation_tokens(layout, obs, last)
-        action, _ = policy.act(params, policy.initial_carry(layout), tokens,
-                               pad_avail_actions(layout, avail), jax.random.PRNGKey(0), True)
-        return action[: task.num_agents], tokens.agent_alive[: task.num_agents]
-
-    actions, alive = jax.vmap(greedy)(steps["obs"], steps["last"], steps["avail"])
-    agree = float(np.mean(np.asarray(actions)[np.asarray(alive)]
-                          == steps["actions"][np.asarray(alive)]))  # fmt: skip
+    actions, alive = greedy_actions(policy, params, task, steps)
+    agree = float(np.mean(actions[alive] == steps["actions"][alive]))
     assert agree > 0.9, agree
 
     # PPO starts from it: the learner's actor is the distilled one

@@ -30,17 +30,16 @@ import numpy as np
 import optax
 from flax import serialization
 
-from hissd.behavior.ppo import (
-    CHECKPOINT_FORMAT,
-    PPOConfig,
-    _read_meta,
-    agent_for,
-    load_params,
-)
+from hissd.behavior.ppo import CHECKPOINT_FORMAT, agent_for, checkpoint_config, init_state
 from hissd.compilation import jit
 from hissd.envs.maps import get_map
 from hissd.envs.smax import SmaxTask
-from hissd.envs.tokens import observation_tokens, pad_avail_actions, state_tokens
+from hissd.envs.tokens import (
+    observation_tokens,
+    pad_avail_actions,
+    previous_actions,
+    state_tokens,
+)
 from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, provenance, write_json
 
@@ -63,15 +62,6 @@ class DistillConfig:
     compile: str = "optimized"
 
 
-def _read_meta_of(init: Path) -> tuple[dict, PPOConfig]:
-    meta = _read_meta(init.with_suffix(".json"))
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise HissdError(f"{init.with_suffix('.json')}: field 'format' is "
-                         f"{meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")  # fmt: skip
-    fields = {f.name for f in dataclasses.fields(PPOConfig)}
-    return meta, PPOConfig(**{k: v for k, v in meta["config"].items() if k in fields})
-
-
 def recorded_steps(datasets: list[Path], map_name: str) -> dict[str, np.ndarray]:
     """Every recorded step of the datasets (``[M, ...]``): observations, the previous
     joint action (``-1`` at an episode's first step), availability, world state, actions."""
@@ -85,7 +75,7 @@ def recorded_steps(datasets: list[Path], map_name: str) -> dict[str, np.ndarray]
             raise HissdError(f"{path}: field 'task' is {info.task!r}, expected {map_name!r} "
                              "(the starting checkpoint's map)")  # fmt: skip
         actions = data.actions[..., 0].astype(np.int32)
-        last = np.concatenate([np.full_like(actions[:, :1], -1), actions[:, :-1]], axis=1)
+        last = np.asarray(previous_actions(actions))
         real = data.filled[..., 0] > 0
         parts.append(dict(obs=data.obs[real], last=last[real],
                           avail=data.avail_actions[real], state=data.state[real],
@@ -133,18 +123,20 @@ def make_epoch(agent: Any, task: SmaxTask, config: DistillConfig, steps: int):
     return optimizer, jit(epoch, config.compile)
 
 
-def _greedy_actions(agent: Any, task: SmaxTask, params: Any, data: dict) -> np.ndarray:
-    """The starting policy's greedy action at every recorded step, ``[M, K]``."""
-    policy, layout = agent.policy(), task.layout()
-    policy_params = agent.policy_params(params)
+def greedy_actions(policy: Any, policy_params: Any, task: SmaxTask,
+                   steps: dict) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``(actions, alive)``, ``[M, K]`` each: the policy's greedy action at every recorded
+    step of :func:`recorded_steps`, and which agents were alive to take it."""
+    layout = task.layout()
 
     def greedy(obs, last, avail):
         tokens = observation_tokens(layout, obs, last)
         action, _ = policy.act(policy_params, policy.initial_carry(layout), tokens,
                                pad_avail_actions(layout, avail), jax.random.PRNGKey(0), True)
-        return action[: task.num_agents]
+        return action[: task.num_agents], tokens.agent_alive[: task.num_agents]
 
-    return np.asarray(jax.jit(jax.vmap(greedy))(data["obs"], data["last"], data["avail"]))
+    actions, alive = jax.jit(jax.vmap(greedy))(steps["obs"], steps["last"], steps["avail"])
+    return np.asarray(actions), np.asarray(alive)
 
 
 def step_weights(agent: Any, task: SmaxTask, params: Any, data: dict,
@@ -154,7 +146,8 @@ def step_weights(agent: Any, task: SmaxTask, params: Any, data: dict,
     1 elsewhere (all 1 when ``changed_weight`` is 1)."""
     weight = np.ones(data["actions"].shape, np.float32)
     if changed_weight != 1.0:
-        weight[_greedy_actions(agent, task, params, data) != data["actions"]] = changed_weight
+        greedy, _ = greedy_actions(agent.policy(), agent.policy_params(params), task, data)
+        weight[greedy != data["actions"]] = changed_weight
     return weight
 
 
@@ -168,7 +161,7 @@ def distill(
     from hissd.progress import progress_bar
 
     init, out_dir = Path(init), Path(out_dir)
-    meta, ppo_config = _read_meta_of(init)
+    meta, ppo_config = checkpoint_config(init)
     task = SmaxTask(get_map(ppo_config.map))
     agent = agent_for(ppo_config)
     data = recorded_steps([Path(p) for p in datasets], ppo_config.map)
@@ -176,12 +169,9 @@ def distill(
     if steps == 0:
         raise HissdError(f"{datasets[0]}: no recorded steps to distil from")
     key = jax.random.PRNGKey(config.seed)
-    layout = task.layout()
-    _, tr = task.reset(key)
-    template = agent.init(key, observation_tokens(layout, tr.obs, jnp.full((task.num_agents,),
-                                                                           -1)),
-                          state_tokens(layout, tr.world_state))  # fmt: skip
-    params = load_params(init, template)
+    # the learner's parameters as PPO would start from the checkpoint (MAPPO: a fresh critic)
+    params = init_state(dataclasses.replace(ppo_config, init_from=str(init), num_envs=1),
+                        task, agent).params  # fmt: skip
     data["weight"] = step_weights(agent, task, params, data, config.changed_weight)
     optimizer, epoch = make_epoch(agent, task, config, steps)
     opt_state = optimizer.init(params)

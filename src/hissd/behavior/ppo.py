@@ -405,15 +405,21 @@ def _read_meta(path: Path) -> dict:
         raise HissdError(f"{path}: cannot read checkpoint metadata ({e})") from None
 
 
-def load_policy(path: str | Path):
-    """``(policy, params)`` of a checkpoint of this learner, ready for the evaluator."""
+def checkpoint_config(path: str | Path) -> tuple[dict, PPOConfig]:
+    """``(metadata, config of the run)`` of a checkpoint of this learner."""
     path = Path(path)
     meta = _read_meta(path.with_suffix(".json"))
     if meta.get("format") != CHECKPOINT_FORMAT:
         raise HissdError(f"{path.with_suffix('.json')}: field 'format' is "
                          f"{meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")  # fmt: skip
     fields = {f.name for f in dataclasses.fields(PPOConfig)}
-    config = PPOConfig(**{k: v for k, v in meta["config"].items() if k in fields})
+    return meta, PPOConfig(**{k: v for k, v in meta["config"].items() if k in fields})
+
+
+def load_policy(path: str | Path):
+    """``(policy, params)`` of a checkpoint of this learner, ready for the evaluator."""
+    path = Path(path)
+    _, config = checkpoint_config(path)
     agent = agent_for(config)
     task = SmaxTask(get_map(config.map))
     params = _restore(path, _policy_template(agent, task), "behaviour checkpoint")
