@@ -274,7 +274,7 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
         search = {"candidates": candidates, "horizon": horizon}
     out = export_behavior(run, out_dir, medium_run=args.medium_run, expert_only=args.expert_only,
                           search=search)  # fmt: skip
-    chosen = select_checkpoints(run, args.medium_run, args.expert_only)  # after re-evaluation
+    chosen = select_checkpoints(out)  # what was exported
     medium = ("no medium" if chosen.medium is None
               else f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f})")  # fmt: skip
     _console().print(

@@ -64,3 +64,16 @@ def test_expert_is_chosen_by_reevaluation_not_by_the_noisy_curve(tmp_path):
     chosen = select_checkpoints(run, expert_only=True)
     assert chosen.expert == run / "ckpt_00004.msgpack"
     assert chosen.expert_win_rate == rates[4]
+
+
+def test_medium_is_chosen_against_the_expert_datas_win_rate_when_search_lifts_it(tmp_path):
+    """An expert policy of 0.5 collected with rollout search wins 0.7: the medium is half
+    of the data's 0.7 (0.35), not of the policy's 0.5, and the band follows the data."""
+    run = write_run(tmp_path / "run", [0.1, 0.25, 0.36, 0.5])
+    assert select_checkpoints(run).medium_win_rate == 0.25
+    chosen = select_checkpoints(run, data_win_rate=0.7)
+    assert chosen.medium.name == "ckpt_00006.msgpack" and chosen.medium_win_rate == 0.36
+    assert chosen.expert.name == "ckpt_00008.msgpack" and chosen.expert_win_rate == 0.5
+    steep = write_run(tmp_path / "steep", [0.1, 0.15, 0.5])
+    with pytest.raises(HissdError, match=r"within 0\.4-0\.6 of the expert's 0\.800"):
+        select_checkpoints(steep, data_win_rate=0.8)

@@ -72,7 +72,13 @@ def export_behavior(
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     if not (run_dir / SELECTION_FILE).exists():
         reevaluate_expert(run_dir)
-    chosen = select_checkpoints(run_dir, medium_run, expert_only)
+    played = None
+    if search:  # the expert data's win rate, which the medium is chosen against
+        expert = select_checkpoints(run_dir, expert_only=True)
+        played = collect_episodes(expert.expert, get_map(expert.map), REEVALUATION_EPISODES,
+                                  seed=2, chunk=256, search=search)  # fmt: skip
+    chosen = select_checkpoints(run_dir, medium_run, expert_only,
+                                None if played is None else float(np.mean(played.won)))
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = read_curve(run_dir)
     medium_curve = read_curve(Path(medium_run)) if medium_run else curve
@@ -104,9 +110,7 @@ def export_behavior(
     if medium_run:
         meta["medium_run"] = _run_totals(Path(medium_run), medium_curve)
         meta["medium_curve"] = medium_curve
-    if search:
-        played = collect_episodes(chosen.expert, get_map(chosen.map), REEVALUATION_EPISODES,
-                                  seed=2, chunk=256, search=search)  # fmt: skip
+    if played is not None:
         meta["search"] = {**search, "episodes": REEVALUATION_EPISODES,
                           "win_rate": float(np.mean(played.won)),
                           "mean_return": float(np.mean(played.episode_return))}  # fmt: skip

@@ -95,13 +95,19 @@ def read_curve(run_dir: Path) -> list[dict]:
 
 
 def select_checkpoints(
-    run_dir: str | Path, medium_run: str | Path | None = None, expert_only: bool = False
+    run_dir: str | Path,
+    medium_run: str | Path | None = None,
+    expert_only: bool = False,
+    data_win_rate: float | None = None,
 ) -> BehaviorCheckpoints:
     """Expert = highest sampled win rate; medium = closest to half of it (within the band).
 
     ``medium_run`` is a second run on the same map trained from scratch, for experts
     trained from a neighbour's policy whose own curve starts above medium level; the
-    medium checkpoint and the replay episodes then come from it. Works on a training run
+    medium checkpoint and the replay episodes then come from it. ``data_win_rate`` is the
+    expert *data's* win rate where it is not the policy's own (the expert collected with
+    rollout search): the medium is then chosen at half of the data's, since the datasets,
+    not the policies, are what the medium is defined against. Works on a training run
     directory and on an exported ``behavior_policies/<map>``.
     """
     run_dir = Path(run_dir)
@@ -135,13 +141,13 @@ def select_checkpoints(
     candidates = read_curve(medium_dir) if medium_run else [
         e for e in curve if e["update"] <= expert["update"]
     ]
-    target = expert["sampled_win_rate"] / 2
-    medium = min(candidates, key=lambda e: abs(e["sampled_win_rate"] - target))
-    low, high = (f * expert["sampled_win_rate"] for f in MEDIUM_BAND)
+    reference = expert["sampled_win_rate"] if data_win_rate is None else data_win_rate
+    medium = min(candidates, key=lambda e: abs(e["sampled_win_rate"] - reference / 2))
+    low, high = (f * reference for f in MEDIUM_BAND)
     if not low <= medium["sampled_win_rate"] <= high:
         raise HissdError(
             f"{medium_dir / EVALUATIONS}: no checkpoint has a win rate within "
-            f"{MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of the expert's {expert['sampled_win_rate']:.3f}"
+            f"{MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of the expert's {reference:.3f}"
             f" (closest {medium['sampled_win_rate']:.3f} at update {medium['update']}); "
             "train a medium run from scratch (scripts/train_behavior_medium.sh)"
         )
