@@ -70,7 +70,25 @@ def summarise(rows: list[dict], top: int = 25) -> str:
               "|---|---|---|---|---|"]  # fmt: skip
     lines += [f"| {r['test']} | {r['wall']:.0f} | {r['trace']:.0f} | {r['lower']:.0f} | "
               f"{r['compile']:.0f} |" for r in slowest]  # fmt: skip
-    return "\n".join(lines)
+    return "\n".join(lines + worker_balance(rows))
+
+
+def worker_balance(rows: list[dict]) -> list[str]:
+    """Per worker: its tests' seconds, when it finished and how long it then sat idle while
+    another still ran (the tail a better order would save); records without ``end`` (an
+    older profile) give nothing."""
+    if not all("end" in r for r in rows):
+        return []
+    start = min(r["end"] - r["wall"] for r in rows)
+    finish = max(r["end"] for r in rows)
+    lines = ["", "| worker | tests | busy s | finished at s | idle at the end s | its last test |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for worker in sorted({r["worker"] for r in rows}):
+        own = sorted((r for r in rows if r["worker"] == worker), key=lambda r: r["end"])
+        lines.append(f"| {worker} | {len(own)} | {sum(r['wall'] for r in own):.0f} | "
+                     f"{own[-1]['end'] - start:.0f} | {finish - own[-1]['end']:.0f} | "
+                     f"{own[-1]['test']} ({own[-1]['wall']:.0f} s) |")  # fmt: skip
+    return lines
 
 
 def main() -> None:

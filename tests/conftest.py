@@ -39,6 +39,29 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
+# The longest work units start first, so that the two xdist workers finish together rather
+# than one idling while the other runs a long test it picked up last (measured with
+# benchmarks/suite_profile.py: the tail was 45 s of a 13.8-minute run). An xdist group is
+# one unit (its tests share a compilation); the files listed run many separate compiles.
+# pyproject's addopts turn off xdist's own reordering (by number of tests per unit).
+LONGEST_GROUPS = ("demo", "hissd-family", "hissd-updates", "skills", "ppo_learns", "sweep")
+LONGEST_FILES = ("test_continuous_methods.py", "test_hissd_continuous.py", "test_sampler.py",
+                 "test_training.py", "test_ppo.py", "test_collect.py")  # fmt: skip
+
+
+def pytest_collection_modifyitems(config, items):
+    def rank(item) -> int:
+        marker = item.get_closest_marker("xdist_group")
+        group = marker and (marker.args[0] if marker.args else marker.kwargs.get("name"))
+        if group in LONGEST_GROUPS:
+            return LONGEST_GROUPS.index(group)
+        if item.path.name in LONGEST_FILES:
+            return len(LONGEST_GROUPS) + LONGEST_FILES.index(item.path.name)
+        return len(LONGEST_GROUPS) + len(LONGEST_FILES)
+
+    items.sort(key=rank)  # stable: the others keep their order
+
+
 @functools.cache
 def _random_dataset(name: str, episodes: int = 6, seed: int = 0):
     """``(spec, EpisodeData)`` of uniformly random play on ``name`` (cached per session)."""
@@ -203,7 +226,7 @@ if os.environ.get("HISSD_TEST_PROFILE"):
             spans.clear()
         started = time.perf_counter()
         yield
-        record = {"test": item.nodeid, "wall": time.perf_counter() - started,
+        record = {"test": item.nodeid, "wall": time.perf_counter() - started, "end": time.time(),
                   **{name: _union(spans) for name, spans in _spans.items()}}  # fmt: skip
         worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
         path = Path(os.environ["HISSD_TEST_PROFILE"]) / f"{worker}.jsonl"
