@@ -1,16 +1,30 @@
 #!/usr/bin/env bash
-# HiSSD, BC-t and ODIS at the `small` preset on Marine-Hard expert data, 3 seeds, in two
-# lanes pinned to one core each (two unpinned XLA processes on 2 cores ran HiSSD 3x
-# slower than alone). Finished runs (summary.json) are skipped; killed ones resume from
-# their checkpoint. Runs: runs/METHOD/marine-hard/expert/seedN, logs beside them.
+# HiSSD, BC-t and ODIS at the `small` preset on Marine-Hard data of one quality, 3 seeds,
+# in two lanes pinned to one core each (two unpinned XLA processes on 2 cores ran HiSSD 3x
+# slower than alone). Missing datasets are collected first, one map per core (9m_vs_10m's
+# expert data runs rollout search: ~8 min of one core per 1000 episodes). Finished runs
+# (summary.json) are skipped; killed ones resume from their checkpoint.
+#   scripts/run_small_marine_hard.sh [QUALITY]        (default: expert)
+# Runs: runs/METHOD/marine-hard/QUALITY/seedN, logs beside them; then
+#   scripts/collect_small_results.sh runs marine-hard QUALITY
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
+quality=${1:-expert}
+collect() {
+  local core=$1 map=$2
+  [[ -f "data/$map/$quality.h5" ]] && return
+  taskset -c "$core" hissd data collect --maps "$map" --quality "$quality" \
+    > "data/collect-$map-$quality.log" 2>&1 && echo "collected data/$map/$quality.h5"
+}
+mkdir -p data
+{ collect 0 9m_vs_10m; } & { collect 1 3m; collect 1 5m_vs_6m; } & wait
 run() {
-  local core=$1 method=$2 seed=$3 out="runs/$2/marine-hard/expert/seed$3"
+  local core=$1 method=$2 seed=$3 out="runs/$2/marine-hard/$quality/seed$3"
   [[ -f "$out/summary.json" ]] && { echo "skip $out"; return; }
   mkdir -p "$out"
-  taskset -c "$core" hissd train --method "$method" --task-set marine-hard --quality expert \
-    --seed "$seed" --config small --resume > "$out.log" 2>&1 && echo "done $out"
+  taskset -c "$core" hissd train --method "$method" --task-set marine-hard \
+    --quality "$quality" --seed "$seed" --config small --resume > "$out.log" 2>&1 \
+    && echo "done $out"
 }
 # lanes balanced by measured cost (HiSSD ~2x ODIS ~3x BC-t)
 lane0() { run 0 hissd 0; run 0 hissd 1; run 0 odis 2; }
