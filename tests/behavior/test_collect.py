@@ -102,3 +102,20 @@ def test_rollout_search_improves_its_base_policy_and_the_card_says_how(tmp_path)
     assert won >= base_won + 0.2, (won, base_won)
     assert "rollout search (8 candidate joint actions" in info.behaviour_policy
     assert "centralised and privileged" in path.with_suffix(".md").read_text()
+
+
+def test_chunks_played_in_parallel_are_the_episodes_played_one_after_another(monkeypatch):
+    """collect_episodes runs a chunk per core; the chunks' keys are drawn in order, so one
+    core and two give the same episodes, in the same order."""
+    from hissd.behavior.collect import collect_episodes
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR
+
+    def collect(cores):
+        monkeypatch.setattr("os.sched_getaffinity", lambda _: set(range(cores)))
+        return collect_episodes(DEFAULT_POLICY_DIR / "3m" / "medium.msgpack", get_map("3m"), 10,
+                                seed=3, chunk=4, progress=False, compile_mode="fast")  # fmt: skip
+
+    one, two = collect(1), collect(2)
+    assert one.actions.shape[0] == 10  # chunks of 4, 4 and the first 2 of the last
+    for field in ("obs", "actions", "reward", "filled", "won"):
+        np.testing.assert_array_equal(getattr(one, field), getattr(two, field), err_msg=field)

@@ -15,6 +15,7 @@ and vmapped over episodes, in chunks. Which checkpoints are used is
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import jax
@@ -69,7 +70,15 @@ def collect_episodes(
 ) -> EpisodeData:
     """Sample ``episodes`` episodes of ``spec`` from a behaviour checkpoint (stochastic;
     ``compile_mode``: see :mod:`hissd.compilation`). ``search`` (``{"candidates": C,
-    "horizon": H}``) improves the checkpoint's policy by :class:`RolloutSearch`."""
+    "horizon": H}``) improves the checkpoint's policy by :class:`RolloutSearch`.
+
+    The episodes are played in chunks of ``chunk``, one compiled program; each chunk's key
+    is drawn in order from ``seed``, so the episodes do not depend on how many chunks run
+    at once: one per core this process may use (JAX releases the GIL while a program
+    runs, and one chunk's rollout keeps about one core busy).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
     from hissd.behavior.search import RolloutSearch
     from hissd.progress import progress_bar
 
@@ -79,18 +88,23 @@ def collect_episodes(
         policy = RolloutSearch(policy, task, **search)
     chunk = min(chunk, episodes)
     rollout = jit(make_episode_rollout(policy, task, chunk, greedy=False), compile_mode)
-    parts = []
-    key = jax.random.PRNGKey(seed)
+    sizes = [min(chunk, episodes - start) for start in range(0, episodes, chunk)]
+    keys, key = [], jax.random.PRNGKey(seed)
+    for _ in sizes:
+        key, sub = jax.random.split(key)
+        keys.append(sub)
     with progress_bar(enabled=progress, unit="episodes") as bar:
         job = bar.add_task(f"collecting {spec.name}", total=episodes)
-        done = 0
-        while done < episodes:
-            key, sub = jax.random.split(key)
-            out = jax.device_get(rollout(params, sub))
-            take = min(chunk, episodes - done)
-            parts.append({k: v[:take] for k, v in out.items()})
-            done += take
-            bar.update(job, completed=done)
+        compiled = rollout.lower(params, keys[0]).compile()
+
+        def play(i: int) -> dict[str, np.ndarray]:
+            out = jax.device_get(compiled(params, keys[i]))
+            bar.advance(job, sizes[i])
+            return {k: v[: sizes[i]] for k, v in out.items()}
+
+        workers = min(len(os.sched_getaffinity(0)), len(sizes))
+        with ThreadPoolExecutor(workers) as pool:
+            parts = list(pool.map(play, range(len(sizes))))
     return episodes_to_data({k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
 
 
