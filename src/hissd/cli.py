@@ -277,8 +277,11 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     chosen = select_checkpoints(out)  # what was exported
     medium = ("no medium" if chosen.medium is None
               else f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f})")  # fmt: skip
+    searched = json.loads((out / "behavior.json").read_text()).get("search")
+    data = (f", its data with search {searched['candidates']},{searched['horizon']} win "
+            f"{searched['win_rate']:.3f}" if searched else "")  # fmt: skip
     _console().print(
-        f"{chosen.map}: expert {chosen.expert.name} (win {chosen.expert_win_rate:.3f}), "
+        f"{chosen.map}: expert {chosen.expert.name} (win {chosen.expert_win_rate:.3f}{data}), "
         f"{medium} -> {out}"
     )
 
