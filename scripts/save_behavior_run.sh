@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Keep a running PPO behaviour run across sessions: copy what resuming and exporting it
-# need (config, logs, resume state, the latest and the 5 best checkpoints, replay chunks)
+# need (config, logs, resume state, the latest, the 5 best and the medium-candidate
+# checkpoints, replay chunks)
 # from runs/behavior/ppo_MAP/ into the committed behavior_runs/ppo_MAP/. Run it while the
 # run goes on (every file is copied whole; resume.msgpack is written atomically by the
 # learner), then commit. scripts/train_behavior_ppo.sh restores from there when
@@ -22,7 +23,12 @@ keep=$(python3 - "$src" <<'PY'
 import json, sys
 curve = [json.loads(l) for l in open(f"{sys.argv[1]}/evaluations.jsonl") if l.strip()]
 best = sorted(curve, key=lambda e: -e["sampled_win_rate"])[:5]
-print(" ".join(f"ckpt_{u:05d}" for u in sorted({e["update"] for e in best} | {curve[-1]["update"]})))
+top = best[0]["sampled_win_rate"]
+# and the medium candidates (0.4, 0.5 and 0.6 of the best so far), which a resumed run
+# on a fresh clone would otherwise have lost by the time it is exported
+medium = [min(curve, key=lambda e: abs(e["sampled_win_rate"] - f * top)) for f in (0.4, 0.5, 0.6)]
+kept = {e["update"] for e in best + medium} | {curve[-1]["update"]}
+print(" ".join(f"ckpt_{u:05d}" for u in sorted(kept)))
 PY
 )
 rm -f "$dst"/ckpt_*
