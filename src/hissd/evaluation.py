@@ -8,7 +8,6 @@ the battle). This module never trains anything.
 
 from __future__ import annotations
 
-import os
 import zlib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -19,6 +18,7 @@ import jax
 import numpy as np
 
 from hissd.compilation import jit
+from hissd.cores import available_cores
 from hissd.envs.maps import MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.task_sets import TaskSet
@@ -122,7 +122,7 @@ def compile_evaluators(
     names = list(evaluators)
     lower = lambda name: evaluators[name].lower(params, task_key(seed, name))
     for i, name in enumerate(names):
-        cores = len(os.sched_getaffinity(0))
+        cores = len(available_cores())
         if cores > 1:
             with ThreadPoolExecutor(cores) as pool:
                 futures = [(n, pool.submit(lower(n).compile)) for n in names[i:]]

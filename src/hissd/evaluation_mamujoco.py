@@ -178,12 +178,12 @@ def make_episodes(
 ) -> SyncEpisodes | WorkerEpisodes:  # fmt: skip
     """``num_envs`` environments of ``spec`` held as ``vector`` says (see the module
     docstring); ``workers`` defaults to the cores this process may use."""
-    import os
+    from hissd.cores import available_cores
 
     if vector == "sync":
         return SyncEpisodes(spec, num_envs)
     if vector == "workers":
-        return WorkerEpisodes(spec, num_envs, workers or len(os.sched_getaffinity(0)))
+        return WorkerEpisodes(spec, num_envs, workers or len(available_cores()))
     raise HissdError(f"vector {vector!r}: expected one of {', '.join(VECTORISATIONS)}")
 
 

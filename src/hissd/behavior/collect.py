@@ -15,7 +15,6 @@ and vmapped over episodes, in chunks. Which checkpoints are used is
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import jax
@@ -31,6 +30,7 @@ from hissd.behavior.policies import (
 )
 from hissd.behavior.replay import read_replay
 from hissd.compilation import jit
+from hissd.cores import available_cores
 from hissd.data import DatasetInfo, EpisodeData, dataset_path, read_dataset, write_dataset
 from hissd.data.hdf5 import compact
 from hissd.envs.maps import MapSpec, get_map
@@ -102,7 +102,7 @@ def collect_episodes(
             bar.advance(job, sizes[i])
             return {k: v[: sizes[i]] for k, v in out.items()}
 
-        workers = min(len(os.sched_getaffinity(0)), len(sizes))
+        workers = min(len(available_cores()), len(sizes))
         with ThreadPoolExecutor(workers) as pool:
             parts = list(pool.map(play, range(len(sizes))))
     return episodes_to_data({k: np.concatenate([p[k] for p in parts]) for k in parts[0]})

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hissd.cores import available_cores
 from hissd.errors import HissdError
 from hissd.io import provenance, write_json
 from hissd.runs import SUMMARY, config_differences, jsonable_config, last_step, run_status
@@ -226,12 +227,6 @@ def _run_command(
                 process.kill()
                 process.wait()
     return process.returncode, time.perf_counter() - started
-
-
-def available_cores() -> list[int]:
-    if hasattr(os, "sched_getaffinity"):
-        return sorted(os.sched_getaffinity(0))
-    return list(range(os.cpu_count() or 1))
 
 
 def _set_process_affinity(pid: int, cores: set[int]) -> None:
