@@ -77,3 +77,20 @@ def test_medium_is_chosen_against_the_expert_datas_win_rate_when_search_lifts_it
     steep = write_run(tmp_path / "steep", [0.1, 0.15, 0.5])
     with pytest.raises(HissdError, match=r"within 0\.4-0\.6 of the expert's 0\.800"):
         select_checkpoints(steep, data_win_rate=0.8)
+
+
+def test_an_exported_policy_reports_its_reevaluated_win_rate_not_the_curves(tmp_path):
+    """The exported 5m_vs_6m expert was 0.902 on its curve's 256 episodes and 0.861 on
+    1024 fresh ones: what the dataset cards and the collection state is the latter."""
+    exported = tmp_path / "5m_vs_6m"
+    exported.mkdir()
+    chosen = {"update": 608, "curve_win_rate": 0.902, "reevaluated_win_rate": 0.861}
+    meta = {"map": "5m_vs_6m", "expert": {"update": 608, "sampled_win_rate": 0.902},
+            "medium": {"update": 544, "sampled_win_rate": 0.422},
+            "selection": {"candidates": [chosen], "chosen": chosen}}
+    (exported / "behavior.json").write_text(json.dumps(meta))
+    picked = select_checkpoints(exported)
+    assert picked.expert_win_rate == 0.861 and picked.medium_win_rate == 0.422
+    del meta["selection"]  # exported before re-evaluation existed: the curve's is all there is
+    (exported / "behavior.json").write_text(json.dumps(meta))
+    assert select_checkpoints(exported).expert_win_rate == 0.902

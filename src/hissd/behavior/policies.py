@@ -115,9 +115,13 @@ def select_checkpoints(
     if exported.exists():
         meta = json.loads(exported.read_text())
         medium = meta.get("medium")
+        # the re-evaluated win rate (1024 fresh episodes) where the export chose on it: the
+        # curve's number of the chosen checkpoint is biased upwards (the winner's curse)
+        chosen = meta.get("selection", {}).get("chosen", {})
         return BehaviorCheckpoints(
             map=meta["map"], expert=run_dir / "expert.msgpack",
-            expert_win_rate=meta["expert"]["sampled_win_rate"],
+            expert_win_rate=chosen.get("reevaluated_win_rate",
+                                       meta["expert"]["sampled_win_rate"]),
             medium=run_dir / "medium.msgpack" if medium else None,
             medium_win_rate=medium["sampled_win_rate"] if medium else None,
             medium_update=medium["update"] if medium else None,
