@@ -13,6 +13,8 @@ def write_run(directory, rates, map_name="3m"):
     lines = [json.dumps({"update": 2 * i + 2, "sampled_win_rate": r}) for i, r in enumerate(rates)]
     (directory / "evaluations.jsonl").write_text("\n".join(lines) + "\n")
     (directory / "config.json").write_text(json.dumps({"config": {"map": map_name}}))
+    for i in range(len(rates)):
+        (directory / f"ckpt_{2 * i + 2:05d}.msgpack").touch()
     return directory
 
 
@@ -94,3 +96,30 @@ def test_an_exported_policy_reports_its_reevaluated_win_rate_not_the_curves(tmp_
     del meta["selection"]  # exported before re-evaluation existed: the curve's is all there is
     (exported / "behavior.json").write_text(json.dumps(meta))
     assert select_checkpoints(exported).expert_win_rate == 0.902
+
+
+def test_the_medium_is_chosen_among_the_checkpoints_that_were_kept(tmp_path):
+    """A long run keeps only some checkpoints: the closest to half that still exists."""
+    run = write_run(tmp_path / "run", [0.1, 0.45, 0.4, 0.9])
+    (run / "ckpt_00004.msgpack").unlink()  # the 0.45 one
+    assert select_checkpoints(run).medium.name == "ckpt_00006.msgpack"
+    scratch = write_run(tmp_path / "scratch", [0.2, 0.45])
+    for update in (2, 4):
+        (scratch / f"ckpt_{update:05d}.msgpack").unlink()
+    with pytest.raises(HissdError, match="scratch: no checkpoint file"):
+        select_checkpoints(run, medium_run=scratch)
+
+
+def test_the_card_says_when_a_policy_was_fine_tuned_from_another_maps(tmp_path):
+    from hissd.behavior.policies import describe_behaviour_policy
+
+    checkpoint = tmp_path / "expert.msgpack"
+    meta = {"format": "hissd-ppo-v1", "agent": "mat", "centralised": True,
+            "config": {"init_from": "runs/behavior/ppo_5m_vs_6m/ckpt_00608.msgpack"}}
+    checkpoint.with_suffix(".json").write_text(json.dumps(meta))
+    text = describe_behaviour_policy(checkpoint)
+    assert "MAT (hissd.behavior.ppo, fine-tuned from ppo_5m_vs_6m/ckpt_00608.msgpack)" in text
+    assert "centralised" in text
+    meta["config"]["init_from"] = None
+    checkpoint.with_suffix(".json").write_text(json.dumps(meta))
+    assert "fine-tuned" not in describe_behaviour_policy(checkpoint)

@@ -26,14 +26,19 @@ from hissd.runs import CONFIG, SUMMARY, read_json
 
 
 def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
-    """Updates, env steps and wall time of a run, finished (summary.json) or stopped."""
+    """Updates, env steps and wall time of a run, finished (summary.json) or stopped, and
+    the checkpoint it started from (``init_from``: ``RUN/ckpt_N.msgpack``, or None)."""
+    config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
+    init = config.get("init_from")
+    started = {"init_from": f"{Path(init).parent.name}/{Path(init).name}" if init else None}
     summary_path = run_dir / SUMMARY
     if summary_path.exists():
         summary = json.loads(summary_path.read_text())
-        return {k: summary[k] for k in ("updates", "env_steps", "wall_s")} | {"finished": True}
+        return ({k: summary[k] for k in ("updates", "env_steps", "wall_s")}
+                | {"finished": True} | started)  # fmt: skip
     last = curve[-1]
     return {"updates": last["update"], "env_steps": last["env_steps"], "wall_s": last["wall_s"],
-            "finished": False}  # fmt: skip
+            "finished": False} | started  # fmt: skip
 
 
 def _export_replay(chosen: BehaviorCheckpoints, out: Path, budget_mb: float, seed: int) -> dict:

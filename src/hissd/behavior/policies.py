@@ -145,6 +145,12 @@ def select_checkpoints(
     candidates = read_curve(medium_dir) if medium_run else [
         e for e in curve if e["update"] <= expert["update"]
     ]
+    # a long run keeps only some checkpoints (the best, the latest, medium candidates)
+    candidates = [e for e in candidates
+                  if (medium_dir / f"ckpt_{e['update']:05d}.msgpack").exists()]  # fmt: skip
+    if not candidates:
+        raise HissdError(f"{medium_dir}: no checkpoint file (ckpt_*.msgpack) of any "
+                         f"evaluation in {EVALUATIONS}")  # fmt: skip
     reference = expert["sampled_win_rate"] if data_win_rate is None else data_win_rate
     medium = min(candidates, key=lambda e: abs(e["sampled_win_rate"] - reference / 2))
     low, high = (f * reference for f in MEDIUM_BAND)
@@ -224,8 +230,11 @@ def describe_behaviour_policy(checkpoint: Path) -> str:
     meta = json.loads(checkpoint.with_suffix(".json").read_text())
     if meta.get("format") == "hissd-mappo-v1":
         return "MAPPO (hissd.behavior.mappo, decentralised actor)"
+    init = meta.get("config", {}).get("init_from")
+    # a policy started from another map's is not a from-scratch learner of this one
+    start = f", fine-tuned from {Path(init).parent.name}/{Path(init).name}" if init else ""
     if meta.get("centralised"):
-        return (f"{meta['agent'].upper()} (hissd.behavior.ppo), centralised: each agent's "
-                "action depends on every agent's observation and on the earlier agents' "
-                "actions")  # fmt: skip
-    return f"{meta['agent'].upper()} (hissd.behavior.ppo, decentralised actor)"
+        return (f"{meta['agent'].upper()} (hissd.behavior.ppo{start}), centralised: each "
+                "agent's action depends on every agent's observation and on the earlier "
+                "agents' actions")  # fmt: skip
+    return f"{meta['agent'].upper()} (hissd.behavior.ppo{start}, decentralised actor)"

@@ -93,10 +93,16 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
         medium_text = ("-" if not medium
                        else f"{medium['sampled_win_rate']:.3f} ({medium['update']})")  # fmt: skip
         if meta.get("medium_run"):
-            medium_text += " from a from-scratch run"
+            # (exported before init_from was recorded: the medium runs then were all
+            # from scratch, scripts/train_behavior_medium.sh)
+            start = meta["medium_run"].get("init_from")
+            medium_text += (f" from a second run (from {start})" if start
+                            else " from a from-scratch run")  # fmt: skip
         replay = meta.get("replay", {}).get("exported_episodes", 0)
         finished = "yes" if run["finished"] else "stopped"
         learner = meta.get("learner", "MAPPO (episode batches)")
+        if run.get("init_from"):
+            learner += f", fine-tuned from {run['init_from']}"
         reevaluated = " re-evaluated" if "selection" in meta else ""
         if search:
             reevaluated = (f" with search {search['candidates']},{search['horizon']} (policy "
