@@ -22,7 +22,7 @@ from hissd.behavior.policies import (
 from hissd.behavior.replay import read_replay
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, get_map
 from hissd.io import atomic_write_bytes, write_json
-from hissd.runs import CONFIG, SUMMARY, read_json
+from hissd.runs import CONFIG, SUMMARY, read_json, segments_wall
 
 
 def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
@@ -37,8 +37,9 @@ def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
         return ({k: summary[k] for k in ("updates", "env_steps", "wall_s")}
                 | {"finished": True} | started)  # fmt: skip
     last = curve[-1]
-    return {"updates": last["update"], "env_steps": last["env_steps"], "wall_s": last["wall_s"],
-            "finished": False} | started  # fmt: skip
+    return {"updates": last["update"], "env_steps": last["env_steps"],
+            "wall_s": segments_wall(curve), "finished": False} | started  # fmt: skip
+
 
 
 def _export_replay(chosen: BehaviorCheckpoints, out: Path, budget_mb: float, seed: int) -> dict:
