@@ -273,7 +273,7 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
                              "e.g. 8,24") from None  # fmt: skip
         search = {"candidates": candidates, "horizon": horizon}
     out = export_behavior(run, out_dir, medium_run=args.medium_run, expert_only=args.expert_only,
-                          search=search)  # fmt: skip
+                          search=search, keep_medium=args.keep_medium)  # fmt: skip
     chosen = select_checkpoints(out)  # what was exported
     medium = ("no medium" if chosen.medium is None
               else f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f})")  # fmt: skip
@@ -757,6 +757,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--expert-only", action="store_true",
                    help="export the expert alone (no medium checkpoint exists yet)")  # fmt: skip
+    p.add_argument("--keep-medium", action="store_true",
+                   help="replace only the expert of OUT, keeping the medium and medium-replay "
+                   "exported there before (checked against the new expert's win rate)")
     p.add_argument("--search", metavar="C,H",
                    help="collect the expert data with rollout search over the expert policy: "
                    "C candidate joint actions per step, each scored by an H-step simulated "

@@ -123,3 +123,53 @@ def test_the_card_says_when_a_policy_was_fine_tuned_from_another_maps(tmp_path):
     meta["config"]["init_from"] = None
     checkpoint.with_suffix(".json").write_text(json.dumps(meta))
     assert "fine-tuned" not in describe_behaviour_policy(checkpoint)
+
+
+def _fake_run(directory, source, update, reevaluated):
+    """A behaviour run holding one checkpoint (a copy of ``source``) already re-evaluated."""
+    import shutil
+
+    directory.mkdir(parents=True)
+    for suffix in (".msgpack", ".json"):
+        shutil.copy(source.with_suffix(suffix), directory / f"ckpt_{update:05d}{suffix}")
+    entry = {"update": update, "env_steps": 1000, "wall_s": 5.0, "sampled_win_rate": 0.9}
+    (directory / "evaluations.jsonl").write_text(json.dumps(entry) + "\n")
+    (directory / "config.json").write_text(json.dumps(
+        {"config": {"map": "3m", "agent": "mat", "init_from": "runs/x/ckpt_00608.msgpack"}}))
+    chosen = {"update": update, "curve_win_rate": 0.9, "reevaluated_win_rate": reevaluated}
+    (directory / "selection.json").write_text(json.dumps(
+        {"rule": "test", "episodes": 1024, "candidates": [chosen], "chosen": chosen}))
+    return directory
+
+
+def test_keep_medium_replaces_the_expert_and_keeps_the_exported_medium(tmp_path):
+    import shutil
+
+    from hissd.behavior.export import export_behavior
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR
+
+    out = tmp_path / "policies" / "3m"
+    shutil.copytree(DEFAULT_POLICY_DIR / "3m", out)
+    before = json.loads((out / "behavior.json").read_text())
+    medium_bytes = (out / "medium.msgpack").read_bytes()
+    replay = sorted(p.name for p in (out / "replay").iterdir())
+    expert = DEFAULT_POLICY_DIR / "3m" / "medium"  # any checkpoint of the map will do
+    update = json.loads(expert.with_suffix(".json").read_text())["update"]
+    run = _fake_run(tmp_path / "run", expert, update, reevaluated=0.96)
+    export_behavior(run, out, keep_medium=True)
+    after = json.loads((out / "behavior.json").read_text())
+    assert (out / "medium.msgpack").read_bytes() == medium_bytes
+    assert (out / "expert.msgpack").read_bytes() == expert.with_suffix(".msgpack").read_bytes()
+    assert sorted(p.name for p in (out / "replay").iterdir()) == replay
+    assert after["medium"] == before["medium"] and after["replay"] == before["replay"]
+    assert after["medium_run"] == before.get("medium_run", before["run"])
+    assert "search" not in after  # the new expert was exported without search
+    assert after["run"]["init_from"] == "x/ckpt_00608.msgpack"
+    picked = select_checkpoints(out)
+    assert picked.expert_win_rate == 0.96 and picked.medium_win_rate == before["medium"][
+        "sampled_win_rate"]
+    # a kept medium that is not about half of the new expert is refused, and nothing changes
+    weak = _fake_run(tmp_path / "weak", expert, update, reevaluated=0.5)
+    with pytest.raises(HissdError, match=r"kept medium's win rate 0\.40\d is not within"):
+        export_behavior(weak, out, keep_medium=True)
+    assert json.loads((out / "behavior.json").read_text()) == after

@@ -12,6 +12,7 @@ from flax import serialization
 
 from hissd.behavior.collect import collect_episodes
 from hissd.behavior.policies import (
+    MEDIUM_BAND,
     REEVALUATION_EPISODES,
     SELECTION_FILE,
     BehaviorCheckpoints,
@@ -21,6 +22,7 @@ from hissd.behavior.policies import (
 )
 from hissd.behavior.replay import read_replay
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, get_map
+from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, write_json
 from hissd.runs import CONFIG, SUMMARY, read_json, segments_wall
 
@@ -71,11 +73,21 @@ def export_behavior(
     medium_run: str | Path | None = None,
     expert_only: bool = False,
     search: dict | None = None,
+    keep_medium: bool = False,
 ) -> Path:
     """Copy a run's expert and medium actors and its learning curve to ``out_dir``, with
     the training episodes up to the medium checkpoint (the medium-replay source),
-    subsampled to about ``replay_budget_mb`` so that the files can be committed."""
+    subsampled to about ``replay_budget_mb`` so that the files can be committed.
+
+    ``keep_medium``: replace only the expert of an ``out_dir`` exported before, keeping
+    its medium actor and medium-replay episodes (for a stronger expert from a new run,
+    e.g. one fine-tuned from another map, when the medium's run is no longer at hand);
+    the kept medium must still lie in the band around the new expert data's win rate."""
     run_dir, out_dir = Path(run_dir), Path(out_dir)
+    previous = None
+    if keep_medium:
+        previous = _exported_medium(out_dir)
+        expert_only = True
     if not (run_dir / SELECTION_FILE).exists():
         reevaluate_expert(run_dir)
     played = None
@@ -85,6 +97,9 @@ def export_behavior(
                                   seed=2, chunk=256, search=search)  # fmt: skip
     chosen = select_checkpoints(run_dir, medium_run, expert_only,
                                 None if played is None else float(np.mean(played.won)))
+    if previous is not None:
+        reference = chosen.expert_win_rate if played is None else float(np.mean(played.won))
+        _check_medium_band(previous["medium"]["sampled_win_rate"], reference, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = read_curve(run_dir)
     medium_curve = read_curve(Path(medium_run)) if medium_run else curve
@@ -120,5 +135,32 @@ def export_behavior(
         meta["search"] = {**search, "episodes": REEVALUATION_EPISODES,
                           "win_rate": float(np.mean(played.won)),
                           "mean_return": float(np.mean(played.episode_return))}  # fmt: skip
+    if previous is not None:  # the medium's files stay; its record moves across
+        meta["medium"] = previous["medium"]
+        meta["medium_run"] = previous.get("medium_run", previous["run"])
+        meta["medium_curve"] = previous.get("medium_curve", previous["curve"])
+        if "replay" in previous:
+            meta["replay"] = previous["replay"]
     write_json(out_dir / "behavior.json", meta)
     return out_dir
+
+
+def _exported_medium(out_dir: Path) -> dict:
+    """The ``behavior.json`` of an exported map whose medium is to be kept."""
+    path = out_dir / "behavior.json"
+    if not path.exists():
+        raise HissdError(f"{path}: no exported behaviour policy whose medium could be kept")
+    meta = json.loads(path.read_text())
+    if not meta.get("medium") or not (out_dir / "medium.msgpack").exists():
+        raise HissdError(f"{path}: field 'medium' is empty or medium.msgpack is missing; "
+                         "nothing to keep")  # fmt: skip
+    return meta
+
+
+def _check_medium_band(medium: float, expert: float, out_dir: Path) -> None:
+    low, high = (f * expert for f in MEDIUM_BAND)
+    if not low <= medium <= high:
+        raise HissdError(
+            f"{out_dir / 'behavior.json'}: the kept medium's win rate {medium:.3f} is not "
+            f"within {MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of the new expert's {expert:.3f}"
+        )
