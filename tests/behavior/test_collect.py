@@ -81,7 +81,12 @@ def test_rollout_search_improves_its_base_policy_and_the_card_says_how(tmp_path)
     import json
     import shutil
 
-    from hissd.behavior.collect import collect_episodes, collect_quality
+    from hissd.behavior.collect import (
+        DEFAULT_CHUNK,
+        SEARCH_CHUNK,
+        collect_episodes,
+        collect_quality,
+    )
     from hissd.behavior.policies import DEFAULT_POLICY_DIR
 
     source = DEFAULT_POLICY_DIR / "3m"
@@ -102,6 +107,8 @@ def test_rollout_search_improves_its_base_policy_and_the_card_says_how(tmp_path)
     assert won >= base_won + 0.2, (won, base_won)
     assert "rollout search (8 candidate joint actions" in info.behaviour_policy
     assert "centralised and privileged" in path.with_suffix(".md").read_text()
+    # searched episodes are played in small chunks (faster), and the card records how many
+    assert info.extras["chunk"] == SEARCH_CHUNK < DEFAULT_CHUNK
 
 
 def test_chunks_played_in_parallel_are_the_episodes_played_one_after_another(monkeypatch):

@@ -2,6 +2,8 @@
 checkpoint on a dataset's actions learns them, writes a checkpoint PPO continues from and
 the evaluator plays, and refuses a dataset of another map."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -15,7 +17,7 @@ from hissd.behavior.distill import (
     step_weights,
 )
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, load_actor
-from hissd.behavior.ppo import PPOConfig, agent_for, init_state, load_policy
+from hissd.behavior.ppo import PPOConfig, agent_for, checkpoint_config, init_state, load_policy
 from hissd.data import DatasetInfo, write_dataset
 from hissd.envs import SmaxTask
 from hissd.errors import HissdError
@@ -74,8 +76,9 @@ def test_changed_decisions_are_weighted_where_the_data_leave_the_starting_policy
     steps = recorded_steps([_greedy_dataset(tmp_path / "expert.h5", episodes=2)], "3m")
     task = SmaxTask("3m")
     for name, expect_changed in (("expert", False), ("medium", True)):
-        ppo = PPOConfig(map="3m", agent="mappo", hidden=128, entity_width=32, num_envs=1,
-                        init_from=str(POLICIES / f"{name}.msgpack"))  # fmt: skip
+        # each checkpoint's own architecture (the 3m expert is a MAT, the medium MAPPO-size)
+        _, ppo = checkpoint_config(POLICIES / f"{name}.msgpack")
+        ppo = dataclasses.replace(ppo, num_envs=1, init_from=str(POLICIES / f"{name}.msgpack"))
         agent = agent_for(ppo)
         params = init_state(ppo, task, agent).params
         weight = step_weights(agent, task, params, steps, 10.0)

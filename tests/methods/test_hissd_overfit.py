@@ -13,12 +13,16 @@ from hissd.methods.hissd import Hissd, HissdConfig
 from hissd.rollout import make_episode_rollout
 from hissd.training import compiled_programs
 
-EXPERT = DEFAULT_POLICY_DIR / "3m" / "expert.msgpack"
+# The committed 3m medium policy: a decentralised MAPPO-size actor, so its greedy action is
+# a function of each agent's own observation, which a decentralised learner can match
+# (3m's expert is a MAT, whose actions also depend on the other agents' observations and
+# actions: a decentralised policy cannot copy those exactly).
+EXPERT = DEFAULT_POLICY_DIR / "3m" / "medium.msgpack"
 
 
 @functools.cache
 def greedy_expert_data(name: str, episodes: int = 4):
-    """Greedy actions of the committed 3m behaviour policy: a learnable target."""
+    """Greedy actions of a committed decentralised 3m behaviour policy: a learnable target."""
     policy, params = load_actor(EXPERT)
     task = SmaxTask(name)
     rollout = jax.jit(make_episode_rollout(policy, task, episodes, greedy=True))

@@ -39,6 +39,14 @@ from hissd.errors import HissdError
 from hissd.rollout import make_episode_rollout
 
 DEFAULT_EPISODES = 2000
+# Episodes per compiled chunk. A chunk runs until its longest episode ends; with rollout
+# search every step simulates C x H steps for every episode, and small chunks are much
+# faster: 500 searched 3m episodes (MAT, C = 8, H = 24, one core, with compilation) took
+# 424 s in chunks of 500, 312 s of 256, 196 s of 128, 188 s of 64 and 125 s of 32.
+# The chunking decides which keys the episodes get, so it is part of a dataset's recipe
+# (the cards record it).
+DEFAULT_CHUNK = 500
+SEARCH_CHUNK = 32
 
 
 def episodes_to_data(arrays: dict[str, np.ndarray]) -> EpisodeData:
@@ -63,7 +71,7 @@ def collect_episodes(
     spec: MapSpec,
     episodes: int = DEFAULT_EPISODES,
     seed: int = 0,
-    chunk: int = 500,
+    chunk: int | None = None,
     progress: bool = True,
     compile_mode: str = "optimized",
     search: dict | None = None,
@@ -71,6 +79,7 @@ def collect_episodes(
     """Sample ``episodes`` episodes of ``spec`` from a behaviour checkpoint (stochastic;
     ``compile_mode``: see :mod:`hissd.compilation`). ``search`` (``{"candidates": C,
     "horizon": H}``) improves the checkpoint's policy by :class:`RolloutSearch`.
+    ``chunk``: default :data:`SEARCH_CHUNK` with search, else :data:`DEFAULT_CHUNK`.
 
     The episodes are played in chunks of ``chunk``, one compiled program; each chunk's key
     is drawn in order from ``seed``, so the episodes do not depend on how many chunks run
@@ -86,7 +95,7 @@ def collect_episodes(
     task = SmaxTask(spec)
     if search:
         policy = RolloutSearch(policy, task, **search)
-    chunk = min(chunk, episodes)
+    chunk = min(chunk or (SEARCH_CHUNK if search else DEFAULT_CHUNK), episodes)
     rollout = jit(make_episode_rollout(policy, task, chunk, greedy=False), compile_mode)
     sizes = [min(chunk, episodes - start) for start in range(0, episodes, chunk)]
     keys, key = [], jax.random.PRNGKey(seed)
@@ -131,9 +140,10 @@ def collect_quality(
         ckpt = chosen.expert if quality == "expert" else chosen.medium
         win = chosen.expert_win_rate if quality == "expert" else chosen.medium_win_rate
         search = expert_search(Path(policy_dir) / task) if quality == "expert" else None
+        chunk = min(SEARCH_CHUNK if search else DEFAULT_CHUNK, episodes)
         # distinct seeds so medium-expert never holds the same battle twice
         data = collect_episodes(ckpt, spec, episodes, seed * 2 + (quality == "medium"),
-                                progress=progress, compile_mode=compile_mode,
+                                chunk=chunk, progress=progress, compile_mode=compile_mode,
                                 search=search)  # fmt: skip
         description = f"{describe_behaviour_policy(ckpt)}, sampled actions"
         if search:
@@ -149,7 +159,7 @@ def collect_quality(
             task=task, quality=quality,
             behaviour_policy=description,
             behaviour_checkpoint=checkpoint_name(ckpt),
-            seed=seed, extras={"compile": compile_mode},
+            seed=seed, extras={"compile": compile_mode, "chunk": chunk},
         )  # fmt: skip
     elif quality == "medium-expert":
         parts = []

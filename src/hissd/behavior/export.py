@@ -94,7 +94,7 @@ def export_behavior(
     if search:  # the expert data's win rate, which the medium is chosen against
         expert = select_checkpoints(run_dir, expert_only=True)
         played = collect_episodes(expert.expert, get_map(expert.map), REEVALUATION_EPISODES,
-                                  seed=2, chunk=256, search=search)  # fmt: skip
+                                  seed=2, search=search)  # fmt: skip
     chosen = select_checkpoints(run_dir, medium_run, expert_only,
                                 None if played is None else float(np.mean(played.won)))
     if previous is not None:
