@@ -37,6 +37,15 @@ for summary in "$kept"/*/"$task_set"/expert/seed*/summary.json; do
   [ -f "$sweep/$rel/summary.json" ] || { mkdir -p "$sweep/$rel"; cp "$run"/* "$sweep/$rel/"; }
 done
 
+# HiSSD's own runs of the small comparison (scripts/run_small_marine_hard.sh: same preset,
+# data and seeds) are the ablation table's HiSSD row: reuse the finished ones (the sweep
+# checks that their configs are this sweep's and refuses them otherwise)
+for summary in runs/hissd/"$task_set"/expert/seed*/summary.json; do
+  [ -f "$summary" ] || continue
+  run=$(dirname "$summary") dest="$sweep/hissd/$task_set/expert/$(basename "$(dirname "$summary")")"
+  [ -f "$dest/summary.json" ] || { mkdir -p "$dest"; cp "$run"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$dest/"; }
+done
+
 for seed in 0 1 2; do  # seeds 0..seed: the finished ones are skipped
   taskset -c "$core" hissd sweep --methods "$methods" --task-sets "$task_set" \
     --qualities expert --seeds $((seed + 1)) --config small --results "$sweep" --no-report
