@@ -43,7 +43,6 @@ def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
             "wall_s": segments_wall(curve), "finished": False} | started  # fmt: skip
 
 
-
 def _export_replay(chosen: BehaviorCheckpoints, out: Path, budget_mb: float, seed: int) -> dict:
     """The training episodes up to the medium checkpoint, subsampled to fit ``budget_mb``."""
     from hissd.behavior.replay import ReplayWriter
