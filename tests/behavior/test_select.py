@@ -47,17 +47,21 @@ def test_expert_only_selection_has_no_medium(tmp_path):
 
 
 def test_expert_is_chosen_by_reevaluation_not_by_the_noisy_curve(tmp_path):
-    """The curve says the 3m medium policy (0.375 on 128 episodes) is the best checkpoint;
-    1024 fresh episodes say the expert is, and the selection follows them."""
+    """The curve says the 3m medium policy (~0.36 on 3m) is the best checkpoint; 1024
+    fresh episodes say the stronger one is, and the selection follows them. The stronger
+    one is 10m's expert, which plays 3m at ~0.77: a run's checkpoints share one network,
+    and 10m's expert is the committed MAPPO-size actor of the 3m medium's architecture
+    (3m's own expert is a MAT)."""
     import shutil
 
     from hissd.behavior.policies import DEFAULT_POLICY_DIR, reevaluate_expert
 
-    source = DEFAULT_POLICY_DIR / "3m"
+    sources = {"medium": DEFAULT_POLICY_DIR / "3m" / "medium",
+               "expert": DEFAULT_POLICY_DIR / "10m" / "expert"}
     run = write_run(tmp_path / "run", [0.95, 0.80, 0.10])  # updates 2, 4, 6
     for update, quality in ((2, "medium"), (4, "expert"), (6, "medium")):
         for suffix in (".msgpack", ".json"):
-            shutil.copy(source / f"{quality}{suffix}", run / f"ckpt_{update:05d}{suffix}")
+            shutil.copy(sources[quality].with_suffix(suffix), run / f"ckpt_{update:05d}{suffix}")
     record = reevaluate_expert(run, candidates=2, episodes=1024, progress=False)
     rates = {r["update"]: r["reevaluated_win_rate"] for r in record["candidates"]}
     assert set(rates) == {2, 4}  # the two best of the curve, re-evaluated
