@@ -23,7 +23,7 @@ run() {
   [[ -f "$out/summary.json" ]] && { echo "skip $out"; return; }
   mkdir -p "$out"
   taskset -c "$core" hissd train --method "$method" --task-set marine-hard \
-    --quality "$quality" --seed "$seed" --config small --resume > "$out.log" 2>&1 \
+    --quality "$quality" --seed "$seed" --config small --resume >> "$out.log" 2>&1 \
     && echo "done $out"
 }
 # lanes balanced by measured cost (HiSSD ~2x ODIS ~3x BC-t)
