@@ -49,6 +49,12 @@ DEFAULT_CHUNK = 500
 SEARCH_CHUNK = 32
 
 
+def collection_chunk(episodes: int, search: dict | None, chunk: int | None = None) -> int:
+    """Episodes per chunk: ``chunk``, else :data:`SEARCH_CHUNK` with search and
+    :data:`DEFAULT_CHUNK` without, never more than ``episodes``."""
+    return min(chunk or (SEARCH_CHUNK if search else DEFAULT_CHUNK), episodes)
+
+
 def episodes_to_data(arrays: dict[str, np.ndarray]) -> EpisodeData:
     """Rollout arrays (see :data:`hissd.rollout.EpisodeArrays`) as :class:`EpisodeData`."""
     filled = arrays["filled"].astype(np.int64)
@@ -95,7 +101,7 @@ def collect_episodes(
     task = SmaxTask(spec)
     if search:
         policy = RolloutSearch(policy, task, **search)
-    chunk = min(chunk or (SEARCH_CHUNK if search else DEFAULT_CHUNK), episodes)
+    chunk = collection_chunk(episodes, search, chunk)
     rollout = jit(make_episode_rollout(policy, task, chunk, greedy=False), compile_mode)
     sizes = [min(chunk, episodes - start) for start in range(0, episodes, chunk)]
     keys, key = [], jax.random.PRNGKey(seed)
@@ -140,7 +146,7 @@ def collect_quality(
         ckpt = chosen.expert if quality == "expert" else chosen.medium
         win = chosen.expert_win_rate if quality == "expert" else chosen.medium_win_rate
         search = expert_search(Path(policy_dir) / task) if quality == "expert" else None
-        chunk = min(SEARCH_CHUNK if search else DEFAULT_CHUNK, episodes)
+        chunk = collection_chunk(episodes, search)  # recorded on the card
         # distinct seeds so medium-expert never holds the same battle twice
         data = collect_episodes(ckpt, spec, episodes, seed * 2 + (quality == "medium"),
                                 chunk=chunk, progress=progress, compile_mode=compile_mode,

@@ -16,8 +16,10 @@ from hissd.behavior.policies import (
     REEVALUATION_EPISODES,
     SELECTION_FILE,
     BehaviorCheckpoints,
+    in_medium_band,
     read_curve,
     reevaluate_expert,
+    run_checkpoint_label,
     select_checkpoints,
 )
 from hissd.behavior.replay import read_replay
@@ -32,7 +34,7 @@ def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
     the checkpoint it started from (``init_from``: ``RUN/ckpt_N.msgpack``, or None)."""
     config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
     init = config.get("init_from")
-    started = {"init_from": f"{Path(init).parent.name}/{Path(init).name}" if init else None}
+    started = {"init_from": run_checkpoint_label(init) if init else None}
     summary_path = run_dir / SUMMARY
     if summary_path.exists():
         summary = json.loads(summary_path.read_text())
@@ -89,15 +91,15 @@ def export_behavior(
         expert_only = True
     if not (run_dir / SELECTION_FILE).exists():
         reevaluate_expert(run_dir)
-    played = None
+    played = searched_win_rate = None
     if search:  # the expert data's win rate, which the medium is chosen against
         expert = select_checkpoints(run_dir, expert_only=True)
         played = collect_episodes(expert.expert, get_map(expert.map), REEVALUATION_EPISODES,
                                   seed=2, search=search)  # fmt: skip
-    chosen = select_checkpoints(run_dir, medium_run, expert_only,
-                                None if played is None else float(np.mean(played.won)))
+        searched_win_rate = float(np.mean(played.won))
+    chosen = select_checkpoints(run_dir, medium_run, expert_only, searched_win_rate)
     if previous is not None:
-        reference = chosen.expert_win_rate if played is None else float(np.mean(played.won))
+        reference = chosen.expert_win_rate if played is None else searched_win_rate
         _check_medium_band(previous["medium"]["sampled_win_rate"], reference, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = read_curve(run_dir)
@@ -132,7 +134,7 @@ def export_behavior(
         meta["medium_curve"] = medium_curve
     if played is not None:
         meta["search"] = {**search, "episodes": REEVALUATION_EPISODES,
-                          "win_rate": float(np.mean(played.won)),
+                          "win_rate": searched_win_rate,
                           "mean_return": float(np.mean(played.episode_return))}  # fmt: skip
     if previous is not None:  # the medium's files stay; its record moves across
         meta["medium"] = previous["medium"]
@@ -157,8 +159,7 @@ def _exported_medium(out_dir: Path) -> dict:
 
 
 def _check_medium_band(medium: float, expert: float, out_dir: Path) -> None:
-    low, high = (f * expert for f in MEDIUM_BAND)
-    if not low <= medium <= high:
+    if not in_medium_band(medium, expert):
         raise HissdError(
             f"{out_dir / 'behavior.json'}: the kept medium's win rate {medium:.3f} is not "
             f"within {MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of the new expert's {expert:.3f}"

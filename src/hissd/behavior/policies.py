@@ -42,6 +42,19 @@ def checkpoint_name(checkpoint: Path) -> str:
     return str(resolved.relative_to(root)) if resolved.is_relative_to(root) else str(checkpoint)
 
 
+def run_checkpoint_label(path: str | Path) -> str:
+    """``RUN/ckpt_N.msgpack``: how cards and summaries name the checkpoint a run started
+    from (``init_from``), without the machine's own directories."""
+    path = Path(path)
+    return f"{path.parent.name}/{path.name}"
+
+
+def in_medium_band(medium: float, expert: float) -> bool:
+    """Whether a medium win rate is within :data:`MEDIUM_BAND` of the expert's."""
+    low, high = (f * expert for f in MEDIUM_BAND)
+    return low <= medium <= high
+
+
 def load_actor(path: str | Path) -> tuple[Any, Any]:
     """The policy and its parameters of a behaviour checkpoint of either learner (the PPO
     learner's ``hissd-ppo-v2`` or the episode-batch learner's ``hissd-mappo-v1``), ready
@@ -153,8 +166,7 @@ def select_checkpoints(
                          f"evaluation in {EVALUATIONS}")  # fmt: skip
     reference = expert["sampled_win_rate"] if data_win_rate is None else data_win_rate
     medium = min(candidates, key=lambda e: abs(e["sampled_win_rate"] - reference / 2))
-    low, high = (f * reference for f in MEDIUM_BAND)
-    if not low <= medium["sampled_win_rate"] <= high:
+    if not in_medium_band(medium["sampled_win_rate"], reference):
         raise HissdError(
             f"{medium_dir / EVALUATIONS}: no checkpoint has a win rate within "
             f"{MEDIUM_BAND[0]}-{MEDIUM_BAND[1]} of the expert's {reference:.3f}"
@@ -232,7 +244,7 @@ def describe_behaviour_policy(checkpoint: Path) -> str:
         return "MAPPO (hissd.behavior.mappo, decentralised actor)"
     init = meta.get("config", {}).get("init_from")
     # a policy started from another map's is not a from-scratch learner of this one
-    start = f", fine-tuned from {Path(init).parent.name}/{Path(init).name}" if init else ""
+    start = f", fine-tuned from {run_checkpoint_label(init)}" if init else ""
     if meta.get("centralised"):
         return (f"{meta['agent'].upper()} (hissd.behavior.ppo{start}), centralised: each "
                 "agent's action depends on every agent's observation and on the earlier "
