@@ -243,3 +243,16 @@ def test_bucketed_update_equals_the_full_horizon_update(name):
     method, _ = build(name, "tiny")
     assert method.horizon_invariant
     assert_updates_agree(method, long_tail_sampler(), noise_atol=2.5 * method.config.lr)
+
+
+@pytest.mark.parametrize("name", ["hissd", "odis"])
+def test_random_draws_of_hissd_and_odis_do_not_depend_on_the_horizon(name):
+    """HiSSD's contrastive agent-steps and ODIS's Gumbel noise are drawn per cell, not per
+    padded shape, so their bucketed updates equal the full-horizon ones too (two buckets:
+    each is one more compiled update)."""
+    from hissd.methods import build
+
+    method, _ = build(name, "tiny")
+    assert method.horizon_invariant
+    assert_updates_agree(method, long_tail_sampler(buckets=2),
+                         noise_atol=2.5 * method.config.lr)  # fmt: skip

@@ -168,6 +168,31 @@ def accumulate(
     return total, grads, aux
 
 
+def uniform_true_cells(key: jax.Array, mask: jax.Array, n: int) -> jax.Array:
+    """``n`` flat indices into ``mask``, drawn uniformly with replacement among its true
+    cells (inverse-CDF over their row-major order; index 0 where none is true).
+
+    Unlike a categorical over the flattened mask, the draw does not depend on how many
+    all-false trailing steps or agents pad ``mask``: the ``r``-th true cell in row-major
+    order is the same cell, so a batch cut to its length bucket draws the same agent-steps
+    (``horizon_invariant`` methods, :func:`hissd.training.sample_and_update`).
+    """
+    count = jnp.cumsum(mask.reshape(-1).astype(jnp.int32))
+    rank = jnp.floor(jax.random.uniform(key, (n,)) * count[-1]).astype(jnp.int32)
+    return jnp.minimum(jnp.searchsorted(count, rank, side="right"), count.shape[0] - 1)
+
+
+def per_step_gumbel(key: jax.Array, shape: tuple[int, ...], time_axis: int = 1) -> jax.Array:
+    """Standard Gumbel noise of ``shape`` whose values at step ``t`` depend only on ``key``
+    and ``t`` (``fold_in(key, t)``), so cutting trailing steps leaves the noise of the
+    others unchanged (``horizon_invariant`` methods)."""
+    rest = shape[:time_axis] + shape[time_axis + 1:]
+    noise = jax.vmap(lambda t: jax.random.gumbel(jax.random.fold_in(key, t), rest))(
+        jnp.arange(shape[time_axis])
+    )
+    return jnp.moveaxis(noise, 0, time_axis)
+
+
 def agent_step_tokens(tokens: ObservationTokens, flat_index: jax.Array) -> ObservationTokens:
     """The tokens of single agent-steps of ``[B, H, K, ...]`` tokens, picked by index into
     the flattened ``B * H * K``: ``[n, 1, ...]`` (one agent each)."""

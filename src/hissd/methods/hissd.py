@@ -70,6 +70,7 @@ from hissd.methods.common import (
     split_microbatches,
     task_weights,
     transitions,
+    uniform_true_cells,
 )
 from hissd.nets import (
     MLP,
@@ -376,6 +377,10 @@ class Hissd:
     """HiSSD behind the :class:`hissd.methods.base.Method` interface."""
 
     name = "hissd"
+    # trailing padded steps change nothing: masked sums, and the contrastive agent-steps
+    # are drawn by rank among the alive ones (uniform_true_cells), so the trainer may cut
+    # each batch to its length bucket (tests/data/test_sampler.py)
+    horizon_invariant = True
 
     def __init__(self, config: HissdConfig | None = None):
         self.config = config or HissdConfig()
@@ -594,9 +599,7 @@ class Hissd:
         for t, k in zip(tasks, jax.random.split(task_key, num_tasks), strict=True):
             q_key, p_key = jax.random.split(k)
             alive = t.agent_now  # [B, H - 1, K]
-            query = jax.random.categorical(
-                q_key, jnp.where(alive.reshape(-1), 0.0, -jnp.inf), shape=(n,)
-            )
+            query = uniform_true_cells(q_key, alive, n)
             b, h, agent = jnp.unravel_index(query, alive.shape)
             partner = positive_partners(p_key, alive[b, h], agent)
             positive = (b * alive.shape[1] + h) * alive.shape[2] + partner

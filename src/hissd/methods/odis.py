@@ -50,6 +50,7 @@ from hissd.methods.common import (
     clipped_adamw,
     conservative_penalty,
     momentum_update,
+    per_step_gumbel,
     recurrent_unroll,
     task_mean,
     transitions,
@@ -179,6 +180,10 @@ class Odis:
     """ODIS behind the Method interface."""
 
     name = "odis"
+    # trailing padded steps change nothing: masked sums, and the skill-discovery Gumbel
+    # noise of a step depends on the step alone (per_step_gumbel), so the trainer may cut
+    # each batch to its length bucket (tests/data/test_sampler.py)
+    horizon_invariant = True
 
     def __init__(self, config: OdisConfig | None = None):
         self.config = config or OdisConfig()
@@ -239,7 +244,7 @@ class Odis:
         for t, task_key in zip(tasks, jax.random.split(key, len(tasks)), strict=True):
             logits = self.encoder.apply(discovery["encoder"], t.now.tokens, t.now.actions,
                                         t.now.states)  # fmt: skip
-            noise = jax.random.gumbel(task_key, logits.shape)
+            noise = per_step_gumbel(task_key, logits.shape)
             soft = jax.nn.softmax((logits + noise) / c.gumbel_temperature)
             hard = jax.nn.one_hot(soft.argmax(-1), c.skills)
             skill = soft + jax.lax.stop_gradient(hard - soft)  # straight-through
