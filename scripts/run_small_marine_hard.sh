@@ -3,7 +3,8 @@
 # in two lanes pinned to one core each (two unpinned XLA processes on 2 cores ran HiSSD 3x
 # slower than alone). Missing datasets are collected first, one map per core (9m_vs_10m's
 # expert data runs rollout search: ~8 min of one core per 1000 episodes). Finished runs
-# (summary.json) are skipped; killed ones resume from their checkpoint.
+# (summary.json) are skipped; killed ones resume from their checkpoint, and runs kept in
+# results/in-progress/ by scripts/save_in_progress.sh are restored first (a fresh clone).
 #   scripts/run_small_marine_hard.sh [QUALITY]        (default: expert)
 # Runs: runs/METHOD/marine-hard/QUALITY/seedN, logs beside them; then
 #   scripts/collect_small_results.sh runs marine-hard QUALITY
@@ -20,6 +21,9 @@ mkdir -p data
 { collect 0 9m_vs_10m; } & { collect 1 3m; collect 1 5m_vs_6m; } & wait
 run() {
   local core=$1 method=$2 seed=$3 out="runs/$2/marine-hard/$quality/seed$3"
+  local saved="results/in-progress/small-marine-hard-$quality/$2/seed$3"
+  # a run kept by scripts/save_in_progress.sh: finished, or resumed from its checkpoint
+  [[ ! -d "$out" && -d "$saved" ]] && { mkdir -p "$out"; cp "$saved"/* "$out/"; }
   [[ -f "$out/summary.json" ]] && { echo "skip $out"; return; }
   mkdir -p "$out"
   taskset -c "$core" hissd train --method "$method" --task-set marine-hard \
