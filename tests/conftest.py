@@ -108,10 +108,10 @@ TINY_PHASES = {"odis": ("pretrain_updates=3",)}
 
 
 @functools.cache
-def _tiny_training(name: str, updates: int = 12):
+def _tiny_training(name: str, updates: int = 12, overrides: tuple[str, ...] = ()):
     """``updates`` compiled training steps of method ``name`` at the ``tiny`` preset
-    (:data:`TINY_OVERRIDES`, and :data:`TINY_PHASES`) on random 3m and 4m play, each step
-    with the same key.
+    (:data:`TINY_OVERRIDES`, :data:`TINY_PHASES`, then ``overrides``) on random 3m and 4m
+    play, each step with the same key.
 
     Returns ``(method, sampler, states, metrics)``: ``states`` holds the initial state and
     the state after each update (``updates + 1``); ``metrics`` one dict per update. Cached
@@ -125,7 +125,7 @@ def _tiny_training(name: str, updates: int = 12):
     from hissd.training import compiled_programs
 
     sampler = MultiTaskSampler([_random_dataset("3m"), _random_dataset("4m")], 3)
-    method, _ = build(name, "tiny", [*TINY_OVERRIDES, *TINY_PHASES.get(name, ())])
+    method, _ = build(name, "tiny", [*TINY_OVERRIDES, *TINY_PHASES.get(name, ()), *overrides])
     key = jax.random.PRNGKey(0)
     init, step = compiled_programs(method, sampler)
     states, metrics = [init(sampler.data, key)], []

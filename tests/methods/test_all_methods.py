@@ -2,6 +2,8 @@
 acts on a small and a large map with the same parameters, with valid actions only (the
 MaMuJoCo methods: tests/methods/test_continuous_methods.py)."""
 
+import itertools
+
 import jax
 import numpy as np
 import pytest
@@ -84,6 +86,24 @@ def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
     same = lambda a, b: all(jax.tree.leaves(jax.tree.map(np.array_equal, a, b)))
     assert not same(decoders[0], decoders[2])
     assert all(same(decoders[2], later) for later in decoders[3:])
+
+
+@pytest.mark.xdist_group("odis")
+def test_odis_with_freeze_decoder_off_trains_the_decoder_on_in_q_learning():
+    """The pre-authors'-settings variant: the decoder keeps learning from its
+    reconstruction loss, which then enters the phase-2 loss."""
+    from conftest import _tiny_training
+
+    _, _, frozen_states, frozen = _tiny_training("odis")
+    _, _, states, metrics = _tiny_training("odis", overrides=("freeze_decoder=false",))
+    same = lambda a, b: all(jax.tree.leaves(jax.tree.map(np.array_equal, a, b)))
+    # the decoder after the 3 discovery updates, then after each Q-learning update
+    decoders = [state.discovery["decoder"] for state in states[3:]]
+    assert all(not same(a, b) for a, b in itertools.pairwise(decoders))
+    # discovery is the same either way; phase 2's loss adds the reconstruction term
+    assert same(states[3].discovery, frozen_states[3].discovery)
+    for m, f in zip(metrics[3:4], frozen[3:4], strict=True):
+        np.testing.assert_allclose(m["loss"], f["loss"] + m["bc_loss"], rtol=1e-5)
 
 
 @pytest.mark.xdist_group("bc-r")

@@ -80,6 +80,10 @@ class OdisConfig(MethodConfig):
     conservative: float = 5.0
     target_rate: float = 0.005
     reward_scale: float = 10.0
+    # the authors freeze the action decoder after discovery; False trains it on in the
+    # Q-learning phase with its reconstruction loss (this project's setting before it
+    # adopted theirs, kept for the sensitivity runs of scripts/run_small_baseline_settings.sh)
+    freeze_decoder: bool = True
 
 
 def action_features(tokens: ObservationTokens, actions: jax.Array) -> jax.Array:
@@ -172,7 +176,7 @@ class OdisState:
     values: Any  # {"q", "mixer"}
     target: Any  # EMA of values
     discovery_opt: Any
-    values_opt: Any  # over values (the decoder is frozen after discovery)
+    values_opt: Any  # over values (and the decoder where freeze_decoder is off)
     step: jax.Array
 
 
@@ -220,11 +224,20 @@ class Odis:
         opt = self._optimizer()
         return OdisState(
             discovery=discovery, values=values, target=values,
-            discovery_opt=opt.init(discovery), values_opt=opt.init(values),
+            discovery_opt=opt.init(discovery),
+            values_opt=opt.init(self._phase_two_params(values, discovery)),
             step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
     # -- pieces ----------------------------------------------------------------------------
+    def _phase_two_params(self, values, discovery):
+        """What the Q-learning phase trains: the values, with the decoder unless frozen."""
+        return values if self.config.freeze_decoder else (values, discovery["decoder"])
+
+    def _split_phase_two(self, params, discovery):
+        """``(values, decoder)`` of :meth:`_phase_two_params`'s tree."""
+        return (params, discovery["decoder"]) if self.config.freeze_decoder else params
+
     def _decode(self, params, t: Transitions, skills):
         c = self.config
         return recurrent_unroll(self.decoder, params, t.now.tokens, c.dim, c.remat, skills)
@@ -298,9 +311,9 @@ class Odis:
         agent_masks = [t.agent_now for t in tasks]
         step_masks = [t.step_mask for t in tasks]
 
-        decoder = state.discovery["decoder"]  # frozen: no gradient in this phase
-
-        def loss(values):
+        def loss(params):
+            # frozen (the default): no gradient reaches the decoder in this phase
+            values, decoder = self._split_phase_two(params, state.discovery)
             td, penalty, chosen, correct = [], [], [], []
             for t, label, y in zip(tasks, labels, targets, strict=True):
                 label_now = label[:, :-1]
@@ -312,20 +325,24 @@ class Odis:
                 penalty.append(conservative_penalty(q, every_skill, label_now))
                 logits = self._decode(decoder, t, jax.nn.one_hot(label_now, c.skills))
                 log_prob, hit = action_log_likelihood(logits, t.now.avail_actions, t.now.actions)
-                chosen.append(jax.lax.stop_gradient(log_prob))
+                chosen.append(log_prob)
                 correct.append(hit)
             td_loss = task_mean(td, step_masks)
             cql = task_mean(penalty, agent_masks)
-            return td_loss + c.conservative * cql, dict(
-                td_loss=td_loss, cql=cql, bc_loss=-task_mean(chosen, agent_masks),
-                action_accuracy=task_mean(correct, agent_masks),
-            )  # fmt: skip
+            bc = -task_mean(chosen, agent_masks)
+            # a frozen decoder's reconstruction is only logged (no parameter to reach)
+            total = td_loss + c.conservative * cql + (0.0 if c.freeze_decoder else bc)
+            return total, dict(td_loss=td_loss, cql=cql, bc_loss=bc,
+                               action_accuracy=task_mean(correct, agent_masks))  # fmt: skip
 
-        (total, metrics), grads = jax.value_and_grad(loss, has_aux=True)(state.values)
-        updates, opt = self._optimizer().update(grads, state.values_opt, state.values)
-        values = optax.apply_updates(state.values, updates)
+        params = self._phase_two_params(state.values, state.discovery)
+        (total, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
+        updates, opt = self._optimizer().update(grads, state.values_opt, params)
+        params = optax.apply_updates(params, updates)
+        values, decoder = self._split_phase_two(params, state.discovery)
+        discovery = {**state.discovery, "decoder": decoder}
         new_state = state.replace(
-            values=values, values_opt=opt,
+            values=values, values_opt=opt, discovery=discovery,
             target=momentum_update(values, state.target, c.target_rate),
         )  # fmt: skip
         metrics = dict(loss=total, state_error=jnp.zeros(()), skill_entropy=jnp.zeros(()),

@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# ODIS and UPDeT-m at their authors' settings (the defaults now) and at this project's
+# earlier ones, at the `small` preset on Marine-Hard data of one quality, 3 seeds, beside
+# BC-t: is either setting weaker? Earlier settings: ODIS 4 skills, CQL 1.0, skill
+# discovery for 150 of 600 updates, the action decoder trained on in Q-learning; UPDeT-m
+# CQL 1.0. The authors' ODIS and both BC-t rows are the small comparison's own runs
+# (scripts/run_small_marine_hard.sh, same preset, data and seeds), copied in when finished.
+#   scripts/run_small_baseline_settings.sh [QUALITY]        (default: expert)
+# Runs: runs/baseline-settings/{authors,earlier}/METHOD/marine-hard/QUALITY/seedN, two
+# lanes pinned to one core each; a killed run resumes from its checkpoint. Finished runs'
+# records are copied into the committed results/small-baseline-settings-marine-hard-QUALITY/
+# and copied back on a fresh clone. Reports: one per setting in that directory.
+set -euo pipefail
+. "$(dirname "$0")/common.sh"
+quality=${1:-expert}
+root=runs/baseline-settings kept=results/small-baseline-settings-marine-hard-$quality
+odis_earlier=(skills=4 conservative=1.0 pretrain_updates=150 freeze_decoder=false)
+updet_earlier=(conservative=1.0)
+mkdir -p "$root" "$kept"
+
+# a fresh clone: the committed records make the finished runs skip
+for summary in "$kept"/*/*/marine-hard/"$quality"/seed*/summary.json; do
+  [[ -f "$summary" ]] || continue
+  run=$(dirname "$summary") rel=${run#"$kept"/}
+  [[ -f "$root/$rel/summary.json" ]] || { mkdir -p "$root/$rel"; cp "$run"/* "$root/$rel/"; }
+done
+# the small comparison's BC-t (both tables) and ODIS (the authors' settings)
+for method in bc-t odis; do
+  for seed in 0 1 2; do
+    for src in "runs/$method/marine-hard/$quality/seed$seed" \
+               "results/small-marine-hard-$quality/$method/seed$seed"; do
+      [[ -f "$src/summary.json" ]] || continue
+      grep -q "\"quality\": \"$quality\"" "$src/config.json" || continue
+      for setting in authors earlier; do
+        [[ $method == odis && $setting == earlier ]] && continue
+        dest="$root/$setting/$method/marine-hard/$quality/seed$seed"
+        [[ -f "$dest/summary.json" ]] || {
+          mkdir -p "$dest"; cp "$src"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$dest/"; }
+      done
+      break
+    done
+  done
+done
+
+keep() {  # the finished run's records into the committed directory
+  local run=$1 rel=${1#"$root"/}
+  mkdir -p "$kept/$rel"
+  cp "$run"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$kept/$rel/"
+}
+run() {
+  local core=$1 setting=$2 method=$3 seed=$4; shift 4
+  local out="$root/$setting/$method/marine-hard/$quality/seed$seed"
+  [[ -f "$out/summary.json" ]] && { echo "skip $out"; return; }
+  mkdir -p "$out"
+  taskset -c "$core" hissd train --method "$method" --task-set marine-hard \
+    --quality "$quality" --seed "$seed" --config small --out "$out" --resume "$@" \
+    >> "$out.log" 2>&1 && keep "$out" && echo "done $out"
+}
+lane0() { for s in 0 1 2; do run 0 earlier odis "$s" "${odis_earlier[@]}"; done; }
+lane1() {
+  for s in 0 1 2; do run 1 authors updet-m "$s"; run 1 earlier updet-m "$s" "${updet_earlier[@]}"; done
+}
+lane0 & lane1 & wait
+for setting in authors earlier; do hissd report "$root/$setting" --out "$kept/$setting"; done
