@@ -6,3 +6,8 @@ command -v hissd >/dev/null || {
   echo "$0: hissd is not on PATH; activate the environment it is installed in" >&2
   exit 2
 }
+# Runs of one script compile the same programs (a method's update and evaluators at the
+# same shapes): JAX's persistent compilation cache lets every run after the first load
+# them instead of compiling again (minutes per run on this CPU). Same programs, same
+# numbers; delete the directory to reclaim its disk space.
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/.jax-cache}
