@@ -142,8 +142,9 @@ def main() -> None:
             lines.append(line)
             print(line, flush=True)
     if args.out:
-        header = ("# Length-bucketed sampling\n\n`python benchmarks/bucketed_sampling.py` "
-                  "(pinned to one core, `taskset -c 0`, the other busy with a training "
+        header = (f"# Length-bucketed sampling\n\n`python benchmarks/bucketed_sampling.py "
+                  f"--methods {args.methods} --long {args.long} --updates {args.updates}` "
+                  "(pinned to one core, `taskset -c N`, the other busy with a training "
                   "run)\n\n")  # fmt: skip
         Path(args.out).write_text(header + "\n".join(lines) + "\n")
 

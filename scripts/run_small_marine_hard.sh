@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # HiSSD, BC-t and ODIS at the `small` preset on Marine-Hard data of one quality, 3 seeds,
 # in two lanes pinned to one core each (two unpinned XLA processes on 2 cores ran HiSSD 3x
-# slower than alone). Missing datasets are collected first, one map per core (9m_vs_10m's
-# expert data runs rollout search: ~8 min of one core per 1000 episodes). Finished runs
+# slower than alone). Missing datasets are collected first, one map per core (3m's expert
+# data runs rollout search: 8.5 min of one core for its 2000 episodes). Finished runs
 # (summary.json) are skipped; killed ones resume from their checkpoint, and runs kept in
 # results/in-progress/ by scripts/save_in_progress.sh are restored first (a fresh clone).
 #   scripts/run_small_marine_hard.sh [QUALITY]        (default: expert)
@@ -28,9 +28,11 @@ run() {
   mkdir -p "$out"
   taskset -c "$core" hissd train --method "$method" --task-set marine-hard \
     --quality "$quality" --seed "$seed" --config small --resume >> "$out.log" 2>&1 \
-    && echo "done $out"
+    && echo "done $out" || echo "failed $out (see $out.log); run the script again to resume it"
 }
-# lanes balanced by measured cost (HiSSD ~2x ODIS ~3x BC-t)
-lane0() { run 0 hissd 0; run 0 hissd 1; run 0 odis 2; }
-lane1() { run 1 bc-t 0; run 1 odis 0; run 1 bc-t 1; run 1 odis 1; run 1 hissd 2; run 1 bc-t 2; }
+# Two HiSSD runs do not fit side by side in 24 GB (10.7 GB each plus their evaluations:
+# one was killed for memory), so every HiSSD run is in lane 0 and the rest in lane 1
+# (HiSSD ~44 min, ODIS ~19, BC-t ~8 per run on the expert data: 132 and 81 minutes)
+lane0() { run 0 hissd 0; run 0 hissd 1; run 0 hissd 2; }
+lane1() { run 1 bc-t 0; run 1 odis 0; run 1 bc-t 1; run 1 odis 1; run 1 bc-t 2; run 1 odis 2; }
 lane0 & lane1 & wait
