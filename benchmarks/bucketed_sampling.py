@@ -114,7 +114,7 @@ def main() -> None:
 
     lines = [
         f"Data: {', '.join(TASKS)}, {args.episodes} synthetic episodes each, lengths 15..40 "
-        f"and {args.long:.0%} at the 100-step limit; preset `{args.preset}`, "
+        f"and {args.long:.1%} at the 100-step limit; preset `{args.preset}`, "
         f"{args.updates} timed updates.",
         f"Machine: {platform.machine()}, {os.cpu_count()} cpus (affinity "
         f"{len(os.sched_getaffinity(0))}), jax {jax.__version__} on {jax.default_backend()}.",
@@ -143,7 +143,8 @@ def main() -> None:
             print(line, flush=True)
     if args.out:
         header = (f"# Length-bucketed sampling\n\n`python benchmarks/bucketed_sampling.py "
-                  f"--methods {args.methods} --long {args.long} --updates {args.updates}` "
+                  f"--methods {args.methods} --episodes {args.episodes} --long {args.long} "
+                  f"--updates {args.updates}` "
                   "(pinned to one core, `taskset -c N`, the other busy with a training "
                   "run)\n\n")  # fmt: skip
         Path(args.out).write_text(header + "\n".join(lines) + "\n")
