@@ -235,24 +235,15 @@ def assert_updates_agree(method, sampler, seeds=range(8), noise_atol=1e-6):
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=atol, err_msg=name)
 
 
-@pytest.mark.parametrize("name", ["bc-t", "bc-r", "updet-m"])
-def test_bucketed_update_equals_the_full_horizon_update(name):
+# HiSSD's contrastive agent-steps and ODIS's Gumbel noise are drawn per cell, not per
+# padded shape (methods.common.uniform_true_cells, per_step_gumbel); they get two buckets,
+# since each bucket is one more compiled update of the costlier methods
+@pytest.mark.parametrize(("name", "buckets"), [("bc-t", 4), ("bc-r", 4), ("updet-m", 4),
+                                               ("hissd", 2), ("odis", 2)])  # fmt: skip
+def test_bucketed_update_equals_the_full_horizon_update(name, buckets):
     """The methods the trainer buckets (``horizon_invariant``) lose nothing by the cut."""
     from hissd.methods import build
 
     method, _ = build(name, "tiny")
     assert method.horizon_invariant
-    assert_updates_agree(method, long_tail_sampler(), noise_atol=2.5 * method.config.lr)
-
-
-@pytest.mark.parametrize("name", ["hissd", "odis"])
-def test_random_draws_of_hissd_and_odis_do_not_depend_on_the_horizon(name):
-    """HiSSD's contrastive agent-steps and ODIS's Gumbel noise are drawn per cell, not per
-    padded shape, so their bucketed updates equal the full-horizon ones too (two buckets:
-    each is one more compiled update)."""
-    from hissd.methods import build
-
-    method, _ = build(name, "tiny")
-    assert method.horizon_invariant
-    assert_updates_agree(method, long_tail_sampler(buckets=2),
-                         noise_atol=2.5 * method.config.lr)  # fmt: skip
+    assert_updates_agree(method, long_tail_sampler(buckets), noise_atol=2.5 * method.config.lr)

@@ -29,7 +29,8 @@ def test_native_and_padded_updates_agree_with_and_without_remat():
     _, update = _tiny_hissd()
     _, padded_metrics = update(state, padded, key)
     _, no_remat_metrics = _tiny_hissd(remat=False)[1](state, native, key)
-    # the contrastive term draws its agent-steps by flat index, which padding shifts
+    # the contrastive term draws each query's positive partner over the agent slots,
+    # which padding adds to
     for name in ("value_loss", "planner_loss", "bc_loss", "action_accuracy", "state_error",
                  "local_error", "planner_weight"):  # fmt: skip
         np.testing.assert_allclose(native_metrics[name], padded_metrics[name], rtol=2e-4,
