@@ -12,7 +12,6 @@ dest=${4:-results/small-$task_set-$quality}
 mkdir -p "$dest"
 for summary in "$runs"/*/"$task_set"/"$quality"/seed*/summary.json; do
   run=$(dirname "$summary"); rel=${run#"$runs"/}; rel=${rel%%/"$task_set"/"$quality"/*}/$(basename "$run")
-  mkdir -p "$dest/$rel"
-  cp "$run"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$dest/$rel/"
+  copy_run_records "$run" "$dest/$rel"
 done
 hissd report "$dest"

@@ -11,3 +11,10 @@ command -v hissd >/dev/null || {
 # them instead of compiling again (minutes per run on this CPU). Same programs, same
 # numbers; delete the directory to reclaim its disk space.
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/.jax-cache}
+
+# copy_run_records RUN DEST: a finished run's records (config, metric and evaluation logs,
+# summary; not its checkpoint) into DEST, which is made if missing: what results/ keeps of
+# a run and what `hissd report` reads.
+copy_run_records() {
+  mkdir -p "$2" && cp "$1"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$2/"
+}

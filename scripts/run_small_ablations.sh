@@ -25,8 +25,7 @@ keep_finished() {  # copy finished runs' records into the committed directory
   for summary in "$sweep"/*/"$task_set"/expert/seed*/summary.json; do
     [ -f "$summary" ] || continue
     run=$(dirname "$summary") rel=${run#"$sweep"/}
-    mkdir -p "$kept/$rel"
-    cp "$run"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$kept/$rel/"
+    copy_run_records "$run" "$kept/$rel"
   done
 }
 
@@ -43,7 +42,7 @@ done
 for summary in runs/hissd/"$task_set"/expert/seed*/summary.json; do
   [ -f "$summary" ] || continue
   run=$(dirname "$summary") dest="$sweep/hissd/$task_set/expert/$(basename "$(dirname "$summary")")"
-  [ -f "$dest/summary.json" ] || { mkdir -p "$dest"; cp "$run"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$dest/"; }
+  [ -f "$dest/summary.json" ] || copy_run_records "$run" "$dest"
 done
 
 for seed in 0 1 2; do  # seeds 0..seed: the finished ones are skipped

@@ -34,8 +34,7 @@ for method in bc-t odis; do
       for setting in authors earlier; do
         [[ $method == odis && $setting == earlier ]] && continue
         dest="$root/$setting/$method/marine-hard/$quality/seed$seed"
-        [[ -f "$dest/summary.json" ]] || {
-          mkdir -p "$dest"; cp "$src"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$dest/"; }
+        [[ -f "$dest/summary.json" ]] || copy_run_records "$src" "$dest"
       done
       break
     done
@@ -44,8 +43,7 @@ done
 
 keep() {  # the finished run's records into the committed directory
   local run=$1 rel=${1#"$root"/}
-  mkdir -p "$kept/$rel"
-  cp "$run"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$kept/$rel/"
+  copy_run_records "$run" "$kept/$rel"
 }
 run() {
   local core=$1 setting=$2 method=$3 seed=$4; shift 4

@@ -17,7 +17,7 @@ for config in runs/*/"$task_set"/"$quality"/seed*/config.json; do
   mkdir -p "$saved"
   if [[ -f "$run/summary.json" ]]; then
     rm -f "$saved"/checkpoint.*
-    cp "$run"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$saved/"
+    copy_run_records "$run" "$saved"
     echo "finished $saved"
   elif [[ -f "$run/checkpoint.json" ]]; then
     # the trainer renames each file into place; the tree first, its description second

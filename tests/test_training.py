@@ -28,8 +28,10 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, random_dataset):
     with pytest.raises(Interrupted):
         train(method, RUN, tmp_path / "cut", datasets, progress=False, evaluate_tasks=[],
               on_checkpoint=kill_at_2)  # fmt: skip
-    assert json.loads((tmp_path / "cut" / "checkpoint.json").read_text())["step"] == 2
-    train(method, RUN, tmp_path / "cut", datasets, resume=True, progress=False, evaluate_tasks=[])
+    first = json.loads((tmp_path / "cut" / "checkpoint.json").read_text())
+    assert first["step"] == 2
+    summary = train(method, RUN, tmp_path / "cut", datasets, resume=True, progress=False,
+                    evaluate_tasks=[])  # fmt: skip
 
     full = (tmp_path / "full" / CHECKPOINT).read_bytes()
     assert (tmp_path / "cut" / CHECKPOINT).read_bytes() == full
@@ -37,6 +39,11 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, random_dataset):
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
     assert strip(metrics("cut")) == strip(metrics("full"))
     assert [m["step"] for m in metrics("cut")] == [1, 2, 3, 4]
+    # the training time goes on from the first segment's: the summary and the resumed
+    # segment's metric lines count both segments (wall_s of the log rises throughout)
+    walls = [m["wall_s"] for m in metrics("cut")]
+    assert walls == sorted(walls) and walls[2] >= first["wall_s"]
+    assert summary["wall_s"] >= first["wall_s"] + (walls[3] - walls[2])
 
     # a checkpoint of another config is refused with the differing field named
     other = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, beta=0.5))

@@ -119,15 +119,32 @@ def config_differences(
     return fields
 
 
-def save_checkpoint(run_dir: Path, state: Any, step: int, record: dict) -> None:
-    """The training state as a msgpack tree and its JSON record (configs + step), each
-    written atomically (the state first: a record never points at a missing state)."""
+def save_checkpoint(
+    run_dir: Path, state: Any, step: int, record: dict, wall_s: float | None = None
+) -> None:
+    """The training state as a msgpack tree and its JSON record (configs + step, and the
+    training time of the ``step`` updates so far: a resumed run's time goes on from it),
+    each written atomically (the state first: a record never points at a missing state)."""
     import jax
     from flax import serialization
 
     path = Path(run_dir) / CHECKPOINT
     atomic_write_bytes(path, serialization.to_bytes(jax.device_get(state)))
-    write_json(path.with_suffix(".json"), {**record, "step": step, "state_format": STATE_FORMAT})
+    timing = {} if wall_s is None else {"wall_s": wall_s}
+    write_json(path.with_suffix(".json"),
+               {**record, "step": step, "state_format": STATE_FORMAT, **timing})  # fmt: skip
+
+
+def checkpoint_wall(run_dir: Path) -> float:
+    """Training seconds spent on a checkpoint's updates (its record's ``wall_s``; a record
+    written before the field existed: the last kept metrics line's, else 0)."""
+    run_dir = Path(run_dir)
+    meta = read_json((run_dir / CHECKPOINT).with_suffix(".json"), "checkpoint record")
+    if "wall_s" in meta:
+        return float(meta["wall_s"])
+    metrics = run_dir / METRICS
+    kept = [r for r in read_jsonl(metrics) if r["step"] <= meta["step"]] if metrics.exists() else []
+    return float(kept[-1].get("wall_s", 0.0)) if kept else 0.0
 
 
 def load_checkpoint(

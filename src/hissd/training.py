@@ -42,6 +42,7 @@ from hissd.runs import (
     METRICS,
     SUMMARY,
     append_jsonl,
+    checkpoint_wall,
     jsonable_config,
     load_checkpoint,
     read_json,
@@ -336,13 +337,14 @@ def train(
     key = jax.random.PRNGKey(config.seed)
     init_key, loop_key = jax.random.split(key)
     init, step_fn = compiled_programs(method, sampler, config.compile)
-    start = 0
+    start, prior_wall = 0, 0.0
     if resume and (run_dir / CHECKPOINT).exists():
         # shapes only: a checkpoint of another config is refused before anything compiles
         template = jax.eval_shape(init, sampler.data, init_key)
         # a resumed run may be made longer
         state, start = load_checkpoint(run_dir, template, record, config_defaults(method),
                                        ignore={"train_config": ("updates",)})  # fmt: skip
+        prior_wall = checkpoint_wall(run_dir)  # before truncate_logs (its fallback)
         truncate_logs(run_dir, start)
     else:
         state = init(sampler.data, init_key)
@@ -364,6 +366,11 @@ def train(
         return entry
 
     started = time.perf_counter()
+    # wall_s counts the training time of the kept updates over every resumed segment (the
+    # work a killed segment did after its last checkpoint is redone, not counted twice)
+    def wall() -> float:
+        return prior_wall + time.perf_counter() - started
+
     with progress_bar(enabled=progress, unit="updates") as bar:
         title = f"{method.name} {config.task_set}"
         job = bar.add_task(title, total=config.updates, completed=start)
@@ -373,21 +380,21 @@ def train(
             if done % config.log_every == 0 or done == config.updates:
                 values = {k: float(v) for k, v in jax.device_get(metrics).items()}
                 append_jsonl(run_dir / METRICS,
-                             {**values, "step": done, "wall_s": time.perf_counter() - started})
+                             {**values, "step": done, "wall_s": wall()})
             if config.eval_every and done % config.eval_every == 0 and done != config.updates:
                 evaluate_all(done)
             if done % config.checkpoint_every == 0 or done == config.updates:
-                save_checkpoint(run_dir, state, done, record)
+                save_checkpoint(run_dir, state, done, record, wall())
                 if on_checkpoint is not None:
                     on_checkpoint(done)
             bar.update(job, completed=done)
     if not (run_dir / CHECKPOINT).exists():  # updates=0: the initial policy, e.g. a baseline
-        save_checkpoint(run_dir, state, config.updates, record)
+        save_checkpoint(run_dir, state, config.updates, record, wall())
     final = evaluate_all(config.updates) if eval_names else {"tasks": {}}
     summary = {
         **record,
         "updates": config.updates,
-        "wall_s": time.perf_counter() - started,
+        "wall_s": wall(),
         "final": final["tasks"],
         **({"evaluation": skipped} if skipped else {}),
         "provenance": provenance(),

@@ -93,6 +93,24 @@ def test_rliable_aggregates_match_hand_computed_values(results):
     assert "bc-t" not in poi
 
 
+def test_bootstrap_intervals_are_the_same_every_time_and_leave_numpy_alone(results):
+    """rliable resamples with NumPy's global generator whatever random_state it is given:
+    the intervals must still repeat exactly, whatever state the caller's generator is in,
+    and the caller's generator must be where it was."""
+    import numpy as np
+
+    from hissd.experiments.statistics import improvement_intervals, iqm_intervals, score_matrices
+
+    matrices = score_matrices(load_runs(results), TASK_SET.source)
+    first = iqm_intervals(matrices, reps=200), improvement_intervals(matrices, "bc-t", reps=200)
+    np.random.seed(12345)
+    expected_next = np.random.random()
+    np.random.seed(12345)
+    again = iqm_intervals(matrices, reps=200), improvement_intervals(matrices, "bc-t", reps=200)
+    assert again == first
+    assert np.random.random() == expected_next
+
+
 def test_write_report_writes_tables_curves_and_marl_eval_json(results, tmp_path):
     from hissd.experiments import write_report
 

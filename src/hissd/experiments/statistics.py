@@ -57,12 +57,21 @@ def score_matrices(
 def _estimates(score_dict, func, reps: int, seed: int):
     from rliable import library as rly
 
-    with warnings.catch_warnings():
-        # arch deprecates the ``random_state`` rliable passes; results are unchanged
-        warnings.simplefilter("ignore", FutureWarning)
-        return rly.get_interval_estimates(
-            score_dict, func, reps=reps, random_state=np.random.RandomState(seed)
-        )
+    # rliable's StratifiedBootstrap draws its resamples from NumPy's global generator
+    # (np.random.choice in update_indices), not from the random_state it is given, so the
+    # global generator is seeded for the call (and restored after it) to make a report
+    # the same every time it is written
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            # arch deprecates the ``random_state`` rliable passes; results are unchanged
+            warnings.simplefilter("ignore", FutureWarning)
+            return rly.get_interval_estimates(
+                score_dict, func, reps=reps, random_state=np.random.RandomState(seed)
+            )
+    finally:
+        np.random.set_state(saved)
 
 
 def _interval(point: np.ndarray, bounds: np.ndarray) -> Interval:
