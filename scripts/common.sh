@@ -18,3 +18,45 @@ export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/.jax-cac
 copy_run_records() {
   mkdir -p "$2" && cp "$1"/{config.json,metrics.jsonl,evaluations.jsonl,summary.json} "$2/"
 }
+
+# save_run_state RUN SAVED: what a fresh clone needs to go on with RUN, into SAVED: a
+# finished run's records, or an unfinished run's last checkpoint (~1 MB) and its logs so
+# far (the trainer renames each file into place: the tree is copied before its record, so
+# SAVED never describes a tree it lacks). Nothing for a run without a checkpoint yet.
+save_run_state() {
+  local run=$1 saved=$2 f
+  if [[ -f "$run/summary.json" ]]; then
+    rm -f "$saved"/checkpoint.*
+    copy_run_records "$run" "$saved"
+    echo "finished $saved"
+  elif [[ -f "$run/checkpoint.json" ]]; then
+    mkdir -p "$saved"
+    cp "$run/checkpoint.msgpack" "$saved/" && cp "$run/checkpoint.json" "$saved/"
+    for f in config.json metrics.jsonl evaluations.jsonl; do
+      [[ -f "$run/$f" ]] && cp "$run/$f" "$saved/"
+    done
+    echo "checkpoint at update $(checkpoint_step "$saved") $saved"
+  fi
+  return 0
+}
+
+checkpoint_step() {  # the update a run directory's checkpoint was written at (0: none)
+  python -c 'import json, pathlib, sys
+p = pathlib.Path(sys.argv[1], "checkpoint.json")
+print(json.loads(p.read_text())["step"] if p.exists() else 0)' "$1"
+}
+
+# restore_runs SAVED_ROOT RUNS_ROOT: every run that save_run_state kept under SAVED_ROOT
+# copied to the same place under RUNS_ROOT, unless RUNS_ROOT's copy is finished or has a
+# checkpoint at least as far on (the trainer then resumes from the saved checkpoint).
+restore_runs() {
+  local saved_root=$1 runs_root=$2 config saved run
+  for config in $(find "$saved_root" -name config.json 2>/dev/null | sort); do
+    saved=$(dirname "$config") run=$runs_root/${saved#"$saved_root"/}
+    [[ -f "$run/summary.json" ]] && continue
+    if [[ -f "$saved/summary.json" ]] || (( $(checkpoint_step "$saved") > $(checkpoint_step "$run") )); then
+      mkdir -p "$run" && cp "$saved"/* "$run/" && echo "restored $run from $saved"
+    fi
+  done
+  return 0
+}

@@ -10,7 +10,8 @@
 # the small preset with the core to itself, ~10 s beside other work (its expert episodes
 # average 57-64 steps, 3-4x Marine-Hard's), and 11 GB of memory: 60-100 min per run,
 # 18-30 core-hours for the 18; a killed run resumes from its last checkpoint (every 100
-# updates), so the sweep carries over sessions.
+# updates), so the sweep carries over sessions (on a fresh clone too, after
+# `scripts/save_in_progress.sh --ablations TASK_SET` and a commit).
 # Log: runs/ablations-TASKSET.log. Report: hissd report results/small-ablations-TASKSET-expert
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
@@ -29,7 +30,9 @@ keep_finished() {  # copy finished runs' records into the committed directory
   done
 }
 
-# a fresh clone: the committed records make the sweep skip what is already done
+# a fresh clone: unfinished runs kept by `scripts/save_in_progress.sh --ablations TASK_SET`
+# resume from their checkpoints, and the committed records make the sweep skip what is done
+restore_runs "results/in-progress/ablations-$task_set" "$sweep"
 for summary in "$kept"/*/"$task_set"/expert/seed*/summary.json; do
   [ -f "$summary" ] || continue
   run=$(dirname "$summary") rel=${run#"$kept"/}

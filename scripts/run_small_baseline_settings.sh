@@ -5,20 +5,27 @@
 # discovery for 150 of 600 updates, the action decoder trained on in Q-learning; UPDeT-m
 # CQL 1.0. The authors' ODIS and both BC-t rows are the small comparison's own runs
 # (scripts/run_small_marine_hard.sh, same preset, data and seeds), copied in when finished.
-#   scripts/run_small_baseline_settings.sh [QUALITY]        (default: expert)
-# Runs: runs/baseline-settings/{authors,earlier}/METHOD/marine-hard/QUALITY/seedN, two
-# lanes pinned to one core each; a killed run resumes from its checkpoint. Finished runs'
+#   scripts/run_small_baseline_settings.sh [QUALITY [LANES [CORE]]]
+# QUALITY: default expert. LANES: `both` (default: the ODIS lane on core 0, the UPDeT-m
+# lane on core 1), or `odis` or `updet-m` alone on CORE (default 1), e.g. beside a HiSSD
+# run on the other core (ODIS ~10 GB, UPDeT-m less, HiSSD ~11: two fit, three do not).
+# Runs: runs/baseline-settings/{authors,earlier}/METHOD/marine-hard/QUALITY/seedN, each
+# pinned to one core; a killed run resumes from its checkpoint. Finished runs'
 # records are copied into the committed results/small-baseline-settings-marine-hard-QUALITY/
 # and copied back on a fresh clone. Reports: one per setting in that directory.
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
-quality=${1:-expert}
+quality=${1:-expert} lanes=${2:-both} core=${3:-1}
+case $lanes in both | odis | updet-m) ;; *)
+  echo "$0: LANES is $lanes; expected both, odis or updet-m" >&2; exit 2 ;; esac
 root=runs/baseline-settings kept=results/small-baseline-settings-marine-hard-$quality
 odis_earlier=(skills=4 conservative=1.0 pretrain_updates=150 freeze_decoder=false)
 updet_earlier=(conservative=1.0)
 mkdir -p "$root" "$kept"
 
-# a fresh clone: the committed records make the finished runs skip
+# a fresh clone: unfinished runs kept by `scripts/save_in_progress.sh --baseline-settings
+# QUALITY` resume from their checkpoints, and the committed records make finished runs skip
+restore_runs "results/in-progress/baseline-settings-$quality" "$root"
 for summary in "$kept"/*/*/marine-hard/"$quality"/seed*/summary.json; do
   [[ -f "$summary" ]] || continue
   run=$(dirname "$summary") rel=${run#"$kept"/}
@@ -52,11 +59,18 @@ run() {
   mkdir -p "$out"
   taskset -c "$core" hissd train --method "$method" --task-set marine-hard \
     --quality "$quality" --seed "$seed" --config small --out "$out" --resume "$@" \
-    >> "$out.log" 2>&1 && keep "$out" && echo "done $out"
+    >> "$out.log" 2>&1 && keep "$out" && echo "done $out" \
+    || echo "failed $out (see $out.log); run the script again to resume it"
 }
-lane0() { for s in 0 1 2; do run 0 earlier odis "$s" "${odis_earlier[@]}"; done; }
-lane1() {
-  for s in 0 1 2; do run 1 authors updet-m "$s"; run 1 earlier updet-m "$s" "${updet_earlier[@]}"; done
+odis_lane() { for s in 0 1 2; do run "$1" earlier odis "$s" "${odis_earlier[@]}"; done; }
+updet_lane() {
+  for s in 0 1 2; do
+    run "$1" authors updet-m "$s"; run "$1" earlier updet-m "$s" "${updet_earlier[@]}"
+  done
 }
-lane0 & lane1 & wait
+case $lanes in
+  both) odis_lane 0 & updet_lane 1 & wait ;;
+  odis) odis_lane "$core" ;;
+  updet-m) updet_lane "$core" ;;
+esac
 for setting in authors earlier; do hissd report "$root/$setting" --out "$kept/$setting"; done
