@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -230,6 +230,9 @@ class RunResult:
     # per-episode outcomes of every evaluation where the run recorded them:
     # ``{step: {task: {"won": [...], "return": [...]}}}`` (the marl-eval export uses them)
     episodes: dict[int, dict[str, dict[str, list[float]]]] | None = None
+    # the run's recorded ``{"method_config": ..., "train_config": ...}``
+    # (:func:`distinguish_settings` tells runs of one method at other settings apart)
+    settings: dict | None = None
 
 
 def score_display(task_set) -> tuple[float, str]:
@@ -275,8 +278,9 @@ def load_run(run_dir: str | Path) -> RunResult:
                                  for task, r in e["tasks"].items() if "episode_won" in r}
                 for e in entries}  # fmt: skip
     episodes = {step: tasks for step, tasks in episodes.items() if tasks} or None
+    settings = {key: summary.get(key) or {} for key in ("method_config", "train_config")}
     return RunResult(str(run_dir), method, task_set, quality, seed, final, best, best_step,
-                     updates, curve, episodes)  # fmt: skip
+                     updates, curve, episodes, settings)  # fmt: skip
 
 
 def load_runs(root: str | Path) -> list[RunResult]:
@@ -285,6 +289,53 @@ def load_runs(root: str | Path) -> list[RunResult]:
     if not root.is_dir():
         raise HissdError(f"{root}: no such results directory")
     return [load_run(p.parent) for p in sorted(root.rglob(SUMMARY))]
+
+
+# trainer fields that say which runs or files a run is, or how often it logs, not what it
+# learns: runs differing only in these are one setting
+NOT_SETTINGS = ("seed", "task_set", "quality", "data_dir", "checkpoint_every", "log_every",
+                "eval_every", "compile")  # fmt: skip
+
+
+def distinguish_settings(
+    runs: Sequence[RunResult], defaults: Callable[[str], dict] | None = None
+) -> list[RunResult]:
+    """``runs`` with the runs of one method, task set and quality at different settings
+    told apart: each such run's ``method`` becomes ``"name (field=value, ...)"`` with the
+    fields where that method's runs differ, so that tables, statistics and curves give
+    every setting its own row instead of pooling them as seeds of one (e.g. ODIS at its
+    authors' and at earlier settings in one results directory). Runs at one setting keep
+    their name.
+
+    ``defaults(method)`` gives the method's default ``{"method_config": ...,
+    "train_config": ...}``: a field a run's record lacks (written before the field
+    existed) counts as its default, as when a checkpoint is resumed.
+    """
+    groups: dict[tuple[str, str, str], list[RunResult]] = {}
+    for run in runs:
+        groups.setdefault((run.method, run.task_set, run.quality), []).append(run)
+    labels: dict[str, str] = {}
+    for (method, _, _), group in groups.items():
+        flat = [_flat_settings(r.settings or {}) for r in group]
+        if all(f == flat[0] for f in flat):
+            continue
+        base = _flat_settings(defaults(method)) if defaults is not None else {}
+        flat = [{**base, **f} for f in flat]
+        fields = sorted(k for k in set().union(*flat) if len({repr(f.get(k)) for f in flat}) > 1)
+        for run, f in zip(group, flat, strict=True):
+            if fields:
+                labels[run.path] = f"{method} ({', '.join(f'{k}={f.get(k)}' for k in fields)})"
+    return [dataclasses.replace(r, method=labels[r.path]) if r.path in labels else r
+            for r in runs]  # fmt: skip
+
+
+def _flat_settings(settings: dict) -> dict:
+    """One dict of a run's method and trainer fields (the trainer's prefixed where a name
+    is in both), less :data:`NOT_SETTINGS`."""
+    method = settings.get("method_config") or {}
+    train = {k: v for k, v in (settings.get("train_config") or {}).items()
+             if k not in NOT_SETTINGS}  # fmt: skip
+    return {**method, **{(f"train.{k}" if k in method else k): v for k, v in train.items()}}
 
 
 def group_by_method(runs: Sequence[RunResult]) -> dict[str, list[RunResult]]:

@@ -12,13 +12,14 @@ from hissd.experiments import aggregate, build_report, load_runs, per_task_table
 TASK_SET = get_task_set("marine-hard")
 
 
-def write_run(root, method, seed, rates, evaluations=()):
-    run = root / method / f"seed{seed}"
+def write_run(root, method, seed, rates, evaluations=(), method_config=None, where=None):
+    run = root / (where or method) / f"seed{seed}"
     run.mkdir(parents=True)
     final = {t: {"task": t, "win_rate": rates.get(t, 0.0)} for t in TASK_SET.tasks}
     (run / "summary.json").write_text(json.dumps({
         "method": method, "updates": 10, "final": final,
         "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": seed},
+        **({"method_config": method_config} if method_config is not None else {}),
     }))  # fmt: skip
     lines = [json.dumps({"step": s, "tasks": {t: {"win_rate": r} for t, r in e.items()}})
              for s, e in evaluations]  # fmt: skip
@@ -185,3 +186,24 @@ def test_mamujoco_runs_are_reported_as_average_returns(tmp_path, monkeypatch):
     paths = write_report(load_runs(tmp_path), tmp_path / "report", reps=200)
     assert paths["curves halfcheetah/expert"].stat().st_size > 0
     assert titles == ["halfcheetah, expert data: greedy average return during training"]
+
+
+def test_runs_of_one_method_at_other_settings_get_rows_of_their_own(tmp_path):
+    """ODIS at two settings with the same seeds must not be pooled as four seeds of one
+    row; a field missing from an older record counts as its default (freeze_decoder=True
+    is ODIS's), so it does not split runs that agree."""
+    write_run(tmp_path, "odis", 0, {"3m": 0.8}, method_config={"skills": 3})
+    write_run(tmp_path, "odis", 1, {"3m": 0.6},
+              method_config={"skills": 3, "freeze_decoder": True})  # fmt: skip
+    for seed, rate in ((0, 0.2), (1, 0.4)):
+        write_run(tmp_path, "odis", seed, {"3m": rate}, where="earlier/odis",
+                  method_config={"skills": 4, "freeze_decoder": False})  # fmt: skip
+    write_run(tmp_path, "bc-t", 0, {"3m": 0.5})
+    _, data = build_report(load_runs(tmp_path), reps=50)
+    final = data["marine-hard/expert"]["final"]
+    authors = "odis (freeze_decoder=True, skills=3)"
+    earlier = "odis (freeze_decoder=False, skills=4)"
+    assert set(final) == {"bc-t", authors, earlier}
+    assert final[authors]["seeds"] == [0, 1] and final[earlier]["seeds"] == [0, 1]
+    assert final[authors]["tasks"]["3m"][:2] == pytest.approx((70.0, 10.0))
+    assert final[earlier]["tasks"]["3m"][:2] == pytest.approx((30.0, 10.0))

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from hissd.envs.task_sets import TaskSet, get_task_set
-from hissd.runs import RunResult, group_by_method, score_display
+from hissd.runs import RunResult, distinguish_settings, group_by_method, score_display
 
 # Marine-Hard average test win rates (%) of the paper (its Table 1; docs/design.md section 7).
 PAPER_MARINE_HARD = {
@@ -202,6 +202,7 @@ def build_report(
         reps: bootstrap replications of the rliable intervals.
         figures: ``{(task set, quality): png file name}`` of learning curves to link.
     """
+    runs = _told_apart(runs)
     parts = ["# Results", "",
              "Win rate in percent (SMAX task sets) or average return (MaMuJoCo), mean ± std "
              "over seeds (ddof = 0), 32 greedy episodes per task; bold: the best mean of the "
@@ -243,8 +244,22 @@ def build_report(
         data[f"{set_name}/{quality}"] = dict(final=final, best=best, statistics=stats,
                                              paper=paper,
                                              ablations=ablations[1] if ablations else None)
-    data["runs"] = [{k: v for k, v in asdict(r).items() if k != "episodes"} for r in runs]
+    data["runs"] = [{k: v for k, v in asdict(r).items() if k not in ("episodes", "settings")}
+                    for r in runs]  # fmt: skip
     return "\n".join(parts), data
+
+
+def _told_apart(runs: Sequence[RunResult]) -> list[RunResult]:
+    """Runs of one method at different settings as rows of their own
+    (:func:`hissd.runs.distinguish_settings`; the methods, and with them JAX, are imported
+    only where a method's runs differ)."""
+
+    def defaults(method: str) -> dict:
+        from hissd.methods import recorded_defaults
+
+        return recorded_defaults(method)
+
+    return distinguish_settings(runs, defaults)
 
 
 def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) -> dict[str, Path]:
@@ -254,6 +269,7 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) 
     from hissd.experiments.plots import learning_curves
     from hissd.io import atomic_write_text, provenance, write_json
 
+    runs = _told_apart(runs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figures, paths = {}, {}

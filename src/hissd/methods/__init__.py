@@ -102,6 +102,17 @@ def report_baseline(methods: Iterable[str]) -> str | None:
     return min(ranked)[1] if ranked else None
 
 
+def recorded_defaults(name: str) -> dict[str, dict]:
+    """What a run record of method ``name`` means by a field it lacks (written before the
+    field existed): ``{"method_config": ..., "train_config": ...}`` as JSON, the method's
+    defaults with its variant's values (empty for a method not registered here)."""
+    from hissd.runs import jsonable_config
+
+    entry = METHODS.get(name)
+    method = jsonable_config(entry.config(**entry.variant)) if entry is not None else {}
+    return {"method_config": method, "train_config": jsonable_config(TrainConfig())}
+
+
 # preset -> (trainer config, method config values; a method takes those it has).
 # ODIS's skill discovery (pretrain_updates) is 30% of the updates, as in the authors'
 # config (hissd.methods.odis); the paper preset keeps OdisConfig's 9000 of 30000.
@@ -337,5 +348,5 @@ def read_run_config(run_dir: str | Path, layout: str = SMAX_LAYOUT) -> dict:
 __all__ = [
     "METHODS", "MUJOCO_PRESETS", "PRESETS", "PRESETS_BY_KIND", "Method", "MethodEntry",
     "build", "check_kind", "load_trained_policy", "make", "read_run_config",
-    "report_baseline",
+    "recorded_defaults", "report_baseline",
 ]
