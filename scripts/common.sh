@@ -7,10 +7,9 @@ command -v hissd >/dev/null || {
   exit 2
 }
 # Runs of one script compile the same programs (a method's update and evaluators at the
-# same shapes): JAX's persistent compilation cache lets every run after the first load
-# them instead of compiling again (minutes per run on this CPU). Same programs, same
-# numbers; delete the directory to reclaim its disk space.
-export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/.jax-cache}
+# same shapes); the hissd command keeps them in JAX's persistent compilation cache
+# (~/.cache/hissd/jax; HISSD_COMPILATION_CACHE=DIR or off), so every run after the first
+# loads them instead of compiling again.
 
 # copy_run_records RUN DEST: a finished run's records (config, metric and evaluation logs,
 # summary; not its checkpoint) into DEST, which is made if missing: what results/ keeps of

@@ -15,7 +15,7 @@ and their subprocesses of this run only, compiles each of them once.
 import os
 import tempfile
 
-from hissd.compilation import xla_flags  # imports JAX, which starts no backend yet
+from hissd.compilation import xla_flags
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(

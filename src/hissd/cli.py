@@ -807,7 +807,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from hissd.compilation import use_persistent_cache
+
     args = build_parser().parse_args(argv)
+    use_persistent_cache()  # a command after the first at the same shapes compiles less
     try:
         args.func(args)
     except HissdError as e:
