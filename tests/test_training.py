@@ -36,7 +36,8 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, random_dataset):
     full = (tmp_path / "full" / CHECKPOINT).read_bytes()
     assert (tmp_path / "cut" / CHECKPOINT).read_bytes() == full
     metrics = lambda run: [json.loads(x) for x in (tmp_path / run / "metrics.jsonl").open()]
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    timing = ("wall_s", "peak_memory_gb")  # of the processes, not of the training
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in timing} for r in rows]
     assert strip(metrics("cut")) == strip(metrics("full"))
     assert [m["step"] for m in metrics("cut")] == [1, 2, 3, 4]
     # the training time goes on from the first segment's: the summary and the resumed
@@ -44,6 +45,9 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, random_dataset):
     walls = [m["wall_s"] for m in metrics("cut")]
     assert walls == sorted(walls) and walls[2] >= first["wall_s"]
     assert summary["wall_s"] >= first["wall_s"] + (walls[3] - walls[2])
+    # every run says how much memory it took (a test process holds hundreds of MB at least)
+    assert 0.1 < summary["peak_memory_gb"] < 64
+    assert all(0.1 < m["peak_memory_gb"] <= summary["peak_memory_gb"] for m in metrics("cut")[2:])
 
     # a checkpoint of another config is refused with the differing field named
     other = Hissd(HissdConfig(dim=16, mlp_dim=32, contrastive_samples=8, beta=0.5))

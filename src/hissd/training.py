@@ -18,6 +18,8 @@ tokens, :class:`~hissd.data.sampler.MultiTaskSampler`; MaMuJoCo transitions,
 
 from __future__ import annotations
 
+import resource
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -371,6 +373,13 @@ def train(
     def wall() -> float:
         return prior_wall + time.perf_counter() - started
 
+    def peak_memory_gb() -> float:
+        # the process's peak resident memory so far: the metric lines show when it grows
+        # (the first evaluation's compilation), the summary what a run needs, e.g. to
+        # tell how many fit side by side
+        unit = 1024**3 if sys.platform == "darwin" else 1024**2  # Linux: kB, macOS: bytes
+        return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / unit, 3)
+
     with progress_bar(enabled=progress, unit="updates") as bar:
         title = f"{method.name} {config.task_set}"
         job = bar.add_task(title, total=config.updates, completed=start)
@@ -380,7 +389,8 @@ def train(
             if done % config.log_every == 0 or done == config.updates:
                 values = {k: float(v) for k, v in jax.device_get(metrics).items()}
                 append_jsonl(run_dir / METRICS,
-                             {**values, "step": done, "wall_s": wall()})
+                             {**values, "step": done, "wall_s": wall(),
+                              "peak_memory_gb": peak_memory_gb()})
             if config.eval_every and done % config.eval_every == 0 and done != config.updates:
                 evaluate_all(done)
             if done % config.checkpoint_every == 0 or done == config.updates:
@@ -395,6 +405,7 @@ def train(
         **record,
         "updates": config.updates,
         "wall_s": wall(),
+        "peak_memory_gb": peak_memory_gb(),  # of this segment's process, if resumed
         "final": final["tasks"],
         **({"evaluation": skipped} if skipped else {}),
         "provenance": provenance(),
