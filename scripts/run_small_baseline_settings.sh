@@ -7,8 +7,10 @@
 # (scripts/run_small_marine_hard.sh, same preset, data and seeds), copied in when finished.
 #   scripts/run_small_baseline_settings.sh [QUALITY [LANES [CORE]]]
 # QUALITY: default expert. LANES: `both` (default: the ODIS lane on core 0, the UPDeT-m
-# lane on core 1), or `odis` or `updet-m` alone on CORE (default 1), e.g. beside a HiSSD
-# run on the other core (ODIS ~10 GB, UPDeT-m less, HiSSD ~11: two fit, three do not).
+# lane on core 1), or one lane alone on CORE (default 1), e.g. beside a HiSSD run on the
+# other core (ODIS ~10 GB, HiSSD ~11: two fit, three do not): `odis`, `updet-m` (both
+# UPDeT-m settings), `updet-m-authors` or `updet-m-earlier` (one setting each, to run the
+# UPDeT-m runs on two cores). A killed lane started again resumes its run.
 # Runs: runs/baseline-settings/{authors,earlier}/METHOD/marine-hard/QUALITY/seedN, each
 # pinned to one core; a killed run resumes from its checkpoint. Finished runs'
 # records are copied into the committed results/small-baseline-settings-marine-hard-QUALITY/
@@ -16,8 +18,9 @@
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
 quality=${1:-expert} lanes=${2:-both} core=${3:-1}
-case $lanes in both | odis | updet-m) ;; *)
-  echo "$0: LANES is $lanes; expected both, odis or updet-m" >&2; exit 2 ;; esac
+case $lanes in both | odis | updet-m | updet-m-authors | updet-m-earlier) ;; *)
+  echo "$0: LANES is $lanes; expected both, odis, updet-m, updet-m-authors or" \
+    "updet-m-earlier" >&2; exit 2 ;; esac
 root=runs/baseline-settings kept=results/small-baseline-settings-marine-hard-$quality
 odis_earlier=(skills=4 conservative=1.0 pretrain_updates=150 freeze_decoder=false)
 updet_earlier=(conservative=1.0)
@@ -63,14 +66,17 @@ run() {
     || echo "failed $out (see $out.log); run the script again to resume it"
 }
 odis_lane() { for s in 0 1 2; do run "$1" earlier odis "$s" "${odis_earlier[@]}"; done; }
-updet_lane() {
+updet_lane() {  # CORE [SETTING]: both settings seed by seed, or one
   for s in 0 1 2; do
-    run "$1" authors updet-m "$s"; run "$1" earlier updet-m "$s" "${updet_earlier[@]}"
+    [[ ${2:-both} == earlier ]] || run "$1" authors updet-m "$s"
+    [[ ${2:-both} == authors ]] || run "$1" earlier updet-m "$s" "${updet_earlier[@]}"
   done
 }
 case $lanes in
   both) odis_lane 0 & updet_lane 1 & wait ;;
   odis) odis_lane "$core" ;;
   updet-m) updet_lane "$core" ;;
+  updet-m-authors) updet_lane "$core" authors ;;
+  updet-m-earlier) updet_lane "$core" earlier ;;
 esac
 for setting in authors earlier; do hissd report "$root/$setting" --out "$kept/$setting"; done
