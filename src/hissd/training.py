@@ -318,6 +318,9 @@ def train(
     sampler = make_sampler(datasets, config.batch_per_task)  # refuses mixed layouts
     layout = datasets[0][0].data_layout
     record = run_record(method, config, [spec.name for spec, _ in datasets], layout)
+    # the sampler holds its own copy of the episodes (device arrays): the host copy, as
+    # large (3 GB of Marine-Hard expert data), is freed here unless the caller keeps it
+    del datasets
     eval_names = (list(evaluate_tasks) if evaluate_tasks is not None
                   else evaluation_tasks(config, record["tasks"]))  # fmt: skip
     skipped = None

@@ -80,6 +80,11 @@ def _task_arrays(data: EpisodeData, horizon: int, smac: bool = False) -> dict[st
     actions and availability in the policies' numbering (:mod:`hissd.envs.smac_layout`)."""
 
     def fit(x: np.ndarray) -> np.ndarray:
+        # the array itself where it already has the horizon (the usual case: the sampler's
+        # horizon is the longest episode + 1): np.pad would copy it, and JAX on the CPU
+        # can use a contiguous NumPy buffer without copying it again
+        if x.shape[1] == horizon:
+            return x
         x = x[:, :horizon]
         pad = [(0, 0), (0, horizon - x.shape[1])] + [(0, 0)] * (x.ndim - 2)
         return np.pad(x, pad)
