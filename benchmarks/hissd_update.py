@@ -19,7 +19,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
 import time
@@ -83,6 +82,7 @@ def run_one(method_name: str, preset: str, episodes: int, updates: int, override
 
     from hissd.data.sampler import MultiTaskSampler
     from hissd.envs import get_map
+    from hissd.io import peak_memory_gb
     from hissd.methods import build
     from hissd.training import compiled_programs
 
@@ -107,7 +107,7 @@ def run_one(method_name: str, preset: str, episodes: int, updates: int, override
         overrides=" ".join(overrides), data=f"{data_dir}/{quality}" if data_dir else "synthetic",
         horizon="/".join(map(str, sampler.horizons)),
         compile_s=compile_s, seconds_per_update=seconds_per_update,
-        peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
+        peak_rss_gb=peak_memory_gb(),
     )  # fmt: skip
 
 

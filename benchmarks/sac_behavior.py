@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import resource
 import sys
 import tempfile
 import time
@@ -43,6 +42,7 @@ from hissd.behavior.sac import (
 )
 from hissd.envs.mamujoco import get_mujoco_task
 from hissd.evaluation_mamujoco import SyncEpisodes
+from hissd.io import peak_memory_gb
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from mamujoco_evaluator import machine
@@ -114,7 +114,7 @@ def main() -> None:
     update_s = time_updates(config, geometry)
     acting_s = time_acting(config, geometry)
     learner = time_learner(config)
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_mb = peak_memory_gb() * 1024
     lines = [
         "# SAC behaviour learner throughput", "",
         f"Machine: {machine()}.", "",

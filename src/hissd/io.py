@@ -121,6 +121,16 @@ def git_revision() -> str:
         return "unknown"
 
 
+def peak_memory_gb() -> float:
+    """This process's peak resident memory so far, in GiB (``getrusage``: Linux reports
+    kB, macOS bytes)."""
+    import resource
+    import sys
+
+    unit = 1024**3 if sys.platform == "darwin" else 1024**2
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / unit
+
+
 def provenance() -> dict[str, Any]:
     """What a result file records about where it came from."""
     import jax

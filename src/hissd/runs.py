@@ -322,9 +322,10 @@ def distinguish_settings(
         base = _flat_settings(defaults(method)) if defaults is not None else {}
         flat = [{**base, **f} for f in flat]
         fields = sorted(k for k in set().union(*flat) if len({repr(f.get(k)) for f in flat}) > 1)
+        if not fields:  # the records differed only by fields they lack at their defaults
+            continue
         for run, f in zip(group, flat, strict=True):
-            if fields:
-                labels[run.path] = f"{method} ({', '.join(f'{k}={f.get(k)}' for k in fields)})"
+            labels[run.path] = f"{method} ({', '.join(f'{k}={f.get(k)}' for k in fields)})"
     return [dataclasses.replace(r, method=labels[r.path]) if r.path in labels else r
             for r in runs]  # fmt: skip
 

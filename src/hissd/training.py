@@ -18,8 +18,6 @@ tokens, :class:`~hissd.data.sampler.MultiTaskSampler`; MaMuJoCo transitions,
 
 from __future__ import annotations
 
-import resource
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -36,7 +34,7 @@ from hissd.data.errors import LayoutMismatchError
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs.maps import MapSpec
 from hissd.envs.smac_layout import SmacMapSpec
-from hissd.io import provenance, write_json
+from hissd.io import peak_memory_gb, provenance, write_json
 from hissd.runs import (
     CHECKPOINT,
     CONFIG,
@@ -376,12 +374,11 @@ def train(
     def wall() -> float:
         return prior_wall + time.perf_counter() - started
 
-    def peak_memory_gb() -> float:
+    def peak_memory() -> float:
         # the process's peak resident memory so far: the metric lines show when it grows
         # (the first evaluation's compilation), the summary what a run needs, e.g. to
         # tell how many fit side by side
-        unit = 1024**3 if sys.platform == "darwin" else 1024**2  # Linux: kB, macOS: bytes
-        return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / unit, 3)
+        return round(peak_memory_gb(), 3)
 
     with progress_bar(enabled=progress, unit="updates") as bar:
         title = f"{method.name} {config.task_set}"
@@ -393,7 +390,7 @@ def train(
                 values = {k: float(v) for k, v in jax.device_get(metrics).items()}
                 append_jsonl(run_dir / METRICS,
                              {**values, "step": done, "wall_s": wall(),
-                              "peak_memory_gb": peak_memory_gb()})
+                              "peak_memory_gb": peak_memory()})
             if config.eval_every and done % config.eval_every == 0 and done != config.updates:
                 evaluate_all(done)
             if done % config.checkpoint_every == 0 or done == config.updates:
@@ -408,7 +405,7 @@ def train(
         **record,
         "updates": config.updates,
         "wall_s": wall(),
-        "peak_memory_gb": peak_memory_gb(),  # of this segment's process, if resumed
+        "peak_memory_gb": peak_memory(),  # of this segment's process, if resumed
         "final": final["tasks"],
         **({"evaluation": skipped} if skipped else {}),
         "provenance": provenance(),
