@@ -42,3 +42,59 @@ def test_script_stops_without_hissd(script: Path, tmp_path: Path) -> None:
     assert result.stderr.strip().splitlines() == [
         f"{script}: hissd is not on PATH; activate the environment it is installed in"]
     assert not list(tmp_path.iterdir())  # nothing started, nothing written
+
+
+def _script_tree(tmp_path: Path, *names: str) -> dict[str, str]:
+    """A repository root at ``tmp_path`` holding ``scripts/common.sh`` and ``names``, and
+    the environment to run them in: a ``hissd`` on PATH that does nothing."""
+    (tmp_path / "scripts").mkdir()
+    for name in ("common.sh", *names):
+        shutil.copy(SCRIPTS / name, tmp_path / "scripts" / name)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "hissd").write_text("#!/bin/sh\nexit 0\n")
+    (bin_dir / "hissd").chmod(0o755)
+    return {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}"}
+
+
+def _fake_run(run: Path, finished: bool, step: int = 0) -> None:
+    run.mkdir(parents=True)
+    for name in ("config.json", "metrics.jsonl", "evaluations.jsonl"):
+        (run / name).write_text("{}\n")
+    if finished:
+        (run / "summary.json").write_text("{}\n")
+    else:
+        (run / "checkpoint.json").write_text(f'{{"step": {step}}}\n')
+        (run / "checkpoint.msgpack").write_bytes(b"\x80")
+
+
+def test_saved_ablations_keep_finished_records_and_unfinished_checkpoints(tmp_path: Path) -> None:
+    env = _script_tree(tmp_path, "save_in_progress.sh")
+    runs = tmp_path / "runs" / "ablations-marine-hard"
+    finished = "hissd-no-planning/marine-hard/expert/seed0"
+    unfinished = "hissd-l2-loss/marine-hard/expert/seed0"
+    _fake_run(runs / finished, finished=True)
+    _fake_run(runs / unfinished, finished=False, step=300)
+    subprocess.run(["bash", "scripts/save_in_progress.sh", "--ablations", "marine-hard"],
+                   cwd=tmp_path, env=env, check=True, capture_output=True, timeout=60)
+
+    kept = tmp_path / "results" / "small-ablations-marine-hard-expert"
+    saved = tmp_path / "results" / "in-progress" / "ablations-marine-hard"
+    # a finished run is committed with its records (a fresh clone's sweep skips it) even
+    # before the rest of its seed is done, and not kept as in progress
+    assert sorted(p.name for p in (kept / finished).iterdir()) == [
+        "config.json", "evaluations.jsonl", "metrics.jsonl", "summary.json"]
+    assert not (saved / finished).exists()
+    assert not (kept / unfinished).exists()
+    assert sorted(p.name for p in (saved / unfinished).iterdir()) == [
+        "checkpoint.json", "checkpoint.msgpack", "config.json", "evaluations.jsonl",
+        "metrics.jsonl"]
+
+    # a fresh clone gets the checkpoint back; a run already further on keeps its own
+    restore = ["bash", "-c", '. scripts/common.sh && restore_runs "$0" "$1"',
+               str(saved), str(tmp_path / "fresh")]
+    subprocess.run(restore, cwd=tmp_path, env=env, check=True, capture_output=True, timeout=60)
+    assert (tmp_path / "fresh" / unfinished / "checkpoint.json").read_text() == '{"step": 300}\n'
+    (tmp_path / "fresh" / unfinished / "checkpoint.json").write_text('{"step": 400}\n')
+    subprocess.run(restore, cwd=tmp_path, env=env, check=True, capture_output=True, timeout=60)
+    assert (tmp_path / "fresh" / unfinished / "checkpoint.json").read_text() == '{"step": 400}\n'
