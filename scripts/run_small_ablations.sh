@@ -6,9 +6,10 @@
 # results/small-ablations-TASKSET-expert/, and a restart on a fresh clone copies them back
 # so that the sweep skips them. Missing datasets are collected first (data/).
 #   scripts/run_small_ablations.sh [CORE|both] [TASK_SET]     (default: 0 stalker-zealot)
-# Cost, measured on Stalker-Zealot (one core of the 2-core CPU): ~6 s per HiSSD update at
-# the small preset with the core to itself, ~10 s beside other work (its expert episodes
-# average 57-64 steps, 3-4x Marine-Hard's), and 11 GB of memory: 60-100 min per run,
+# Cost on Marine-Hard: see CORE `both` below. On Stalker-Zealot (one core of the 2-core
+# CPU): ~6 s per HiSSD update at the small preset with the core to itself, ~10 s beside
+# other work (its expert episodes average 57-64 steps, 3-4x Marine-Hard's), and 11 GB of
+# memory (measured before the data were held once): 60-100 min per run,
 # 18-30 core-hours for the 18; a killed run resumes from its last checkpoint (every 100
 # updates), so the sweep carries over sessions (on a fresh clone too, after
 # `scripts/save_in_progress.sh --ablations TASK_SET` and a commit).
@@ -48,9 +49,9 @@ for summary in runs/hissd/"$task_set"/expert/seed*/summary.json; do
   [ -f "$dest/summary.json" ] || copy_run_records "$run" "$dest"
 done
 
-# CORE `both`: two runs at a time, one per core (the sweep pins them); a HiSSD-family run
-# holds its data once now (~5 GB less on Marine-Hard expert data than the 10.7 GB peak
-# measured before), which two side by side need: not yet measured here
+# CORE `both`: two runs at a time, one per core (the sweep pins them). A HiSSD-family run
+# holds its data once now: on Marine-Hard expert data two side by side peaked at 9.0 and
+# 9.1 GB (10.7 GB before), 27 min (no planning) to 40 min per run
 if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
 for seed in 0 1 2; do  # seeds 0..seed: the finished ones are skipped
   "${pin[@]}" hissd sweep --methods "$methods" --task-sets "$task_set" \

@@ -30,9 +30,11 @@ run() {
     --quality "$quality" --seed "$seed" --config small --resume >> "$out.log" 2>&1 \
     && echo "done $out" || echo "failed $out (see $out.log); run the script again to resume it"
 }
-# Two HiSSD runs do not fit side by side in 24 GB (10.7 GB each plus their evaluations:
-# one was killed for memory), so every HiSSD run is in lane 0 and the rest in lane 1
-# (HiSSD ~44 min, ODIS ~19, BC-t ~8 per run on the expert data: 132 and 81 minutes)
+# Every HiSSD run is in lane 0 and the rest in lane 1 (HiSSD ~44 min, ODIS ~19, BC-t ~8
+# per run on the expert data: 132 and 81 minutes). The lanes were laid out when two HiSSD
+# runs did not fit side by side in 24 GB (10.7 GB each plus their evaluations: one was
+# killed for memory); since a run holds its data once, two HiSSD-family runs peak at
+# 9.0-9.1 GB each (scripts/run_small_ablations.sh both), so they would now fit
 lane0() { run 0 hissd 0; run 0 hissd 1; run 0 hissd 2; }
 lane1() { run 1 bc-t 0; run 1 odis 0; run 1 bc-t 1; run 1 odis 1; run 1 bc-t 2; run 1 odis 2; }
 lane0 & lane1 & wait
