@@ -156,6 +156,23 @@ def test_ablation_table_says_which_orderings_the_intervals_support(tmp_path):
     assert "| w/o planning (`hissd-no-planning`) | the planner's objective" in markdown
 
 
+def test_a_method_with_one_seed_gets_no_interval_and_no_ordering(tmp_path):
+    unseen = TASK_SET.unseen
+    for seed in (0, 1, 2):
+        write_run(tmp_path, "hissd", seed, {t: 0.6 + 0.01 * seed for t in unseen})
+    # far below HiSSD, but one seed: resampling it gives it back, a zero-width interval
+    write_run(tmp_path, "hissd-no-planning", 0, {t: 0.1 for t in unseen})
+    markdown, data = build_report(load_runs(tmp_path), reps=200)
+    group = data["marine-hard/expert"]
+    point, low, high = group["statistics"]["unseen"]["iqm"]["hissd-no-planning"]
+    assert (point, low, high) == (pytest.approx(0.1), None, None)
+    assert group["ablations"]["hissd-no-planning"]["vs_hissd"] == "one seed: not compared"
+    row = "| hissd-no-planning | 0.0 (one seed: no interval) | 10.0 (one seed: no interval) |"
+    assert row in markdown
+    _, hissd_low, hissd_high = group["statistics"]["unseen"]["iqm"]["hissd"]
+    assert hissd_low < hissd_high
+
+
 def test_no_ablation_table_without_hissd_and_an_ablation(results):
     _, data = build_report(load_runs(results), reps=200)
     assert data["marine-hard/expert"]["ablations"] is None

@@ -104,8 +104,10 @@ def per_task_table(aggregated: dict[str, dict], task_set: TaskSet) -> str:
 def _interval_cell(value, scale: float = 100.0) -> str:
     if value is None:
         return "-"
-    point, low, high = (scale * v for v in value)
-    return f"{point:.1f} [{low:.1f}, {high:.1f}]"
+    point, low, high = value
+    if low is None or high is None:
+        return f"{scale * point:.1f} (one seed: no interval)"
+    return f"{scale * point:.1f} [{scale * low:.1f}, {scale * high:.1f}]"
 
 
 def _probability_cell(value) -> str:
@@ -169,6 +171,8 @@ def ablation_table(
         interval = iqm.get(m)
         if m == "hissd" or interval is None or full is None:
             order = "-"
+        elif None in (*interval[1:], *full[1:]):
+            order = "one seed: not compared"
         elif interval[2] < full[1]:
             order = "below, intervals apart"
         elif interval[1] > full[2]:

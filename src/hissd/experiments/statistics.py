@@ -21,7 +21,8 @@ import numpy as np
 
 from hissd.runs import RunResult
 
-Interval = tuple[float, float, float]  # (point estimate, lower, upper)
+# (point estimate, lower, upper); the bounds are None where one run gives no interval
+Interval = tuple[float, float | None, float | None]
 
 
 @dataclass(frozen=True)
@@ -81,16 +82,23 @@ def _interval(point: np.ndarray, bounds: np.ndarray) -> Interval:
 def iqm_intervals(
     matrices: dict[str, ScoreMatrix], reps: int = 2_000, seed: int = 0
 ) -> dict[str, Interval]:
-    """IQM of each method's ``[runs, tasks]`` scores with a 95 % stratified-bootstrap CI."""
+    """IQM of each method's ``[runs, tasks]`` scores with a 95 % stratified-bootstrap CI;
+    a method with one run gets its IQM and no bounds (``None``): resampling one run per
+    task gives it back unchanged, an interval of width 0 that claims a certainty one
+    seed does not have."""
     from rliable import metrics
 
-    scores = {m: s.scores for m, s in matrices.items()}
-    if not scores:
-        return {}
-    points, intervals = _estimates(
-        scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps, seed
-    )
-    return {m: _interval(points[m], intervals[m]) for m in scores}
+    several = {m: s.scores for m, s in matrices.items() if len(s.seeds) >= 2}
+    out: dict[str, Interval] = {}
+    if several:
+        points, intervals = _estimates(
+            several, lambda x: np.array([metrics.aggregate_iqm(x)]), reps, seed
+        )
+        out = {m: _interval(points[m], intervals[m]) for m in several}
+    for m, s in matrices.items():
+        if m not in several:
+            out[m] = (float(metrics.aggregate_iqm(s.scores)), None, None)
+    return {m: out[m] for m in matrices}
 
 
 def improvement_intervals(
