@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # HiSSD and its five ablations (the paper's Table 3) at the `small` preset on one task
-# set's expert data, 3 seeds, through `hissd sweep`, pinned to one core. Seed by seed, so
-# that a stopped session leaves whole seeds: after each run finishes its records (config,
-# metrics, evaluations, summary; no checkpoint) are copied into the committed
-# results/small-ablations-TASKSET-expert/, and a restart on a fresh clone copies them back
-# so that the sweep skips them. Missing datasets are collected first (data/).
+# set's expert data, 3 seeds, through `hissd sweep`, pinned to one core or on both. Seed by
+# seed (the sweep's order), so that a stopped session leaves whole seeds: finished runs'
+# records (config, metrics, evaluations, summary; no checkpoint) are copied into the
+# committed results/small-ablations-TASKSET-expert/ (by `scripts/save_in_progress.sh
+# --ablations TASKSET` while the sweep runs, and here at its end), and a restart on a
+# fresh clone copies them back so that the sweep skips them. Missing datasets are
+# collected first (data/).
 #   scripts/run_small_ablations.sh [CORE|both] [TASK_SET]     (default: 0 stalker-zealot)
 # Cost on Marine-Hard: see CORE `both` below. On Stalker-Zealot (one core of the 2-core
 # CPU): ~6 s per HiSSD update at the small preset with the core to itself, ~10 s beside
@@ -53,10 +55,10 @@ done
 # holds its data once now: on Marine-Hard expert data two side by side peaked at 9.0 and
 # 9.1 GB (10.7 GB before), 27 min (no planning) to 40 min per run
 if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
-for seed in 0 1 2; do  # seeds 0..seed: the finished ones are skipped
-  "${pin[@]}" hissd sweep --methods "$methods" --task-sets "$task_set" \
-    --qualities expert --seeds $((seed + 1)) --config small --results "$sweep" --no-report \
-    "${lanes[@]}"
-  keep_finished
-done
+# one sweep of the 3 seeds: it runs seed by seed (every variant's seed 0 first), and
+# without a pause at each seed's end for the last run of the seed to finish on one lane
+# (~20 min of an idle core per seed when the script ran one sweep per seed)
+"${pin[@]}" hissd sweep --methods "$methods" --task-sets "$task_set" \
+  --qualities expert --seeds 3 --config small --results "$sweep" --no-report "${lanes[@]}"
+keep_finished
 "${pin[@]}" hissd report "$kept"

@@ -33,7 +33,10 @@ def data_dir(tmp_path_factory, random_dataset):
 def test_grid_is_the_product_and_bad_names_fail_before_running():
     grid = make_grid(["bc-t", "hissd"], ["marine-hard"], ["expert", "medium"], [0, 1, 2], "tiny")
     assert len(grid) == 12
-    assert grid[0].name == "bc-t/marine-hard/expert/seed0"
+    # seed-major: a sweep stopped part-way has the same seeds of every method
+    assert [g.name for g in grid[:4]] == [
+        "bc-t/marine-hard/expert/seed0", "hissd/marine-hard/expert/seed0",
+        "bc-t/marine-hard/expert/seed1", "hissd/marine-hard/expert/seed1"]
     with pytest.raises(ConfigError, match="unknown method 'bc-x'"):
         make_grid(["bc-x"], ["marine-hard"], ["expert"], [0], "tiny")
     with pytest.raises(SweepError, match="unknown quality 'good'"):

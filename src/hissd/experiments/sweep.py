@@ -95,7 +95,12 @@ def make_grid(
 ) -> list[RunSpec]:
     """Every combination, checked: unknown methods, task sets, qualities and presets (and
     overrides that fit no config field), and a method on a task set of another kind
-    (:func:`hissd.methods.check_kind`), raise before anything runs."""
+    (:func:`hissd.methods.check_kind`), raise before anything runs.
+
+    Seed-major within each (task set, quality): every method's first seed, then every
+    method's second, ... The lanes start the costliest runs first and keep this order
+    among runs of equal cost, so a sweep of HiSSD and its ablations stopped part-way
+    leaves the same seeds of every variant: a table it can report."""
     from hissd.data import QUALITIES
     from hissd.data.continuous import MUJOCO_QUALITIES
     from hissd.envs import get_task_set
@@ -113,7 +118,7 @@ def make_grid(
             check_kind(method, name)
     return [
         RunSpec(m, t, q, int(s), preset, tuple(overrides))
-        for t in task_sets for q in qualities for m in methods for s in seeds
+        for t in task_sets for q in qualities for s in seeds for m in methods
     ]  # fmt: skip
 
 
