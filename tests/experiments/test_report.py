@@ -169,6 +169,9 @@ def test_a_method_with_one_seed_gets_no_interval_and_no_ordering(tmp_path):
     assert group["ablations"]["hissd-no-planning"]["vs_hissd"] == "one seed: not compared"
     row = "| hissd-no-planning | 0.0 (one seed: no interval) | 10.0 (one seed: no interval) |"
     assert row in markdown
+    # and its means without a spread of "± 0.0", which would read as seeds that agree
+    unseen_row = next(r for r in markdown.splitlines() if r.startswith("| *unseen average*"))
+    assert unseen_row.endswith("| **61.0 ± 0.8** | 10.0 |")
     _, hissd_low, hissd_high = group["statistics"]["unseen"]["iqm"]["hissd"]
     assert hissd_low < hissd_high
 

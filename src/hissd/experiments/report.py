@@ -77,7 +77,9 @@ def aggregate(
 def _cell(value: tuple[float, float, int] | None, bold: bool) -> str:
     if value is None:
         return "-"
-    text = f"{value[0]:.1f} ± {value[1]:.1f}"
+    mean, std, n = value
+    # one seed has no spread to show: "± 0.0" would read as seeds that agree
+    text = f"{mean:.1f}" if n == 1 else f"{mean:.1f} ± {std:.1f}"
     return f"**{text}**" if bold else text
 
 
@@ -209,7 +211,8 @@ def build_report(
     runs = _told_apart(runs)
     parts = ["# Results", "",
              "Win rate in percent (SMAX task sets) or average return (MaMuJoCo), mean ± std "
-             "over seeds (ddof = 0), 32 greedy episodes per task; bold: the best mean of the "
+             "over seeds (ddof = 0; a method with one seed: its value alone), 32 greedy "
+             "episodes per task; bold: the best mean of the "
              "row. *Final* policies are the headline; "
              "*best during training* picks, per run, the evaluation with the highest average "
              "score over all tasks (win rate, or return on MaMuJoCo; chosen online, shown "
