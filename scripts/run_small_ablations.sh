@@ -3,10 +3,10 @@
 # set's expert data, 3 seeds, through `hissd sweep`, pinned to one core or on both. Seed by
 # seed (the sweep's order), so that a stopped session leaves whole seeds: finished runs'
 # records (config, metrics, evaluations, summary; no checkpoint) are copied into the
-# committed results/small-ablations-TASKSET-expert/ (by `scripts/save_in_progress.sh
-# --ablations TASKSET` while the sweep runs, and here at its end), and a restart on a
-# fresh clone copies them back so that the sweep skips them. Missing datasets are
-# collected first (data/).
+# committed results/small-ablations-TASKSET-expert/ by `scripts/save_in_progress.sh
+# --ablations TASKSET` (while the sweep runs, and by this script at its end), and a
+# restart on a fresh clone copies them back so that the sweep skips them. Missing
+# datasets are collected first (data/).
 #   scripts/run_small_ablations.sh [CORE|both] [TASK_SET]     (default: 0 stalker-zealot)
 # Cost on Marine-Hard: see CORE `both` below. On Stalker-Zealot (one core of the 2-core
 # CPU): ~6 s per HiSSD update at the small preset with the core to itself, ~10 s beside
@@ -23,15 +23,6 @@ sweep=runs/ablations-$task_set
 kept=results/small-ablations-$task_set-expert
 methods=hissd,hissd-no-planning,hissd-no-prediction,hissd-half-negative,hissd-l2-loss,hissd-no-specific
 mkdir -p "$sweep" "$kept"
-
-keep_finished() {  # copy finished runs' records into the committed directory
-  local summary run rel
-  for summary in "$sweep"/*/"$task_set"/expert/seed*/summary.json; do
-    [ -f "$summary" ] || continue
-    run=$(dirname "$summary") rel=${run#"$sweep"/}
-    copy_run_records "$run" "$kept/$rel"
-  done
-}
 
 # a fresh clone: unfinished runs kept by `scripts/save_in_progress.sh --ablations TASK_SET`
 # resume from their checkpoints, and the committed records make the sweep skip what is done
@@ -60,5 +51,6 @@ if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$co
 # (~20 min of an idle core per seed when the script ran one sweep per seed)
 "${pin[@]}" hissd sweep --methods "$methods" --task-sets "$task_set" \
   --qualities expert --seeds 3 --config small --results "$sweep" --no-report "${lanes[@]}"
-keep_finished
+# finished runs' records into $kept (and their in-progress copies dropped)
+scripts/save_in_progress.sh --ablations "$task_set"
 "${pin[@]}" hissd report "$kept"
