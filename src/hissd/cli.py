@@ -702,7 +702,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("demo", help="the main job on the built-in default: data, HiSSD vs "
-                       "BC-t on Marine-Hard, report (about 15 minutes on 2 cores)")  # fmt: skip
+                       "BC-t on Marine-Hard, report (about half an hour on 2 cores)")  # fmt: skip
     p.add_argument("--tiny", action="store_true", help="tiny data and updates (about 2 minutes)")
     p.add_argument("--out", help="output directory (default runs/demo or runs/demo-tiny)")
     p.set_defaults(func=cmd_demo)

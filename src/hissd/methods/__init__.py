@@ -40,9 +40,12 @@ class MethodEntry:
     method: type
     config: type
     variant: dict = field(default_factory=dict)  # the variant's config values
-    # Update time relative to BC-t's at the same preset (per update on Marine-Hard expert
-    # data at the small preset: HiSSD 1.2 s, ODIS 0.7 s, BC-t 0.4 s); sweeps start the
-    # costliest runs first so that the last lane does not finish long after the others.
+    # A run's wall time relative to BC-t's at the same preset; sweeps start the costliest
+    # runs first so that the last lane does not finish long after the others. Measured on
+    # whole `small` runs on the Marine-Hard expert data (evaluations included), each
+    # pinned to one core beside another run: BC-t 7.2-9.2 min, UPDeT-m 5.6-8.7, ODIS
+    # 14-20, HiSSD and the ablations that keep the planner 34-44, w/o planning 26
+    # (results/small-*-marine-hard-expert/*/summary.json, wall_s).
     relative_cost: float = 1.0
     # Reports compare every method with the present baseline of the lowest rank.
     baseline_rank: int | None = None
@@ -55,28 +58,28 @@ class MethodEntry:
 
 
 METHODS: dict[str, MethodEntry] = {
-    "hissd": MethodEntry(Hissd, HissdConfig, relative_cost=3.0),
+    "hissd": MethodEntry(Hissd, HissdConfig, relative_cost=4.8),
     # the ablations of the paper's section 6.3 (Table 3)
     "hissd-no-planning": MethodEntry(
-        Hissd, HissdConfig, {"planning": False}, 3.0, ablation="w/o planning",
+        Hissd, HissdConfig, {"planning": False}, 3.2, ablation="w/o planning",
         removes="the planner's objective (Eq. 6): the controller learns alone"),
     "hissd-no-prediction": MethodEntry(
-        Hissd, HissdConfig, {"state_prediction": False}, 3.0, ablation="w/o prediction",
+        Hissd, HissdConfig, {"state_prediction": False}, 4.8, ablation="w/o prediction",
         removes="the state-prediction term of Eq. 6 (local information kept)"),
     "hissd-half-negative": MethodEntry(
-        Hissd, HissdConfig, {"negative_fraction": 0.5}, 3.0, ablation="half-negative",
+        Hissd, HissdConfig, {"negative_fraction": 0.5}, 4.8, ablation="half-negative",
         removes="a random half of each other task's InfoNCE negatives (Eq. 8)"),
     "hissd-l2-loss": MethodEntry(
-        Hissd, HissdConfig, {"contrastive": "l2"}, 3.0, ablation="L2-loss",
+        Hissd, HissdConfig, {"contrastive": "l2"}, 4.8, ablation="L2-loss",
         removes="the negatives: Eq. 8 becomes BYOL's l2 loss with a predictor"),
     "hissd-no-specific": MethodEntry(
-        Hissd, HissdConfig, {"task_specific": False}, 3.0, ablation="w/o specific",
+        Hissd, HissdConfig, {"task_specific": False}, 4.8, ablation="w/o specific",
         removes="the task-specific skill and its contrastive term"),
     "bc-t": MethodEntry(BehaviourCloning, BcConfig, baseline_rank=0),
     "bc-r": MethodEntry(BehaviourCloning, BcConfig, {"return_conditioned": True},
                         baseline_rank=1),
-    "updet-m": MethodEntry(UpdetM, UpdetConfig, relative_cost=1.5),
-    "odis": MethodEntry(Odis, OdisConfig, relative_cost=1.8),
+    "updet-m": MethodEntry(UpdetM, UpdetConfig, relative_cost=0.9),
+    "odis": MethodEntry(Odis, OdisConfig, relative_cost=2.2),
     # the paper's MAMuJoCo baselines (continuous actions, the halfcheetah set); costs are
     # relative to this BC's, per update at the small preset (BC 7.4 ms, TD3-BC 26 ms, IQL
     # 36 ms, ODIS 20 ms in one run, benchmarks/results/mamujoco_update.md)
@@ -125,17 +128,20 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
         TrainConfig(updates=30_000, batch_per_task=32, eval_every=5_000, checkpoint_every=500),
         {"microbatches": 16},
     ),
-    # A Marine-Hard run in about 15 minutes on 2 CPU cores: width 32, 8 trajectories per
-    # task, 600 updates at lr 1e-3 (few updates need a larger step). HiSSD on the collected
-    # Marine-Hard expert data: 1.2 s per update + ~70 s compilation; BC-t 0.4 s per update.
+    # Width 32, 8 trajectories per task, 600 updates (2 % of the paper's) at lr 1e-3 (few
+    # updates need a larger step). On the Marine-Hard expert data, a run pinned to one core
+    # beside another run, evaluations of the 12 tasks included: HiSSD 34-44 min (0.23-0.32
+    # updates/s; ~4 min of compilation at its first evaluation), ODIS 14-20 min, BC-t
+    # 7-9 min; peak 6-9.5 GB for a HiSSD-family run. On Stalker-Zealot (episodes 3-4x
+    # longer) HiSSD takes 6-10 s per update, 53-100 min a run.
     "small": (
         TrainConfig(updates=600, batch_per_task=8, eval_every=200, checkpoint_every=100),
         {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 180,
          "lr": 1e-3},
     ),
     # `hissd demo`: the small preset for 300 updates, evaluated every 100. HiSSD pinned to
-    # one core beside BC-t on the other: about 1.9 s per update, so ~10 minutes of updates
-    # plus compilation and three evaluations of the 12 tasks.
+    # one core beside BC-t on the other: 0.25 updates/s once compiled, its run 26.6 min
+    # with compilation and three evaluations of the 12 tasks (the whole demo 31 min).
     "demo": (
         TrainConfig(updates=300, batch_per_task=8, eval_every=100, checkpoint_every=50),
         {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 90,
