@@ -143,13 +143,20 @@ def test_ablation_table_says_which_orderings_the_intervals_support(tmp_path):
         write_run(tmp_path, "hissd", seed, {t: 0.6 + 0.01 * seed for t in unseen})
         write_run(tmp_path, "hissd-no-planning", seed, {t: 0.1 + 0.01 * seed for t in unseen})
         # as good as HiSSD on two seeds, worse on one: the intervals overlap
-        write_run(tmp_path, "hissd-l2-loss", seed, {t: (0.62, 0.63, 0.2)[seed] for t in unseen})
+        write_run(tmp_path, "hissd-l2-loss", seed, {t: (0.615, 0.63, 0.2)[seed] for t in unseen})
         write_run(tmp_path, "bc-t", seed, {t: 0.3 for t in unseen})
     markdown, data = build_report(load_runs(tmp_path), reps=200)
     rows = data["marine-hard/expert"]["ablations"]
     assert list(rows) == ["hissd", "hissd-no-planning", "hissd-l2-loss"]  # bc-t is no ablation
     assert rows["hissd-no-planning"]["vs_hissd"] == "below, intervals apart"
     assert rows["hissd-l2-loss"]["vs_hissd"] == "intervals overlap"
+    # run by run on every task: no-planning never beats a HiSSD run; L2-loss's runs (61.5,
+    # 63, 20) against HiSSD's (60, 61, 62) win 2 + 3 + 0 of the 9 pairs
+    assert rows["hissd-no-planning"]["improvement_over_hissd"] == pytest.approx((0.0, 0.0, 0.0))
+    point, low, high = rows["hissd-l2-loss"]["improvement_over_hissd"]
+    assert point == pytest.approx(5 / 9) and low < point < high
+    assert rows["hissd"]["improvement_over_hissd"] is None
+    assert "| intervals apart | 0.00 [0.00, 0.00] | 45.8 |" in markdown.replace("below, ", "")
     assert rows["hissd-no-planning"]["unseen"][0] == pytest.approx(11.0)
     assert rows["hissd-no-planning"]["paper_unseen"] == 45.8
     assert rows["hissd"]["paper_unseen"] == 61.2
@@ -167,6 +174,8 @@ def test_a_method_with_one_seed_gets_no_interval_and_no_ordering(tmp_path):
     point, low, high = group["statistics"]["unseen"]["iqm"]["hissd-no-planning"]
     assert (point, low, high) == (pytest.approx(0.1), None, None)
     assert group["ablations"]["hissd-no-planning"]["vs_hissd"] == "one seed: not compared"
+    assert group["ablations"]["hissd-no-planning"]["improvement_over_hissd"] is None
+    assert "| one seed: not compared | fewer than 2 shared seeds | 45.8 |" in markdown
     row = "| hissd-no-planning | 0.0 (one seed: no interval) | 10.0 (one seed: no interval) |"
     assert row in markdown
     # and its means without a spread of "± 0.0", which would read as seeds that agree

@@ -118,16 +118,19 @@ def _probability_cell(value) -> str:
 
 def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -> tuple[str, dict]:
     """Markdown and JSON of the rliable aggregates of one (task set, quality) group: IQM
-    with 95 % CIs, and the probability of improvement over behaviour cloning."""
+    with 95 % CIs, the probability of improvement over behaviour cloning, and, where HiSSD
+    and its ablations are in the group, each ablation's over HiSSD (``vs_hissd``)."""
     from hissd.experiments.statistics import (
         improvement_intervals,
         iqm_intervals,
         score_matrices,
     )
-    from hissd.methods import report_baseline
+    from hissd.methods import METHODS, report_baseline
 
     methods = sorted({r.method for r in group})
     baseline = report_baseline(methods)
+    # HiSSD's ablations are compared with HiSSD itself, run by run (the ablation table)
+    ablations = "hissd" in methods and any(m in METHODS and METHODS[m].ablation for m in methods)
     scale, _ = score_display(task_set)
     data: dict[str, dict] = {}
     for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen)):
@@ -136,6 +139,10 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
             "iqm": iqm_intervals(matrices, reps),
             "improvement": improvement_intervals(matrices, baseline, reps) if baseline else {},
         }
+        if ablations:
+            variants = {m: matrix for m, matrix in matrices.items()
+                        if m == "hissd" or (m in METHODS and METHODS[m].ablation)}  # fmt: skip
+            data[split]["vs_hissd"] = improvement_intervals(variants, "hissd", reps)
     vs = f"P(> {baseline})" if baseline else "P(> BC)"
     lines = [f"| method | source IQM [95% CI] | unseen IQM [95% CI] | {vs} source | {vs} unseen |",
              "|---|---|---|---|---|"]  # fmt: skip
@@ -154,8 +161,11 @@ def ablation_table(
     """Markdown and JSON of HiSSD beside its ablations in one (task set, quality) group,
     or ``None`` when the group lacks HiSSD or every ablation: the source and unseen
     averages (mean ± std over seeds), the unseen IQM with its 95 % interval, whether that
-    interval lies apart from HiSSD's (an ordering the seeds support) or overlaps it, and
-    the paper's number where it has one (:data:`PAPER_ABLATIONS`)."""
+    interval lies apart from HiSSD's (an ordering the seeds support) or overlaps it, the
+    probability that a run of the variant beats a HiSSD run on an unseen task (rliable's,
+    on the seeds both have, with its 95 % interval: wholly below 0.5, HiSSD is the better
+    on these seeds run by run, a finer test than two IQM intervals), and the paper's
+    number where it has one (:data:`PAPER_ABLATIONS`)."""
     from hissd.methods import METHODS
 
     variants = [m for m in METHODS if METHODS[m].ablation and m in final]
@@ -164,9 +174,11 @@ def ablation_table(
         return None
     paper = PAPER_ABLATIONS.get((set_name, quality), {})
     iqm = statistics["unseen"]["iqm"]
+    vs_hissd = statistics["unseen"].get("vs_hissd", {})
     full = iqm.get("hissd")
     lines = ["| variant | removes | source | unseen | unseen IQM [95% CI] | vs HiSSD (unseen IQM) "
-             "| paper unseen |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+             "| P(> HiSSD) unseen | paper unseen |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     data = {}
     for m in ["hissd", *variants]:
         entry = METHODS[m]
@@ -182,12 +194,20 @@ def ablation_table(
         else:
             order = "intervals overlap"
         name = "HiSSD" if m == "hissd" else f"{entry.ablation} (`{m}`)"
+        improvement = vs_hissd.get(m)
+        if m == "hissd":
+            improvement_cell = "-"
+        elif improvement is None:
+            improvement_cell = "fewer than 2 shared seeds"
+        else:
+            improvement_cell = _probability_cell(improvement)
         cells = [name, entry.removes or "-", _cell(final[m].get("source"), False),
                  _cell(final[m].get("unseen"), False), _interval_cell(interval, scale), order,
-                 f"{paper[m]:.1f}" if m in paper else "-"]  # fmt: skip
+                 improvement_cell, f"{paper[m]:.1f}" if m in paper else "-"]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
         data[m] = dict(source=final[m].get("source"), unseen=final[m].get("unseen"),
-                       unseen_iqm=interval, vs_hissd=order, paper_unseen=paper.get(m))
+                       unseen_iqm=interval, vs_hissd=order, improvement_over_hissd=improvement,
+                       paper_unseen=paper.get(m))
     return "\n".join(lines) + "\n", data
 
 
@@ -237,7 +257,10 @@ def build_report(
         if ablations:
             parts += [f"### {set_name}, {quality}: HiSSD's ablations (final policies)", "",
                       "An ordering holds on these seeds where the two IQM intervals lie apart; "
-                      "where they overlap, the seeds do not separate the two.", "",
+                      "where they overlap, the seeds do not separate the two. P(> HiSSD): the "
+                      "probability that a run of the variant beats a HiSSD run on an unseen "
+                      "task, averaged over tasks (seeds both have; 95 % interval): wholly "
+                      "below 0.5, HiSSD is the better run by run.", "",
                       ablations[0]]  # fmt: skip
         if figures and (set_name, quality) in figures:
             parts += [f"![learning curves]({figures[(set_name, quality)]})", ""]
