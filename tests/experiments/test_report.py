@@ -156,7 +156,7 @@ def test_ablation_table_says_which_orderings_the_intervals_support(tmp_path):
     point, low, high = rows["hissd-l2-loss"]["improvement_over_hissd"]
     assert point == pytest.approx(5 / 9) and low < point < high
     assert rows["hissd"]["improvement_over_hissd"] is None
-    assert "| intervals apart | 0.00 [0.00, 0.00] | 45.8 |" in markdown.replace("below, ", "")
+    assert "| below, intervals apart | 0.00 [0.00, 0.00] | 45.8 |" in markdown
     assert rows["hissd-no-planning"]["unseen"][0] == pytest.approx(11.0)
     assert rows["hissd-no-planning"]["paper_unseen"] == 45.8
     assert rows["hissd"]["paper_unseen"] == 61.2

@@ -130,7 +130,8 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
     methods = sorted({r.method for r in group})
     baseline = report_baseline(methods)
     # HiSSD's ablations are compared with HiSSD itself, run by run (the ablation table)
-    ablations = "hissd" in methods and any(m in METHODS and METHODS[m].ablation for m in methods)
+    variants = [m for m in methods if m in METHODS and METHODS[m].ablation]
+    compared = ["hissd", *variants] if "hissd" in methods and variants else []
     scale, _ = score_display(task_set)
     data: dict[str, dict] = {}
     for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen)):
@@ -139,10 +140,9 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
             "iqm": iqm_intervals(matrices, reps),
             "improvement": improvement_intervals(matrices, baseline, reps) if baseline else {},
         }
-        if ablations:
-            variants = {m: matrix for m, matrix in matrices.items()
-                        if m == "hissd" or (m in METHODS and METHODS[m].ablation)}  # fmt: skip
-            data[split]["vs_hissd"] = improvement_intervals(variants, "hissd", reps)
+        if compared:
+            pairs = {m: matrices[m] for m in compared if m in matrices}
+            data[split]["vs_hissd"] = improvement_intervals(pairs, "hissd", reps)
     vs = f"P(> {baseline})" if baseline else "P(> BC)"
     lines = [f"| method | source IQM [95% CI] | unseen IQM [95% CI] | {vs} source | {vs} unseen |",
              "|---|---|---|---|---|"]  # fmt: skip

@@ -44,7 +44,7 @@ class MethodEntry:
     # runs first so that the last lane does not finish long after the others. Measured on
     # whole `small` runs on the Marine-Hard expert data (evaluations included), each
     # pinned to one core beside another run: BC-t 7.2-9.2 min, UPDeT-m 5.6-8.7, ODIS
-    # 14-20, HiSSD and the ablations that keep the planner 34-44, w/o planning 26
+    # 14-20, HiSSD 34-44, the ablations that keep the planner 28-40, w/o planning 19-27
     # (results/small-*-marine-hard-expert/*/summary.json, wall_s).
     relative_cost: float = 1.0
     # Reports compare every method with the present baseline of the lowest rank.
