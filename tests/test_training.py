@@ -90,3 +90,42 @@ def test_fast_and_optimized_compilation_agree_to_float_precision(random_dataset)
     assert out["fast"][1].keys() == out["optimized"][1].keys()
     for name, value in out["fast"][1].items():
         np.testing.assert_allclose(value, out["optimized"][1][name], rtol=1e-5, err_msg=name)
+
+
+def test_a_run_records_its_data_and_resumes_only_on_the_same(tmp_path, random_dataset):
+    """The record names the data by sha256 (the checksum the file and its card give), so a
+    checkpoint refuses data that changed under the same directory; a checkpoint written
+    before runs recorded their data resumes."""
+    from hissd.data.hdf5 import read_dataset, write_dataset
+    from hissd.data.info import DatasetInfo
+    from hissd.methods.bc import BcConfig, BehaviourCloning
+
+    spec, episodes = random_dataset("3m")
+    write_dataset(tmp_path / "3m.h5", episodes, DatasetInfo("3m", "expert"))
+    # the episodes as read (stored trimmed) and the checksum the file and its card give
+    stored, info = read_dataset(tmp_path / "3m.h5")
+    first, second = (spec, stored), random_dataset("4m")
+    method = BehaviourCloning(BcConfig(dim=16, mlp_dim=32))  # the quickest to compile
+    config = TrainConfig(updates=2, batch_per_task=2, checkpoint_every=1, log_every=1)
+    run = tmp_path / "run"
+    train(method, config, run, [first, second], progress=False, evaluate_tasks=[])
+    record = json.loads((run / "config.json").read_text())
+    assert record["datasets"]["3m"] == info.checksum
+    assert set(record["datasets"]) == {"3m", "4m"}
+    assert json.loads((run / "summary.json").read_text())["datasets"] == record["datasets"]
+
+    # other episodes of 4m under the same name: refused, naming the task
+    changed = random_dataset("4m", seed=1)
+    longer = TrainConfig(updates=3, batch_per_task=2, checkpoint_every=1, log_every=1)
+    with pytest.raises(CheckpointMismatchError, match=r"field 'datasets' .*sha256 of 4m"):
+        train(method, longer, run, [first, changed], resume=True, progress=False,
+              evaluate_tasks=[])  # fmt: skip
+
+    # a checkpoint record without the field (written by an earlier hissd) resumes
+    meta_path = (run / CHECKPOINT).with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    del meta["datasets"]
+    meta_path.write_text(json.dumps(meta))
+    summary = train(method, longer, run, [first, changed], resume=True, progress=False,
+                    evaluate_tasks=[])  # fmt: skip
+    assert summary["updates"] == 3 and summary["datasets"]["4m"] != record["datasets"]["4m"]

@@ -80,6 +80,16 @@ def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path, n
     train(method, config, tmp_path / "cut", datasets, resume=True, progress=False)
     full = (tmp_path / "full" / CHECKPOINT).read_bytes()
     assert (tmp_path / "cut" / CHECKPOINT).read_bytes() == full
+    # the record names each task's data by the checksum its file gives
+    from hissd.data.continuous import read_continuous_dataset
+    from hissd.envs.mamujoco import get_mujoco_task
+
+    record = json.loads((tmp_path / "cut" / "config.json").read_text())
+    for task, checksum in record["datasets"].items():
+        _, info = read_continuous_dataset(dataset_path(data_dir, task, "random"),
+                                          get_mujoco_task(task))  # fmt: skip
+        assert checksum == info.checksum
+    assert set(record["datasets"]) == {spec.name for spec, _ in datasets}
 
 
 def test_the_data_normalisation_travels_with_the_checkpoint(data_dir, tmp_path):

@@ -147,6 +147,11 @@ def checkpoint_wall(run_dir: Path) -> float:
     return float(kept[-1].get("wall_s", 0.0)) if kept else 0.0
 
 
+# record fields added after checkpoints were first written (``datasets``: the sha256 of each
+# task's data); a checkpoint without one resumes, one with it must match
+LATER_RECORD_FIELDS = ("datasets",)
+
+
 def load_checkpoint(
     run_dir: Path, template: Any, expected: dict, defaults: dict | None = None,
     ignore: dict[str, tuple[str, ...]] | None = None,
@@ -172,12 +177,20 @@ def load_checkpoint(
             "otherwise); retrain into another run directory"
         )
     for key, want in expected.items():
+        if key in LATER_RECORD_FIELDS and key not in meta:
+            continue  # written before runs recorded it: nothing to compare against
         got = meta.get(key)
         if isinstance(got, dict) and isinstance(want, dict):
             fields = config_differences(got, want, (defaults or {}).get(key),
                                         (ignore or {}).get(key, ()))  # fmt: skip
         else:
             fields = [] if got == want else [f"{got!r} != {want!r}"]
+        if fields and key == "datasets":
+            raise CheckpointMismatchError(
+                f"{meta_path}: field 'datasets' differs from the data this run reads "
+                f"(the sha256 of {', '.join(fields)}: the files were recollected or "
+                "replaced since the checkpoint); use another run directory"
+            )
         if fields:
             raise CheckpointMismatchError(
                 f"{meta_path}: field {key!r} differs from this run's config "
@@ -233,6 +246,9 @@ class RunResult:
     # the run's recorded ``{"method_config": ..., "train_config": ...}``
     # (:func:`distinguish_settings` tells runs of one method at other settings apart)
     settings: dict | None = None
+    # the sha256 of each task's training data (``{task: sha256}``; None for runs recorded
+    # before runs named their data): runs compared in one table should share them
+    datasets: dict[str, str] | None = None
 
 
 def score_display(task_set) -> tuple[float, str]:
@@ -280,7 +296,7 @@ def load_run(run_dir: str | Path) -> RunResult:
     episodes = {step: tasks for step, tasks in episodes.items() if tasks} or None
     settings = {key: summary.get(key) or {} for key in ("method_config", "train_config")}
     return RunResult(str(run_dir), method, task_set, quality, seed, final, best, best_step,
-                     updates, curve, episodes, settings)  # fmt: skip
+                     updates, curve, episodes, settings, summary.get("datasets"))  # fmt: skip
 
 
 def load_runs(root: str | Path) -> list[RunResult]:

@@ -96,13 +96,37 @@ def config_defaults(method: Method) -> dict[str, dict]:
 
 
 def run_record(
-    method: Method, config: TrainConfig, tasks: Sequence[str], layout: str = SMAX_LAYOUT
+    method: Method,
+    config: TrainConfig,
+    tasks: Sequence[str],
+    layout: str = SMAX_LAYOUT,
+    datasets: dict[str, str] | None = None,
 ) -> dict:
     """What a run's ``config.json``, checkpoint record and summary say it is; a run on
-    another observation layout than SMAX's names it (``layout``: where its policy acts)."""
+    another observation layout than SMAX's names it (``layout``: where its policy acts).
+    ``datasets`` (task -> sha256, :func:`dataset_checksums`) names the data it trained on:
+    the config names only a directory, whose files may be recollected or replaced."""
     record = {"method": method.name, "method_config": jsonable_config(method.config),
               "train_config": jsonable_config(config), "tasks": list(tasks)}  # fmt: skip
-    return record if layout == SMAX_LAYOUT else {**record, "layout": layout}
+    if layout != SMAX_LAYOUT:
+        record["layout"] = layout
+    if datasets is not None:
+        record["datasets"] = dict(datasets)
+    return record
+
+
+def dataset_checksums(datasets: Datasets) -> dict[str, str]:
+    """Each task's sha256 over its episodes' arrays (:func:`~hissd.data.episodes.
+    field_checksums`): the ``checksum`` its file's attributes and card give, as reading a
+    file verifies that the decoded arrays hash to it. About 2.5 s per GB of episodes here
+    (two sha256 passes; Stalker-Zealot expert data, 3 GB: ~7 s of a 50-minute run)."""
+    from hissd.data import continuous, episodes
+
+    sums = {}
+    for spec, data in datasets:
+        fields = continuous.FIELDS if isinstance(data, ContinuousEpisodeData) else episodes.FIELDS
+        sums[spec.name] = episodes.field_checksums(data.arrays(), fields)[0]
+    return sums
 
 
 def run_layout(record: dict) -> str:
@@ -315,7 +339,8 @@ def train(
                           f"datasets hold {kind} tasks ({datasets[0][0].name}, ...)")  # fmt: skip
     sampler = make_sampler(datasets, config.batch_per_task)  # refuses mixed layouts
     layout = datasets[0][0].data_layout
-    record = run_record(method, config, [spec.name for spec, _ in datasets], layout)
+    record = run_record(method, config, [spec.name for spec, _ in datasets], layout,
+                        dataset_checksums(datasets))  # fmt: skip
     # the sampler holds its own copy of the episodes (device arrays): the host copy, as
     # large (3 GB of Marine-Hard expert data), is freed here unless the caller keeps it
     del datasets

@@ -12,7 +12,8 @@ from hissd.experiments import aggregate, build_report, load_runs, per_task_table
 TASK_SET = get_task_set("marine-hard")
 
 
-def write_run(root, method, seed, rates, evaluations=(), method_config=None, where=None):
+def write_run(root, method, seed, rates, evaluations=(), method_config=None, where=None,
+              datasets=None):
     run = root / (where or method) / f"seed{seed}"
     run.mkdir(parents=True)
     final = {t: {"task": t, "win_rate": rates.get(t, 0.0)} for t in TASK_SET.tasks}
@@ -20,6 +21,7 @@ def write_run(root, method, seed, rates, evaluations=(), method_config=None, whe
         "method": method, "updates": 10, "final": final,
         "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": seed},
         **({"method_config": method_config} if method_config is not None else {}),
+        **({"datasets": datasets} if datasets is not None else {}),
     }))  # fmt: skip
     lines = [json.dumps({"step": s, "tasks": {t: {"win_rate": r} for t, r in e.items()}})
              for s, e in evaluations]  # fmt: skip
@@ -236,3 +238,29 @@ def test_runs_of_one_method_at_other_settings_get_rows_of_their_own(tmp_path):
     assert final[authors]["seeds"] == [0, 1] and final[earlier]["seeds"] == [0, 1]
     assert final[authors]["tasks"]["3m"][:2] == pytest.approx((70.0, 10.0))
     assert final[earlier]["tasks"]["3m"][:2] == pytest.approx((30.0, 10.0))
+
+
+def test_the_report_says_whether_its_runs_trained_on_the_same_data(tmp_path):
+    same = {"3m": "a" * 64, "5m_vs_6m": "b" * 64, "9m_vs_10m": "c" * 64}
+    write_run(tmp_path, "hissd", 0, {"3m": 0.8}, datasets=same)
+    write_run(tmp_path, "bc-t", 0, {"3m": 0.5}, datasets=same)
+    write_run(tmp_path, "bc-t", 1, {"3m": 0.7})  # recorded before runs named their data
+    markdown, data = build_report(load_runs(tmp_path), reps=50)
+    assert ("data: every run that records it trained on the same episodes (1 of 3 runs "
+            "predate the record) (sha256 3m aaaaaaaaaaaa, 5m_vs_6m bbbbbbbbbbbb, "
+            "9m_vs_10m cccccccccccc)") in markdown
+    ((checksum, paths),) = data["marine-hard/expert"]["datasets"]["3m"].items()
+    assert checksum == "a" * 64
+    assert sorted(paths) == sorted(str(tmp_path / m / "seed0") for m in ("hissd", "bc-t"))
+
+    # one run on other 5m_vs_6m episodes: the table says it mixes datasets, and how
+    write_run(tmp_path, "hissd", 1, {"3m": 0.6}, datasets={**same, "5m_vs_6m": "d" * 64})
+    markdown, data = build_report(load_runs(tmp_path), reps=50)
+    assert ("**data differ between these runs** (1 of 4 runs predate the record): 5m_vs_6m: "
+            "bbbbbbbbbbbb (2 runs), dddddddddddd (1 run).") in markdown
+    assert set(data["marine-hard/expert"]["datasets"]["5m_vs_6m"]) == {"b" * 64, "d" * 64}
+
+
+def test_runs_without_a_data_record_say_so(results):
+    markdown, _ = build_report(load_runs(results), reps=50)
+    assert "data: not recorded (runs written before runs named their data's sha256)" in markdown

@@ -219,6 +219,38 @@ def group_runs(runs: Sequence[RunResult]) -> dict[tuple[str, str], list[RunResul
     return dict(sorted(groups.items()))
 
 
+def data_versions(group: Sequence[RunResult]) -> dict[str, dict[str, list[str]]]:
+    """``{task: {sha256: [run paths]}}`` over the runs that record their training data
+    (:attr:`~hissd.runs.RunResult.datasets`): one sha256 per task when every run trained
+    on the same episodes."""
+    versions: dict[str, dict[str, list[str]]] = {}
+    for run in group:
+        for task, checksum in (run.datasets or {}).items():
+            versions.setdefault(task, {}).setdefault(checksum, []).append(run.path)
+    return versions
+
+
+def data_line(group: Sequence[RunResult], versions: dict[str, dict[str, list[str]]]) -> str:
+    """One line saying whether the runs of a table trained on the same data: a comparison
+    of runs on different episodes of the same name is not a comparison of methods."""
+    unrecorded = sum(1 for run in group if not run.datasets)
+    before = (f" ({unrecorded} of {len(group)} runs predate the record)" if unrecorded
+              else "")  # fmt: skip
+    if not versions:
+        return "data: not recorded (runs written before runs named their data's sha256)"
+    mixed = {task: sums for task, sums in versions.items() if len(sums) > 1}
+    if not mixed:
+        sums = ", ".join(f"{task} {next(iter(s))[:12]}" for task, s in sorted(versions.items()))
+        return (f"data: every run that records it trained on the same episodes{before} "
+                f"(sha256 {sums})")  # fmt: skip
+    detail = "; ".join(f"{task}: " + ", ".join(f"{checksum[:12]} ({len(paths)} run"
+                                               f"{'s' if len(paths) > 1 else ''})"
+                                               for checksum, paths in sums.items())
+                       for task, sums in sorted(mixed.items()))  # fmt: skip
+    return (f"**data differ between these runs**{before}: {detail}. The table mixes datasets "
+            "of the same name; report.json lists which run trained on which")
+
+
 def build_report(
     runs: Sequence[RunResult], reps: int = 2_000, figures: dict[tuple[str, str], str] | None = None
 ) -> tuple[str, dict]:
@@ -244,8 +276,9 @@ def build_report(
         best = aggregate(group, task_set, "best")
         seeds = {m: v["seeds"] for m, v in final.items()}
         stats_md, stats = statistics_table(group, task_set, reps)
+        versions = data_versions(group)
         parts += [f"## {set_name}, {quality}: final policy", "",
-                  f"score: {score_display(task_set)[1]}", "",
+                  f"score: {score_display(task_set)[1]}", "", data_line(group, versions), "",
                   "seeds: " + ", ".join(f"{m} {s}" for m, s in sorted(seeds.items())), "",
                   per_task_table(final, task_set),
                   f"Aggregates of the final policies over runs x tasks (rliable): interquartile "
@@ -272,7 +305,7 @@ def build_report(
                       + "; ".join(f"{m} source {s:.1f}, unseen {u:.1f}"
                                   for m, (s, u) in paper.items()), ""]  # fmt: skip
         data[f"{set_name}/{quality}"] = dict(final=final, best=best, statistics=stats,
-                                             paper=paper,
+                                             paper=paper, datasets=versions,
                                              ablations=ablations[1] if ablations else None)
     data["runs"] = [{k: v for k, v in asdict(r).items() if k not in ("episodes", "settings")}
                     for r in runs]  # fmt: skip
