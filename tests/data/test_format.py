@@ -27,6 +27,7 @@ from hissd.data import (
     compute_checksum,
     dataset_card,
     read_dataset,
+    read_info,
     read_pymarl_dir,
     write_card,
     write_dataset,
@@ -235,6 +236,17 @@ def test_not_hdf5(tmp_path):
     path.write_text("not a dataset\n")
     with pytest.raises(CorruptFileError, match=r"notes\.h5"):
         read_dataset(path)
+    with pytest.raises(CorruptFileError, match=r"notes\.h5"):
+        read_info(path)
+
+
+def test_the_attributes_alone_give_what_a_file_holds(written, tmp_path):
+    path, _, info = written
+    assert read_info(path) == info  # checksum and summary included, nothing decoded
+    with h5py.File(tmp_path / "bare.h5", "w") as handle:
+        handle.attrs["format"] = "something else"
+    with pytest.raises(MissingFieldError, match=r"bare\.h5.*attrs\['format_version'\]"):
+        read_info(tmp_path / "bare.h5")
 
 
 @pytest.mark.parametrize("name", ["obs", "won", "filled"])

@@ -3,6 +3,7 @@ the same runs go to a Ray cluster."""
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -49,7 +50,7 @@ def _commands(log):
     return [line for line in log.read_text().splitlines() if line.startswith("$ ")]
 
 
-def test_a_killed_sweep_restarted_runs_only_what_is_missing(tmp_path, data_dir):
+def test_a_killed_sweep_restarted_runs_only_what_is_missing(tmp_path, data_dir, random_dataset):
     results = tmp_path / "results"
     argv = [sys.executable, "-m", "hissd", "sweep", "--methods", "bc-t", "--seeds", "2",
             "--config", "tiny", "--results", str(results), "--data", str(data_dir),
@@ -92,6 +93,16 @@ def test_a_killed_sweep_restarted_runs_only_what_is_missing(tmp_path, data_dir):
     longer = make_grid(["bc-t"], ["marine-hard"], ["expert"], [0], "tiny", ("updates=6",))
     with pytest.raises(SweepError, match=r"seed0/summary\.json: field 'train_config'.*updates"):
         run_sweep(longer, results, str(data_dir), lanes=1, progress=False)
+
+    # nor one trained on other episodes than the files hold now (3m recollected)
+    recollected = tmp_path / "recollected"
+    shutil.copytree(data_dir, recollected)
+    _, other = random_dataset("3m", seed=1)
+    write_dataset(dataset_path(recollected, "3m", "expert"), other,
+                  DatasetInfo(task="3m", quality="expert", seed=1))  # fmt: skip
+    with pytest.raises(SweepError, match=r"seed0/summary\.json: field 'datasets' differs from "
+                       r"the files in .*recollected \(the sha256 of 3m:"):  # fmt: skip
+        run_sweep(specs, results, str(recollected), lanes=1, progress=False)
 
 
 def test_runs_go_to_a_ray_cluster(tmp_path, data_dir, monkeypatch):

@@ -32,7 +32,13 @@ from hissd.data.errors import (
     ShapeMismatchError,
     TaskMismatchError,
 )
-from hissd.data.hdf5 import check_layout, check_smax_layout, read_dataset, write_dataset
+from hissd.data.hdf5 import (
+    check_layout,
+    check_smax_layout,
+    read_dataset,
+    read_info,
+    write_dataset,
+)
 from hissd.data.info import DatasetInfo
 from hissd.data.pymarl import read_pymarl_dir
 
@@ -65,6 +71,7 @@ __all__ = [
     "load_source_datasets",
     "load_training_datasets",
     "read_dataset",
+    "read_info",
     "read_pymarl_dir",
     "write_card",
     "write_dataset",

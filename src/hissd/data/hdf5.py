@@ -201,6 +201,18 @@ def check_layout(
         )  # fmt: skip
 
 
+def read_info(path: str | os.PathLike[str]) -> DatasetInfo:
+    """What one of our files says it holds (task, quality, layout, checksum, ...), from its
+    attributes alone: nothing is decoded or verified (:func:`read_dataset` does that).
+
+    Raises:
+        DatasetError: a missing or unreadable file, or one without our attributes.
+    """
+    path = Path(path)
+    with open_hdf5(path) as handle, ReadingErrors(path):
+        return info_from_attrs(dict(handle.attrs), path)
+
+
 def read_dataset(
     path: str | os.PathLike[str], spec: MapSpec | SmacMapSpec | None = None, verify: bool = True
 ) -> tuple[EpisodeData, DatasetInfo]:

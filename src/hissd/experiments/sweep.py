@@ -122,9 +122,13 @@ def make_grid(
     ]  # fmt: skip
 
 
-def _check_finished_config(spec: RunSpec, run_dir: Path, method, train_config) -> None:
+def _check_finished_config(
+    spec: RunSpec, run_dir: Path, method, train_config, data_dir: str | None = None
+) -> None:
     """A finished run is reused only if it was trained with this spec's config (``method``
-    and ``train_config`` are what the spec builds)."""
+    and ``train_config`` are what the spec builds) and, where it recorded its data's
+    sha256 (runs since the field), on the episodes that our files in ``data_dir`` hold
+    now (their stored checksums: nothing is decoded)."""
     from hissd.training import config_defaults
 
     path = run_dir / SUMMARY
@@ -143,6 +147,30 @@ def _check_finished_config(spec: RunSpec, run_dir: Path, method, train_config) -
                 f"{path}: field {key!r} differs from this sweep's config ({', '.join(fields)}); "
                 "use another results directory"
             )
+    if any(o.startswith("data_dir=") for o in spec.overrides):  # the run's own, not the sweep's
+        data_dir = train_config.data_dir
+    if data_dir is not None and train_config.data_format == "hissd":
+        changed = _changed_datasets(summary.get("datasets") or {}, data_dir, spec.quality)
+        if changed:
+            raise SweepError(
+                f"{path}: field 'datasets' differs from the files in {data_dir} (the sha256 "
+                f"of {', '.join(changed)}: the run trained on other episodes than they hold "
+                "now); use another results directory, or remove the run to retrain it"
+            )
+
+
+def _changed_datasets(recorded: dict[str, str], data_dir: str, quality: str) -> list[str]:
+    """The tasks whose file in ``data_dir`` stores another checksum than ``recorded``
+    (a task whose file is missing is not compared: the sweep collects it first)."""
+    from hissd.data.catalog import dataset_path
+    from hissd.data.hdf5 import read_info
+
+    changed = []
+    for task, checksum in sorted(recorded.items()):
+        path = dataset_path(data_dir, task, quality)
+        if path.exists() and read_info(path).checksum != checksum:
+            changed.append(task)
+    return changed
 
 
 @dataclass
@@ -423,7 +451,7 @@ def run_sweep(
         updates[spec.name] = train_config.updates
         status = run_status(run_dir)
         if status == "finished":
-            _check_finished_config(spec, run_dir, method, train_config)
+            _check_finished_config(spec, run_dir, method, train_config, data_dir)
         argv = spec.train_argv(run_dir.resolve(), data_dir)
         log = run_dir / TRAIN_LOG
         records[spec.name] = RunRecord(spec.name, spec.method, spec.task_set, spec.quality,
