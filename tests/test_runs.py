@@ -59,3 +59,23 @@ def test_a_checkpoint_of_the_earlier_state_layout_is_refused_by_name(tmp_path):
     record.write_text(json.dumps(meta))
     with pytest.raises(CheckpointMismatchError, match=r"checkpoint\.json: field 'state_format'"):
         load_checkpoint(tmp_path, state, {"method": "bc-t"})
+
+
+def test_a_missing_field_means_the_same_on_resume_as_in_reports():
+    """A field a record lacks (written before the field existed) is the variant's value
+    for a registered variant, whether a checkpoint is resumed, a sweep reuses a run, or a
+    report tells settings apart."""
+    from hissd.methods import build, recorded_defaults
+    from hissd.runs import config_differences, jsonable_config
+    from hissd.training import config_defaults
+
+    method, _ = build("hissd-no-planning", "tiny")
+    defaults = config_defaults(method)
+    assert defaults == recorded_defaults("hissd-no-planning")
+    assert defaults["method_config"]["planning"] is False
+    record = jsonable_config(method.config)
+    older = {k: v for k, v in record.items() if k != "planning"}
+    assert config_differences(older, record, defaults["method_config"]) == []
+    # with the class's defaults the same record would read as HiSSD with its planner
+    assert config_differences(older, record, jsonable_config(type(method.config)())) == [
+        "planning"]

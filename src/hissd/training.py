@@ -90,7 +90,15 @@ class TrainConfig:
 
 
 def config_defaults(method: Method) -> dict[str, dict]:
-    """The default method and trainer configs, as JSON (what a missing field means)."""
+    """The default method and trainer configs, as JSON: what a field missing from a record
+    (written before the field existed) means on resume and in a sweep, as in reports
+    (:func:`hissd.methods.recorded_defaults`: a registered variant's defaults carry its
+    own values, e.g. ``planning=False`` for ``hissd-no-planning``); an unregistered
+    method's are its config class's."""
+    from hissd.methods import METHODS, recorded_defaults
+
+    if method.name in METHODS:
+        return recorded_defaults(method.name)
     return {"method_config": jsonable_config(type(method.config)()),
             "train_config": jsonable_config(TrainConfig())}  # fmt: skip
 

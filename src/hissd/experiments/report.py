@@ -260,7 +260,13 @@ def build_report(
         reps: bootstrap replications of the rliable intervals.
         figures: ``{(task set, quality): png file name}`` of learning curves to link.
     """
-    runs = _told_apart(runs)
+    return _report(_told_apart(runs), reps, figures)
+
+
+def _report(
+    runs: Sequence[RunResult], reps: int, figures: dict[tuple[str, str], str] | None
+) -> tuple[str, dict]:
+    """:func:`build_report` of runs whose settings are told apart already."""
     parts = ["# Results", "",
              "Win rate in percent (SMAX task sets) or average return (MaMuJoCo), mean ± std "
              "over seeds (ddof = 0; a method with one seed: its value alone), 32 greedy "
@@ -344,7 +350,7 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) 
         learning_curves(group, task_set, out / name, title)
         figures[(set_name, quality)] = name
         paths[f"curves {set_name}/{quality}"] = out / name
-    markdown, data = build_report(runs, reps, figures)
+    markdown, data = _report(runs, reps, figures)  # runs told apart above, once
     paths["markdown"] = atomic_write_text(out / "report.md", markdown)
     paths["json"] = write_json(out / "report.json", {**data, "provenance": provenance()})
     paths["marl-eval"] = write_json(out / "marl_eval.json", to_marl_eval(runs))
