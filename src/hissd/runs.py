@@ -3,7 +3,9 @@ and written, for offline training runs and behaviour-policy runs alike.
 
 Every run directory holds:
 
-- ``config.json``: the full config and its provenance (package versions, git revision);
+- ``config.json``: the full config, the sha256 of each task's training data (offline
+  runs: ``datasets``, the checksum the file and its card give) and its provenance
+  (package versions, git revision);
 - ``metrics.jsonl`` and ``evaluations.jsonl``: one JSON object per line, appended as the
   run goes (see :mod:`hissd.io`: an interruption can cut only the last line, which
   :func:`read_jsonl` skips; a resumed run first rewrites them up to its checkpoint);
