@@ -5,7 +5,7 @@
 # into results/small-halfcheetah-QUALITY/ with their report. In the background:
 #   nohup scripts/run_small_halfcheetah.sh expert >> runs/halfcheetah-small-expert.log 2>&1 &
 # Cost on this 2-core CPU, one core per run: BC ~5 min, TD3-BC ~10, IQL ~13, ODIS ~12,
-# HiSSD 45-60 min (the sweep starts the costliest first).
+# HiSSD 45-60 min (the sweep starts each seed's costliest run first).
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
 quality=${1:-expert}

@@ -46,6 +46,19 @@ def test_grid_is_the_product_and_bad_names_fail_before_running():
         make_grid(["bc-t"], ["marine-hard"], ["expert"], [0], "tiny", ["lr_x=1"])
 
 
+def test_runs_start_seed_by_seed_the_costliest_of_a_seed_first():
+    from pathlib import Path
+
+    from hissd.experiments.sweep import start_order
+
+    grid = make_grid(["bc-t", "hissd-no-planning", "hissd"], ["marine-hard"], ["expert"],
+                     [0, 1], "tiny")  # fmt: skip
+    order = start_order([(spec, [], Path(spec.name)) for spec in grid])
+    assert [spec.name.replace("/marine-hard/expert", "") for spec, _, _ in order] == [
+        "hissd/seed0", "hissd-no-planning/seed0", "bc-t/seed0",
+        "hissd/seed1", "hissd-no-planning/seed1", "bc-t/seed1"]  # fmt: skip
+
+
 def _commands(log):
     return [line for line in log.read_text().splitlines() if line.startswith("$ ")]
 

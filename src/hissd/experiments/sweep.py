@@ -10,8 +10,9 @@ so a killed sweep can be read and restarted.
 
 Where the runs execute:
 
-- locally (default): one *lane* per CPU core, each lane a worker that takes the most
-  expensive remaining run and pins its process to one core. Measured on 2 cores
+- locally (default): one *lane* per CPU core, each lane a worker that takes the next run
+  (seed by seed, the costliest of a seed first: :func:`start_order`) and pins its
+  process to one core. Measured on 2 cores
   (``benchmarks/results/sweep_parallelism.md``): two pinned processes give more runs per
   hour than one process using both cores or two unpinned processes;
 - on a Ray cluster (``ray_address``, the optional ``ray`` extra): each run is a Ray task
@@ -98,9 +99,9 @@ def make_grid(
     (:func:`hissd.methods.check_kind`), raise before anything runs.
 
     Seed-major within each (task set, quality): every method's first seed, then every
-    method's second, ... The lanes start the costliest runs first and keep this order
-    among runs of equal cost, so a sweep of HiSSD and its ablations stopped part-way
-    leaves the same seeds of every variant: a table it can report."""
+    method's second, ... The lanes keep this order, the costliest run of a seed first
+    (:func:`start_order`), so a sweep of HiSSD and its ablations stopped part-way leaves
+    the same seeds of every variant: a table it can report."""
     from hissd.data import QUALITIES
     from hissd.data.continuous import MUJOCO_QUALITIES
     from hissd.envs import get_task_set
@@ -303,12 +304,25 @@ Job = tuple[RunSpec, list[str], Path]
 Report = Callable[[RunSpec, str, dict[str, Any]], None]
 
 
+def start_order(jobs: Sequence[Job]) -> list[Job]:
+    """The order runs start in: seed by seed (each task set, quality and seed in the
+    grid's order), the costliest first within a seed. A sweep stopped part-way then leaves
+    whole seeds, every method at the same seeds, rather than the costliest method at every
+    seed and the cheapest at none; and each seed's last runs are its cheapest, so a lane
+    going on to the next seed waits for little."""
+    blocks: dict[tuple[str, str, int], int] = {}
+    for spec, _, _ in jobs:
+        blocks.setdefault((spec.task_set, spec.quality, spec.seed), len(blocks))
+    return sorted(jobs, key=lambda j: (blocks[(j[0].task_set, j[0].quality, j[0].seed)],
+                                       -j[0].cost))  # fmt: skip
+
+
 def _run_local(jobs: list[Job], lanes: int, report: Report) -> None:
-    """Lanes take jobs most-expensive-first; lane i is pinned to core i (when there are at
+    """Lanes take jobs in :func:`start_order`; lane i is pinned to core i (when there are at
     least as many cores as lanes), and lends it to the runs still going once no job is
     left for it."""
     todo: queue.Queue[Job] = queue.Queue()
-    for job in sorted(jobs, key=lambda j: -j[0].cost):
+    for job in start_order(jobs):
         todo.put(job)
     cores = available_cores()
     pinned = len(cores) >= lanes > 1
@@ -365,7 +379,7 @@ def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
         return code, wall, platform.node()
 
     pending = {}
-    for spec, argv, log in sorted(jobs, key=lambda j: -j[0].cost):
+    for spec, argv, log in start_order(jobs):
         pending[run_on_worker.remote(argv, str(log))] = spec
         report(spec, "running", {"started": time.time(), "worker": f"ray {address}"})
     while pending:

@@ -40,8 +40,8 @@ class MethodEntry:
     method: type
     config: type
     variant: dict = field(default_factory=dict)  # the variant's config values
-    # A run's wall time relative to BC-t's at the same preset; sweeps start the costliest
-    # runs first so that the last lane does not finish long after the others. Measured on
+    # A run's wall time relative to BC-t's at the same preset; sweeps start each seed's
+    # costliest runs first so that the last lane does not finish long after the others. Measured on
     # whole `small` runs on the Marine-Hard expert data (evaluations included), each
     # pinned to one core beside another run: BC-t 7.2-9.2 min, UPDeT-m 5.6-8.7, ODIS
     # 14-20, HiSSD 34-44, the ablations that keep the planner 28-40, w/o planning 19-27
