@@ -152,6 +152,12 @@ def test_hissd_trains_on_the_authors_odis_tree(tmp_path, capsys):
     assert summary["layout"] == PYMARL_LAYOUT and summary["tasks"] == ["3m"]
     assert summary["final"] == {} and "StarCraft II" in summary["evaluation"]
     assert summary["train_config"]["data_format"] == "pymarl"
+    # the authors' files record no checksum: the run names its data by the arrays' sha256
+    from hissd.data.pymarl import read_pymarl_dir
+    from hissd.training import dataset_checksums
+
+    data, _ = read_pymarl_dir(odis_sample("3m", "medium"))
+    assert summary["datasets"] == dataset_checksums([(get_smac_map("3m"), data)])
     metrics = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert np.isfinite(metrics[-1]["loss"]) and metrics[-1]["step"] == 1
     # its policy loads for StarCraft II, and is refused for SMAX

@@ -92,6 +92,39 @@ def test_fast_and_optimized_compilation_agree_to_float_precision(random_dataset)
         np.testing.assert_allclose(value, out["optimized"][1][name], rtol=1e-5, err_msg=name)
 
 
+def test_a_run_on_files_records_the_checksums_its_read_verified(tmp_path, random_dataset,
+                                                                monkeypatch):
+    """A run that reads its data from files takes each task's sha256 from the read, which
+    verified the decoded arrays against it: the arrays are not hashed a second time, and
+    the record gives the checksum the file gives."""
+    import hissd.training
+    from hissd.data.catalog import load_training_datasets_and_checksums
+    from hissd.data.hdf5 import read_dataset, write_dataset
+    from hissd.data.info import DatasetInfo
+    from hissd.methods.bc import BcConfig, BehaviourCloning
+    from hissd.training import dataset_checksums
+
+    data = tmp_path / "data"
+    for task in ("3m", "5m"):
+        write_dataset(data / task / "expert.h5", random_dataset(task)[1],
+                      DatasetInfo(task, "expert"))  # fmt: skip
+    datasets, checksums = load_training_datasets_and_checksums(
+        "marine-easy", "expert", data, tasks=("3m", "5m"))
+    assert checksums == dataset_checksums(datasets)
+    assert checksums["5m"] == read_dataset(data / "5m" / "expert.h5")[1].checksum
+
+    def no_second_pass(_):
+        raise AssertionError("the trainer hashed data that reading the files had verified")
+
+    monkeypatch.setattr(hissd.training, "dataset_checksums", no_second_pass)
+    config = TrainConfig(task_set="marine-easy", quality="expert", data_dir=str(data),
+                         source_maps=("3m", "5m"), updates=1, batch_per_task=2,
+                         checkpoint_every=1, log_every=1)  # fmt: skip
+    summary = train(BehaviourCloning(BcConfig(dim=16, mlp_dim=32)), config, tmp_path / "run",
+                    progress=False, evaluate_tasks=[])  # fmt: skip
+    assert summary["datasets"] == checksums
+
+
 def test_a_run_records_its_data_and_resumes_only_on_the_same(tmp_path, random_dataset):
     """The record names the data by sha256 (the checksum the file and its card give), so a
     checkpoint refuses data that changed under the same directory; a checkpoint written

@@ -90,6 +90,11 @@ def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path, n
                                           get_mujoco_task(task))  # fmt: skip
         assert checksum == info.checksum
     assert set(record["datasets"]) == {spec.name for spec, _ in datasets}
+    # and reading the files gives the same checksums, verified, without hashing them again
+    from hissd.data.catalog import load_training_datasets_and_checksums
+
+    assert load_training_datasets_and_checksums("halfcheetah", "random", data_dir)[1] == (
+        record["datasets"])
 
 
 def test_the_data_normalisation_travels_with_the_checkpoint(data_dir, tmp_path):

@@ -126,8 +126,10 @@ def run_record(
 def dataset_checksums(datasets: Datasets) -> dict[str, str]:
     """Each task's sha256 over its episodes' arrays (:func:`~hissd.data.episodes.
     field_checksums`): the ``checksum`` its file's attributes and card give, as reading a
-    file verifies that the decoded arrays hash to it. About 2.5 s per GB of episodes here
-    (two sha256 passes; Stalker-Zealot expert data, 3 GB: ~7 s of a 50-minute run)."""
+    file verifies that the decoded arrays hash to it. For datasets handed in memory: the
+    trainer takes a read file's from the read (:func:`~hissd.data.catalog.
+    load_training_datasets_and_checksums`), as this costs ~2.5 s per GB of episodes here
+    (two sha256 passes; Stalker-Zealot expert data, 3 GB: ~7 s)."""
     from hissd.data import continuous, episodes
 
     sums = {}
@@ -336,11 +338,14 @@ def train(
     """
     from hissd.progress import progress_bar
 
+    checksums = None  # verified as the files are read; datasets passed in are hashed here
     if datasets is None:
-        from hissd.data.catalog import load_training_datasets
+        from hissd.data.catalog import load_training_datasets_and_checksums
 
-        datasets = load_training_datasets(config.task_set, config.quality, config.data_dir,
-                                          config.data_format, config.source_maps)  # fmt: skip
+        datasets, checksums = load_training_datasets_and_checksums(
+            config.task_set, config.quality, config.data_dir, config.data_format,
+            config.source_maps,
+        )  # fmt: skip
     kind, method_kind = data_kind(datasets), getattr(method, "task_kind", "smax")
     if kind != method_kind:
         raise ConfigError(f"method {method.name!r} trains on {method_kind} task sets, but the "
@@ -348,7 +353,7 @@ def train(
     sampler = make_sampler(datasets, config.batch_per_task)  # refuses mixed layouts
     layout = datasets[0][0].data_layout
     record = run_record(method, config, [spec.name for spec, _ in datasets], layout,
-                        dataset_checksums(datasets))  # fmt: skip
+                        checksums or dataset_checksums(datasets))  # fmt: skip
     # the sampler holds its own copy of the episodes (device arrays): the host copy, as
     # large (3 GB of Marine-Hard expert data), is freed here unless the caller keeps it
     del datasets

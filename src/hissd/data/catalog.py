@@ -94,7 +94,27 @@ def load_training_datasets(
     tasks: Sequence[str] = (),
 ) -> list[tuple[MapSpec | SmacMapSpec, EpisodeData]]:
     """``(map, episodes)`` of every task of ``tasks`` (default: the task set's source
-    tasks) in ``data_format`` (:data:`DATA_FORMATS`), each checked against its map.
+    tasks) in ``data_format`` (:data:`DATA_FORMATS`), each checked against its map
+    (:func:`load_training_datasets_and_checksums` without the checksums)."""
+    return load_training_datasets_and_checksums(task_set, quality, data_dir, data_format,
+                                                tasks)[0]  # fmt: skip
+
+
+def load_training_datasets_and_checksums(
+    task_set: TaskSet | str,
+    quality: str,
+    data_dir: str | os.PathLike[str],
+    data_format: str = "hissd",
+    tasks: Sequence[str] = (),
+) -> tuple[
+    list[tuple[MapSpec | SmacMapSpec | MujocoTaskSpec, EpisodeData | ContinuousEpisodeData]],
+    dict[str, str],
+]:
+    """``(map, episodes)`` of every task of ``tasks`` (default: the task set's source
+    tasks) in ``data_format`` (:data:`DATA_FORMATS`), each checked against its map, and
+    each task's sha256 over its decoded arrays (task -> hex): the checksum reading the
+    file verified the arrays against (the authors' files record none: computed as read),
+    so a caller that records which data it used need not hash them again.
 
     Our files may hold SMAX or (converted) SMAC data; the authors' tree holds SMAC data.
     Either way all the datasets of a run must be in one layout. A MaMuJoCo task set's
@@ -117,12 +137,12 @@ def load_training_datasets(
         if data_format != "hissd":
             raise ConfigError(f"field 'data_format' is {data_format!r}: MaMuJoCo data "
                               f"({task_set.name}) exist only in our format, 'hissd'")  # fmt: skip
-        return load_mujoco_datasets(task_set, quality, data_dir, tasks)
+        return _read_mujoco_datasets(task_set, quality, data_dir, tasks)
     if quality not in QUALITIES:
         raise DatasetNotFoundError(
             data_dir, "quality", f"expected one of {', '.join(QUALITIES)}, got {quality!r}"
         )
-    datasets, first = [], None
+    datasets, checksums, first = [], {}, None
     for name in list(tasks) or list(task_set.source):
         if data_format == "pymarl":
             path = pymarl_dataset_dir(data_dir, name, quality)
@@ -153,7 +173,8 @@ def load_training_datasets(
             raise LayoutMismatchError(path, "layout", f"expected {SMAX_LAYOUT!r} or "
                                       f"{PYMARL_LAYOUT!r}, got {info.layout!r}")  # fmt: skip
         datasets.append((spec, data))
-    return datasets
+        checksums[name] = info.checksum
+    return datasets, checksums
 
 
 def load_mujoco_datasets(
@@ -174,6 +195,16 @@ def load_mujoco_datasets(
             and the field: :class:`~hissd.data.errors.TaskMismatchError`,
             :class:`~hissd.data.errors.ShapeMismatchError`, ...).
     """
+    return _read_mujoco_datasets(task_set, quality, data_dir, tasks)[0]
+
+
+def _read_mujoco_datasets(
+    task_set: TaskSet | str,
+    quality: str,
+    data_dir: str | os.PathLike[str],
+    tasks: Sequence[str] = (),
+) -> tuple[list[tuple[MujocoTaskSpec, ContinuousEpisodeData]], dict[str, str]]:
+    """:func:`load_mujoco_datasets` and each task's verified sha256."""
     from hissd.data.continuous import MUJOCO_QUALITIES, read_continuous_dataset
     from hissd.envs import get_task_set
     from hissd.envs.mamujoco import UnknownMujocoTaskError, get_mujoco_task
@@ -183,7 +214,7 @@ def load_mujoco_datasets(
     if quality not in MUJOCO_QUALITIES:
         raise DatasetNotFoundError(data_dir, "quality", f"expected one of "
                                    f"{', '.join(MUJOCO_QUALITIES)}, got {quality!r}")  # fmt: skip
-    datasets = []
+    datasets, checksums = [], {}
     for name in list(tasks) or list(task_set.source):
         path = dataset_path(data_dir, name, quality)
         try:
@@ -196,9 +227,10 @@ def load_mujoco_datasets(
                 path, None, f"no {quality} dataset for {name}; collect it with "
                 f"`hissd data collect --task-set {task_set.name} {which}--quality {quality}`",
             )  # fmt: skip
-        data, _ = read_continuous_dataset(path, spec)
+        data, info = read_continuous_dataset(path, spec)
         datasets.append((spec, data))
-    return datasets
+        checksums[name] = info.checksum
+    return datasets, checksums
 
 
 def pymarl_dataset_dir(data_dir: str | os.PathLike[str], task: str, quality: str) -> Path:
