@@ -49,8 +49,14 @@ if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$co
 # one sweep of the 3 seeds: it runs seed by seed (every variant's seed 0 first), and
 # without a pause at each seed's end for the last run of the seed to finish on one lane
 # (~20 min of an idle core per seed when the script ran one sweep per seed)
+# --allow-other-data: SMAX collection is deterministic on one machine, not across CPUs
+# (2026-12-22: this script's Stalker-Zealot expert data, recollected on a fresh machine by
+# the same code, versions, seed and chunking, hashed otherwise than the data the first 9
+# runs trained on, which no longer exist); runs committed from another machine are kept,
+# and the report says which run trained on which episodes
 "${pin[@]}" hissd sweep --methods "$methods" --task-sets "$task_set" \
-  --qualities expert --seeds 3 --config small --results "$sweep" --no-report "${lanes[@]}"
+  --qualities expert --seeds 3 --config small --results "$sweep" --no-report \
+  --allow-other-data "${lanes[@]}"
 # finished runs' records into $kept (and their in-progress copies dropped)
 scripts/save_in_progress.sh --ablations "$task_set"
 "${pin[@]}" hissd report "$kept"

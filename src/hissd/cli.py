@@ -358,7 +358,7 @@ def cmd_sweep(args: argparse.Namespace) -> None:
                   "qualities": qualities, "seeds": seeds, "config": args.config,
                   "overrides": list(args.overrides)}  # fmt: skip
     run_sweep(specs, results, args.data, lanes=args.lanes, ray_address=args.ray,
-              sweep_info=sweep_info)  # fmt: skip
+              sweep_info=sweep_info, allow_other_data=args.allow_other_data)  # fmt: skip
     if not args.no_report:
         paths = write_report(load_runs(results), results)
         console.print(f"report: {paths['markdown']}")
@@ -720,6 +720,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lanes", type=int, help="parallel local runs (default: one per CPU core)")
     p.add_argument("--ray", metavar="ADDRESS", help="submit the runs to this Ray cluster")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    p.add_argument("--allow-other-data", action="store_true",
+                   help="keep finished runs trained on another version of a dataset (the "
+                   "same task's episodes collected elsewhere); the report says which run "
+                   "trained on which")  # fmt: skip
     p.add_argument("overrides", nargs="*", metavar="key=value", help="overrides for every run")
     p.set_defaults(func=cmd_sweep)
 

@@ -116,6 +116,12 @@ def test_a_killed_sweep_restarted_runs_only_what_is_missing(tmp_path, data_dir, 
     with pytest.raises(SweepError, match=r"seed0/summary\.json: field 'datasets' differs from "
                        r"the files in .*recollected \(the sha256 of 3m:"):  # fmt: skip
         run_sweep(specs, results, str(recollected), lanes=1, progress=False)
+    # unless the sweep is told to keep them: nothing reruns, and the manifest says so
+    manifest = run_sweep(specs, results, str(recollected), lanes=1, progress=False,
+                         allow_other_data=True)  # fmt: skip
+    assert manifest["counts"] == {"finished": 2}
+    assert manifest["sweep"]["allow_other_data"] is True
+    assert (first / "summary.json").stat().st_mtime_ns == finished_at
 
 
 def test_runs_go_to_a_ray_cluster(tmp_path, data_dir, monkeypatch):

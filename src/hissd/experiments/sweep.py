@@ -439,12 +439,20 @@ def run_sweep(
     ray_address: str | None = None,
     progress: bool = True,
     sweep_info: dict[str, Any] | None = None,
+    allow_other_data: bool = False,
 ) -> dict[str, Any]:
     """Run every spec that has not finished; return the manifest.
 
+    ``allow_other_data`` keeps finished runs that trained on another version of a dataset
+    than the files in ``data_dir`` (same task and quality, other episodes: collected on
+    another machine, whose CPU rounds differently, or recollected); the manifest says it
+    was allowed and the report which run trained on which episodes. Without it such a run
+    is refused.
+
     Raises:
-        SweepError: a finished run trained with another config, or runs that failed
-            (after every other run has had its turn).
+        SweepError: a finished run trained with another config (or, unless
+            ``allow_other_data``, on other data), or runs that failed (after every other
+            run has had its turn).
     """
     from hissd.methods import build
     from hissd.progress import progress_bar
@@ -465,7 +473,8 @@ def run_sweep(
         updates[spec.name] = train_config.updates
         status = run_status(run_dir)
         if status == "finished":
-            _check_finished_config(spec, run_dir, method, train_config, data_dir)
+            _check_finished_config(spec, run_dir, method, train_config,
+                                   None if allow_other_data else data_dir)  # fmt: skip
         argv = spec.train_argv(run_dir.resolve(), data_dir)
         log = run_dir / TRAIN_LOG
         records[spec.name] = RunRecord(spec.name, spec.method, spec.task_set, spec.quality,
@@ -475,6 +484,8 @@ def run_sweep(
             jobs.append((spec, argv, log.resolve()))
     executor = f"ray {ray_address}" if ray_address else f"local, {lanes} lane(s), one core each"
     info = {**(sweep_info or {}), "executor": executor, "data_dir": data_dir}
+    if allow_other_data:
+        info["allow_other_data"] = True
     manifest = Manifest(results, info, records)
     manifest.write()
 
