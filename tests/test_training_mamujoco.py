@@ -83,12 +83,14 @@ def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path, n
     # the record names each task's data by the checksum its file gives
     from hissd.data.continuous import read_continuous_dataset
     from hissd.envs.mamujoco import get_mujoco_task
+    from hissd.io import cpu_model
 
     record = json.loads((tmp_path / "cut" / "config.json").read_text())
     for task, checksum in record["datasets"].items():
         _, info = read_continuous_dataset(dataset_path(data_dir, task, "random"),
                                           get_mujoco_task(task))  # fmt: skip
         assert checksum == info.checksum
+        assert info.extras["collected_on"].startswith(cpu_model())  # where it was played
     assert set(record["datasets"]) == {spec.name for spec, _ in datasets}
     # and reading the files gives the same checksums, verified, without hashing them again
     from hissd.data.catalog import load_training_datasets_and_checksums

@@ -131,6 +131,33 @@ def peak_memory_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / unit
 
 
+def cpu_model() -> str:
+    """The processor's model name (``/proc/cpuinfo``; elsewhere what ``platform`` knows).
+
+    Recorded because XLA compiles for the host CPU's instruction set: the same program
+    with the same seed rounds differently on another processor, and sampled episodes then
+    diverge (Stalker-Zealot expert data collected by the same code, versions and seed on
+    two machines hashed differently)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def collection_machine() -> str:
+    """Where episodes were played, as a dataset's ``extras['collected_on']`` records it:
+    the CPU model, the architecture and the jaxlib build (bit-for-bit reproducible only
+    on the same)."""
+    try:
+        jaxlib = "jaxlib " + metadata.version("jaxlib")
+    except metadata.PackageNotFoundError:
+        jaxlib = "jaxlib not installed"
+    return f"{cpu_model()}, {platform.machine()}, {jaxlib}"
+
+
 def provenance() -> dict[str, Any]:
     """What a result file records about where it came from."""
     import jax
@@ -141,4 +168,5 @@ def provenance() -> dict[str, Any]:
         "versions": package_versions(),
         "python": platform.python_version(),
         "machine": f"{platform.machine()}, {os.cpu_count()} cpus, jax {jax.default_backend()}",
+        "cpu": cpu_model(),
     }

@@ -109,6 +109,12 @@ def test_rollout_search_improves_its_base_policy_and_the_card_says_how(tmp_path)
     assert "centralised and privileged" in path.with_suffix(".md").read_text()
     # searched episodes are played in small chunks (faster), and the card records how many
     assert info.extras["chunk"] == SEARCH_CHUNK < DEFAULT_CHUNK
+    # and where the episodes were played (they reproduce bit for bit on the same CPU only)
+    from hissd.io import cpu_model
+
+    assert info.extras["collected_on"].startswith(cpu_model() + ", ")
+    assert "jaxlib " in info.extras["collected_on"]
+    assert cpu_model() in path.with_suffix(".md").read_text()
 
 
 def test_chunks_played_in_parallel_are_the_episodes_played_one_after_another(monkeypatch):

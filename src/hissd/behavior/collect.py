@@ -36,6 +36,7 @@ from hissd.data.hdf5 import compact
 from hissd.envs.maps import MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
+from hissd.io import collection_machine
 from hissd.rollout import make_episode_rollout
 
 DEFAULT_EPISODES = 2000
@@ -165,7 +166,8 @@ def collect_quality(
             task=task, quality=quality,
             behaviour_policy=description,
             behaviour_checkpoint=checkpoint_name(ckpt),
-            seed=seed, extras={"compile": compile_mode, "chunk": chunk},
+            seed=seed, extras={"compile": compile_mode, "chunk": chunk,
+                               "collected_on": collection_machine()},
         )  # fmt: skip
     elif quality == "medium-expert":
         parts = []

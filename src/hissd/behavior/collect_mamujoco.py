@@ -32,6 +32,7 @@ from hissd.data.info import DatasetInfo
 from hissd.envs.mamujoco import MujocoTaskSpec, environment_version, get_mujoco_task
 from hissd.errors import HissdError
 from hissd.evaluation_mamujoco import DEFAULT_VECTORISATION, run_episodes
+from hissd.io import collection_machine
 
 # The paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task
 # (docs/design.md section 3).
@@ -75,7 +76,8 @@ def write_mujoco_dataset(
         extras={"environment": f"mamujoco_v1 {spec.scenario} {spec.agent_conf}, agent_obsk="
                                f"{spec.agent_obsk} (HalfCheetah-v5; the paper used v2)",
                 "disabled_agent": spec.disabled_name or "none",
-                "episode_limit": spec.episode_limit, **(extras or {})},
+                "episode_limit": spec.episode_limit, "collected_on": collection_machine(),
+                **(extras or {})},
     )  # fmt: skip
     info = write_continuous_dataset(path, data, info)
     write_card(data, info, path)
