@@ -122,6 +122,18 @@ def test_a_killed_sweep_restarted_runs_only_what_is_missing(tmp_path, data_dir, 
     assert manifest["counts"] == {"finished": 2}
     assert manifest["sweep"]["allow_other_data"] is True
     assert (first / "summary.json").stat().st_mtime_ns == finished_at
+    # a checkpoint on other data is refused before anything runs, kept or not: it cannot
+    # be finished on these files
+    cut = tmp_path / "cut"
+    shutil.copytree(results, cut)
+    (cut / "bc-t/marine-hard/expert/seed1/summary.json").unlink()
+    shutil.rmtree(cut / "bc-t/marine-hard/expert/seed0")  # its own refusal would come first
+    for allow in (False, True):
+        with pytest.raises(SweepError, match=r"seed1/checkpoint\.json: field 'datasets' .*"
+                           r"sha256 of 3m: its checkpoint trained on other episodes"):  # fmt: skip
+            run_sweep(specs, cut, str(recollected), lanes=1, progress=False,
+                      allow_other_data=allow)  # fmt: skip
+    assert not (cut / "bc-t/marine-hard/expert/seed1/summary.json").exists()
 
 
 def test_runs_go_to_a_ray_cluster(tmp_path, data_dir, monkeypatch):

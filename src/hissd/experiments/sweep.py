@@ -43,7 +43,14 @@ from typing import Any
 from hissd.cores import available_cores
 from hissd.errors import HissdError
 from hissd.io import provenance, write_json
-from hissd.runs import SUMMARY, config_differences, jsonable_config, last_step, run_status
+from hissd.runs import (
+    CHECKPOINT,
+    SUMMARY,
+    config_differences,
+    jsonable_config,
+    last_step,
+    run_status,
+)
 
 MANIFEST = "manifest.json"
 TRAIN_LOG = "train.log"
@@ -148,16 +155,38 @@ def _check_finished_config(
                 f"{path}: field {key!r} differs from this sweep's config ({', '.join(fields)}); "
                 "use another results directory"
             )
+    _check_recorded_data(path, summary, spec, train_config, data_dir, "the run trained",
+                         "use another results directory, or remove the run to retrain it")
+
+
+def _check_checkpoint_data(spec: RunSpec, run_dir: Path, train_config, data_dir: str) -> None:
+    """An unfinished run resumes only on the episodes its checkpoint trained on (the
+    trainer refuses the others): said before the sweep starts anything, not in the run's
+    log after the other runs, and kept or not, a half-trained run cannot be finished on
+    other data."""
+    path = (run_dir / CHECKPOINT).with_suffix(".json")
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return  # an unreadable checkpoint is the trainer's to report, with its own error
+    _check_recorded_data(path, record, spec, train_config, data_dir, "its checkpoint trained",
+                         "remove the run to retrain it on these files")  # fmt: skip
+
+
+def _check_recorded_data(path: Path, record: dict, spec: RunSpec, train_config,
+                         data_dir: str | None, who: str, remedy: str) -> None:  # fmt: skip
+    """Refuse ``record`` (a summary or checkpoint record at ``path``) when the sha256 it
+    records of a task differs from the checksum its file in the data directory stores."""
     if any(o.startswith("data_dir=") for o in spec.overrides):  # the run's own, not the sweep's
         data_dir = train_config.data_dir
-    if data_dir is not None and train_config.data_format == "hissd":
-        changed = _changed_datasets(summary.get("datasets") or {}, data_dir, spec.quality)
-        if changed:
-            raise SweepError(
-                f"{path}: field 'datasets' differs from the files in {data_dir} (the sha256 "
-                f"of {', '.join(changed)}: the run trained on other episodes than they hold "
-                "now); use another results directory, or remove the run to retrain it"
-            )
+    if data_dir is None or train_config.data_format != "hissd":
+        return
+    changed = _changed_datasets(record.get("datasets") or {}, data_dir, spec.quality)
+    if changed:
+        raise SweepError(
+            f"{path}: field 'datasets' differs from the files in {data_dir} (the sha256 of "
+            f"{', '.join(changed)}: {who} on other episodes than they hold now); {remedy}"
+        )
 
 
 def _changed_datasets(recorded: dict[str, str], data_dir: str, quality: str) -> list[str]:
@@ -447,12 +476,13 @@ def run_sweep(
     than the files in ``data_dir`` (same task and quality, other episodes: collected on
     another machine, whose CPU rounds differently, or recollected); the manifest says it
     was allowed and the report which run trained on which episodes. Without it such a run
-    is refused.
+    is refused. An unfinished run whose checkpoint trained on other data is refused either
+    way (it cannot be finished on these files), before any run starts.
 
     Raises:
         SweepError: a finished run trained with another config (or, unless
-            ``allow_other_data``, on other data), or runs that failed (after every other
-            run has had its turn).
+            ``allow_other_data``, on other data), a checkpoint on other data, or runs that
+            failed (after every other run has had its turn).
     """
     from hissd.methods import build
     from hissd.progress import progress_bar
@@ -475,6 +505,8 @@ def run_sweep(
         if status == "finished":
             _check_finished_config(spec, run_dir, method, train_config,
                                    None if allow_other_data else data_dir)  # fmt: skip
+        elif status == "partial":
+            _check_checkpoint_data(spec, run_dir, train_config, data_dir)
         argv = spec.train_argv(run_dir.resolve(), data_dir)
         log = run_dir / TRAIN_LOG
         records[spec.name] = RunRecord(spec.name, spec.method, spec.task_set, spec.quality,
