@@ -20,6 +20,7 @@ unfinished() {  # save_run_state for every unfinished run of quality $3 under $1
   local runs_root=$1 dest=$2 quality=$3 kept=${4:-} config run  # finished ones are dropped
   for config in $(find "$runs_root" -path "*/$quality/seed*/config.json" 2>/dev/null | sort); do
     run=$(dirname "$config")
+    [[ $(basename "$run") =~ ^seed[0-9]+$ ]] || continue  # not a run set aside (.other-data)
     if [[ -f "$run/summary.json" ]]; then
       rm -rf "${dest:?}/${run#"$runs_root"/}"
       # and, given KEPT ($4), their records copied there now: the ablation script copies

@@ -12,8 +12,9 @@ import time
 import pytest
 
 from hissd.config import ConfigError
-from hissd.data import DatasetInfo, dataset_path, write_dataset
+from hissd.data import DatasetInfo, dataset_path, read_info, write_dataset
 from hissd.experiments.sweep import SweepError, make_grid, read_manifest, run_sweep
+from hissd.runs import CHECKPOINT
 
 SOURCES = ("3m", "5m_vs_6m", "9m_vs_10m")  # marine-hard's source tasks
 # a smoke run: 4 updates, a checkpoint every 2, no evaluation
@@ -122,18 +123,24 @@ def test_a_killed_sweep_restarted_runs_only_what_is_missing(tmp_path, data_dir, 
     assert manifest["counts"] == {"finished": 2}
     assert manifest["sweep"]["allow_other_data"] is True
     assert (first / "summary.json").stat().st_mtime_ns == finished_at
-    # a checkpoint on other data is refused before anything runs, kept or not: it cannot
-    # be finished on these files
+    # a checkpoint on other data cannot be finished on these files: refused before
+    # anything runs, or with --allow-other-data set aside (kept) and started over
     cut = tmp_path / "cut"
     shutil.copytree(results, cut)
-    (cut / "bc-t/marine-hard/expert/seed1/summary.json").unlink()
+    partial = cut / "bc-t/marine-hard/expert/seed1"
+    (partial / "summary.json").unlink()
     shutil.rmtree(cut / "bc-t/marine-hard/expert/seed0")  # its own refusal would come first
-    for allow in (False, True):
-        with pytest.raises(SweepError, match=r"seed1/checkpoint\.json: field 'datasets' .*"
-                           r"sha256 of 3m: its checkpoint trained on other episodes"):  # fmt: skip
-            run_sweep(specs, cut, str(recollected), lanes=1, progress=False,
-                      allow_other_data=allow)  # fmt: skip
-    assert not (cut / "bc-t/marine-hard/expert/seed1/summary.json").exists()
+    with pytest.raises(SweepError, match=r"seed1/checkpoint\.json: field 'datasets' .*"
+                       r"sha256 of 3m: its checkpoint trained on other episodes"):  # fmt: skip
+        run_sweep(specs[1:], cut, str(recollected), lanes=1, progress=False)
+    assert not (partial / "summary.json").exists()
+    manifest = run_sweep(specs[1:], cut, str(recollected), lanes=1, progress=False,
+                         allow_other_data=True)  # fmt: skip
+    assert manifest["counts"] == {"finished": 1}
+    assert (partial.with_name("seed1.other-data") / CHECKPOINT).exists()  # kept
+    assert json.loads((partial / "summary.json").read_text())["datasets"]["3m"] == (
+        read_info(dataset_path(recollected, "3m", "expert")).checksum)
+    assert len(_commands(partial / "train.log")) == 1  # a new run dir: its first command
 
 
 def test_runs_go_to_a_ray_cluster(tmp_path, data_dir, monkeypatch):

@@ -162,8 +162,7 @@ def _check_finished_config(
 def _check_checkpoint_data(spec: RunSpec, run_dir: Path, train_config, data_dir: str) -> None:
     """An unfinished run resumes only on the episodes its checkpoint trained on (the
     trainer refuses the others): said before the sweep starts anything, not in the run's
-    log after the other runs, and kept or not, a half-trained run cannot be finished on
-    other data."""
+    log after the other runs."""
     path = (run_dir / CHECKPOINT).with_suffix(".json")
     try:
         record = json.loads(path.read_text())
@@ -171,6 +170,18 @@ def _check_checkpoint_data(spec: RunSpec, run_dir: Path, train_config, data_dir:
         return  # an unreadable checkpoint is the trainer's to report, with its own error
     _check_recorded_data(path, record, spec, train_config, data_dir, "its checkpoint trained",
                          "remove the run to retrain it on these files")  # fmt: skip
+
+
+def _set_aside(run_dir: Path, why: SweepError) -> str:
+    """Move an unfinished run that cannot be finished on these files to
+    ``<run_dir>.other-data[.N]`` (kept, never deleted) so that it starts over; returns
+    its new status, ``pending``."""
+    aside, n = run_dir.with_name(run_dir.name + ".other-data"), 1
+    while aside.exists():
+        aside, n = run_dir.with_name(f"{run_dir.name}.other-data.{n}"), n + 1
+    run_dir.rename(aside)
+    print(f"{why}: moved to {aside}; the run starts over", file=sys.stderr)
+    return "pending"
 
 
 def _check_recorded_data(path: Path, record: dict, spec: RunSpec, train_config,
@@ -476,8 +487,9 @@ def run_sweep(
     than the files in ``data_dir`` (same task and quality, other episodes: collected on
     another machine, whose CPU rounds differently, or recollected); the manifest says it
     was allowed and the report which run trained on which episodes. Without it such a run
-    is refused. An unfinished run whose checkpoint trained on other data is refused either
-    way (it cannot be finished on these files), before any run starts.
+    is refused. An unfinished run whose checkpoint trained on other data cannot be finished
+    on these files: it is refused before any run starts, or with ``allow_other_data`` moved
+    aside (``<run>.other-data``) and started over.
 
     Raises:
         SweepError: a finished run trained with another config (or, unless
@@ -506,7 +518,12 @@ def run_sweep(
             _check_finished_config(spec, run_dir, method, train_config,
                                    None if allow_other_data else data_dir)  # fmt: skip
         elif status == "partial":
-            _check_checkpoint_data(spec, run_dir, train_config, data_dir)
+            try:
+                _check_checkpoint_data(spec, run_dir, train_config, data_dir)
+            except SweepError as refused:
+                if not allow_other_data:
+                    raise
+                status = _set_aside(run_dir, refused)
         argv = spec.train_argv(run_dir.resolve(), data_dir)
         log = run_dir / TRAIN_LOG
         records[spec.name] = RunRecord(spec.name, spec.method, spec.task_set, spec.quality,
