@@ -79,3 +79,18 @@ def test_a_missing_field_means_the_same_on_resume_as_in_reports():
     # with the class's defaults the same record would read as HiSSD with its planner
     assert config_differences(older, record, jsonable_config(type(method.config)())) == [
         "planning"]
+
+
+def test_an_unreadable_checkpoint_record_is_refused_by_name(tmp_path):
+    import numpy as np
+
+    from hissd.runs import CHECKPOINT, checkpoint_wall, load_checkpoint, save_checkpoint
+
+    state = {"params": np.zeros(3, np.float32)}
+    save_checkpoint(tmp_path, state, 7, {"method": "bc-t"}, wall_s=12.5)
+    assert checkpoint_wall(tmp_path) == 12.5
+    (tmp_path / CHECKPOINT).with_suffix(".json").write_text('{"method": "bc')
+    for read in (lambda: checkpoint_wall(tmp_path),
+                 lambda: load_checkpoint(tmp_path, state, {"method": "bc-t"})):  # fmt: skip
+        with pytest.raises(HissdError, match=r"checkpoint\.json: cannot read the checkpoint record"):
+            read()

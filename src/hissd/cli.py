@@ -257,9 +257,10 @@ def cmd_behavior_distill(args: argparse.Namespace) -> None:
 def cmd_behavior_export(args: argparse.Namespace) -> None:
     from hissd.behavior.export import export_behavior
     from hissd.behavior.policies import DEFAULT_POLICY_DIR, select_checkpoints
+    from hissd.runs import read_json
 
     run = Path(args.run)
-    config = json.loads((run / "config.json").read_text())["config"] if (
+    config = read_json(run / "config.json", "behaviour run config").get("config", {}) if (
         run / "config.json").exists() else {}
     if "task" in config:  # a SAC run of a MaMuJoCo task
         return _behavior_export_sac(args)

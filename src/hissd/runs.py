@@ -137,11 +137,17 @@ def save_checkpoint(
                {**record, "step": step, "state_format": STATE_FORMAT, **timing})  # fmt: skip
 
 
+def read_checkpoint_record(run_dir: Path) -> dict:
+    """The JSON record beside a run's checkpoint (configs, step, training time, datasets);
+    an unreadable one raises :class:`HissdError` naming the file."""
+    return read_json((Path(run_dir) / CHECKPOINT).with_suffix(".json"), "checkpoint record")
+
+
 def checkpoint_wall(run_dir: Path) -> float:
     """Training seconds spent on a checkpoint's updates (its record's ``wall_s``; a record
     written before the field existed: the last kept metrics line's, else 0)."""
     run_dir = Path(run_dir)
-    meta = read_json((run_dir / CHECKPOINT).with_suffix(".json"), "checkpoint record")
+    meta = read_checkpoint_record(run_dir)
     if "wall_s" in meta:
         return float(meta["wall_s"])
     metrics = run_dir / METRICS
@@ -171,7 +177,7 @@ def load_checkpoint(
 
     run_dir = Path(run_dir)
     meta_path = (run_dir / CHECKPOINT).with_suffix(".json")
-    meta = read_json(meta_path, "checkpoint record")
+    meta = read_checkpoint_record(run_dir)
     if meta.get("state_format", 1) != STATE_FORMAT:
         raise CheckpointMismatchError(
             f"{meta_path}: field 'state_format' is {meta.get('state_format', 1)}, expected "

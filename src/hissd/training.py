@@ -45,7 +45,7 @@ from hissd.runs import (
     checkpoint_wall,
     jsonable_config,
     load_checkpoint,
-    read_json,
+    read_checkpoint_record,
     remove_logs,
     save_checkpoint,
     truncate_logs,
@@ -456,7 +456,7 @@ def load_policy_params(method: Method, run_dir: str | Path, example_batch: Any) 
     """The policy parameters of a run's checkpoint (config checked against the method)."""
     run_dir = Path(run_dir)
     template = jax.eval_shape(method.init, jax.random.PRNGKey(0), example_batch)
-    meta = read_json((run_dir / CHECKPOINT).with_suffix(".json"), "checkpoint record")
+    meta = read_checkpoint_record(run_dir)
     expected = {"method": method.name, "method_config": jsonable_config(method.config),
                 "train_config": meta.get("train_config")}  # fmt: skip
     state, _ = load_checkpoint(run_dir, template, expected, config_defaults(method))

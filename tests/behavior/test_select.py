@@ -177,3 +177,21 @@ def test_keep_medium_replaces_the_expert_and_keeps_the_exported_medium(tmp_path)
     with pytest.raises(HissdError, match=r"kept medium's win rate 0\.40\d is not within"):
         export_behavior(weak, out, keep_medium=True)
     assert json.loads((out / "behavior.json").read_text()) == after
+
+
+def test_a_corrupt_behaviour_record_is_refused_by_name(tmp_path):
+    """Behaviour policies are shared files: a truncated record beside one is a one-line error
+    naming the file, wherever it is read (the card, the search settings, the selection)."""
+    from hissd.behavior.policies import describe_behaviour_policy, expert_search
+
+    checkpoint = tmp_path / "expert.msgpack"
+    checkpoint.with_suffix(".json").write_text('{"format": "hissd-ppo-v1", "ag')
+    with pytest.raises(HissdError, match=r"expert\.json: cannot read the behaviour checkpoint"):
+        describe_behaviour_policy(checkpoint)
+    (tmp_path / "behavior.json").write_text("{")
+    with pytest.raises(HissdError, match=r"behavior\.json: cannot read the exported behaviour"):
+        expert_search(tmp_path)
+    run = write_run(tmp_path / "run", [0.2, 0.5, 0.9])
+    (run / "selection.json").write_text('{"chosen": ')
+    with pytest.raises(HissdError, match=r"selection\.json: cannot read the expert selection"):
+        select_checkpoints(run)

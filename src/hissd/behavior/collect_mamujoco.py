@@ -33,6 +33,7 @@ from hissd.envs.mamujoco import MujocoTaskSpec, environment_version, get_mujoco_
 from hissd.errors import HissdError
 from hissd.evaluation_mamujoco import DEFAULT_VECTORISATION, run_episodes
 from hissd.io import collection_machine
+from hissd.runs import read_json
 
 # The paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task
 # (docs/design.md section 3).
@@ -126,7 +127,6 @@ def collect_behaviour_dataset(
     """``<data_dir>/<task>/<quality>.h5`` (and its card) from the committed SAC behaviour
     policy of ``task`` (``expert``, ``medium``) or the union of those two files
     (``medium-expert``, collecting a missing part first)."""
-    import json
 
     from hissd.behavior.sac import config_from_record, load_policy
     from hissd.data.continuous import read_continuous_dataset
@@ -156,7 +156,7 @@ def collect_behaviour_dataset(
                          f"one: hissd behavior train --map {spec.name}, then hissd behavior "
                          "export)")  # fmt: skip
     policy, actor = load_policy(checkpoint, stochastic=True)
-    record = json.loads(checkpoint.with_suffix(".json").read_text())
+    record = read_json(checkpoint.with_suffix(".json"), "behaviour checkpoint record")
     # distinct seeds so medium-expert never holds the same episode twice
     data = collect_mujoco_episodes(policy, actor, spec, episodes, seed * 2 + (quality == "medium"),
                                    vector)  # fmt: skip

@@ -3,7 +3,6 @@ learning curve, expert selection and subsampled training episodes (medium-replay
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
@@ -37,7 +36,7 @@ def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
     started = {"init_from": run_checkpoint_label(init) if init else None}
     summary_path = run_dir / SUMMARY
     if summary_path.exists():
-        summary = json.loads(summary_path.read_text())
+        summary = read_json(summary_path, "behaviour run summary")
         return ({k: summary[k] for k in ("updates", "env_steps", "wall_s")}
                 | {"finished": True} | started)  # fmt: skip
     last = curve[-1]
@@ -109,7 +108,7 @@ def export_behavior(
         if ckpt is None:
             continue
         by_update = {e["update"]: e for e in (curve if quality == "expert" else medium_curve)}
-        ckpt_meta = json.loads(ckpt.with_suffix(".json").read_text())
+        ckpt_meta = read_json(ckpt.with_suffix(".json"), "behaviour checkpoint record")
         if ckpt_meta.get("format") == "hissd-mappo-v1":
             # the collector needs the actor only; the critic would double the committed size
             raw = serialization.msgpack_restore(ckpt.read_bytes())
@@ -121,7 +120,7 @@ def export_behavior(
         write_json(out_dir / f"{quality}.json", ckpt_meta)
         meta[quality] = by_update[ckpt_meta["update"]]
     if (run_dir / SELECTION_FILE).exists():
-        meta["selection"] = json.loads((run_dir / SELECTION_FILE).read_text())
+        meta["selection"] = read_json(run_dir / SELECTION_FILE, "expert selection record")
     if chosen.replay is not None and chosen.replay.exists():
         meta["replay"] = _export_replay(chosen, out_dir / "replay", replay_budget_mb, seed=0)
     config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
@@ -151,7 +150,7 @@ def _exported_medium(out_dir: Path) -> dict:
     path = out_dir / "behavior.json"
     if not path.exists():
         raise HissdError(f"{path}: no exported behaviour policy whose medium could be kept")
-    meta = json.loads(path.read_text())
+    meta = read_json(path, "exported behaviour record")
     if not meta.get("medium") or not (out_dir / "medium.msgpack").exists():
         raise HissdError(f"{path}: field 'medium' is empty or medium.msgpack is missing; "
                          "nothing to keep")  # fmt: skip

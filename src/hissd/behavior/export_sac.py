@@ -23,7 +23,6 @@ The expert of a run that stopped at its target return is the paper's kind of exp
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +55,7 @@ def _checkpoint(run_dir: Path, env_steps: int) -> Path:
 def reevaluate(checkpoint: Path, episodes: int = REEVALUATION_EPISODES) -> dict:
     """Mean and std of the sampled policy's return on ``episodes`` fresh episodes."""
     policy, actor = load_policy(checkpoint, stochastic=True)
-    config = json.loads(checkpoint.with_suffix(".json").read_text())["config"]
+    config = read_json(checkpoint.with_suffix(".json"), "SAC checkpoint record")["config"]
     spec = get_mujoco_task(config["task"]).with_episode_limit(config["episode_limit"])
     returns = run_episodes(policy, actor, spec, episodes, seed=REEVALUATION_SEED)["returns"]
     return {"episodes": episodes, "return": float(np.mean(returns)),
@@ -158,7 +157,7 @@ def export_sac_run(
         raw = serialization.msgpack_restore(ckpt.read_bytes())
         atomic_write_bytes(out_dir / f"{quality}.msgpack",
                            serialization.msgpack_serialize({"actor": raw["actor"]}))
-        record = json.loads(ckpt.with_suffix(".json").read_text())
+        record = read_json(ckpt.with_suffix(".json"), "SAC checkpoint record")
         write_json(out_dir / f"{quality}.json", {**record, "source": ckpt.name,
                                                  "reevaluation": chosen})
         point = next(e for e in curves[chosen["run"]] if e["env_steps"] == chosen["env_steps"])

@@ -14,7 +14,6 @@ learning curve and the choices, ``replay/`` chunks for medium-replay), so an ins
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -126,7 +125,7 @@ def select_checkpoints(
     run_dir = Path(run_dir)
     exported = run_dir / "behavior.json"
     if exported.exists():
-        meta = json.loads(exported.read_text())
+        meta = read_json(exported, "exported behaviour record")
         medium = meta.get("medium")
         # the re-evaluated win rate (1024 fresh episodes) where the export chose on it: the
         # curve's number of the chosen checkpoint is biased upwards (the winner's curse)
@@ -144,7 +143,7 @@ def select_checkpoints(
     expert = max(curve, key=lambda e: e["sampled_win_rate"])
     selection = run_dir / SELECTION_FILE
     if selection.exists():  # the re-evaluated choice (reevaluate_expert) overrides the curve
-        chosen_update = json.loads(selection.read_text())["chosen"]
+        chosen_update = read_json(selection, "expert selection record")["chosen"]
         expert = {"update": chosen_update["update"],
                   "sampled_win_rate": chosen_update["reevaluated_win_rate"]}  # fmt: skip
     config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
@@ -232,14 +231,14 @@ def expert_search(policy_dir: Path) -> dict | None:
     meta_path = Path(policy_dir) / "behavior.json"
     if not meta_path.exists():
         return None
-    search = json.loads(meta_path.read_text()).get("search")
+    search = read_json(meta_path, "exported behaviour record").get("search")
     return None if not search else {"candidates": int(search["candidates"]),
                                     "horizon": int(search["horizon"])}  # fmt: skip
 
 
 def describe_behaviour_policy(checkpoint: Path) -> str:
     """What made the data, for the card; says when the policy is centralised."""
-    meta = json.loads(checkpoint.with_suffix(".json").read_text())
+    meta = read_json(checkpoint.with_suffix(".json"), "behaviour checkpoint record")
     if meta.get("format") == "hissd-mappo-v1":
         return "MAPPO (hissd.behavior.mappo, decentralised actor)"
     init = meta.get("config", {}).get("init_from")

@@ -4,13 +4,13 @@ of every map's run, targets, expert and medium) and each map's ``curve.png``."""
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 
 import numpy as np
 
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, EXPERT_TARGETS
 from hissd.io import atomic_write_bytes
+from hissd.runs import read_json
 
 
 def _sparkline(curve: list[dict], points: int = 8) -> str:
@@ -74,7 +74,7 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
         "| finished | curve | medium-replay episodes |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
-    metas = [(path, json.loads(path.read_text()))
+    metas = [(path, read_json(path, "exported behaviour record"))
              for path in sorted(policy_dir.glob("*/behavior.json"))]  # fmt: skip
     mujoco = [(path, meta) for path, meta in metas if meta.get("metric") == "return"]
     for meta_path, meta in metas:

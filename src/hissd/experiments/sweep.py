@@ -49,6 +49,7 @@ from hissd.runs import (
     config_differences,
     jsonable_config,
     last_step,
+    read_checkpoint_record,
     run_status,
 )
 
@@ -163,11 +164,11 @@ def _check_checkpoint_data(spec: RunSpec, run_dir: Path, train_config, data_dir:
     """An unfinished run resumes only on the episodes its checkpoint trained on (the
     trainer refuses the others): said before the sweep starts anything, not in the run's
     log after the other runs."""
-    path = (run_dir / CHECKPOINT).with_suffix(".json")
     try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError):
+        record = read_checkpoint_record(run_dir)
+    except HissdError:
         return  # an unreadable checkpoint is the trainer's to report, with its own error
+    path = (run_dir / CHECKPOINT).with_suffix(".json")
     _check_recorded_data(path, record, spec, train_config, data_dir, "its checkpoint trained",
                          "remove the run to retrain it on these files")  # fmt: skip
 
