@@ -92,5 +92,5 @@ def test_an_unreadable_checkpoint_record_is_refused_by_name(tmp_path):
     (tmp_path / CHECKPOINT).with_suffix(".json").write_text('{"method": "bc')
     for read in (lambda: checkpoint_wall(tmp_path),
                  lambda: load_checkpoint(tmp_path, state, {"method": "bc-t"})):  # fmt: skip
-        with pytest.raises(HissdError, match=r"checkpoint\.json: cannot read the checkpoint record"):
+        with pytest.raises(HissdError, match=r"checkpoint\.json: cannot read the checkpoint"):
             read()
