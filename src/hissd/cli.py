@@ -260,7 +260,7 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
     from hissd.runs import read_json
 
     run = Path(args.run)
-    config = read_json(run / "config.json", "behaviour run config").get("config", {}) if (
+    config = read_json(run / "config.json", "behaviour run config")["config"] if (
         run / "config.json").exists() else {}
     if "task" in config:  # a SAC run of a MaMuJoCo task
         return _behavior_export_sac(args)

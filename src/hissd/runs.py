@@ -133,14 +133,19 @@ def save_checkpoint(
     path = Path(run_dir) / CHECKPOINT
     atomic_write_bytes(path, serialization.to_bytes(jax.device_get(state)))
     timing = {} if wall_s is None else {"wall_s": wall_s}
-    write_json(path.with_suffix(".json"),
+    write_json(checkpoint_record_path(run_dir),
                {**record, "step": step, "state_format": STATE_FORMAT, **timing})  # fmt: skip
+
+
+def checkpoint_record_path(run_dir: Path) -> Path:
+    """``checkpoint.json``: the record beside a run's checkpoint state."""
+    return (Path(run_dir) / CHECKPOINT).with_suffix(".json")
 
 
 def read_checkpoint_record(run_dir: Path) -> dict:
     """The JSON record beside a run's checkpoint (configs, step, training time, datasets);
     an unreadable one raises :class:`HissdError` naming the file."""
-    return read_json((Path(run_dir) / CHECKPOINT).with_suffix(".json"), "checkpoint record")
+    return read_json(checkpoint_record_path(run_dir), "checkpoint record")
 
 
 def checkpoint_wall(run_dir: Path) -> float:
@@ -176,7 +181,7 @@ def load_checkpoint(
     from flax import serialization
 
     run_dir = Path(run_dir)
-    meta_path = (run_dir / CHECKPOINT).with_suffix(".json")
+    meta_path = checkpoint_record_path(run_dir)
     meta = read_checkpoint_record(run_dir)
     if meta.get("state_format", 1) != STATE_FORMAT:
         raise CheckpointMismatchError(

@@ -44,8 +44,8 @@ from hissd.cores import available_cores
 from hissd.errors import HissdError
 from hissd.io import provenance, write_json
 from hissd.runs import (
-    CHECKPOINT,
     SUMMARY,
+    checkpoint_record_path,
     config_differences,
     jsonable_config,
     last_step,
@@ -168,9 +168,8 @@ def _check_checkpoint_data(spec: RunSpec, run_dir: Path, train_config, data_dir:
         record = read_checkpoint_record(run_dir)
     except HissdError:
         return  # an unreadable checkpoint is the trainer's to report, with its own error
-    path = (run_dir / CHECKPOINT).with_suffix(".json")
-    _check_recorded_data(path, record, spec, train_config, data_dir, "its checkpoint trained",
-                         "remove the run to retrain it on these files")  # fmt: skip
+    _check_recorded_data(checkpoint_record_path(run_dir), record, spec, train_config, data_dir,
+                         "its checkpoint trained", "remove the run to retrain it on these files")
 
 
 def _set_aside(run_dir: Path, why: SweepError) -> str:
