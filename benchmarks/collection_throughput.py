@@ -16,7 +16,8 @@ import time
 import jax
 import numpy as np
 
-from hissd.behavior.policies import DEFAULT_POLICY_DIR, load_actor
+from hissd.behavior.families import DEFAULT_FAMILY, family_policy_dir
+from hissd.behavior.policies import load_actor
 from hissd.envs import SmaxTask
 from hissd.rollout import make_episode_rollout
 
@@ -27,7 +28,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=2000)
     parser.add_argument("--chunk", type=int, default=500)
     args = parser.parse_args()
-    policy, params = load_actor(DEFAULT_POLICY_DIR / args.map / "expert.msgpack")
+    policy, params = load_actor(family_policy_dir(DEFAULT_FAMILY) / args.map / "expert.msgpack")
     task = SmaxTask(args.map)
     rollout = jax.jit(make_episode_rollout(policy, task, args.chunk))
     start = time.perf_counter()

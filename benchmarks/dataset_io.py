@@ -60,10 +60,11 @@ def synthetic(task: str, episodes: int, seed: int = 0) -> EpisodeData:
 
 
 def collected(task: str, episodes: int) -> EpisodeData:
-    from hissd.behavior.collect import DEFAULT_POLICY_DIR, collect_episodes
+    from hissd.behavior.collect import collect_episodes
+    from hissd.behavior.families import DEFAULT_FAMILY, family_policy_dir
 
-    return collect_episodes(DEFAULT_POLICY_DIR / task / "expert.msgpack", get_map(task),
-                            episodes, seed=0, progress=False)  # fmt: skip
+    expert = family_policy_dir(DEFAULT_FAMILY) / task / "expert.msgpack"
+    return collect_episodes(expert, get_map(task), episodes, seed=0, progress=False)  # fmt: skip
 
 
 def measure(data: EpisodeData, info: DatasetInfo, path: Path, compression: str, compact: bool,

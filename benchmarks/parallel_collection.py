@@ -30,13 +30,15 @@ CHILD = """
 import hashlib, json, sys, time
 import numpy as np
 from hissd.behavior.collect import collect_episodes
-from hissd.behavior.policies import DEFAULT_POLICY_DIR, expert_search
+from hissd.behavior.families import DEFAULT_FAMILY, family_policy_dir
+from hissd.behavior.policies import expert_search
 from hissd.envs import get_map
 name, episodes, chunk = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 start = time.perf_counter()
-data = collect_episodes(DEFAULT_POLICY_DIR / name / "expert.msgpack", get_map(name), episodes,
+policies = family_policy_dir(DEFAULT_FAMILY)
+data = collect_episodes(policies / name / "expert.msgpack", get_map(name), episodes,
                         seed=0, chunk=chunk, progress=False,
-                        search=expert_search(DEFAULT_POLICY_DIR / name))
+                        search=expert_search(family_policy_dir(DEFAULT_FAMILY) / name))
 digest = hashlib.sha256(np.ascontiguousarray(data.actions).tobytes()).hexdigest()[:16]
 print(json.dumps({"wall_s": time.perf_counter() - start, "won": float(np.mean(data.won)),
                   "actions_sha256": digest}))

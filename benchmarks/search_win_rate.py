@@ -36,7 +36,7 @@ def main() -> None:
     import jax
 
     from hissd.behavior.collect import collect_episodes, collect_quality
-    from hissd.behavior.policies import DEFAULT_POLICY_DIR
+    from hissd.behavior.families import DEFAULT_FAMILY, family_policy_dir
     from hissd.data import read_dataset
     from hissd.envs import get_map
 
@@ -53,7 +53,8 @@ def main() -> None:
             policies.mkdir(parents=True)
             for suffix in (".msgpack", ".json"):
                 shutil.copy(checkpoint.with_suffix(suffix), policies / f"expert{suffix}")
-            meta = json.loads((DEFAULT_POLICY_DIR / args.map / "behavior.json").read_text())
+            record = family_policy_dir(DEFAULT_FAMILY) / args.map / "behavior.json"
+            meta = json.loads(record.read_text())
             meta["search"] = {"candidates": candidates, "horizon": horizon}
             (policies / "behavior.json").write_text(json.dumps(meta))
             start = time.perf_counter()

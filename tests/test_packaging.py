@@ -16,7 +16,7 @@ def test_the_policy_directory_is_inside_the_package():
     import hissd
 
     assert DEFAULT_POLICY_DIR.parent == Path(hissd.__file__).resolve().parent
-    assert (DEFAULT_POLICY_DIR / "3m" / "expert.msgpack").exists()
+    assert (DEFAULT_POLICY_DIR / "shared" / "3m" / "expert.msgpack").exists()
 
 
 @pytest.mark.skipif(not (ROOT / "pyproject.toml").exists(), reason="needs the source tree")

@@ -256,7 +256,8 @@ def cmd_behavior_distill(args: argparse.Namespace) -> None:
 
 def cmd_behavior_export(args: argparse.Namespace) -> None:
     from hissd.behavior.export import export_behavior
-    from hissd.behavior.policies import DEFAULT_POLICY_DIR, select_checkpoints
+    from hissd.behavior.families import family_policy_dir
+    from hissd.behavior.policies import select_checkpoints
     from hissd.runs import read_json
 
     run = Path(args.run)
@@ -264,7 +265,8 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
         run / "config.json").exists() else {}
     if "task" in config:  # a SAC run of a MaMuJoCo task
         return _behavior_export_sac(args)
-    out_dir = Path(args.out) if args.out else DEFAULT_POLICY_DIR / config.get("map", run.name)
+    out_dir = (Path(args.out) if args.out
+               else family_policy_dir(args.family) / config.get("map", run.name))  # fmt: skip
     search = None
     if args.search:
         try:
@@ -312,6 +314,40 @@ def cmd_behavior_summary(args: argparse.Namespace) -> None:
     print(text, end="")
 
 
+def cmd_behavior_agreement(args: argparse.Namespace) -> None:
+    from rich.table import Table
+
+    from hissd.behavior.agreement import agreement_matrix, write_agreement
+    from hissd.behavior.families import family_of, require_family_policies
+    from hissd.envs import get_task_set
+
+    if args.maps:
+        maps, where = _names(args.maps), ", ".join(_names(args.maps))
+    elif args.task_set:
+        maps, where = list(get_task_set(args.task_set).source), args.task_set
+    else:
+        raise UserError("behavior agreement: give --task-set NAME or --maps MAP[,MAP...]")
+    title = args.title or f"Greedy-action agreement of the expert behaviour policies ({where})"
+    policies = args.policies or require_family_policies(args.family, maps)
+    data = _data_dir(args.data, args.family, ["smax"])
+    result = agreement_matrix(maps, policies, data, episodes=args.episodes,
+                              progress=True)  # fmt: skip
+    result["family"] = args.family if not args.policies else family_of(Path(policies) / maps[0])
+    paths = write_agreement(result, args.out, title)
+    table = Table(title=f"{title}: rows policy A, columns data B", title_justify="left")
+    table.add_column("policy A \\ data B")
+    for b in maps:
+        table.add_column(b, justify="right")
+    for a in maps:
+        table.add_row(a, *("-" if result["matrix"][a][b] is None
+                           else f"{result['matrix'][a][b]:.3f}" for b in maps))  # fmt: skip
+    console = _console()
+    console.print(table)
+    living = ", ".join(f"{b} {result['living_agent_steps'][b]:,}" for b in maps)
+    console.print(f"living agent-steps of the data: {living}; wrote "
+                  f"{', '.join(str(p) for p in paths.values())}")  # fmt: skip
+
+
 # --------------------------------------------------------------------------------- report
 def cmd_report(args: argparse.Namespace) -> None:
     from hissd.experiments import load_runs, write_report
@@ -343,6 +379,7 @@ def _seeds(text: str) -> list[int]:
 
 def cmd_sweep(args: argparse.Namespace) -> None:
     from hissd.data import QUALITIES
+    from hissd.envs import get_task_set
     from hissd.experiments import load_runs, write_report
     from hissd.experiments.sweep import ensure_datasets, make_grid, run_sweep
 
@@ -351,14 +388,17 @@ def cmd_sweep(args: argparse.Namespace) -> None:
     specs = make_grid(_names(args.methods), _names(args.task_sets), qualities, seeds,
                       args.config, args.overrides)  # fmt: skip
     console = _console()
-    ensure_datasets(specs, args.data, episodes=args.episodes, collect=not args.no_collect,
-                    console=console)  # fmt: skip
+    kinds = [get_task_set(name).kind for name in _names(args.task_sets)]
+    data_dir = _data_dir(args.data, args.family, kinds)
+    ensure_datasets(specs, data_dir, episodes=args.episodes, collect=not args.no_collect,
+                    console=console, family=args.family)  # fmt: skip
     results = Path(args.results)
     console.print(f"sweep: {len(specs)} runs into {results}")
     sweep_info = {"methods": _names(args.methods), "task_sets": _names(args.task_sets),
                   "qualities": qualities, "seeds": seeds, "config": args.config,
-                  "overrides": list(args.overrides)}  # fmt: skip
-    run_sweep(specs, results, args.data, lanes=args.lanes, ray_address=args.ray,
+                  "overrides": list(args.overrides), "family": args.family,
+                  "data": data_dir}  # fmt: skip
+    run_sweep(specs, results, data_dir, lanes=args.lanes, ray_address=args.ray,
               sweep_info=sweep_info, allow_other_data=args.allow_other_data)  # fmt: skip
     if not args.no_report:
         paths = write_report(load_runs(results), results)
@@ -369,23 +409,41 @@ def cmd_sweep(args: argparse.Namespace) -> None:
 def cmd_demo(args: argparse.Namespace) -> None:
     from hissd.experiments.demo import run_demo
 
-    run_demo(args.out or ("runs/demo-tiny" if args.tiny else "runs/demo"), tiny=args.tiny)
+    run_demo(args.out or ("runs/demo-tiny" if args.tiny else "runs/demo"), tiny=args.tiny,
+             family=args.family)
 
 
 # ----------------------------------------------------------------------------------- data
+def _data_dir(given: str | None, family: str, kinds: Sequence[str]) -> str:
+    """``--data``/``--out`` if given, else ``data/<family>`` for SMAX task sets (the two
+    behaviour families' files of a map must not overwrite each other) and ``data`` for
+    MaMuJoCo ones (their behaviour policies are in no family)."""
+    from hissd.behavior.families import family_data_dir
+
+    if given:
+        return given
+    if set(kinds) == {"mamujoco"}:
+        return "data"
+    if "mamujoco" in kinds:
+        raise UserError("SMAX and MaMuJoCo task sets in one call need --data DIR: their "
+                        "default directories differ (data/FAMILY and data)")  # fmt: skip
+    return str(family_data_dir(family))
+
+
 # "random": uniform-random data, MaMuJoCo task sets only (D4RL's quality of that name)
 QUALITY_CHOICES = ("expert", "medium", "medium-expert", "medium-replay", "all", "random")
 
 
 def cmd_data_collect(args: argparse.Namespace) -> None:
     from hissd.behavior.collect import collect_quality
-    from hissd.behavior.policies import DEFAULT_POLICY_DIR
+    from hissd.behavior.families import require_family_policies
     from hissd.data import QUALITIES
     from hissd.envs import get_map, get_task_set
 
     if not args.task_set and args.maps:
         args.task_set = _mujoco_task_set_of(_names(args.maps))
     if args.task_set and get_task_set(args.task_set).kind == "mamujoco":
+        args.out = _data_dir(args.out, args.family, ["mamujoco"])
         return _collect_mamujoco(args)
     if args.quality == "random":
         raise UserError("data collect --quality random: MaMuJoCo task sets only "
@@ -399,13 +457,14 @@ def cmd_data_collect(args: argparse.Namespace) -> None:
     for name in tasks:
         get_map(name)
     qualities = QUALITIES if args.quality == "all" else (args.quality,)
+    policies = (Path(args.policies) if args.policies
+                else require_family_policies(args.family, tasks))  # fmt: skip
+    out = _data_dir(args.out, args.family, ["smax"])
     console = _console()
     for task in tasks:
         for quality in qualities:
-            path = collect_quality(
-                task, quality, args.out, args.policies or DEFAULT_POLICY_DIR,
-                args.episodes or 2000, args.seed,
-            )  # fmt: skip
+            path = collect_quality(task, quality, out, policies, args.episodes or 2000,
+                                   args.seed)  # fmt: skip
             console.print(f"wrote {path}")
 
 
@@ -518,7 +577,8 @@ def cmd_train(args: argparse.Namespace) -> None:
     from hissd.training import train
 
     task_set = get_task_set(args.task_set)
-    data_format, data_dir = parse_data_option(args.data)
+    data_format, data_dir = parse_data_option(_data_dir(args.data, args.family,
+                                                        [task_set.kind]))  # fmt: skip
     method, config = build(
         args.method, args.config, args.overrides,
         task_set=args.task_set, quality=args.quality, seed=args.seed, data_dir=data_dir,
@@ -630,6 +690,14 @@ def cmd_replay(args: argparse.Namespace) -> None:
 
 
 # ----------------------------------------------------------------------------------- main
+def _family_argument(p: argparse.ArgumentParser, what: str = "whose policies collect") -> None:
+    from hissd.behavior.families import DEFAULT_FAMILY, FAMILIES
+
+    p.add_argument("--family", choices=tuple(FAMILIES), default=DEFAULT_FAMILY,
+                   help=f"behaviour-policy family {what} (default {DEFAULT_FAMILY}): "
+                   + "; ".join(f"{name}: {text}" for name, text in FAMILIES.items()))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hissd",
@@ -667,8 +735,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random: MaMuJoCo sets only")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", default="small", help="preset: paper, small or tiny")
-    p.add_argument("--data", default="data", metavar="[pymarl:]DIR",
-                   help="DIR/MAP/QUALITY.h5, our files (default data); pymarl:DIR, the "
+    _family_argument(p, "whose data (default directory data/FAMILY)")
+    p.add_argument("--data", metavar="[pymarl:]DIR",
+                   help="DIR/MAP/QUALITY.h5, our files (default data/FAMILY for SMAX task "
+                   "sets, data for MaMuJoCo); pymarl:DIR, the "
                    "authors' ODIS tree DIR/MAP/QUALITY/part_*.h5 of SMAC observations (the "
                    "run then skips SMAX evaluation: `hissd evaluate --env smac`)")  # fmt: skip
     p.add_argument("--maps", help="comma-separated maps to train on instead of the task "
@@ -705,6 +775,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job on the built-in default: data, HiSSD vs "
                        "BC-t on Marine-Hard, report (about half an hour on 2 cores)")  # fmt: skip
     p.add_argument("--tiny", action="store_true", help="tiny data and updates (about 2 minutes)")
+    _family_argument(p, "whose policies make the demo's data")
     p.add_argument("--out", help="output directory (default runs/demo or runs/demo-tiny)")
     p.set_defaults(func=cmd_demo)
 
@@ -715,7 +786,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", default="3", help="a count (5: seeds 0-4) or a list (0,3,7)")
     p.add_argument("--config", default="small", help="preset: paper, small, tiny or demo")
     p.add_argument("--results", default="runs/sweep", help="results directory (one per sweep)")
-    p.add_argument("--data", default="data", help="dataset directory; missing data is collected")
+    _family_argument(p, "whose data the runs train on; missing data is collected from its "
+                     "policies")
+    p.add_argument("--data", help="dataset directory (default data/FAMILY for SMAX task sets, "
+                   "data for MaMuJoCo); missing data is collected")  # fmt: skip
     p.add_argument("--episodes", type=int, default=2000, help="episodes per collected dataset")
     p.add_argument("--no-collect", action="store_true", help="fail instead of collecting data")
     p.add_argument("--lanes", type=int, help="parallel local runs (default: one per CPU core)")
@@ -752,9 +826,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policies", help="behaviour policy directory (default: the ones "
                    "installed with hissd)")
     p.set_defaults(func=cmd_behavior_summary)
+    p = bsub.add_parser("agreement", help="how alike the maps' experts play: the share of "
+                        "map B's expert data on which map A's expert's greedy action is the "
+                        "recorded one")  # fmt: skip
+    p.add_argument("--task-set", help="its source maps")
+    p.add_argument("--maps", help="comma-separated maps instead of a task set's sources")
+    _family_argument(p, "whose experts and expert data are compared")
+    p.add_argument("--policies", help="behaviour policy directory holding MAP/expert.msgpack "
+                   "(default: the family's)")  # fmt: skip
+    p.add_argument("--data", help="dataset directory holding MAP/expert.h5 (default "
+                   "data/FAMILY)")  # fmt: skip
+    p.add_argument("--episodes", type=int, help="only the first N episodes of each dataset")
+    p.add_argument("--out", required=True, help="directory for agreement.json, .md and .png")
+    p.add_argument("--title", help="the report's title")
+    p.set_defaults(func=cmd_behavior_agreement)
     p = bsub.add_parser("export", help="copy a run's expert and medium checkpoints for collection")
     p.add_argument("--run", required=True, help="training run directory")
-    p.add_argument("--out", help="default src/hissd/behavior_policies/MAP")
+    p.add_argument("--out", help="default src/hissd/behavior_policies/FAMILY/MAP (MaMuJoCo: "
+                   "behavior_policies/TASK)")  # fmt: skip
+    p.add_argument("--family", choices=("independent", "shared"), default="independent",
+                   help="SMAX: the behaviour family exported into (default independent, "
+                   "which takes only runs learnt on their map from random weights)")
     p.add_argument(
         "--medium-run",
         help="a from-scratch run of the same map for the medium checkpoint and replay "
@@ -795,9 +887,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, help="episodes per dataset (default: 2000 on "
                    "SMAX, 100 of 1000 steps on MaMuJoCo, as in the paper)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="data", help="dataset directory (default data/)")
-    p.add_argument("--policies", help="behaviour policy directory (default: the ones "
-                   "installed with hissd)")
+    _family_argument(p)
+    p.add_argument("--out", help="dataset directory (default data/FAMILY for SMAX, data for "
+                   "MaMuJoCo)")  # fmt: skip
+    p.add_argument("--policies", help="behaviour policy directory holding MAP/expert.msgpack "
+                   "(default: the family's, installed with hissd)")  # fmt: skip
     p.add_argument("--episode-limit", type=int,
                    help="MaMuJoCo sets: steps per episode (default the task's, 1000)")
     p.set_defaults(func=cmd_data_collect)

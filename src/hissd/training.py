@@ -109,18 +109,45 @@ def run_record(
     tasks: Sequence[str],
     layout: str = SMAX_LAYOUT,
     datasets: dict[str, str] | None = None,
+    data_provenance: dict[str, dict] | None = None,
 ) -> dict:
     """What a run's ``config.json``, checkpoint record and summary say it is; a run on
     another observation layout than SMAX's names it (``layout``: where its policy acts).
     ``datasets`` (task -> sha256, :func:`dataset_checksums`) names the data it trained on:
-    the config names only a directory, whose files may be recollected or replaced."""
+    the config names only a directory, whose files may be recollected or replaced.
+    ``data_provenance`` (task -> what made the data, :func:`data_provenance`) names each
+    dataset's behaviour family and its policy's initialisation history."""
     record = {"method": method.name, "method_config": jsonable_config(method.config),
               "train_config": jsonable_config(config), "tasks": list(tasks)}  # fmt: skip
     if layout != SMAX_LAYOUT:
         record["layout"] = layout
     if datasets is not None:
         record["datasets"] = dict(datasets)
+    if data_provenance:
+        record["data_provenance"] = dict(data_provenance)
     return record
+
+
+def data_provenance(config: TrainConfig, tasks: Sequence[str]) -> dict[str, dict]:
+    """Per task, what its dataset's attributes say made it: the behaviour family, the
+    policy and its checkpoint, and the policy's initialisation history (our SMAX files;
+    ``{}`` for the authors' files and for data handed in memory, which record none)."""
+    from hissd.data.catalog import dataset_path
+    from hissd.data.hdf5 import read_info
+
+    if config.data_format != "hissd":
+        return {}
+    out = {}
+    for task in tasks:
+        path = dataset_path(config.data_dir, task, config.quality)
+        if not path.exists():
+            return {}
+        info = read_info(path)
+        out[task] = {"family": info.behaviour_family or "not recorded",
+                     "behaviour_policy": info.behaviour_policy,
+                     "behaviour_checkpoint": info.behaviour_checkpoint,
+                     "initialisation": info.behaviour_initialisation or "not recorded"}
+    return out
 
 
 def dataset_checksums(datasets: Datasets) -> dict[str, str]:
@@ -352,8 +379,9 @@ def train(
                           f"datasets hold {kind} tasks ({datasets[0][0].name}, ...)")  # fmt: skip
     sampler = make_sampler(datasets, config.batch_per_task)  # refuses mixed layouts
     layout = datasets[0][0].data_layout
-    record = run_record(method, config, [spec.name for spec, _ in datasets], layout,
-                        checksums or dataset_checksums(datasets))  # fmt: skip
+    tasks = [spec.name for spec, _ in datasets]
+    record = run_record(method, config, tasks, layout, checksums or dataset_checksums(datasets),
+                        data_provenance(config, tasks) if checksums else None)  # fmt: skip
     # the sampler holds its own copy of the episodes (device arrays): the host copy, as
     # large (3 GB of Marine-Hard expert data), is freed here unless the caller keeps it
     del datasets
@@ -383,7 +411,9 @@ def train(
         # shapes only: a checkpoint of another config is refused before anything compiles
         template = jax.eval_shape(init, sampler.data, init_key)
         # a resumed run may be made longer
-        state, start = load_checkpoint(run_dir, template, record, config_defaults(method),
+        # what made the data is said, not compared: the sha256s already pin the episodes
+        expected = {k: v for k, v in record.items() if k != "data_provenance"}
+        state, start = load_checkpoint(run_dir, template, expected, config_defaults(method),
                                        ignore={"train_config": ("updates",)})  # fmt: skip
         prior_wall = checkpoint_wall(run_dir)  # before truncate_logs (its fallback)
         truncate_logs(run_dir, start)

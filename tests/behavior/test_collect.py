@@ -89,7 +89,7 @@ def test_rollout_search_improves_its_base_policy_and_the_card_says_how(tmp_path)
     )
     from hissd.behavior.policies import DEFAULT_POLICY_DIR
 
-    source = DEFAULT_POLICY_DIR / "3m"
+    source = DEFAULT_POLICY_DIR / "shared" / "3m"
     policies = tmp_path / "policies" / "3m"
     policies.mkdir(parents=True)
     for suffix in (".msgpack", ".json"):  # the medium policy plays the searching expert
@@ -125,7 +125,8 @@ def test_chunks_played_in_parallel_are_the_episodes_played_one_after_another(mon
 
     def collect(cores):
         monkeypatch.setattr("os.sched_getaffinity", lambda _: set(range(cores)))
-        return collect_episodes(DEFAULT_POLICY_DIR / "3m" / "medium.msgpack", get_map("3m"), 10,
+        medium = DEFAULT_POLICY_DIR / "shared" / "3m" / "medium.msgpack"
+        return collect_episodes(medium, get_map("3m"), 10,
                                 seed=3, chunk=4, progress=False, compile_mode="fast")  # fmt: skip
 
     one, two = collect(1), collect(2)

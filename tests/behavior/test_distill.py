@@ -23,7 +23,7 @@ from hissd.envs import SmaxTask
 from hissd.errors import HissdError
 from hissd.rollout import make_episode_rollout
 
-POLICIES = DEFAULT_POLICY_DIR / "3m"
+POLICIES = DEFAULT_POLICY_DIR / "shared" / "3m"
 pytestmark = pytest.mark.skipif(not (POLICIES / "medium.msgpack").exists(),
                                 reason="the committed 3m behaviour policies are not present")
 

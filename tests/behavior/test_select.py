@@ -56,8 +56,8 @@ def test_expert_is_chosen_by_reevaluation_not_by_the_noisy_curve(tmp_path):
 
     from hissd.behavior.policies import DEFAULT_POLICY_DIR, reevaluate_expert
 
-    sources = {"medium": DEFAULT_POLICY_DIR / "3m" / "medium",
-               "expert": DEFAULT_POLICY_DIR / "10m" / "expert"}
+    sources = {"medium": DEFAULT_POLICY_DIR / "shared" / "3m" / "medium",
+               "expert": DEFAULT_POLICY_DIR / "shared" / "10m" / "expert"}
     run = write_run(tmp_path / "run", [0.95, 0.80, 0.10])  # updates 2, 4, 6
     for update, quality in ((2, "medium"), (4, "expert"), (6, "medium")):
         for suffix in (".msgpack", ".json"):
@@ -153,11 +153,11 @@ def test_keep_medium_replaces_the_expert_and_keeps_the_exported_medium(tmp_path)
     from hissd.behavior.policies import DEFAULT_POLICY_DIR
 
     out = tmp_path / "policies" / "3m"
-    shutil.copytree(DEFAULT_POLICY_DIR / "3m", out)
+    shutil.copytree(DEFAULT_POLICY_DIR / "shared" / "3m", out)
     before = json.loads((out / "behavior.json").read_text())
     medium_bytes = (out / "medium.msgpack").read_bytes()
     replay = sorted(p.name for p in (out / "replay").iterdir())
-    expert = DEFAULT_POLICY_DIR / "3m" / "medium"  # any checkpoint of the map will do
+    expert = DEFAULT_POLICY_DIR / "shared" / "3m" / "medium"  # any checkpoint of the map will do
     update = json.loads(expert.with_suffix(".json").read_text())["update"]
     run = _fake_run(tmp_path / "run", expert, update, reevaluated=0.96)
     export_behavior(run, out, keep_medium=True)

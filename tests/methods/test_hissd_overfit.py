@@ -17,7 +17,7 @@ from hissd.training import compiled_programs
 # a function of each agent's own observation, which a decentralised learner can match
 # (3m's expert is a MAT, whose actions also depend on the other agents' observations and
 # actions: a decentralised policy cannot copy those exactly).
-EXPERT = DEFAULT_POLICY_DIR / "3m" / "medium.msgpack"
+EXPERT = DEFAULT_POLICY_DIR / "shared" / "3m" / "medium.msgpack"
 
 
 @functools.cache

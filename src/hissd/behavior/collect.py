@@ -20,6 +20,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from hissd.behavior.families import describe_initialisation, family_of, initialisation_of
 from hissd.behavior.policies import (
     DEFAULT_POLICY_DIR,
     checkpoint_name,
@@ -38,6 +39,7 @@ from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
 from hissd.io import collection_machine
 from hissd.rollout import make_episode_rollout
+from hissd.runs import read_json
 
 DEFAULT_EPISODES = 2000
 # Episodes per compiled chunk. A chunk runs until its longest episode ends; with rollout
@@ -125,6 +127,13 @@ def collect_episodes(
 
 
 # ------------------------------------------------------------------------------ datasets
+def _histories(map_dir: Path) -> dict[str, str]:
+    """The expert's and the medium's initialisation histories in words (the cards')."""
+    meta_path = map_dir / "behavior.json"
+    meta = read_json(meta_path, "exported behaviour record") if meta_path.exists() else {}
+    return {q: describe_initialisation(initialisation_of(meta, q)) for q in ("expert", "medium")}
+
+
 def collect_quality(
     task: str,
     quality: str,
@@ -139,7 +148,9 @@ def collect_quality(
     from hissd.data.cards import write_card
 
     spec = get_map(task)
-    chosen = select_checkpoints(Path(policy_dir) / task)
+    map_dir = Path(policy_dir) / task
+    chosen = select_checkpoints(map_dir)
+    family, history = family_of(map_dir), _histories(map_dir)
     path = dataset_path(data_dir, task, quality)
     if quality != "expert":
         chosen.require_medium()
@@ -166,6 +177,7 @@ def collect_quality(
             task=task, quality=quality,
             behaviour_policy=description,
             behaviour_checkpoint=checkpoint_name(ckpt),
+            behaviour_family=family, behaviour_initialisation=history[quality],
             seed=seed, extras={"compile": compile_mode, "chunk": chunk,
                                "collected_on": collection_machine()},
         )  # fmt: skip
@@ -177,12 +189,20 @@ def collect_quality(
                 collect_quality(task, part, data_dir, policy_dir, episodes, seed, progress,
                                 compile_mode)
             parts.append(read_dataset(part_path, spec))
+            if parts[-1][1].behaviour_family != family:  # a union of two families' data
+                raise HissdError(
+                    f"{part_path}: field 'behaviour_family' is "
+                    f"{parts[-1][1].behaviour_family!r}, expected {family!r} (the family of "
+                    f"{map_dir}); collect it again or use another data directory")  # fmt: skip
         data = EpisodeData.concatenate([p[0] for p in parts])
         info = DatasetInfo(
             task=task, quality=quality,
             behaviour_policy="union of the expert and medium datasets",
             behaviour_checkpoint=f"{parts[0][1].behaviour_checkpoint} + "
                                  f"{parts[1][1].behaviour_checkpoint}",
+            behaviour_family=family,
+            behaviour_initialisation=f"expert: {history['expert']}; medium: "
+                                     f"{history['medium']}",
             seed=seed, extras={"parts": [str(dataset_path(data_dir, task, q))
                                          for q in ("expert", "medium")]},
         )  # fmt: skip
@@ -199,8 +219,9 @@ def collect_quality(
         data = episodes_to_data({k: v[keep] for k, v in arrays.items() if k != "update"})
         info = DatasetInfo(
             task=task, quality=quality,
-            behaviour_policy="MAPPO training episodes up to the medium checkpoint",
-            behaviour_checkpoint=str(chosen.medium), seed=seed,
+            behaviour_policy="the medium run's training episodes up to its medium checkpoint",
+            behaviour_checkpoint=checkpoint_name(chosen.medium), seed=seed,
+            behaviour_family=family, behaviour_initialisation=history["medium"],
             extras={"kept_episodes": n, "subsampled_to": len(keep),
                     "up_to_update": chosen.medium_update},
         )  # fmt: skip

@@ -10,7 +10,16 @@ import numpy as np
 from flax import serialization
 
 from hissd.behavior.collect import collect_episodes
+from hissd.behavior.families import (
+    describe_initialisation,
+    family_of,
+    initialisation_of,
+    is_from_scratch,
+    known_history,
+    run_step,
+)
 from hissd.behavior.policies import (
+    DEFAULT_POLICY_DIR,
     MEDIUM_BAND,
     REEVALUATION_EPISODES,
     SELECTION_FILE,
@@ -82,7 +91,12 @@ def export_behavior(
     ``keep_medium``: replace only the expert of an ``out_dir`` exported before, keeping
     its medium actor and medium-replay episodes (for a stronger expert from a new run,
     e.g. one fine-tuned from another map, when the medium's run is no longer at hand);
-    the kept medium must still lie in the band around the new expert data's win rate."""
+    the kept medium must still lie in the band around the new expert data's win rate.
+
+    Each checkpoint's initialisation history is recorded (``"initialisation"``, see
+    :mod:`hissd.behavior.families`); into the ``independent`` family
+    (``behavior_policies/independent/MAP``) only checkpoints learnt on MAP from random
+    weights are exported, anything else is a one-line error before a file is written."""
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     previous = None
     if keep_medium:
@@ -100,10 +114,17 @@ def export_behavior(
     if previous is not None:
         reference = chosen.expert_win_rate if played is None else searched_win_rate
         _check_medium_band(previous["medium"]["sampled_win_rate"], reference, out_dir)
+    initialisation = {"expert": _history(run_dir, chosen.expert, out_dir)}
+    if chosen.medium is not None and previous is None:
+        initialisation["medium"] = _history(Path(medium_run or run_dir), chosen.medium, out_dir)
+    elif previous is not None:
+        initialisation["medium"] = initialisation_of(previous, "medium")
+    _check_family(out_dir, chosen.map, initialisation)
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = read_curve(run_dir)
     medium_curve = read_curve(Path(medium_run)) if medium_run else curve
-    meta = {"map": chosen.map, "medium": None}
+    meta = {"map": chosen.map, "medium": None, "family": family_of(out_dir) or None,
+            "initialisation": initialisation}
     for quality, ckpt in (("expert", chosen.expert), ("medium", chosen.medium)):
         if ckpt is None:
             continue
@@ -143,6 +164,34 @@ def export_behavior(
             meta["replay"] = previous["replay"]
     write_json(out_dir / "behavior.json", meta)
     return out_dir
+
+
+def _history(run_dir: Path, checkpoint: Path, out_dir: Path) -> list[dict]:
+    """The initialisation history of one of a run's checkpoints: the run itself, after the
+    history of the committed policy's run it started from (``init_from``) where an exported
+    ``behavior.json`` records it."""
+    config = read_json(run_dir / CONFIG, "behaviour run config")["config"]
+    ckpt = read_json(checkpoint.with_suffix(".json"), "behaviour checkpoint record")
+    init = config.get("init_from")
+    learner = f"PPO, {config['agent'].upper()}" if "agent" in config else "MAPPO (episode batches)"
+    step = run_step(config["map"], run_dir.name, learner, ckpt["env_steps"],
+                    run_checkpoint_label(init) if init else None)  # fmt: skip
+    if not init:
+        return [step]
+    roots = [DEFAULT_POLICY_DIR, Path(out_dir).resolve().parent.parent]
+    return [*(known_history(Path(init).parent.name, roots) or []), step]
+
+
+def _check_family(out_dir: Path, map_name: str, initialisation: dict) -> None:
+    if family_of(out_dir) != "independent":
+        return
+    for quality, history in initialisation.items():
+        if not is_from_scratch(history, map_name):
+            raise HissdError(
+                f"{out_dir}: the independent family takes only policies learnt on {map_name} "
+                f"from random weights; the {quality} checkpoint's history is "
+                f"{describe_initialisation(history)}; export it with --family shared"
+            )
 
 
 def _exported_medium(out_dir: Path) -> dict:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hissd.behavior.families import FAMILIES, initialisation_of, is_from_scratch
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, EXPERT_TARGETS
 from hissd.io import atomic_write_bytes
 from hissd.runs import read_json
@@ -58,8 +59,9 @@ def plot_curve(meta: dict, path: Path) -> None:
 
 
 def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
-    """A Markdown table of the committed behaviour policies: each run's steps, wall time,
-    win-rate curve, expert and medium checkpoints, against the expert targets."""
+    """A Markdown table per behaviour family of the committed SMAX behaviour policies (each
+    run's initialisation, steps, wall time, win-rate curve, expert and medium checkpoints,
+    against the expert targets), then the MaMuJoCo policies."""
     policy_dir = Path(policy_dir)
     lines = [
         "# Behaviour policies", "",
@@ -69,17 +71,51 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
         "per checkpoint; the expert of a PPO run is re-evaluated on 1024 fresh episodes and",
         "chosen on that (`selection.json`), so its number is not the curve's luckiest. The",
         "curve column lists the sampled win rate at 8 evenly spaced evaluations; `curve.png`",
-        "beside each map's files plots every evaluation against environment steps.", "",
-        "| map | learner | target | expert (update) | medium (update) | env steps | wall min "
-        "| finished | curve | medium-replay episodes |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "beside each map's files plots every evaluation against environment steps.",
+        "Initialisation: the runs behind the expert checkpoint, oldest first (`from",
+        "scratch`: random weights on that map; `A -> B`: learnt on A from scratch, then",
+        "fine-tuned on B). Env steps and wall time are those of the expert's own run.",
     ]  # fmt: skip
-    metas = [(path, read_json(path, "exported behaviour record"))
-             for path in sorted(policy_dir.glob("*/behavior.json"))]  # fmt: skip
-    mujoco = [(path, meta) for path, meta in metas if meta.get("metric") == "return"]
-    for meta_path, meta in metas:
-        if meta.get("metric") == "return":
+    metas = _read(policy_dir.glob("*/behavior.json"))
+    for family, what in FAMILIES.items():
+        family_metas = _read((policy_dir / family).glob("*/behavior.json"))
+        if not family_metas:
             continue
+        missing = sorted(set(EXPERT_TARGETS) - {meta["map"] for _, meta in family_metas})
+        lines += ["", f"## Family `{family}`", "", f"{what[0].upper()}{what[1:]}."
+                  + (f" No policy yet for {', '.join(missing)}." if missing else ""), ""]
+        lines += _win_rate_table(family_metas)
+    own = [(path, meta) for path, meta in metas if meta.get("metric") != "return"]
+    if own:  # exported outside any family (a user's own directory)
+        lines += ["", "## Outside the families", "", *_win_rate_table(own)]
+    mujoco = [(path, meta) for path, meta in metas if meta.get("metric") == "return"]
+    if mujoco:
+        lines += _returns_table(mujoco)
+    return "\n".join(lines) + "\n"
+
+
+def _read(paths) -> list[tuple[Path, dict]]:
+    return [(path, read_json(path, "exported behaviour record")) for path in sorted(paths)]
+
+
+def _initialisation(meta: dict, quality: str) -> str:
+    """The table's short form of a checkpoint's initialisation history."""
+    history = initialisation_of(meta, quality)
+    if not history:
+        return "not recorded"
+    if is_from_scratch(history, meta["map"]):
+        return "from scratch"
+    return " -> ".join(step["map"] for step in history)
+
+
+def _win_rate_table(metas: list[tuple[Path, dict]]) -> list[str]:
+    """One row per SMAX map (and its ``curve.png`` written beside it)."""
+    lines = [
+        "| map | learner | initialisation | target | expert (update) | medium (update) "
+        "| env steps | wall min | finished | curve | medium-replay episodes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for meta_path, meta in metas:
         name, run = meta["map"], meta["run"]
         expert, medium = meta["expert"], meta.get("medium")
         target = EXPERT_TARGETS.get(name)
@@ -93,30 +129,27 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
         medium_text = ("-" if not medium
                        else f"{medium['sampled_win_rate']:.3f} ({medium['update']})")  # fmt: skip
         if meta.get("medium_run"):
-            # (exported before init_from was recorded: the medium runs then were all
-            # from scratch, scripts/train_behavior_medium.sh)
-            start = meta["medium_run"].get("init_from")
-            medium_text += (f" from a second run (from {start})" if start
-                            else " from a from-scratch run")  # fmt: skip
+            medium_text += f" from another run ({_initialisation(meta, 'medium')})"
         replay = meta.get("replay", {}).get("exported_episodes", 0)
         finished = "yes" if run["finished"] else "stopped"
         learner = meta.get("learner", "MAPPO (episode batches)")
-        if run.get("init_from"):
-            learner += f", fine-tuned from {run['init_from']}"
+        steps = f"{run['env_steps']:,}"
+        history = initialisation_of(meta, "expert")
+        if len(history) > 1:  # what the maps before this one cost too
+            steps += f" ({sum(h['env_steps'] for h in history) / 1e6:.2f} M with its history)"
         reevaluated = " re-evaluated" if "selection" in meta else ""
         if search:
             reevaluated = (f" with search {search['candidates']},{search['horizon']} (policy "
                            f"alone {meta['selection']['chosen']['reevaluated_win_rate']:.3f})")
         lines.append(
-            f"| {name} | {learner} | {'-' if target is None else f'{target:.2f}'}{reached} "
+            f"| {name} | {learner} | {_initialisation(meta, 'expert')} "
+            f"| {'-' if target is None else f'{target:.2f}'}{reached} "
             f"| {expert_rate:.3f}{reevaluated} ({expert['update']}) | {medium_text} "
-            f"| {run['env_steps']:,} | {run['wall_s'] / 60:.0f} | {finished} "
+            f"| {steps} | {run['wall_s'] / 60:.0f} | {finished} "
             f"| {_sparkline(meta['curve'])} | {replay or '-'} |"
         )
         plot_curve(meta, meta_path.parent / "curve.png")
-    if mujoco:
-        lines += _returns_table(mujoco)
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _returns_table(metas: list[tuple[Path, dict]]) -> list[str]:

@@ -1,9 +1,10 @@
 """Dataset cards: the Markdown page that travels beside every dataset (docs/design.md
 section 3).
 
-A card states what a dataset is (task, quality, the behaviour policy and its checkpoint),
-what is in it (trajectories, return, win rate, episode lengths), how to read it (the
-observation layout) and how to check it (the checksum).
+A card states what a dataset is (task, quality, the behaviour policy, its checkpoint,
+family and initialisation history), what is in it (trajectories, return, win rate and
+whether the won labels agree with the recorded final states, episode lengths), how to
+read it (the observation layout) and how to check it (the checksum).
 """
 
 from __future__ import annotations
@@ -75,10 +76,15 @@ def dataset_card(
         ("Quality", info.quality),
         ("Behaviour policy", info.behaviour_policy or "unspecified"),
         ("Behaviour checkpoint", info.behaviour_checkpoint or "unspecified"),
+        *([] if continuous else [
+            ("Behaviour family", info.behaviour_family or "unspecified"),
+            ("Behaviour policy initialisation", info.behaviour_initialisation or "unspecified"),
+        ]),
         ("Collection seed", "unknown" if info.seed < 0 else info.seed),
         ("Trajectories", summary.num_episodes),
         ("Average return", f"{summary.return_mean:.3f} ± {summary.return_std:.3f}"),
         ("Win rate", win_rate),
+        *([] if continuous else [("Won labels vs final states", _won_check(data, info))]),
         (
             "Episode length",
             f"{summary.length_mean:.2f} (min {summary.length_min}, max {summary.length_max}; "
@@ -106,6 +112,23 @@ def dataset_card(
         lines += ["", "## Notes", ""]
         lines += [f"- **{key}**: {_cell(value)}" for key, value in sorted(info.extras.items())]
     return "\n".join(lines) + "\n"
+
+
+def _won_check(data: EpisodeData, info: DatasetInfo) -> str:
+    """Whether the ``won`` labels agree with the recorded final world states (SMAX data of
+    a known map; SMAC's state layout differs and its files record no final state)."""
+    from hissd.data.outcomes import won_label_agreement
+    from hissd.envs.maps import UnknownMapError, get_map
+
+    if info.layout != SMAX_LAYOUT or not info.win_known:
+        return "not checked (not SMAX data with known outcomes)"
+    try:
+        spec = get_map(info.task)
+    except UnknownMapError:
+        return f"not checked (unknown map {info.task!r})"
+    agree, total = won_label_agreement(data, spec)
+    verdict = "all agree" if agree == total else f"{total - agree} DISAGREE"
+    return f"{agree} of {total} ({verdict})"
 
 
 def write_card(data: EpisodeData, info: DatasetInfo, path: str | os.PathLike[str]) -> Path:

@@ -38,6 +38,11 @@ class DatasetInfo:
         layout: the observation layout, :data:`SMAX_LAYOUT` or :data:`PYMARL_LAYOUT`.
         behaviour_policy: what produced the episodes, in words.
         behaviour_checkpoint: the behaviour policy's checkpoint (a path or an id).
+        behaviour_family: the behaviour-policy family (:mod:`hissd.behavior.families`:
+            ``independent`` or ``shared``), ``""`` for data from elsewhere or collected
+            before families were named.
+        behaviour_initialisation: the behaviour policy's whole initialisation history in
+            words (from scratch, or which maps' runs it was fine-tuned from).
         seed: the seed the episodes were collected with (-1 when unknown).
         smax_version: the environment's version (``"jaxmarl 0.2.0"``).
         hissd_version: the version of this package that wrote the file.
@@ -54,6 +59,8 @@ class DatasetInfo:
     layout: str = SMAX_LAYOUT
     behaviour_policy: str = ""
     behaviour_checkpoint: str = ""
+    behaviour_family: str = ""
+    behaviour_initialisation: str = ""
     seed: int = -1
     smax_version: str = field(default_factory=_jaxmarl_version)
     hissd_version: str = HISSD_VERSION
@@ -70,6 +77,8 @@ _TEXT_ATTRS = (
     "layout",
     "behaviour_policy",
     "behaviour_checkpoint",
+    "behaviour_family",  # absent from files written before families were named
+    "behaviour_initialisation",
     "smax_version",
     "hissd_version",
     "checksum",

@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from hissd.behavior.families import DEFAULT_FAMILY
 from hissd.envs.task_sets import get_task_set
 
 
@@ -36,8 +37,10 @@ TINY = DemoSettings(preset="tiny", episodes=16, overrides=("updates=10", "eval_e
                     reps=200, compile="fast")
 
 
-def run_demo(out: str | Path, tiny: bool = False, console=None) -> dict[str, Path]:
-    """Run the demo into ``out`` (data, runs, report); return the report's paths."""
+def run_demo(out: str | Path, tiny: bool = False, console=None,
+             family: str = DEFAULT_FAMILY) -> dict[str, Path]:  # fmt: skip
+    """Run the demo into ``out`` (data, runs, report) on the data of the behaviour
+    ``family``'s policies; return the report's paths."""
     from rich.console import Console
 
     from hissd.experiments.report import aggregate, per_task_table, write_report
@@ -57,11 +60,13 @@ def run_demo(out: str | Path, tiny: bool = False, console=None) -> dict[str, Pat
                   f"{settings.preset!r}, seed {settings.seed}; output in {out}")  # fmt: skip
     started = time.perf_counter()
     elapsed = lambda: f"[{time.perf_counter() - started:.0f} s]"
-    console.print(f"1/3 collecting the source datasets from behavior_policies/ {elapsed()}")
+    console.print(f"1/3 collecting the source datasets from behavior_policies/{family}/ "
+                  f"{elapsed()}")  # fmt: skip
     ensure_datasets(specs, str(data_dir), episodes=settings.episodes, console=console,
-                    compile_mode=settings.compile)
+                    compile_mode=settings.compile, family=family)  # fmt: skip
     console.print(f"2/3 training and evaluating on every source and unseen task {elapsed()}")
-    run_sweep(specs, results, str(data_dir), sweep_info={"demo": "tiny" if tiny else "demo"})
+    run_sweep(specs, results, str(data_dir),
+              sweep_info={"demo": "tiny" if tiny else "demo", "family": family})
     console.print(f"3/3 writing the report {elapsed()}")
     runs = [r for r in load_runs(results) if r.method in settings.methods]
     paths = write_report(runs, out, reps=settings.reps)

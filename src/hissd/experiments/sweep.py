@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hissd.behavior.families import DEFAULT_FAMILY
 from hissd.cores import available_cores
 from hissd.errors import HissdError
 from hissd.io import provenance, write_json
@@ -441,19 +442,30 @@ def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
 # ---------------------------------------------------------------------------------- sweep
 def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | Path | None = None,
                     episodes: int = 2000, collect: bool = True, console=None,
-                    compile_mode: str = "optimized") -> None:  # fmt: skip
+                    compile_mode: str = "optimized",
+                    family: str = DEFAULT_FAMILY) -> None:  # fmt: skip
     """Collect the source datasets the runs need and that are not on disk yet (or fail with
-    the command that would make them, when ``collect`` is False). MaMuJoCo datasets are
-    never collected here (their collector has its own sizes): a missing one fails."""
+    the command that would make them, when ``collect`` is False), from ``policy_dir``
+    (default: the behaviour ``family``'s policies). A SMAX dataset on disk made by another
+    family's policies is refused. MaMuJoCo datasets are never collected here (their
+    collector has its own sizes): a missing one fails."""
     from hissd.behavior.collect import collect_quality
-    from hissd.behavior.policies import DEFAULT_POLICY_DIR
+    from hissd.behavior.families import require_family_policies
     from hissd.data.catalog import dataset_path
+    from hissd.data.hdf5 import read_info
     from hissd.envs import get_task_set
 
     needed = sorted({(task, spec.quality, spec.task_set) for spec in specs
                      for task in get_task_set(spec.task_set).source})  # fmt: skip
     for task, quality, set_name in needed:
-        if dataset_path(data_dir, task, quality).exists():
+        path = dataset_path(data_dir, task, quality)
+        if path.exists():
+            smax = get_task_set(set_name).kind != "mamujoco"
+            made_by = read_info(path).behaviour_family if smax and policy_dir is None else ""
+            if made_by and made_by != family:
+                raise SweepError(f"{path}: field 'behaviour_family' is {made_by!r}, expected "
+                                 f"{family!r}; use --data with another directory or "
+                                 f"--family {made_by}")  # fmt: skip
             continue
         if get_task_set(set_name).kind == "mamujoco":
             raise SweepError(
@@ -463,10 +475,12 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
         if not collect:
             raise SweepError(
                 f"{dataset_path(data_dir, task, quality)}: missing; collect it with "
-                f"`hissd data collect --maps {task} --quality {quality}`"
+                f"`hissd data collect --maps {task} --quality {quality} --family {family} "
+                f"--out {data_dir}`"
             )
-        path = collect_quality(task, quality, data_dir, policy_dir or DEFAULT_POLICY_DIR,
-                               episodes, 0, compile_mode=compile_mode)  # fmt: skip
+        policies = policy_dir or require_family_policies(family, [task])
+        path = collect_quality(task, quality, data_dir, policies, episodes, 0,
+                               compile_mode=compile_mode)  # fmt: skip
         if console is not None:
             console.print(f"collected {path}")
 
