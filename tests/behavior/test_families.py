@@ -157,3 +157,12 @@ def test_cards_and_run_records_name_the_family_and_the_history(tmp_path):
     record = data_provenance(config, ["2s3z"])
     assert record["2s3z"]["family"] == "independent"
     assert record["2s3z"]["initialisation"] == info.behaviour_initialisation
+
+
+def test_the_committed_behaviour_summary_is_current():
+    """``behavior_policies/README.md`` is what ``hissd behavior summary`` writes from the
+    committed records (rerun it after an export)."""
+    from hissd.behavior.policies import DEFAULT_POLICY_DIR
+    from hissd.behavior.summary import summarise_policies
+
+    assert (DEFAULT_POLICY_DIR / "README.md").read_text() == summarise_policies(plot=False)

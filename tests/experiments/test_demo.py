@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from hissd.behavior.families import DEFAULT_FAMILY
 from hissd.cli import main
 from hissd.envs import get_task_set
 
@@ -27,3 +28,8 @@ def test_tiny_demo_trains_both_methods_and_reports_all_12_tasks(tmp_path, capsys
                              .read_text())  # fmt: skip
         assert set(summary["final"]) == set(tasks)
         assert all(r["invalid_actions"] == 0 for r in summary["final"].values())
+        # the record names the behaviour family and each policy's history
+        for source in get_task_set("marine-hard").source:
+            made_by = summary["data_provenance"][source]
+            assert made_by["family"] == DEFAULT_FAMILY
+            assert made_by["initialisation"] not in ("", "not recorded")

@@ -1,9 +1,11 @@
 """Where the behaviour policies live and which of a run's checkpoints make the data.
 
-The committed policies ship inside the package (``hissd/behavior_policies/<map>/``:
-``expert.msgpack``, ``medium.msgpack``, their JSON records, ``behavior.json`` with the
-learning curve and the choices, ``replay/`` chunks for medium-replay), so an installed
-``hissd`` finds them as well as a clone. Selection rules:
+The committed policies ship inside the package (SMAX maps in
+``hissd/behavior_policies/<family>/<map>/``, see :mod:`hissd.behavior.families`; MaMuJoCo
+tasks in ``hissd/behavior_policies/<task>/``: ``expert.msgpack``, ``medium.msgpack``,
+their JSON records, ``behavior.json`` with the learning curve and the choices,
+``replay/`` chunks for medium-replay), so an installed ``hissd`` finds them as well as a
+clone. Selection rules:
 
 - expert: the best of the learning curve, or, once :func:`reevaluate_expert` has run,
   the best of the curve's few best checkpoints re-evaluated on 1024 fresh episodes
@@ -34,7 +36,7 @@ SELECTION_FILE = "selection.json"
 REEVALUATION_EPISODES = 1024
 
 def checkpoint_name(checkpoint: Path) -> str:
-    """``behavior_policies/<map>/<quality>.msgpack`` for a committed policy (the same on
+    """``behavior_policies/<family>/<map>/<quality>.msgpack`` for a committed policy (the same on
     every machine and install), else the path: what a dataset card names."""
     root = DEFAULT_POLICY_DIR.parent
     resolved = Path(checkpoint).resolve()
@@ -120,7 +122,7 @@ def select_checkpoints(
     expert *data's* win rate where it is not the policy's own (the expert collected with
     rollout search): the medium is then chosen at half of the data's, since the datasets,
     not the policies, are what the medium is defined against. Works on a training run
-    directory and on an exported ``behavior_policies/<map>``.
+    directory and on an exported ``behavior_policies/<family>/<map>``.
     """
     run_dir = Path(run_dir)
     exported = run_dir / "behavior.json"

@@ -58,10 +58,11 @@ def plot_curve(meta: dict, path: Path) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
-def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
+def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR, plot: bool = True) -> str:
     """A Markdown table per behaviour family of the committed SMAX behaviour policies (each
     run's initialisation, steps, wall time, win-rate curve, expert and medium checkpoints,
-    against the expert targets), then the MaMuJoCo policies."""
+    against the expert targets), then the MaMuJoCo policies; ``plot``: also (re)write each
+    map's ``curve.png``."""
     policy_dir = Path(policy_dir)
     lines = [
         "# Behaviour policies", "",
@@ -84,13 +85,13 @@ def summarise_policies(policy_dir: str | Path = DEFAULT_POLICY_DIR) -> str:
         missing = sorted(set(EXPERT_TARGETS) - {meta["map"] for _, meta in family_metas})
         lines += ["", f"## Family `{family}`", "", f"{what[0].upper()}{what[1:]}."
                   + (f" No policy yet for {', '.join(missing)}." if missing else ""), ""]
-        lines += _win_rate_table(family_metas)
+        lines += _win_rate_table(family_metas, plot)
     own = [(path, meta) for path, meta in metas if meta.get("metric") != "return"]
     if own:  # exported outside any family (a user's own directory)
-        lines += ["", "## Outside the families", "", *_win_rate_table(own)]
+        lines += ["", "## Outside the families", "", *_win_rate_table(own, plot)]
     mujoco = [(path, meta) for path, meta in metas if meta.get("metric") == "return"]
     if mujoco:
-        lines += _returns_table(mujoco)
+        lines += _returns_table(mujoco, plot)
     return "\n".join(lines) + "\n"
 
 
@@ -108,7 +109,7 @@ def _initialisation(meta: dict, quality: str) -> str:
     return " -> ".join(step["map"] for step in history)
 
 
-def _win_rate_table(metas: list[tuple[Path, dict]]) -> list[str]:
+def _win_rate_table(metas: list[tuple[Path, dict]], plot: bool) -> list[str]:
     """One row per SMAX map (and its ``curve.png`` written beside it)."""
     lines = [
         "| map | learner | initialisation | target | expert (update) | medium (update) "
@@ -148,11 +149,12 @@ def _win_rate_table(metas: list[tuple[Path, dict]]) -> list[str]:
             f"| {steps} | {run['wall_s'] / 60:.0f} | {finished} "
             f"| {_sparkline(meta['curve'])} | {replay or '-'} |"
         )
-        plot_curve(meta, meta_path.parent / "curve.png")
+        if plot:
+            plot_curve(meta, meta_path.parent / "curve.png")
     return lines
 
 
-def _returns_table(metas: list[tuple[Path, dict]]) -> list[str]:
+def _returns_table(metas: list[tuple[Path, dict]], plot: bool) -> list[str]:
     """The MaMuJoCo runs (returns, not win rates; :mod:`hissd.behavior.export_sac`)."""
     lines = [
         "", "## MaMuJoCo (returns)", "",
@@ -177,5 +179,6 @@ def _returns_table(metas: list[tuple[Path, dict]]) -> list[str]:
             f"({medium['env_steps'] / 1e3:.0f}){second} | {run['env_steps']:,} "
             f"| {run['wall_s'] / 60:.0f} | {'yes' if run['finished'] else 'stopped'} | {curve} |"
         )
-        plot_curve(meta, meta_path.parent / "curve.png")
+        if plot:
+            plot_curve(meta, meta_path.parent / "curve.png")
     return lines
