@@ -30,7 +30,8 @@ MAT=(agent=mat hidden=64 lr=0.001 epochs=2 minibatches=2 clip=0.1 entropy_coef=0
 one() {  # one NAME MAP STEPS TARGET key=value ...
   local name=ppo_$1 map=$2 steps=$3 target=$4
   shift 4
-  if [ -f "runs/behavior/$name/summary.json" ]; then
+  # finished here, or finished and its records committed (behavior_runs/: no resume state)
+  if [ -f "runs/behavior/$name/summary.json" ] || [ -f "behavior_runs/$name/summary.json" ]; then
     echo "$name: finished, skipped"; return 0
   fi
   if [ ! -d "runs/behavior/$name" ] && [ -d "behavior_runs/$name" ]; then
