@@ -179,7 +179,8 @@ def _history(run_dir: Path, checkpoint: Path, out_dir: Path) -> list[dict]:
     if not init:
         return [step]
     roots = [DEFAULT_POLICY_DIR, Path(out_dir).resolve().parent.parent]
-    return [*(known_history(Path(init).parent.name, roots) or []), step]
+    parent = Path(init).parent.name if Path(init).suffix else Path(init).name  # a run's dir
+    return [*(known_history(parent, roots) or []), step]
 
 
 def _check_family(out_dir: Path, map_name: str, initialisation: dict) -> None:

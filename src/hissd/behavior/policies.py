@@ -47,6 +47,8 @@ def run_checkpoint_label(path: str | Path) -> str:
     """``RUN/ckpt_N.msgpack``: how cards and summaries name the checkpoint a run started
     from (``init_from``), without the machine's own directories."""
     path = Path(path)
+    if not path.suffix:  # the episode-batch learner starts from a run directory's last one
+        return f"{path.name} (its last checkpoint)"
     return f"{path.parent.name}/{path.name}"
 
 
@@ -241,11 +243,11 @@ def expert_search(policy_dir: Path) -> dict | None:
 def describe_behaviour_policy(checkpoint: Path) -> str:
     """What made the data, for the card; says when the policy is centralised."""
     meta = read_json(checkpoint.with_suffix(".json"), "behaviour checkpoint record")
-    if meta.get("format") == "hissd-mappo-v1":
-        return "MAPPO (hissd.behavior.mappo, decentralised actor)"
     init = meta.get("config", {}).get("init_from")
     # a policy started from another map's is not a from-scratch learner of this one
     start = f", fine-tuned from {run_checkpoint_label(init)}" if init else ""
+    if meta.get("format") == "hissd-mappo-v1":
+        return f"MAPPO (hissd.behavior.mappo{start}, decentralised actor)"
     if meta.get("centralised"):
         return (f"{meta['agent'].upper()} (hissd.behavior.ppo{start}), centralised: each "
                 "agent's action depends on every agent's observation and on the earlier "
