@@ -4,15 +4,26 @@
 # collected into runs/agreement/FAMILY/data when missing, reused from data/FAMILY when
 # there), then `hissd behavior agreement` for Marine-Easy, Marine-Hard and Stalker-Zealot
 # into results/behavior-agreement/FAMILY/TASK_SET/. Pinned to one core.
-#   scripts/behavior_agreement.sh FAMILY CORE [EPISODES]
+#   scripts/behavior_agreement.sh FAMILY CORE [EPISODES] [TASK_SET ...]
+# (default: all three task sets; one whose family lacks a source map's policy is skipped)
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
 family=$1 core=$2 episodes=${3:-500}
+shift $(( $# < 3 ? $# : 3 ))
+sets=("$@")
+[ ${#sets[@]} -gt 0 ] || sets=(marine-easy marine-hard stalker-zealot)
 data=runs/agreement/$family/data
 mkdir -p "$data"
-for set in marine-easy marine-hard stalker-zealot; do
+for set in "${sets[@]}"; do
   maps=$(python -c 'import sys; from hissd.envs import get_task_set
 print(" ".join(get_task_set(sys.argv[1]).source))' "$set")
+  missing=""
+  for map in $maps; do
+    [ -f "src/hissd/behavior_policies/$family/$map/expert.msgpack" ] || missing="$missing $map"
+  done
+  if [ -n "$missing" ]; then
+    echo "$set: skipped, the $family family has no policy yet for$missing"; continue
+  fi
   for map in $maps; do
     [ -f "$data/$map/expert.h5" ] && continue
     if [ -f "data/$family/$map/expert.h5" ]; then
