@@ -116,11 +116,13 @@ def replace(text: str, name: str, lines: list[str]) -> str:
     return text[:start] + block + text[stop:]
 
 
+def render(text: str) -> str:
+    """``text`` (the page) with its generated sections written from the records."""
+    return replace(replace(text, "independent", status()), "agreement", agreements())
+
+
 def main() -> None:
-    text = PAGE.read_text()
-    text = replace(text, "independent", status())
-    text = replace(text, "agreement", agreements())
-    PAGE.write_text(text)
+    PAGE.write_text(render(PAGE.read_text()))
 
 
 if __name__ == "__main__":

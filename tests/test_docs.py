@@ -1,5 +1,6 @@
 """The docs pages' numbers against the committed records they quote."""
 
+import importlib.util
 import re
 from pathlib import Path
 
@@ -23,9 +24,15 @@ def matrix_rows(markdown: str) -> list[str]:
     return rows
 
 
-def test_the_behaviour_page_has_no_unfilled_section():
+def test_the_behaviour_page_is_what_its_generator_writes_from_the_records():
+    """The generated sections (the independent family's status and datasets, the agreement
+    matrices) are current: rerun ``python scripts/write_behavior_docs.py`` otherwise."""
+    spec = importlib.util.spec_from_file_location(
+        "write_behavior_docs", ROOT / "scripts" / "write_behavior_docs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
     text = BEHAVIOUR_PAGE.read_text()
-    assert not re.search(r"\b[A-Z]+_[A-Z_]+\b", text.replace("DEFAULT_FAMILY", ""))
+    assert module.render(text) == text
 
 
 @pytest.mark.parametrize("path", AGREEMENTS, ids=[f"{p.parent.parent.name}/{p.parent.name}"

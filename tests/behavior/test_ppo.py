@@ -100,7 +100,8 @@ def test_resumed_training_equals_uninterrupted_training(tmp_path):
     policy, _ = load_actor(out / "expert.msgpack")
     assert type(policy).__name__ == "EntityPolicy"
     table = summarise_policies(tmp_path / "policies")
-    assert "| 3m | PPO, MAPPO | 0.95" in table and (out / "curve.png").stat().st_size > 1000
+    assert "| 3m | PPO, MAPPO | from scratch | 0.95" in table
+    assert (out / "curve.png").stat().st_size > 1000
 
 
 @pytest.mark.xdist_group("ppo_learns")
