@@ -87,8 +87,9 @@ def status() -> list[str]:
             f"| {card_field(card, 'Checksum (sha256)')[:18]}…` |"
         )
     if missing:
-        lines += ["", f"Not yet in the family: {', '.join(missing)} (their runs are under way; "
-                  "the session notes say where each stands)."]
+        runs = "its run is" if len(missing) == 1 else "their runs are"
+        lines += ["", f"Not yet in the family: {', '.join(missing)} ({runs} under way; the "
+                  "session notes say where it stands)."]
     return lines
 
 
