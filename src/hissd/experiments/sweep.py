@@ -459,22 +459,22 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
                      for task in get_task_set(spec.task_set).source})  # fmt: skip
     for task, quality, set_name in needed:
         path = dataset_path(data_dir, task, quality)
+        mujoco = get_task_set(set_name).kind == "mamujoco"
         if path.exists():
-            smax = get_task_set(set_name).kind != "mamujoco"
-            made_by = read_info(path).behaviour_family if smax and policy_dir is None else ""
+            made_by = read_info(path).behaviour_family if not mujoco and policy_dir is None else ""
             if made_by and made_by != family:
                 raise SweepError(f"{path}: field 'behaviour_family' is {made_by!r}, expected "
                                  f"{family!r}; use --data with another directory or "
                                  f"--family {made_by}")  # fmt: skip
             continue
-        if get_task_set(set_name).kind == "mamujoco":
+        if mujoco:
             raise SweepError(
-                f"{dataset_path(data_dir, task, quality)}: missing; collect it with "
+                f"{path}: missing; collect it with "
                 f"`hissd data collect --task-set {set_name} --maps {task} --quality {quality}`"
             )
         if not collect:
             raise SweepError(
-                f"{dataset_path(data_dir, task, quality)}: missing; collect it with "
+                f"{path}: missing; collect it with "
                 f"`hissd data collect --maps {task} --quality {quality} --family {family} "
                 f"--out {data_dir}`"
             )
