@@ -12,15 +12,15 @@ import json
 import re
 from pathlib import Path
 
+from hissd.behavior.policies import EXPERT_TARGETS as TARGETS
+from hissd.data.episodes import QUALITIES
+
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "behavior-policies.md"
 POLICIES = ROOT / "src" / "hissd" / "behavior_policies"
 CARDS = ROOT / "results" / "datasets-independent"
 AGREEMENTS = ROOT / "results" / "behavior-agreement"
-SOURCE_MAPS = ("3m", "5m", "10m", "5m_vs_6m", "9m_vs_10m", "2s3z", "2s4z", "3s5z")
-TARGETS = {"3m": 0.95, "5m": 0.95, "10m": 0.95, "2s3z": 0.95, "2s4z": 0.95, "3s5z": 0.95,
-           "9m_vs_10m": 0.90, "5m_vs_6m": 0.70}
-QUALITIES = ("expert", "medium", "medium-expert", "medium-replay")
+SOURCE_MAPS = ("3m", "5m", "10m", "5m_vs_6m", "9m_vs_10m", "2s3z", "2s4z", "3s5z")  # page order
 
 
 def card_field(card: str, name: str) -> str:
