@@ -42,6 +42,17 @@ def test_a_few_updates_lower_the_training_loss(name):
 
 
 @pytest.mark.parametrize("name", ALL)
+def test_numerics_are_the_recorded_ones(name):
+    """Metrics of the first 3 updates and state checksums (tests/methods/numerics.py)."""
+    from numerics import check_or_record, numbers
+
+    from conftest import _tiny_training
+
+    _, _, states, metrics = _tiny_training(name)
+    check_or_record(name, numbers(metrics, states[3], states[-1]))
+
+
+@pytest.mark.parametrize("name", ALL)
 def test_update_keeps_the_state_types_so_the_step_compiles_once(name):
     from conftest import _tiny_training
 

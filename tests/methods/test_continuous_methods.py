@@ -44,7 +44,18 @@ def trained(name: str, updates: int = 40):
     for i in range(updates):
         state, m = step(state, sampler.data, key, i)
         metrics.append(jax.device_get(m))
+        if i + 1 == 3:
+            AFTER_3_UPDATES[name] = state
     return method, sampler, first, state, metrics
+
+
+AFTER_3_UPDATES: dict = {}  # trained()'s state after its third update, per method
+
+
+def trained_states(name: str):
+    """``(state after 3 updates, final state)`` of :func:`trained`."""
+    final = trained(name)[3]
+    return AFTER_3_UPDATES[name], final
 
 
 @pytest.mark.parametrize("name", CONTINUOUS)
@@ -53,6 +64,16 @@ def test_a_few_updates_lower_the_loss(name):
     losses = np.array([float(m["loss"]) for m in metrics])
     assert np.all(np.isfinite(losses))
     assert np.mean(losses[-5:]) < np.mean(losses[:5])
+
+
+@pytest.mark.parametrize("name", CONTINUOUS)
+def test_numerics_are_the_recorded_ones(name):
+    """Metrics of the first 3 updates and state checksums (tests/methods/numerics.py)."""
+    from numerics import check_or_record, numbers
+
+    *_, metrics = trained(name)
+    states = trained_states(name)
+    check_or_record(name, numbers(metrics, states[0], states[1]))
 
 
 @pytest.mark.parametrize("name", CONTINUOUS)
