@@ -1,7 +1,7 @@
-"""HiSSD on MaMuJoCo (hissd-mujoco): each loss term against values computed by hand; the
-method's losses are those terms on its own networks' outputs; every term falls on a
-fixed tiny batch; an acting agent's data action moves the loss, the disabled agent's does
-not; an agent acts from its own features only; the paper preset holds the paper's values;
+"""HiSSD on MaMuJoCo (hissd-mujoco): the method's losses are its terms (checked by hand in
+tests/methods/test_losses.py) on its own networks' outputs; every term falls on a fixed
+tiny batch; an acting agent's data action moves the loss, the disabled agent's does not;
+an agent acts from its own features only; the paper preset holds the paper's values;
 `hissd train --method hissd-mujoco` runs end to end. (The tests every MaMuJoCo method
 passes, hissd-mujoco included: tests/methods/test_continuous_methods.py.)"""
 
@@ -16,73 +16,9 @@ import pytest
 from hissd.config import ConfigError
 from hissd.data.continuous_sampler import TransitionSampler
 from hissd.methods import build
-from hissd.methods import hissd as smax_hissd
-from hissd.methods.hissd import expectile_error
-from hissd.methods.hissd_continuous import (
-    ValueNet,
-    action_error,
-    features,
-    info_nce,
-    planner_error,
-    prediction_error,
-    value_error,
-)
+from hissd.methods.hissd_continuous import ValueNet, features
 
 NAME = "hissd-mujoco"
-
-
-# ---------------------------------------------------------------- the terms, by hand
-def test_value_error_is_the_expectile_of_the_td_error():
-    # u = 1 + 0.5 * 4 - 1 = 2 (weight eps = 0.9); u = 0 + 0 - 1 = -1 (weight 0.1)
-    got = value_error(jnp.array([1.0, 0.0]), jnp.array([1.0, 0.0]), jnp.array([4.0, 10.0]),
-                      jnp.array([1.0, 1.0]), gamma=0.5, expectile=0.9)  # fmt: skip
-    np.testing.assert_allclose(got, [0.9 * 4.0, 0.1 * 1.0], rtol=1e-6)
-    np.testing.assert_allclose(expectile_error(jnp.array(-3.0), 0.9), 0.9, rtol=1e-6)
-
-
-def test_prediction_error_averages_each_prediction_per_feature():
-    next_state, state = jnp.array([1.0, 2.0]), jnp.zeros(2)  # (1 + 4) / 2 = 2.5
-    local, target = jnp.array([[1.0, 1.0], [0.0, 2.0]]), jnp.zeros((2, 2))  # (1+1+0+4)/4 = 1.5
-    error, state_error, local_error = prediction_error(next_state, local, state, target)
-    np.testing.assert_allclose([error, state_error, local_error], [4.0, 2.5, 1.5], rtol=1e-6)
-    # each state feature in units of its scale: (1 / 1)^2 and (2 / 2)^2 average to 1
-    error, state_error, _ = prediction_error(next_state, local, state, target, jnp.array([1, 2]))
-    np.testing.assert_allclose([error, state_error], [2.5, 1.0], rtol=1e-6)
-
-
-def test_planner_error_weighs_by_the_clipped_exponentiated_advantage_without_gradient():
-    # A = 1 + 0.9 * 10 - 1 = 9: w = exp(9 / 10); A = 1 + 0.9 * 1000 - 1 = 900: w = w_max
-    reward, not_done, value = jnp.ones(2), jnp.ones(2), jnp.ones(2)
-    local_value, error = jnp.array([10.0, 1000.0]), jnp.array([3.0, 3.0])
-    weighted, weight = planner_error(reward, not_done, local_value, value, error,
-                                     gamma=0.9, alpha=10.0, w_max=100.0)  # fmt: skip
-    np.testing.assert_allclose(weight, [np.exp(0.9), 100.0], rtol=1e-6)
-    np.testing.assert_allclose(weighted, [3 * np.exp(0.9), 300.0], rtol=1e-6)
-    # a terminal transition does not bootstrap: A = 1 - 1 = 0, w = 1
-    _, terminal = planner_error(reward, jnp.zeros(2), local_value, value, error, 0.9, 10.0, 100.0)
-    np.testing.assert_allclose(terminal, [1.0, 1.0])
-    # the weight is a constant of the step: the gradient reaches the error only
-    grad = jax.grad(lambda v, e: planner_error(reward, not_done, v, value, e, 0.9, 10.0,
-                                               100.0)[0].sum(), argnums=(0, 1))  # fmt: skip
-    d_value, d_error = grad(local_value, error)
-    np.testing.assert_allclose(d_value, 0.0)
-    np.testing.assert_allclose(d_error, [np.exp(0.9), 100.0], rtol=1e-6)
-
-
-def test_action_error_leaves_out_the_masked_dimensions():
-    got = action_error(jnp.array([0.5, 0.2]), jnp.array([0.0, 1.0]), jnp.array([1.0, 0.0]))
-    np.testing.assert_allclose(got, [0.25, 0.0])
-
-
-def test_info_nce_by_hand():
-    # sim(q, k+) = 1, sim(q, k-) = 0 at temperature 1: -log(e / (e + 1)) = log(1 + 1/e)
-    q, positive, negatives = jnp.array([[2.0, 0.0]]), jnp.array([[1.0, 0.0]]), jnp.eye(2)[1:]
-    np.testing.assert_allclose(info_nce(q, positive, negatives, 1.0), np.log1p(np.exp(-1.0)),
-                               rtol=1e-6)  # fmt: skip
-    # the SMAX HiSSD's InfoNCE in value (there the similarities are broadcast products)
-    q, positive, negatives = jax.random.normal(jax.random.PRNGKey(0), (3, 8, 4))
-    np.testing.assert_allclose(info_nce(q, positive, negatives, 0.1),
-                               smax_hissd.info_nce(q, positive, negatives, 0.1), rtol=1e-5)
 
 
 # ---------------------------------------------------------------- the method's losses

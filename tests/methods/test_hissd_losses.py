@@ -5,23 +5,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hissd.envs.tokens import StateTokens
 from hissd.methods.common import masked_average, masked_sum, momentum_update
-from hissd.methods.hissd import (
+from hissd.methods.losses import (
     behaviour_cloning_nll,
     choose_negatives,
-    expectile_error,
+    entity_prediction_error,
+    expectile_loss,
     info_nce,
     planner_weight,
     positive_partners,
-    prediction_error,
 )
 
 
-def expectile_loss(u, mask, eps):
+def masked_expectile_loss(u, mask, eps):
     """Eq. 3 as the update computes it: the masked sum of the per-sample term over the
     number of real samples."""
-    return masked_sum(expectile_error(u, eps), mask) / mask.sum()
+    return masked_sum(expectile_loss(u, eps), mask) / mask.sum()
 
 
 def test_expectile_weights_fall_on_the_right_signs():
@@ -29,8 +28,8 @@ def test_expectile_weights_fall_on_the_right_signs():
     mask = jnp.array([True, True, True, False])
     # target above V (u > 0) weighs eps = 0.9, below weighs 1 - eps = 0.1; masked out: 5.0
     expected = (0.9 * 4.0 + 0.1 * 4.0 + 0.9 * 1.0) / 3
-    np.testing.assert_allclose(expectile_loss(u, mask, 0.9), expected, rtol=1e-6)
-    grad = jax.grad(lambda x: expectile_loss(x, mask, 0.9))(u)
+    np.testing.assert_allclose(masked_expectile_loss(u, mask, 0.9), expected, rtol=1e-6)
+    grad = jax.grad(lambda x: masked_expectile_loss(x, mask, 0.9))(u)
     expected_grad = [2 * 0.9 * 2 / 3, -2 * 0.1 * 2 / 3, 2 * 0.9 / 3, 0.0]
     np.testing.assert_allclose(grad, expected_grad, rtol=1e-6)
 
@@ -51,17 +50,16 @@ def test_planner_weight_is_clipped_and_carries_no_gradient():
 def test_prediction_error_averages_units_and_agents_that_exist():
     # one transition, 2 ally slots (the second does not exist), 1 enemy, 2 features;
     # local information of width 2 for 2 agents, the second dead
-    states = StateTokens(
-        allies=jnp.array([[1.0, 1.0], [9.0, 9.0]]), enemies=jnp.array([[0.0, 2.0]]),
-        ally_alive=jnp.array([True, False]), enemy_alive=jnp.array([True]),
-    )  # fmt: skip
+    allies, enemies = jnp.array([[1.0, 1.0], [9.0, 9.0]]), jnp.array([[0.0, 2.0]])
+    ally_exists, enemy_exists = jnp.array([True, False]), jnp.array([True])
+    agent_alive = jnp.array([True, False])
     next_local, local_target = jnp.array([[3.0, 1.0], [100.0, 0.0]]), jnp.zeros((2, 2))
     local_target = local_target.at[0, 0].set(1.0)
-    error, state_err, local_err = prediction_error(
+    error, state_err, local_err = entity_prediction_error(
         next_allies=jnp.array([[0.0, 1.0], [0.0, 0.0]]), next_enemies=jnp.array([[0.0, 0.0]]),
-        next_local=next_local, states=states, local_target=local_target,
-        ally_exists=jnp.array([True, False]), enemy_exists=jnp.array([True]),
-        agent_alive=jnp.array([True, False]),
+        next_local=next_local, ally_target=allies, enemy_target=enemies,
+        local_target=local_target, ally_exists=ally_exists, enemy_exists=enemy_exists,
+        agent_alive=agent_alive,
     )  # fmt: skip
     # one scale, the mean squared error per feature: state, ally (1^2 + 0^2) / 2 and enemy
     # (0^2 + 2^2) / 2 over the 2 existing units; local, ((3 - 1)^2 + 1^2) / 2 over the one
@@ -69,10 +67,9 @@ def test_prediction_error_averages_units_and_agents_that_exist():
     np.testing.assert_allclose(state_err, (0.5 + 2.0) / 2, rtol=1e-6)
     np.testing.assert_allclose(local_err, 2.5, rtol=1e-6)
     np.testing.assert_allclose(error, 1.25 + 2.5, rtol=1e-6)
-    local_only, _, _ = prediction_error(
-        jnp.zeros((2, 2)), jnp.zeros((1, 2)), next_local, states, local_target,
-        jnp.array([True, False]), jnp.array([True]), jnp.array([True, False]),
-        state_prediction=False,
+    local_only, _, _ = entity_prediction_error(
+        jnp.zeros((2, 2)), jnp.zeros((1, 2)), next_local, allies, enemies, local_target,
+        ally_exists, enemy_exists, agent_alive, state_prediction=False,
     )  # fmt: skip
     np.testing.assert_allclose(local_only, 2.5, rtol=1e-6)  # no-prediction: no state term
 

@@ -10,7 +10,8 @@ import pytest
 from hissd.envs import TokenLayout, get_map
 from hissd.envs.tokens import ObservationTokens
 from hissd.evaluation import evaluate
-from hissd.methods.hissd import ForwardPredictor, Hissd, HissdConfig, TaskSkillEncoder
+from hissd.methods.hissd import Hissd, HissdConfig
+from hissd.methods.hissd_nets import ForwardPredictor, TaskSkillEncoder
 
 TINY = HissdConfig(dim=16, mlp_dim=32)
 

@@ -34,6 +34,7 @@ from hissd.methods.common import (
     recurrent_unroll,
     task_mean,
 )
+from hissd.methods.losses import returns_to_go
 from hissd.nets import EntityActionHead, RecurrentEntityEncoder
 from hissd.policy import select_actions
 
@@ -71,12 +72,6 @@ class BcState:
     opt_state: Any
     target_return: jax.Array  # best episode return seen (BC-r's evaluation target)
     step: jax.Array
-
-
-def returns_to_go(reward: jax.Array, filled: jax.Array) -> jax.Array:
-    """``R_t = sum_{t' >= t} r_t'`` over the real steps of ``[B, H]`` episodes."""
-    r = jnp.where(filled, reward, 0.0)
-    return jnp.flip(jnp.cumsum(jnp.flip(r, -1), -1), -1) * filled
 
 
 class BehaviourCloning:

@@ -1,5 +1,6 @@
 """Pieces every offline method shares: transitions of a task batch, task-weighted masked
-averages, the recurrent unroll over time, and small pure loss functions."""
+averages, the recurrent unroll over time, shape-invariant random draws and the
+optimisers. The loss terms themselves are in :mod:`hissd.methods.losses`."""
 
 from __future__ import annotations
 
@@ -120,12 +121,6 @@ def action_log_likelihood(
 def agent_q_values(q: jax.Array, actions: jax.Array) -> jax.Array:
     """``Q_k(o, a_k)``: the value of each agent's data action, ``[..., K]``."""
     return jnp.take_along_axis(q, actions[..., None], -1)[..., 0]
-
-
-def conservative_penalty(q: jax.Array, avail: jax.Array, actions: jax.Array) -> jax.Array:
-    """CQL(H) regulariser (Kumar et al., 2020, Eq. 4) per agent:
-    ``logsumexp_a Q(o, a) - Q(o, a_data)`` over the available actions, ``[..., K]``."""
-    return jax.nn.logsumexp(masked_logits(q, avail), axis=-1) - agent_q_values(q, actions)
 
 
 def split_microbatches(t: Transitions, parts: int) -> Transitions:

@@ -1,8 +1,10 @@
 """HiSSD: hierarchical and separate skill discovery (Liu et al., ICLR 2025, section 4 and
 Eqs. 3, 6, 8, 9; docs/design.md sections 4-5).
 
-Reads top to bottom: config, networks, the three losses (small pure functions, each
-citing its equation), the update step, the policy.
+Reads top to bottom: config, the update step with its three losses, the policy. The
+networks are in :mod:`hissd.methods.hissd_nets`, each equation's term (a small pure
+function citing it) in :mod:`hissd.methods.losses`, shared with the MaMuJoCo variant
+(:mod:`hissd.methods.hissd_continuous`).
 
 High-level planner: a recurrent *common skill encoder* ``pi_h`` turns each agent's tokens
 and history into common skill tokens ``c_t^k`` (we keep the whole set of output tokens:
@@ -47,7 +49,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
@@ -55,13 +56,11 @@ from flax import struct
 
 from hissd.config import ConfigError
 from hissd.data.sampler import TaskBatches
-from hissd.envs.maps import STATE_UNIT_FEATURES
-from hissd.envs.tokens import ObservationTokens, StateTokens
+from hissd.envs.tokens import ObservationTokens
 from hissd.methods.base import MethodConfig
 from hissd.methods.common import (
     Transitions,
     accumulate,
-    action_log_likelihood,
     agent_step_tokens,
     clipped_adamw,
     masked_sum,
@@ -72,13 +71,23 @@ from hissd.methods.common import (
     transitions,
     uniform_true_cells,
 )
-from hissd.nets import (
-    MLP,
-    AttentionMixer,
-    EntityActionHead,
-    EntityTransformer,
-    ObservationEncoder,
+from hissd.methods.hissd_nets import (
+    ActionDecoder,
+    CommonSkillEncoder,
+    ForwardPredictor,
+    TaskSkillEncoder,
+    ValueNet,
 )
+from hissd.methods.losses import (
+    behaviour_cloning_nll,
+    byol_loss,
+    entity_prediction_error,
+    hissd_planner_error,
+    hissd_value_error,
+    multi_task_info_nce,
+    positive_partners,
+)
+from hissd.nets import MLP
 from hissd.policy import select_actions
 
 
@@ -112,251 +121,6 @@ class HissdConfig(MethodConfig):
     negative_fraction: float = 1.0  # 0.5: half the negatives (half-negative)
     contrastive: str = "infonce"  # "l2": BYOL-style, no negatives (l2-loss)
     task_specific: bool = True  # False: no task-specific skill z, no contrastive term
-
-
-# -------------------------------------------------------------------------------- networks
-def _encoder(config: HissdConfig) -> ObservationEncoder:
-    return ObservationEncoder(config.dim, config.heads, config.layers, config.mlp_dim)
-
-
-class CommonSkillEncoder(nn.Module):
-    """``pi_h(o_t^k, h_{t-1}^k) -> (c_t^k, h_t^k)``: common skill tokens and new history."""
-
-    config: HissdConfig
-
-    @nn.compact
-    def __call__(self, tokens: ObservationTokens, history: jax.Array):
-        ones = jnp.ones((*history.shape[:-1], 1), jnp.bool_)
-        out = _encoder(self.config)(tokens, (history[..., None, :],), (ones,))
-        return out[..., :-1, :], out[..., -1, :]
-
-
-class ForwardPredictor(nn.Module):
-    """``f_phi(c_t^{1:K}) -> (s'_{t+1} ally units, s'_{t+1} enemy units, l_{t+1}^{1:K})``;
-    a unit's prediction has ``state_features`` numbers, the width of the data's state
-    tokens (SMAX's ``STATE_UNIT_FEATURES``, or a SMAC map's)."""
-
-    config: HissdConfig
-
-    @nn.compact
-    def __call__(
-        self, skill: jax.Array, tokens: ObservationTokens,
-        state_features: int = STATE_UNIT_FEATURES,
-    ):  # fmt: skip
-        c = self.config
-        allies = tokens.allies.shape[-2]
-        own_skill = skill[..., 0, :]  # [..., K, D]
-        enemy_skill = jnp.swapaxes(skill[..., 1 + allies :, :], -3, -2)  # [..., E, K, D]
-        seen = jnp.swapaxes(tokens.enemy_mask, -2, -1) & tokens.agent_alive[..., None, :]
-        # stage 1: what the agents know of each enemy, merged across agents
-        merged = EntityTransformer(c.dim, c.heads, 1, c.mlp_dim, name="merge_enemies")(
-            enemy_skill, seen | ~seen.any(-1, keepdims=True)
-        )
-        weight = seen[..., None].astype(merged.dtype)
-        merged = (merged * weight).sum(-2) / jnp.maximum(weight.sum(-2), 1.0)  # [..., E, D]
-        # stage 2: allies with the merged enemy tokens; dead agents are no keys (their tokens
-        # change nobody's prediction), a row keeps one key so that its softmax is defined
-        k = own_skill.shape[-2]
-        enemy_exists = jnp.broadcast_to(tokens.enemy_exists, merged.shape[:-1])
-        x = jnp.concatenate([own_skill, merged], axis=-2)
-        mask = jnp.concatenate([tokens.agent_alive, enemy_exists], axis=-1)
-        mask = mask | (~mask.any(-1, keepdims=True) & (jnp.arange(mask.shape[-1]) == 0))
-        out = EntityTransformer(c.dim, c.heads, 1, c.mlp_dim, name="allies_enemies")(x, mask)
-        next_allies = MLP((c.mlp_dim, state_features), name="ally_state")(out[..., :k, :])
-        next_enemies = MLP((c.mlp_dim, state_features), name="enemy_state")(out[..., k:, :])
-        next_local = MLP((c.mlp_dim, c.dim), name="local_information")(out[..., :k, :])
-        return next_allies, next_enemies, next_local
-
-
-class ValueNet(nn.Module):
-    """``e(o)``, per-agent values ``v(e)`` and ``V_tot = mixer(v^{1:K}, s)``."""
-
-    config: HissdConfig
-
-    def setup(self):
-        c = self.config
-        self.encoder = _encoder(c)
-        self.head = MLP((c.mlp_dim, 1))
-        self.mixer = AttentionMixer(c.dim, c.heads, c.mlp_dim)
-
-    def embed(self, tokens: ObservationTokens) -> jax.Array:
-        return self.encoder(tokens)[..., 0, :]  # the own token's output, [..., K, D]
-
-    def total(self, embedding: jax.Array, states: StateTokens, agent_mask: jax.Array):
-        values = self.head(embedding)[..., 0]
-        return self.mixer(
-            values, states.allies, states.enemies, states.ally_alive, states.enemy_alive,
-            agent_mask,
-        )  # fmt: skip
-
-    def __call__(self, tokens, states, agent_mask):
-        return self.total(self.embed(tokens), states, agent_mask)
-
-
-class TaskSkillEncoder(nn.Module):
-    """``g_omega(o_t^k) -> z_t^k`` (no recurrence) and its contrastive projection head."""
-
-    config: HissdConfig
-
-    def setup(self):
-        self.encoder = _encoder(self.config)
-        self.projection = MLP((self.config.dim, self.config.dim))
-
-    def __call__(self, tokens: ObservationTokens) -> jax.Array:
-        return self.encoder(tokens)[..., 0, :]
-
-    def project(self, z: jax.Array) -> jax.Array:
-        return self.projection(z)
-
-    def encode_and_project(self, tokens: ObservationTokens) -> jax.Array:
-        return self.project(self(tokens))
-
-
-class ActionDecoder(nn.Module):
-    """``pi_l(a | o, c, z)``: logits ``[..., K, 5 + E]`` over tokens [own, allies, enemies,
-    common skill tokens, history], each output token concatenated with ``z``.
-
-    Ablations: without planning the common skill tokens are left out (the planner's
-    encoder then only supplies the history); without task-specific skills ``z`` is."""
-
-    config: HissdConfig
-
-    @nn.compact
-    def __call__(self, tokens, skill, history, task_skill):
-        c = self.config
-        ones = jnp.ones((*history.shape[:-1], 1), jnp.bool_)
-        extra, masks = [history[..., None, :]], [ones]
-        if c.planning:
-            extra.insert(0, nn.Dense(c.dim, name="common_skill")(skill))
-            masks.insert(0, jnp.concatenate([ones, tokens.ally_mask, tokens.enemy_mask], -1))
-        out = _encoder(c)(tokens, tuple(extra), tuple(masks))
-        return EntityActionHead(c.mlp_dim, name="actions")(
-            out, tokens.allies.shape[-2], tokens.enemies.shape[-2],
-            task_skill if c.task_specific else None,
-        )  # fmt: skip
-
-
-# ---------------------------------------------------------------------------------- losses
-# Each equation is a function of one sample (transition or agent-step). The update sums
-# them over the masked samples of every slice, each task's samples weighted by
-# ``1 / (tasks * that task's samples in the whole batch)`` (``task_weights``,
-# ``accumulate``): the paper's sum over tasks of per-task expectations, every task weighing
-# the same. The tests check these same functions against values computed by hand.
-def expectile_error(u: jax.Array, expectile: float) -> jax.Array:
-    """The per-sample term of the IQL value loss, HiSSD Eq. 3 (Kostrikov et al., 2022,
-    Eq. 5): ``|eps - 1(u < 0)| * u^2`` with ``u = r + gamma * Vbar(s') - V(s)``.
-
-    With ``eps = 0.9``, samples whose target lies above V weigh 0.9 and those below 0.1,
-    so V approaches an upper expectile of the in-data returns (averaged per sample, not
-    reduced to one scalar per batch first as in the authors' code).
-    """
-    return jnp.abs(expectile - (u < 0).astype(u.dtype)) * u**2
-
-
-def planner_weight(advantage: jax.Array, alpha: float, w_max: float) -> jax.Array:
-    """HiSSD Eq. 6 weight ``min(exp(A / alpha), w_max)``, per sample, without gradient."""
-    return jax.lax.stop_gradient(jnp.minimum(jnp.exp(advantage / alpha), w_max))
-
-
-def prediction_error(
-    next_allies: jax.Array,  # [..., K, F] predicted ally units of s'_{t+1}
-    next_enemies: jax.Array,  # [..., E, F]
-    next_local: jax.Array,  # [..., K, D] predicted l_{t+1}^k
-    states: StateTokens,  # the data's s_{t+1}
-    local_target: jax.Array,  # [..., K, D] sg(e_bar(o_{t+1}^k))
-    ally_exists: jax.Array,  # [..., K]
-    enemy_exists: jax.Array,  # [..., E]
-    agent_alive: jax.Array,  # [..., K] agents whose local information is predicted
-    state_prediction: bool = True,
-) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """The bracket of HiSSD Eq. 6 per transition, ``-log f(s'|c) - log f(l|c)`` as squared
-    errors on one scale, the mean squared error per feature: the state term averages over
-    the ``F`` features of every unit that exists, the local term over the ``D`` dimensions
-    of every alive agent's ``l``. Returns ``(error, state_error, local_error)``; without
-    ``state_prediction`` (the no-prediction ablation) the error is the local term alone.
-
-    The paper writes the two log-likelihoods side by side without weights or variances, so
-    their balance is left open. Gaussians of one fixed variance per feature give squared
-    errors summed over features, which lets the term with more numbers dominate: summed over
-    a unit's ``STATE_UNIT_FEATURES`` (10) features and the 64 dimensions of ``l``, the local
-    term was ~5.45 and the state term ~0.18 in a small run (~3% of the loss, so the
-    no-prediction ablation barely differed from HiSSD). Averaging per feature weighs the
-    two predictions alike.
-    """
-    ally_err = ((next_allies - states.allies) ** 2).mean(-1)
-    enemy_err = ((next_enemies - states.enemies) ** 2).mean(-1)
-    units = ally_exists.sum(-1) + enemy_exists.sum(-1)
-    state_err = (ally_err * ally_exists).sum(-1) + (enemy_err * enemy_exists).sum(-1)
-    state_err = state_err / jnp.maximum(units, 1)
-    local_err = ((next_local - local_target) ** 2).mean(-1)
-    local_err = (local_err * agent_alive).sum(-1) / jnp.maximum(agent_alive.sum(-1), 1)
-    error = state_err + local_err if state_prediction else local_err
-    return error, state_err, local_err
-
-
-def cosine_similarity(a: jax.Array, b: jax.Array) -> jax.Array:
-    a = a / jnp.maximum(jnp.linalg.norm(a, axis=-1, keepdims=True), 1e-8)
-    b = b / jnp.maximum(jnp.linalg.norm(b, axis=-1, keepdims=True), 1e-8)
-    return (a * b).sum(-1)
-
-
-def info_nce(
-    query: jax.Array,  # [Q, D]
-    positive: jax.Array,  # [Q, D]
-    negatives: jax.Array,  # [M, D]
-    temperature: float,
-) -> jax.Array:
-    """InfoNCE, HiSSD Eq. 8 (van den Oord et al., 2018):
-    ``-mean log exp(sim(q, k+) / s) / (exp(sim(q, k+) / s) + sum_k- exp(sim(q, k-) / s))``
-    with cosine similarities; every query shares the same negatives."""
-    positive_logit = cosine_similarity(query, positive) / temperature  # [Q]
-    negative_logits = cosine_similarity(query[:, None, :], negatives[None, :, :]) / temperature
-    logits = jnp.concatenate([positive_logit[:, None], negative_logits], axis=1)
-    return -(positive_logit - jax.nn.logsumexp(logits, axis=1)).mean()
-
-
-def byol_loss(prediction: jax.Array, target: jax.Array) -> jax.Array:
-    """BYOL's regression loss (Grill et al., 2020, Eq. 2), the l2-loss ablation of Eq. 8:
-    ``mean ||q/|q| - k/|k|||^2 = mean(2 - 2 cos(q, k))`` between the online predictor's
-    output ``q`` on the query's projection and the momentum projection ``k``, no negatives."""
-    return (2.0 - 2.0 * cosine_similarity(prediction, target)).mean()
-
-
-def positive_partners(key: jax.Array, alive: jax.Array, agent: jax.Array) -> jax.Array:
-    """For each query agent ``agent [n]`` with the alive agents of its step ``alive [n, K]``:
-    another alive agent drawn uniformly, or the agent itself where no other is alive."""
-    slots = jnp.arange(alive.shape[-1])
-    others = alive & (slots != agent[:, None])
-    candidates = jnp.where(others.any(-1, keepdims=True), others, slots == agent[:, None])
-    return jax.random.categorical(key, jnp.where(candidates, 0.0, -jnp.inf))
-
-
-def choose_negatives(
-    key: jax.Array, positives: Sequence[jax.Array], task: int, fraction: float
-) -> jax.Array:
-    """The negatives of task ``task``'s queries: from every other task ``j`` a random subset
-    of ``round(fraction * n_j)`` (at least one) of its ``n_j`` positives, so that every
-    other task is among the negatives (the half-negative ablation keeps half of each); all
-    of them, in task order, at ``fraction = 1``."""
-    chosen = []
-    for j, (rows, k) in enumerate(zip(positives, jax.random.split(key, len(positives)),
-                                      strict=True)):  # fmt: skip
-        if j == task:
-            continue
-        if fraction < 1.0:
-            keep = max(1, round(rows.shape[0] * fraction))
-            rows = rows[jax.random.permutation(k, rows.shape[0])[:keep]]
-        chosen.append(rows)
-    return jnp.concatenate(chosen)
-
-
-def behaviour_cloning_nll(
-    logits: jax.Array, avail: jax.Array, actions: jax.Array
-) -> tuple[jax.Array, jax.Array]:
-    """The first term of HiSSD Eq. 9 per agent-step, ``-log pi_l(a_t | o_t, c_t, z_t)``
-    under the available-action mask, and whether the most likely action is the data's."""
-    log_prob, hit = action_log_likelihood(logits, avail, actions)
-    return -log_prob, hit
 
 
 # ----------------------------------------------------------------------------------- state
@@ -484,9 +248,10 @@ class Hissd:
             total = 0.0
             for t, w in zip(part, step_weights, strict=True):
                 _, target_next = target_embedding(t)
-                td_target = t.reward + c.gamma * t.not_done * target_next
                 v = self._value_total(params, t.now.tokens, t.now.states, t.agent_now)
-                total += w * masked_sum(expectile_error(td_target - v, c.expectile), t.step_mask)
+                error = hissd_value_error(t.reward, t.not_done, target_next, v, c.gamma,
+                                          c.expectile)  # fmt: skip
+                total += w * masked_sum(error, t.step_mask)
             return total, {}
 
         v_loss, grads, _ = accumulate(value_sums, state.value, slices)
@@ -506,14 +271,15 @@ class Hissd:
                 )
                 v_local = self.value_net.apply(state.value_target, local_pred, t.nxt.states,
                                                t.agent_next, method=ValueNet.total)  # fmt: skip
-                advantage = t.reward + c.gamma * t.not_done * v_local - v_now
-                weight = planner_weight(advantage, c.alpha, c.w_max)
-                error, state_err, local_err = prediction_error(
-                    ally_pred, enemy_pred, local_pred, t.nxt.states, local_target,
-                    t.now.tokens.agent_mask, t.now.tokens.enemy_exists, t.agent_now,
-                    c.state_prediction,
+                error, state_err, local_err = entity_prediction_error(
+                    ally_pred, enemy_pred, local_pred, t.nxt.states.allies,
+                    t.nxt.states.enemies, local_target, t.now.tokens.agent_mask,
+                    t.now.tokens.enemy_exists, t.agent_now, c.state_prediction,
                 )  # fmt: skip
-                terms = dict(loss=weight * error, planner_weight=weight, state_error=state_err,
+                weighted, weight = hissd_planner_error(
+                    t.reward, t.not_done, v_local, v_now, error, c.gamma, c.alpha, c.w_max
+                )
+                terms = dict(loss=weighted, planner_weight=weight, state_error=state_err,
                              local_error=local_err)  # fmt: skip
                 for name, x in terms.items():
                     sums[name] += w * masked_sum(x, t.step_mask)
@@ -584,9 +350,9 @@ class Hissd:
         alive agent ``k' != k`` of the same task at the same ``(b, h)`` (the paper: "another
         agent of the same task"; the query's own agent where it is the only one alive),
         encoded by the momentum encoder ``g_omega_bar``. The positives of the other tasks are
-        the negatives (:func:`choose_negatives`). Only the drawn agent-steps are encoded.
-        With one source task there are no negatives and InfoNCE is zero (the authors' code
-        crashes).
+        the negatives (:func:`hissd.methods.losses.choose_negatives`). Only the drawn
+        agent-steps are encoded. With one source task there are no negatives and InfoNCE is
+        zero (the authors' code crashes).
         """
         c = self.config
         num_tasks = len(tasks)
@@ -610,15 +376,12 @@ class Hissd:
             )
             positives.append(jax.lax.stop_gradient(
                 self.task_encoder.apply(momentum, p_tokens, method=project)[:, 0]))  # fmt: skip
-        losses = []
-        for i, k in enumerate(jax.random.split(negative_key, num_tasks)):
-            if c.contrastive == "l2":
-                prediction = self.byol_predictor.apply(controller["byol_predictor"], queries[i])
-                losses.append(byol_loss(prediction, positives[i]))
-                continue
-            negatives = choose_negatives(k, positives, i, c.negative_fraction)
-            losses.append(info_nce(queries[i], positives[i], negatives, c.temperature))
-        return jnp.stack(losses).mean()
+        if c.contrastive == "l2":
+            predict = lambda q: self.byol_predictor.apply(controller["byol_predictor"], q)
+            return jnp.stack([byol_loss(predict(q), p)
+                              for q, p in zip(queries, positives, strict=True)]).mean()  # fmt: skip
+        return multi_task_info_nce(negative_key, queries, positives, c.temperature,
+                                   c.negative_fraction)  # fmt: skip
 
     # -- acting ----------------------------------------------------------------------------
     @property

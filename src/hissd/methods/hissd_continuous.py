@@ -1,12 +1,11 @@
 """HiSSD for continuous actions: the paper's MAMuJoCo variant (Liu et al., ICLR 2025, section
 4, Eqs. 3, 6, 8, 9 and its appendix on MAMuJoCo), registered as ``hissd-mujoco``.
 
-Reads top to bottom: config, networks, the three losses (small per-sample pure functions,
-each citing its equation), the update step, the policy. The SMAX HiSSD
-(:mod:`hissd.methods.hissd`) is the same algorithm on entity tokens; this file shares its
-equation functions (expectile, planner weight, the choice of InfoNCE's positives and
-negatives) and differs in the networks, the batch (transitions, not episodes) and one
-rewritten InfoNCE (the same value, computed as a matrix product).
+Reads top to bottom: config, networks, the three losses, the update step, the policy. The
+SMAX HiSSD (:mod:`hissd.methods.hissd`) is the same algorithm on entity tokens; the two
+share their equation terms (:mod:`hissd.methods.losses`: the expectile value error, the
+planner's weight, InfoNCE with its positives and negatives) and differ in the networks
+and the batch (transitions, not episodes).
 
 There is no entity decomposition here: every task of a MaMuJoCo set has the same six
 agents, and an agent's whole feature vector (padded local observation + one-hot agent id,
@@ -92,12 +91,13 @@ from hissd.methods.continuous import (
     check_action_dim,
     per_task_mean,
 )
-from hissd.methods.hissd import (
-    choose_negatives,
-    cosine_similarity,
-    expectile_error,
-    planner_weight,
+from hissd.methods.losses import (
+    hissd_planner_error,
+    hissd_value_error,
+    multi_task_info_nce,
     positive_partners,
+    squared_action_error,
+    vector_prediction_error,
 )
 from hissd.nets import MLP, EntityTransformer
 
@@ -216,74 +216,6 @@ class ActionDecoder(nn.Module):
         return jnp.tanh(head(jnp.concatenate([nn.relu(h), task_skill], -1)))
 
 
-# ---------------------------------------------------------------------------------- losses
-# Per-sample terms; the update averages each over a task's samples and then over the tasks
-# (per_task_mean). Eq. 3's term is hissd.methods.hissd.expectile_error and Eq. 6's weight
-# planner_weight, shared with the SMAX HiSSD.
-def value_error(
-    reward: jax.Array, not_done: jax.Array, next_value: jax.Array, value: jax.Array,
-    gamma: float, expectile: float,
-) -> jax.Array:  # fmt: skip
-    """HiSSD Eq. 3 per transition: ``|eps - 1(u < 0)| u^2`` with
-    ``u = r + gamma (1 - done) Vbar_tot(o_{t+1}) - V_tot(o_t)`` (``next_value`` is the EMA
-    net's, without gradient)."""
-    return expectile_error(reward + gamma * not_done * next_value - value, expectile)
-
-
-def prediction_error(
-    next_state: jax.Array,  # [..., S] predicted s'_{t+1}
-    next_local: jax.Array,  # [..., K, D] predicted l^k_{t+1}
-    state_target: jax.Array,  # [..., S] the data's s_{t+1}
-    local_target: jax.Array,  # [..., K, D] sg(e_bar(o^k_{t+1}))
-    state_scale: jax.Array | float = 1.0,  # [S] each state feature's standard deviation
-) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """The bracket of HiSSD Eq. 6 per transition, ``||s' - s||^2 + ||l - sg(e_bar(o'))||^2``
-    as mean squared errors per feature: the state term over its ``S`` numbers, each in
-    units of its ``state_scale``, the local term over the ``D`` numbers of every agent's
-    ``l`` (module docstring). Returns ``(error, state_error, local_error)``."""
-    state_error = (((next_state - state_target) / state_scale) ** 2).mean(-1)
-    local_error = ((next_local - local_target) ** 2).mean((-2, -1))
-    return state_error + local_error, state_error, local_error
-
-
-def planner_error(
-    reward: jax.Array, not_done: jax.Array, next_local_value: jax.Array, value: jax.Array,
-    error: jax.Array, gamma: float, alpha: float, w_max: float,
-) -> tuple[jax.Array, jax.Array]:  # fmt: skip
-    """HiSSD Eq. 6 per transition: ``w * error`` with
-    ``w = min(exp((r + gamma (1 - done) Vbar_tot(l_{t+1}) - V_tot(o_t)) / alpha), w_max)``
-    without gradient (``error`` from :func:`prediction_error`). Returns ``(w * error, w)``."""
-    weight = planner_weight(reward + gamma * not_done * next_local_value - value, alpha, w_max)
-    return weight * error, weight
-
-
-def info_nce(
-    query: jax.Array,  # [Q, D]
-    positive: jax.Array,  # [Q, D]
-    negatives: jax.Array,  # [M, D]
-    temperature: float,
-) -> jax.Array:
-    """InfoNCE, HiSSD Eq. 8 (van den Oord et al., 2018):
-    ``-mean log exp(sim(q, k+) / s) / (exp(sim(q, k+) / s) + sum_k- exp(sim(q, k-) / s))``
-    with cosine similarities, every query against the same negatives. The SMAX HiSSD's
-    :func:`hissd.methods.hissd.info_nce` in value; the ``Q x M`` similarities here are one
-    matrix product of the normalised vectors (broadcast ``[Q, M, D]`` products were 0.7 s
-    of a 1.8 s update at the paper's sizes, ``Q = 128``, ``M = 512``, ``D = 256``)."""
-    unit = lambda x: x / jnp.maximum(jnp.linalg.norm(x, axis=-1, keepdims=True), 1e-8)
-    positive_logit = cosine_similarity(query, positive) / temperature  # [Q]
-    negative_logits = unit(query) @ unit(negatives).T / temperature  # [Q, M]
-    logits = jnp.concatenate([positive_logit[:, None], negative_logits], axis=1)
-    return -(positive_logit - jax.nn.logsumexp(logits, axis=1)).mean()
-
-
-def action_error(predicted: jax.Array, action: jax.Array, action_mask: jax.Array) -> jax.Array:
-    """The first term of HiSSD Eq. 9 per agent and action dimension,
-    ``-log pi_l(a | o, c, z)`` of a fixed-variance (1/2) Gaussian around the deterministic
-    action, up to a constant: ``(pi_l(o, c, z) - a)^2``, 0 where ``action_mask`` is 0 (the
-    disabled agent's row, action padding), whatever the data hold there."""
-    return jnp.where(action_mask > 0, (predicted - action) ** 2, 0.0)
-
-
 # ----------------------------------------------------------------------------------- state
 @struct.dataclass
 class HissdMujocoState:
@@ -360,8 +292,8 @@ class HissdMujoco:
         """Eq. 3: the expectile regression of ``V_tot(o_t)`` onto the EMA net's TD target."""
         c = self.config
         v = self.value_net(batch).apply(params, features(batch), batch.state)
-        error = value_error(c.reward_scale * batch.reward, not_done(batch), next_value, v,
-                            c.gamma, c.expectile)  # fmt: skip
+        error = hissd_value_error(c.reward_scale * batch.reward, not_done(batch), next_value,
+                                  v, c.gamma, c.expectile)  # fmt: skip
         return per_task_mean(error, jnp.ones_like(error)), {"value": per_task_mean(v, 1.0)}
 
     def planner_loss(
@@ -377,12 +309,11 @@ class HissdMujoco:
         next_state, next_local = self.predictor(batch).apply(planner["predictor"], skills)
         local_value = self.value_net(batch).apply(value_target, next_local, batch.next_state,
                                                   method=ValueNet.total)  # fmt: skip
-        error, state_error, local_error = prediction_error(next_state, next_local,
-                                                           batch.next_state, local_target,
-                                                           scale)  # fmt: skip
-        weighted, weight = planner_error(c.reward_scale * batch.reward, not_done(batch),
-                                         local_value, value_now, error, c.gamma, c.alpha,
-                                         c.w_max)  # fmt: skip
+        error, state_error, local_error = vector_prediction_error(
+            next_state, next_local, batch.next_state, local_target, scale)  # fmt: skip
+        weighted, weight = hissd_planner_error(c.reward_scale * batch.reward, not_done(batch),
+                                               local_value, value_now, error, c.gamma, c.alpha,
+                                               c.w_max)  # fmt: skip
         ones = jnp.ones_like(error)
         return per_task_mean(weighted, ones), {
             "planner_weight": per_task_mean(weight, ones),
@@ -402,7 +333,7 @@ class HissdMujoco:
         z = self.task_encoder.apply(controller["task_encoder"], obs)
         predicted = self.decoder.apply(controller["decoder"], obs, skill, z)
         mask = batch.action_mask[:, None]  # [N, 1, K, A]
-        bc = per_task_mean(action_error(predicted, batch.actions, mask), mask)
+        bc = per_task_mean(squared_action_error(predicted, batch.actions, mask), mask)
         contrastive = self.contrastive_loss(controller["task_encoder"], task_target, z, batch,
                                             key)  # fmt: skip
         return bc + self.config.beta * contrastive, {
@@ -433,13 +364,8 @@ class HissdMujoco:
         positives = jax.lax.stop_gradient(self.task_encoder.apply(
             task_target, pick(features(batch), partner),
             method=TaskSkillEncoder.encode_and_project))  # fmt: skip
-        positives = list(positives)
-        losses = [
-            info_nce(queries[i], positives[i], choose_negatives(key_i, positives, i, 1.0),
-                     self.config.temperature)
-            for i, key_i in enumerate(jax.random.split(negative_key, n))
-        ]  # fmt: skip
-        return jnp.stack(losses).mean()
+        return multi_task_info_nce(negative_key, list(queries), list(positives),
+                                   self.config.temperature)  # fmt: skip
 
     def losses(self, state: HissdMujocoState, batch: TransitionBatch, key: jax.Array) -> dict:
         """Every loss of one update at ``state``'s parameters, none updated (the update

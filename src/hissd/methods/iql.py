@@ -65,6 +65,14 @@ from hissd.methods.continuous import (
     check_action_dim,
     per_task_mean,
 )
+from hissd.methods.losses import (
+    advantage_weight,
+    gaussian_log_prob,
+    iql_actor_error,
+    iql_value_error,
+    td_target,
+    twin_critic_error,
+)
 
 LOG_STD_BOUNDS = (-5.0, 2.0)  # IQL's Gaussian policy
 
@@ -97,16 +105,6 @@ class IqlState:
     value_opt: Any
     normaliser: Normaliser  # of the training data, fixed
     step: jax.Array
-
-
-def expectile_loss(u: jax.Array, expectile: float) -> jax.Array:
-    """IQL's asymmetric squared loss ``L2_tau(u) = |tau - 1(u < 0)| u^2`` (Eq. 5)."""
-    return jnp.abs(expectile - (u < 0).astype(u.dtype)) * u**2
-
-
-def gaussian_log_prob(x: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:
-    """Elementwise ``log N(x; mean, exp(log_std)^2)``."""
-    return -0.5 * ((x - mean) * jnp.exp(-log_std)) ** 2 - log_std - 0.5 * jnp.log(2 * jnp.pi)
 
 
 class Iql:
@@ -150,7 +148,7 @@ class Iql:
     def value_loss(self, params: Any, target_q: jax.Array, batch: TransitionBatch) -> jax.Array:
         """Eq. 5: the expectile regression of ``V(o_k)`` onto the target ``min_j Q_j``."""
         v = self.value.apply(params, batch.obs * batch.feature_mask[:, None])
-        return per_task_mean(expectile_loss(target_q - v, self.config.expectile),
+        return per_task_mean(iql_value_error(target_q, v, self.config.expectile),
                              jnp.ones_like(batch.acting()))  # fmt: skip
 
     def actor_loss(self, params: Any, weight: jax.Array, batch: TransitionBatch) -> jax.Array:
@@ -161,13 +159,13 @@ class Iql:
         mask = batch.action_mask[:, None]
         # the log-density of the agent's whole action: a sum over its real dimensions
         log_prob = (gaussian_log_prob(batch.applied_actions(), mean, log_std) * mask).sum(-1)
-        return -per_task_mean(weight * log_prob, batch.acting())
+        return per_task_mean(iql_actor_error(log_prob, weight), batch.acting())
 
     def critic_loss(self, params: Any, target: jax.Array, batch: TransitionBatch) -> jax.Array:
         """Eq. 6: both Q functions regressed onto ``r + gamma (1 - terminated) V(o'_k)``."""
         q = self.critic.apply(params, batch.obs * batch.feature_mask[:, None],
                               batch.applied_actions())  # fmt: skip
-        return per_task_mean(((q - target) ** 2).sum(0), jnp.ones_like(batch.acting()))
+        return per_task_mean(twin_critic_error(q, target), jnp.ones_like(batch.acting()))
 
     def update(
         self, state: IqlState, batch: TransitionBatch, key: jax.Array
@@ -187,13 +185,13 @@ class Iql:
         value, value_opt, value_loss = step(state.value, state.value_opt, self.value_loss,
                                             target_q, batch)  # fmt: skip
         advantage = target_q - self.value.apply(value, obs)
-        weight = jnp.minimum(jnp.exp(c.temperature * advantage), c.max_weight)
+        weight = advantage_weight(advantage, c.temperature, c.max_weight)
         actor, actor_opt, actor_loss = step(state.actor, state.actor_opt, self.actor_loss,
                                             weight, batch)  # fmt: skip
         # terminated only: HalfCheetah's time limit is a truncation, so it bootstraps
         not_done = 1.0 - batch.terminated.astype(jnp.float32)
-        target = (batch.reward[..., None]
-                  + c.gamma * not_done[..., None] * self.value.apply(value, next_obs))  # fmt: skip
+        target = td_target(batch.reward[..., None], not_done[..., None],
+                           self.value.apply(value, next_obs), c.gamma)  # fmt: skip
         critic, critic_opt, critic_loss = step(state.critic, state.critic_opt, self.critic_loss,
                                                target, batch)  # fmt: skip
         new_state = IqlState(

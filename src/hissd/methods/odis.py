@@ -48,12 +48,19 @@ from hissd.methods.common import (
     action_log_likelihood,
     agent_q_values,
     clipped_adamw,
-    conservative_penalty,
     momentum_update,
     per_step_gumbel,
     recurrent_unroll,
     task_mean,
     transitions,
+)
+from hissd.methods.losses import (
+    conservative_penalty,
+    odis_discovery_loss,
+    skill_usage_entropy,
+    straight_through_gumbel_softmax,
+    td_target,
+    unit_state_error,
 )
 from hissd.nets import (
     MLP,
@@ -257,10 +264,8 @@ class Odis:
         for t, task_key in zip(tasks, jax.random.split(key, len(tasks)), strict=True):
             logits = self.encoder.apply(discovery["encoder"], t.now.tokens, t.now.actions,
                                         t.now.states)  # fmt: skip
-            noise = per_step_gumbel(task_key, logits.shape)
-            soft = jax.nn.softmax((logits + noise) / c.gumbel_temperature)
-            hard = jax.nn.one_hot(soft.argmax(-1), c.skills)
-            skill = soft + jax.lax.stop_gradient(hard - soft)  # straight-through
+            skill = straight_through_gumbel_softmax(
+                logits, per_step_gumbel(task_key, logits.shape), c.gumbel_temperature)  # fmt: skip
             action_logits = self._decode(discovery["decoder"], t, skill)
             log_prob, hit = action_log_likelihood(action_logits, t.now.avail_actions,
                                                   t.now.actions)  # fmt: skip
@@ -269,8 +274,7 @@ class Odis:
             nxt = self.state_model.apply(discovery["state_model"], t.now.states, skill, t.agent_now)
             target = jnp.concatenate([t.nxt.states.allies, t.nxt.states.enemies], -2)
             exists = jnp.concatenate([t.now.states.ally_alive, t.now.states.enemy_alive], -1)
-            err = ((nxt - target) ** 2).sum(-1) * exists
-            state_err.append(err.sum(-1) / jnp.maximum(exists.sum(-1), 1))
+            state_err.append(unit_state_error(nxt, target, exists))
             usage.append(jax.nn.softmax(logits))
         agent_masks = [t.agent_now for t in tasks]
         step_masks = [t.step_mask for t in tasks]
@@ -279,8 +283,9 @@ class Odis:
         # each task's average skill use, averaged over the tasks
         use = jnp.stack([task_mean([u[..., z] for u in usage], agent_masks)
                          for z in range(c.skills)])  # fmt: skip
-        skill_entropy = -(use * jnp.log(use + 1e-8)).sum()
-        loss = reconstruction + prediction - c.skill_entropy_bonus * skill_entropy
+        skill_entropy = skill_usage_entropy(use)
+        loss = odis_discovery_loss(reconstruction, prediction, skill_entropy,
+                                   c.skill_entropy_bonus)  # fmt: skip
         return loss, dict(bc_loss=reconstruction, state_error=prediction,
                           skill_entropy=skill_entropy,
                           action_accuracy=task_mean(correct, agent_masks))  # fmt: skip
@@ -307,7 +312,8 @@ class Odis:
             q_target_next = self._q(state.target["q"], t)[:, 1:]
             best = agent_q_values(q_target_next, q_online_next.argmax(-1))
             total_next = self._mix(state.target["mixer"], best, t.nxt.states, t.agent_next)
-            targets.append(jax.lax.stop_gradient(t.reward + c.gamma * t.not_done * total_next))
+            targets.append(jax.lax.stop_gradient(td_target(t.reward, t.not_done, total_next,
+                                                           c.gamma)))  # fmt: skip
         agent_masks = [t.agent_now for t in tasks]
         step_masks = [t.step_mask for t in tasks]
 

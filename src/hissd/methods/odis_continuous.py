@@ -93,7 +93,7 @@ import optax
 from flax import struct
 
 from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
-from hissd.methods.common import agent_q_values, conservative_penalty, momentum_update
+from hissd.methods.common import agent_q_values, momentum_update
 from hissd.methods.continuous import (
     TASK_KIND,
     Actor,
@@ -102,6 +102,13 @@ from hissd.methods.continuous import (
     adam,
     check_action_dim,
     per_task_mean,
+)
+from hissd.methods.losses import (
+    conservative_penalty,
+    odis_discovery_loss,
+    skill_usage_entropy,
+    straight_through_gumbel_softmax,
+    td_target,
 )
 from hissd.nets import MLP
 
@@ -273,10 +280,8 @@ class OdisContinuous:
         obs = batch.obs * batch.feature_mask[:, None]
         actions, mask, acting = batch.applied_actions(), batch.action_mask[:, None], batch.acting()
         logits = self.encoder.apply(discovery["encoder"], obs, actions, batch.state)
-        soft = jax.nn.softmax((logits + jax.random.gumbel(key, logits.shape))
-                              / c.gumbel_temperature)  # fmt: skip
-        hard = jax.nn.one_hot(soft.argmax(-1), c.skills)
-        skill = soft + jax.lax.stop_gradient(hard - soft)  # straight-through
+        skill = straight_through_gumbel_softmax(logits, jax.random.gumbel(key, logits.shape),
+                                                c.gumbel_temperature)  # fmt: skip
         decoded = self.decoder.apply(discovery["decoder"], obs, skill)
         reconstruction = per_task_mean((decoded - actions) ** 2, mask)
         predicted = self.state_model.apply(discovery["state_model"], batch.state,
@@ -286,8 +291,9 @@ class OdisContinuous:
         # each task's average skill use over its acting agents, averaged over the tasks
         use = jnp.stack([per_task_mean(p, acting) for p in jnp.moveaxis(jax.nn.softmax(logits),
                                                                        -1, 0)])  # fmt: skip
-        skill_entropy = -(use * jnp.log(use + 1e-8)).sum()
-        loss = reconstruction + prediction - c.skill_entropy_bonus * skill_entropy
+        skill_entropy = skill_usage_entropy(use)
+        loss = odis_discovery_loss(reconstruction, prediction, skill_entropy,
+                                   c.skill_entropy_bonus)  # fmt: skip
         return loss, dict(bc_loss=reconstruction, state_error=prediction,
                           skill_entropy=skill_entropy)  # fmt: skip
 
@@ -318,7 +324,7 @@ class OdisContinuous:
         q_next = agent_q_values(self.q.apply(target_values["q"], next_obs), best_next) * acting
         total_next = self.mixer.apply(target_values["mixer"], q_next, batch.next_state)
         not_done = 1.0 - batch.terminated.astype(jnp.float32)
-        target = jax.lax.stop_gradient(batch.reward + c.gamma * not_done * total_next)
+        target = jax.lax.stop_gradient(td_target(batch.reward, not_done, total_next, c.gamma))
         q = self.q.apply(values["q"], obs)
         total = self.mixer.apply(values["mixer"], agent_q_values(q, label) * acting, batch.state)
         td = per_task_mean((total - target) ** 2, jnp.ones(batch.reward.shape))

@@ -55,6 +55,7 @@ from hissd.methods.continuous import (
     check_action_dim,
     per_task_mean,
 )
+from hissd.methods.losses import td3bc_actor_loss, td_target, twin_critic_error
 
 
 @dataclass(frozen=True)
@@ -127,9 +128,10 @@ class Td3Bc:
         target_q = self.critic.apply(state.target_critic, next_obs, next_actions * mask).min(0)
         # terminated only: HalfCheetah's time limit is a truncation, so it bootstraps
         not_done = 1.0 - batch.terminated.astype(jnp.float32)
-        target = c.reward_scale * batch.reward[..., None] + c.gamma * not_done[..., None] * target_q
+        target = td_target(c.reward_scale * batch.reward[..., None], not_done[..., None],
+                           target_q, c.gamma)  # fmt: skip
         q = self.critic.apply(params, obs, actions)  # [2, N, B, K]
-        errors = ((q - jax.lax.stop_gradient(target)) ** 2).sum(0)
+        errors = twin_critic_error(q, target)
         return per_task_mean(errors, jnp.ones_like(batch.acting())), q[0]
 
     def actor_loss(
@@ -141,13 +143,10 @@ class Td3Bc:
         obs = batch.obs * batch.feature_mask[:, None]
         pi = self.actor.apply(params, obs) * mask  # what the joints would receive
         q = self.critic.apply(critic, obs, pi)[0]
-        # lambda = alpha / mean|Q|, a constant of this step (floored against a zero mean)
-        scale = self.config.alpha / jnp.maximum(
-            jax.lax.stop_gradient(per_task_mean(jnp.abs(q), acting)), 1e-6
-        )
         q_mean = per_task_mean(q, acting)
         bc = per_task_mean((pi - batch.applied_actions()) ** 2, mask)
-        return -scale * q_mean + bc, (bc, q_mean)
+        loss = td3bc_actor_loss(q_mean, per_task_mean(jnp.abs(q), acting), bc, self.config.alpha)
+        return loss, (bc, q_mean)
 
     def update(
         self, state: Td3BcState, batch: TransitionBatch, key: jax.Array

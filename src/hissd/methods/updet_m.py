@@ -33,12 +33,12 @@ from hissd.methods.base import MethodConfig
 from hissd.methods.common import (
     agent_q_values,
     clipped_adamw,
-    conservative_penalty,
     momentum_update,
     recurrent_unroll,
     task_mean,
     transitions,
 )
+from hissd.methods.losses import conservative_penalty, td_target
 from hissd.nets import AttentionMixer, EntityActionHead, RecurrentEntityEncoder
 from hissd.policy import masked_logits, select_actions
 
@@ -129,8 +129,8 @@ class UpdetM:
             best = masked_logits(q_online_next, t.nxt.avail_actions).argmax(-1)
             chosen_next = jnp.take_along_axis(q_target_next, best[..., None], -1)[..., 0]
             total_next = self._mix(state.target["mixer"], chosen_next, t.nxt.states, t.agent_next)
-            targets.append(jax.lax.stop_gradient(
-                t.reward + c.gamma * t.not_done * total_next))  # fmt: skip
+            targets.append(jax.lax.stop_gradient(td_target(t.reward, t.not_done, total_next,
+                                                           c.gamma)))  # fmt: skip
         step_masks = [t.step_mask for t in tasks]
         agent_masks = [t.agent_now for t in tasks]
 
