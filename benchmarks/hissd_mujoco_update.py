@@ -112,7 +112,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=200)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--methods", default=",".join(
-        n for n, e in METHODS.items() if e.kind == "mamujoco"))  # fmt: skip
+        n for n, e in METHODS.items() if e.benchmark == "mamujoco"))  # fmt: skip
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     names = args.methods.split(",")

@@ -29,7 +29,7 @@ def main() -> None:
 
     import jax
 
-    from hissd.data.catalog import load_training_datasets
+    from hissd.benchmarks import load_training_datasets
     from hissd.training import make_sampler
 
     start = rss_gb()

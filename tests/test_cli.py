@@ -34,7 +34,7 @@ def test_evaluate_writes_json_and_markdown(tmp_path, capsys):
 
 
 def test_sweep_seeds_are_a_count_or_a_list_and_zero_is_refused(capsys, tmp_path):
-    from hissd.cli import _seeds
+    from hissd.cli.common import seeds as _seeds
 
     assert _seeds("3") == [0, 1, 2] and _seeds("0,3,7") == [0, 3, 7] and _seeds("4,") == [4]
     for text in ("0", "2,-1", "x"):
@@ -60,7 +60,8 @@ def test_mamujoco_reference_policy_evaluation_and_collection(tmp_path, capsys):
     assert main(["data", "collect", "--quality", "random", "--maps",
                  "3m,halfcheetah-back-shin", "--out", str(tmp_path / "data")]) == 2  # fmt: skip
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "3m and halfcheetah-back-shin are SMAX maps" in err
+    assert err.count("\n") == 0 and "3m (SMAX) and halfcheetah-back-shin (MaMuJoCo" in err
+    assert "different benchmarks" in err
     assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "expert",
                  "--policies", str(tmp_path / "none")]) == 2  # fmt: skip
     err = capsys.readouterr().err.strip()

@@ -156,7 +156,8 @@ def known_values() -> dict[str, set[str]]:
     except ImportError as e:
         warnings.warn(f"method and preset names not checked: {e}", stacklevel=1)
     else:
-        values["--method"] = values["--methods"] = set(METHODS)
+        # and the example method docs/extending.md adds (tests/test_extending.py runs it)
+        values["--method"] = values["--methods"] = set(METHODS) | {"action-prior"}
         values["--config"] = set(PRESETS) | set(MUJOCO_PRESETS)
     return values
 

@@ -10,18 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hissd.benchmarks import load_training_datasets
 from hissd.cli import main
-from hissd.data import (
-    PYMARL_LAYOUT,
-    DatasetInfo,
-    EpisodeData,
-    LayoutMismatchError,
-    write_dataset,
-)
-from hissd.data.catalog import load_training_datasets, parse_data_option
+from hissd.data import DatasetInfo, EpisodeData, LayoutMismatchError, write_dataset
+from hissd.data.catalog import parse_data_option
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs import get_map
 from hissd.envs.smac_layout import SmacMapSpec, get_smac_map
+from hissd.layouts import PYMARL_LAYOUT
 
 
 def episodes(n: int, k: int, obs: int, state: int, actions: int, t: int = 4) -> EpisodeData:

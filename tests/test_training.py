@@ -98,7 +98,7 @@ def test_a_run_on_files_records_the_checksums_its_read_verified(tmp_path, random
     verified the decoded arrays against it: the arrays are not hashed a second time, and
     the record gives the checksum the file gives."""
     import hissd.training
-    from hissd.data.catalog import load_training_datasets_and_checksums
+    from hissd.benchmarks import load_training_datasets_and_checksums
     from hissd.data.hdf5 import read_dataset, write_dataset
     from hissd.data.info import DatasetInfo
     from hissd.methods.bc import BcConfig, BehaviourCloning

@@ -9,8 +9,9 @@ import h5py
 import numpy as np
 import pytest
 
+from hissd.benchmarks import load_training_datasets
 from hissd.cli import main
-from hissd.data.catalog import dataset_path, load_training_datasets
+from hissd.data.catalog import dataset_path
 from hissd.data.errors import ShapeMismatchError, TaskMismatchError
 from hissd.envs import get_task_set
 from hissd.methods import build
@@ -93,7 +94,7 @@ def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path, n
         assert info.extras["collected_on"].startswith(cpu_model())  # where it was played
     assert set(record["datasets"]) == {spec.name for spec, _ in datasets}
     # and reading the files gives the same checksums, verified, without hashing them again
-    from hissd.data.catalog import load_training_datasets_and_checksums
+    from hissd.benchmarks import load_training_datasets_and_checksums
 
     assert load_training_datasets_and_checksums("halfcheetah", "random", data_dir)[1] == (
         record["datasets"])
@@ -106,10 +107,10 @@ def test_the_data_normalisation_travels_with_the_checkpoint(data_dir, tmp_path):
     import jax
     import jax.numpy as jnp
 
-    from hissd.data.continuous import MAMUJOCO_LAYOUT
     from hissd.data.continuous_sampler import TransitionSampler
-    from hissd.methods import load_trained_policy
+    from hissd.layouts import MAMUJOCO_LAYOUT
     from hissd.methods.continuous import Normaliser
+    from hissd.trained import load_trained_policy
 
     datasets = load_training_datasets("halfcheetah", "random", data_dir)
     method, config = build("iql", "tiny", ["updates=2", "eval_tasks=none"])

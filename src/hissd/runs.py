@@ -264,13 +264,6 @@ class RunResult:
     datasets: dict[str, str] | None = None
 
 
-def score_display(task_set) -> tuple[float, str]:
-    """``(scale, name)`` of a task set's scores in tables and figures: SMAX win rates in
-    percent, MaMuJoCo average returns as they are (``task_set``: a
-    :class:`~hissd.envs.task_sets.TaskSet`)."""
-    return (1.0, "average return") if task_set.kind == "mamujoco" else (100.0, "win rate (%)")
-
-
 def score(record: dict) -> float:
     """An evaluation record's headline metric (:attr:`hissd.evaluation.EvalResult.metric`):
     the win rate, or the mean return where the record says ``"metric": "return"``

@@ -102,7 +102,6 @@ def play(
 
     from hissd.envs.maps import STOP_ACTION
     from hissd.envs.smac_layout import (
-        SMAC_LAYOUT,
         SmacTokenLayout,
         common_avail,
         get_smac_map,
@@ -110,8 +109,9 @@ def play(
         smac_observation_tokens,
     )
     from hissd.envs.tokens import pad_avail_actions
-    from hissd.methods import load_trained_policy
+    from hissd.layouts import SMAC_LAYOUT
     from hissd.policy import observe_reward
+    from hissd.trained import load_trained_policy
 
     starcraft2_env = import_starcraft2_env()
     method, params, _ = load_trained_policy(run_dir, SMAC_LAYOUT)

@@ -8,33 +8,34 @@ jit-compiled step draws a multi-task batch with the sampler and applies
 checkpoint (``resume=True``) ends with the same parameters as an uninterrupted one. The
 run directory's files are :mod:`hissd.runs`'s.
 
-The kind of the datasets chooses the two parts that differ between benchmarks, each
-behind a small protocol: the sampler (:class:`Sampler`: SMAX/SMAC episodes as entity
-tokens, :class:`~hissd.data.sampler.MultiTaskSampler`; MaMuJoCo transitions,
+The datasets' benchmark (:mod:`hissd.benchmarks`) supplies the parts that differ: its
+reader, the sampler (:class:`Sampler`: SMAX/SMAC episodes as entity tokens,
+:class:`~hissd.data.sampler.MultiTaskSampler`; MaMuJoCo transitions,
 :class:`~hissd.data.continuous_sampler.TransitionSampler`) and the evaluator
-(:class:`TaskEvaluator`: SMAX's vmapped episodes, or MuJoCo's batched policy,
-:mod:`hissd.evaluation_mamujoco`). Everything else is shared.
+(:class:`~hissd.benchmarks.TaskEvaluator`: SMAX's vmapped episodes, or MuJoCo's batched
+policy, :mod:`hissd.evaluation_mamujoco`). Everything else is shared.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import jax
 
+from hissd.benchmarks import benchmark_of_datasets, load_training_datasets_and_checksums
 from hissd.compilation import jit
 from hissd.config import ConfigError
-from hissd.data.continuous import MAMUJOCO_LAYOUT, ContinuousEpisodeData
-from hissd.data.episodes import SMAX_LAYOUT, EpisodeData
+from hissd.data.continuous import ContinuousEpisodeData
+from hissd.data.episodes import EpisodeData
 from hissd.data.errors import LayoutMismatchError
-from hissd.data.sampler import MultiTaskSampler
 from hissd.envs.maps import MapSpec
 from hissd.envs.smac_layout import SmacMapSpec
 from hissd.io import peak_memory_gb, provenance, write_json
+from hissd.layouts import SMAX_LAYOUT
+from hissd.methods import METHODS, recorded_defaults
 from hissd.runs import (
     CHECKPOINT,
     CONFIG,
@@ -45,49 +46,15 @@ from hissd.runs import (
     checkpoint_wall,
     jsonable_config,
     load_checkpoint,
-    read_checkpoint_record,
     remove_logs,
     save_checkpoint,
     truncate_logs,
 )
+from hissd.train_config import EVAL_TASK_CHOICES, TrainConfig
 
 if TYPE_CHECKING:  # methods import the trainer's config; the trainer needs only the type
-    from hissd.data.continuous_sampler import TransitionSampler
     from hissd.envs.mamujoco import MujocoTaskSpec
-    from hissd.evaluation import EvalResult
     from hissd.methods.base import Method
-
-EVAL_TASK_CHOICES = ("all", "source", "none")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """What the trainer does; the method's own hyper-parameters live in its config."""
-
-    task_set: str = "marine-hard"
-    quality: str = "expert"
-    seed: int = 0
-    updates: int = 30_000  # the paper's 30000 steps
-    batch_per_task: int = 32  # trajectories per task per batch (paper: 32)
-    eval_every: int = 0  # updates between evaluations of every task (0: only at the end)
-    eval_episodes: int = 32
-    # all: the task set's source and unseen tasks; source: the tasks trained on; none
-    eval_tasks: str = "all"
-    checkpoint_every: int = 500
-    log_every: int = 10
-    data_dir: str = "data"
-    # "hissd": our files <data_dir>/<map>/<quality>.h5; "pymarl": the authors' ODIS tree
-    # <data_dir>/<map>/<quality>/part_*.h5 of SMAC observations (hissd.data.catalog)
-    data_format: str = "hissd"
-    # the maps trained on (default: the task set's source tasks)
-    source_maps: tuple[str, ...] = ()
-    # "fast" compiles ~4x faster and runs ~3.5x slower, for compile-bound tiny runs; the
-    # numbers agree to float precision, not bit for bit (hissd.compilation)
-    compile: str = "optimized"
-    # MaMuJoCo sets: steps per evaluation episode (0: the task's own, 1000); shorter only
-    # for smoke runs and tests
-    eval_episode_limit: int = 0
-
 
 def config_defaults(method: Method) -> dict[str, dict]:
     """The default method and trainer configs, as JSON: what a field missing from a record
@@ -95,8 +62,6 @@ def config_defaults(method: Method) -> dict[str, dict]:
     (:func:`hissd.methods.recorded_defaults`: a registered variant's defaults carry its
     own values, e.g. ``planning=False`` for ``hissd-no-planning``); an unregistered
     method's are its config class's."""
-    from hissd.methods import METHODS, recorded_defaults
-
     if method.name in METHODS:
         return recorded_defaults(method.name)
     return {"method_config": jsonable_config(type(method.config)()),
@@ -211,66 +176,11 @@ Datasets = Sequence[
 ]
 
 
-def data_kind(datasets: Datasets) -> str:
-    """``"mamujoco"`` for MaMuJoCo datasets, ``"smax"`` for SMAX (or SMAC) ones: the task-set
-    kind (:attr:`~hissd.envs.task_sets.TaskSet.kind`) a method must train on."""
-    return "mamujoco" if datasets[0][0].data_layout == MAMUJOCO_LAYOUT else "smax"
-
-
-def make_sampler(
-    datasets: Datasets, batch_per_task: int
-) -> MultiTaskSampler | TransitionSampler:
-    """The sampler of the datasets' kind: transitions for MaMuJoCo (``batch_per_task``
-    transitions per task), episodes for SMAX and SMAC (``batch_per_task`` episodes per
-    task). Both refuse datasets of mixed layouts."""
-    if data_kind(datasets) == "mamujoco":
-        from hissd.data.continuous_sampler import TransitionSampler
-
-        return TransitionSampler(datasets, batch_per_task)
-    return MultiTaskSampler(datasets, batch_per_task)
-
-
-class TaskEvaluator(Protocol):
-    """``evaluate(params) -> {task: EvalResult}``: the policy with ``params`` on every task
-    the run evaluates (the evaluator holds the policy, tasks, episodes and seed)."""
-
-    def __call__(self, params: Any) -> dict[str, EvalResult]: ...
-
-
-def smax_evaluator(method: Method, tasks: Sequence[str], config: TrainConfig) -> TaskEvaluator:
-    """Greedy SMAX episodes of every task (:mod:`hissd.evaluation`), each task's program
-    compiled at its first evaluation and reused after."""
-    from hissd.envs.smax import SmaxTask
-    from hissd.evaluation import EvalResult, compile_evaluators, make_evaluator, task_key
-
-    evaluators: dict[str, Callable] = {}
-
-    def evaluate(params: Any) -> dict[str, EvalResult]:
-        missing = {name: make_evaluator(method.policy, SmaxTask(name), config.eval_episodes,
-                                        greedy=True, compile_mode=config.compile)
-                   for name in tasks if name not in evaluators}  # fmt: skip
-        evaluators.update(compile_evaluators(missing, params, config.seed))
-        return {name: EvalResult.from_arrays(name, evaluators[name](params,
-                                                                    task_key(config.seed, name)))
-                for name in tasks}  # fmt: skip
-
-    return evaluate
-
-
-def mujoco_evaluator(method: Method, tasks: Sequence[str], config: TrainConfig) -> TaskEvaluator:
-    """MaMuJoCo episodes of every task (:func:`hissd.evaluation_mamujoco.
-    evaluate_mujoco_tasks`, metric ``return``), the policy compiled once for the run;
-    ``config.eval_episode_limit`` shortens the episodes."""
-    from hissd.evaluation_mamujoco import evaluate_mujoco_tasks, make_actor
-
-    actor = make_actor(method.policy)
-
-    def evaluate(params: Any) -> dict[str, EvalResult]:
-        return evaluate_mujoco_tasks(method.policy, params, tasks, config.eval_episodes,
-                                     config.seed, episode_limit=config.eval_episode_limit or None,
-                                     progress=False, actor=actor)  # fmt: skip
-
-    return evaluate
+def make_sampler(datasets: Datasets, batch_per_task: int) -> Sampler:
+    """The sampler of the datasets' benchmark (:meth:`hissd.benchmarks.Benchmark.
+    make_sampler`): transitions for MaMuJoCo, episodes for SMAX and SMAC, ``batch_per_task``
+    of them per task. Both refuse datasets of mixed layouts."""
+    return benchmark_of_datasets(datasets).make_sampler(datasets, batch_per_task)
 
 
 _PROGRAMS: dict[tuple, tuple[Method, Callable, Callable]] = {}
@@ -287,7 +197,7 @@ def sample_and_update(method: Method, sampler: Sampler) -> Callable:
     horizons, as its update may draw random numbers shaped by them (HiSSD's contrastive
     agent-steps, ODIS's Gumbel noise), which the cut would change.
     """
-    bucketed = bool(getattr(method, "horizon_invariant", False))
+    bucketed = method.horizon_invariant
 
     def step(state, data, key, i):
         sample_key, update_key = jax.random.split(jax.random.fold_in(key, i))
@@ -307,7 +217,7 @@ def sample_and_init(method: Method, sampler: Sampler) -> Callable:
     state, so in the checkpoint: a resumed run and ``hissd evaluate --checkpoint`` read
     them back instead of recomputing them.
     """
-    if getattr(method, "uses_data_statistics", False):
+    if method.uses_data_statistics:
         return lambda data, key: method.init(key, sampler.sample_tasks(data, key),
                                              sampler.statistics(data))  # fmt: skip
     return lambda data, key: method.init(key, sampler.sample_tasks(data, key))
@@ -359,7 +269,7 @@ def train(
     StarCraft II), and an explicit ``evaluate_tasks`` is refused.
 
     A run on MaMuJoCo data evaluates with the MaMuJoCo evaluator (average return); a
-    method of the other kind (``method.task_kind``, ``"smax"`` when absent) is refused.
+    method of another benchmark (``method.benchmark``) is refused.
 
     Returns the summary written to ``summary.json``.
     """
@@ -367,17 +277,16 @@ def train(
 
     checksums = None  # verified as the files are read; datasets passed in are hashed here
     if datasets is None:
-        from hissd.data.catalog import load_training_datasets_and_checksums
-
         datasets, checksums = load_training_datasets_and_checksums(
             config.task_set, config.quality, config.data_dir, config.data_format,
             config.source_maps,
         )  # fmt: skip
-    kind, method_kind = data_kind(datasets), getattr(method, "task_kind", "smax")
-    if kind != method_kind:
-        raise ConfigError(f"method {method.name!r} trains on {method_kind} task sets, but the "
-                          f"datasets hold {kind} tasks ({datasets[0][0].name}, ...)")  # fmt: skip
-    sampler = make_sampler(datasets, config.batch_per_task)  # refuses mixed layouts
+    benchmark = benchmark_of_datasets(datasets)
+    if benchmark.name != method.benchmark:
+        raise ConfigError(f"method {method.name!r} trains on {method.benchmark} task sets, but "
+                          f"the datasets hold {benchmark.name} tasks ({datasets[0][0].name}, "
+                          "...)")  # fmt: skip
+    sampler = benchmark.make_sampler(datasets, config.batch_per_task)  # refuses mixed layouts
     layout = datasets[0][0].data_layout
     tasks = [spec.name for spec, _ in datasets]
     record = run_record(method, config, tasks, layout, checksums or dataset_checksums(datasets),
@@ -387,19 +296,12 @@ def train(
     del datasets
     eval_names = (list(evaluate_tasks) if evaluate_tasks is not None
                   else evaluation_tasks(config, record["tasks"]))  # fmt: skip
-    skipped = None
-    if layout not in (SMAX_LAYOUT, MAMUJOCO_LAYOUT):
+    skipped, refusal = None, benchmark.evaluation_refusal(layout)
+    if refusal is not None:
         if evaluate_tasks:
-            raise LayoutMismatchError(
-                f"<dataset of {record['tasks'][0]}>", "layout",
-                f"a policy trained on {layout!r} observations cannot act in SMAX (expected "
-                f"{SMAX_LAYOUT!r}); evaluate it on StarCraft II with "
-                "`hissd evaluate --env smac --checkpoint RUN`",
-            )  # fmt: skip
+            raise LayoutMismatchError(f"<dataset of {record['tasks'][0]}>", "layout", refusal)
         if eval_names:
-            skipped = (f"skipped: the policy was trained on {layout!r} (SMAC) observations "
-                       "and cannot act in SMAX; evaluate it on StarCraft II with "
-                       "`hissd evaluate --env smac --checkpoint RUN`")  # fmt: skip
+            skipped = f"skipped: {refusal}"
         eval_names = []
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -422,9 +324,7 @@ def train(
         remove_logs(run_dir)
     write_json(run_dir / CONFIG, {**record, "provenance": provenance()})
 
-    evaluator = (mujoco_evaluator if kind == "mamujoco" else smax_evaluator)(
-        method, eval_names, config
-    )
+    evaluator = benchmark.make_evaluator(method, eval_names, config)
 
     def evaluate_all(step: int) -> dict:
         results = {}
@@ -480,14 +380,3 @@ def train(
     }
     write_json(run_dir / SUMMARY, summary)
     return summary
-
-
-def load_policy_params(method: Method, run_dir: str | Path, example_batch: Any) -> Any:
-    """The policy parameters of a run's checkpoint (config checked against the method)."""
-    run_dir = Path(run_dir)
-    template = jax.eval_shape(method.init, jax.random.PRNGKey(0), example_batch)
-    meta = read_checkpoint_record(run_dir)
-    expected = {"method": method.name, "method_config": jsonable_config(method.config),
-                "train_config": meta.get("train_config")}  # fmt: skip
-    state, _ = load_checkpoint(run_dir, template, expected, config_defaults(method))
-    return method.policy_params(state)

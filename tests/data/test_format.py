@@ -10,8 +10,6 @@ import pytest
 
 from hissd.data import (
     FIELDS,
-    PYMARL_LAYOUT,
-    SMAX_LAYOUT,
     ChecksumMismatchError,
     CorruptFileError,
     DatasetError,
@@ -33,6 +31,7 @@ from hissd.data import (
     write_dataset,
 )
 from hissd.envs.maps import MapSpec, get_map
+from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
 N, T = 4, 6
 LENGTHS = np.array([5, 3, 5, 2])

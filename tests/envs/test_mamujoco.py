@@ -21,7 +21,7 @@ STEPS = 20  # short episodes: every test here runs in well under a second of phy
 
 def test_task_set_matches_the_spec():
     task_set = get_task_set("halfcheetah")
-    assert task_set.kind == "mamujoco"
+    assert task_set.benchmark == "mamujoco"
     disabled = {t.name: t.disabled_name for t in task_set.mujoco_tasks()}
     assert [disabled[n] for n in task_set.source] == [None, "bthigh", "bfoot", "fthigh", "fshin"]
     assert [disabled[n] for n in task_set.unseen] == ["bshin", "ffoot"]

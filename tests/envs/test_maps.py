@@ -63,7 +63,7 @@ def test_task_sets_match_the_spec():
     assert len(get_task_set("stalker-zealot").unseen) == 10
     for task_set in TASK_SETS.values():
         assert not set(task_set.source) & set(task_set.unseen)
-        if task_set.kind != "smax":
+        if task_set.benchmark != "smax":
             continue  # MaMuJoCo tasks: tests/envs/test_mamujoco.py
         kinds = {frozenset(m.unit_types) for m in task_set.maps()}
         assert len(kinds) == 1  # one unit mix per set, different counts

@@ -28,7 +28,7 @@ EPISODES, STEPS = 4, 24
 def _set_padding():
     """Each map with the padding of (the largest of) the task sets it belongs to."""
     padding: dict[str, tuple[int, int]] = {}
-    for task_set in (s for s in TASK_SETS.values() if s.kind == "smax"):
+    for task_set in (s for s in TASK_SETS.values() if s.benchmark == "smax"):
         for name in task_set.tasks:
             old = padding.get(name, (0, 0))
             padding[name] = (max(old[0], task_set.max_allies), max(old[1], task_set.max_enemies))
@@ -72,7 +72,7 @@ def random_rollout(name: str):
 
 
 def all_maps():
-    return sorted({name for task_set in TASK_SETS.values() if task_set.kind == "smax"
+    return sorted({name for task_set in TASK_SETS.values() if task_set.benchmark == "smax"
                    for name in task_set.tasks})
 
 

@@ -23,7 +23,7 @@ def hissd_run(tmp_path_factory, random_dataset):
 
 def test_skill_figures_cover_every_map_and_quarter(hissd_run, tmp_path):
     from hissd.experiments.skills import WINDOWS, record_skills, skill_figures
-    from hissd.methods import load_trained_policy
+    from hissd.trained import load_trained_policy
 
     method, params, _ = load_trained_policy(hissd_run)
     skills = record_skills(method.policy, params, "5m", episodes=2, seed=0)

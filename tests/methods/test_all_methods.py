@@ -15,7 +15,7 @@ from hissd.methods import METHODS, build
 # and its ablations share a worker with tests/methods/test_hissd_ablations.py, which reads
 # the same training (conftest._tiny_training) and compares the variants with full HiSSD.
 HISSD_FAMILY = {name for name in METHODS if name.startswith("hissd")}
-SMAX_METHODS = sorted(name for name, entry in METHODS.items() if entry.kind == "smax")
+SMAX_METHODS = sorted(name for name, entry in METHODS.items() if entry.benchmark == "smax")
 ALL = [pytest.param(name, marks=pytest.mark.xdist_group(
     "hissd-family" if name in HISSD_FAMILY else name)) for name in SMAX_METHODS]  # fmt: skip
 # variants that change only HiSSD's training objective act with HiSSD's own policy code

@@ -17,7 +17,7 @@ from hissd.methods import METHODS, build
 from hissd.methods.continuous import per_task_mean
 from hissd.training import compiled_programs
 
-CONTINUOUS = sorted(name for name, entry in METHODS.items() if entry.kind == "mamujoco")
+CONTINUOUS = sorted(name for name, entry in METHODS.items() if entry.benchmark == "mamujoco")
 # a higher lr than the tiny preset's, so that a few dozen updates show the loss going down
 OVERRIDES = ("lr=0.003",)
 

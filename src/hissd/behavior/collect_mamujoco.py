@@ -22,17 +22,13 @@ from typing import Any
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, checkpoint_name
 from hissd.continuous_policy import ContinuousPolicy, reference_policy
 from hissd.data.catalog import dataset_path
-from hissd.data.continuous import (
-    MAMUJOCO_LAYOUT,
-    ContinuousEpisodeData,
-    from_rollout,
-    write_continuous_dataset,
-)
+from hissd.data.continuous import ContinuousEpisodeData, from_rollout, write_continuous_dataset
 from hissd.data.info import DatasetInfo
 from hissd.envs.mamujoco import MujocoTaskSpec, environment_version, get_mujoco_task
 from hissd.errors import HissdError
 from hissd.evaluation_mamujoco import DEFAULT_VECTORISATION, run_episodes
 from hissd.io import collection_machine
+from hissd.layouts import MAMUJOCO_LAYOUT
 from hissd.runs import read_json
 
 # The paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task

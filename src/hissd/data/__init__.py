@@ -8,13 +8,11 @@ file's task has to be looked up.
 """
 
 from hissd.data.cards import card_path, dataset_card, write_card
-from hissd.data.catalog import dataset_path, load_source_datasets, load_training_datasets
+from hissd.data.catalog import dataset_path, load_source_datasets
 from hissd.data.episodes import (
     EPISODE_FIELDS,
     FIELDS,
-    PYMARL_LAYOUT,
     QUALITIES,
-    SMAX_LAYOUT,
     STEP_FIELDS,
     DatasetSummary,
     EpisodeData,
@@ -41,6 +39,7 @@ from hissd.data.hdf5 import (
 )
 from hissd.data.info import DatasetInfo
 from hissd.data.pymarl import read_pymarl_dir
+from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
 __all__ = [
     "EPISODE_FIELDS",
@@ -69,7 +68,6 @@ __all__ = [
     "dataset_card",
     "dataset_path",
     "load_source_datasets",
-    "load_training_datasets",
     "read_dataset",
     "read_info",
     "read_pymarl_dir",

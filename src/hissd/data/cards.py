@@ -13,16 +13,11 @@ import os
 from pathlib import Path
 
 from hissd.data.continuous import FIELDS as CONTINUOUS_FIELDS
-from hissd.data.continuous import MAMUJOCO_LAYOUT, ContinuousEpisodeData
-from hissd.data.episodes import (
-    SMAX_LAYOUT,
-    DatasetSummary,
-    EpisodeData,
-    compute_checksum,
-    field_checksums,
-)
+from hissd.data.continuous import ContinuousEpisodeData
+from hissd.data.episodes import DatasetSummary, EpisodeData, compute_checksum, field_checksums
 from hissd.data.info import DatasetInfo
 from hissd.io import temporary_sibling
+from hissd.layouts import MAMUJOCO_LAYOUT, SMAX_LAYOUT
 
 _LAYOUT_NOTES = {
     SMAX_LAYOUT: "SMAX unit-list observations (jaxmarl 0.2.x), tokenised by hissd.envs.tokens",

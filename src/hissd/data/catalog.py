@@ -2,7 +2,7 @@
 
 Two formats: ours, ``<data_dir>/<task>/<quality>.h5`` (card beside it), which collection
 (:mod:`hissd.behavior.collect`, :mod:`hissd.behavior.collect_mamujoco`) writes, for SMAX
-maps and MaMuJoCo tasks alike (:func:`load_mujoco_datasets`); and the authors' (ODIS/PyMARL),
+maps and MaMuJoCo tasks alike (:func:`read_mujoco_datasets`); and the authors' (ODIS/PyMARL),
 ``<data_dir>/<task>/<quality>/part_*.h5`` of SMAC observations
 (:func:`~hissd.data.pymarl.read_pymarl_dir`). One training run takes one observation
 layout: its datasets are either SMAX's or SMAC's. The trainer, the sweep and the CLI read
@@ -16,16 +16,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hissd.data.episodes import (
-    PYMARL_LAYOUT,
-    QUALITIES,
-    SMAX_LAYOUT,
-    EpisodeData,
-    check_against_spec,
-)
+from hissd.data.episodes import QUALITIES, EpisodeData, check_against_spec
 from hissd.data.errors import DatasetNotFoundError, LayoutMismatchError, TaskMismatchError
 from hissd.data.hdf5 import read_dataset
 from hissd.data.pymarl import read_pymarl_dir
+from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
 if TYPE_CHECKING:
     from hissd.data.continuous import ContinuousEpisodeData
@@ -55,13 +50,13 @@ def load_source_datasets(
     task_set: TaskSet | str, quality: str, data_dir: str | os.PathLike[str]
 ) -> list[tuple[MapSpec | SmacMapSpec, EpisodeData]]:
     """``(map, episodes)`` of every source task of ``task_set`` in our files, each read and
-    checked against its map (:func:`load_training_datasets` in the ``hissd`` format).
+    checked against its map (:func:`read_smax_datasets` in the ``hissd`` format).
 
     Raises:
         DatasetNotFoundError: naming the first missing file and the command that writes it.
         DatasetError: a file that does not hold that task's data.
     """
-    return load_training_datasets(task_set, quality, data_dir)
+    return read_smax_datasets(task_set, quality, data_dir)[0]
 
 
 def smac_spec_for(
@@ -86,30 +81,13 @@ def smac_spec_for(
     return spec
 
 
-def load_training_datasets(
+def read_smax_datasets(
     task_set: TaskSet | str,
     quality: str,
     data_dir: str | os.PathLike[str],
     data_format: str = "hissd",
     tasks: Sequence[str] = (),
-) -> list[tuple[MapSpec | SmacMapSpec, EpisodeData]]:
-    """``(map, episodes)`` of every task of ``tasks`` (default: the task set's source
-    tasks) in ``data_format`` (:data:`DATA_FORMATS`), each checked against its map
-    (:func:`load_training_datasets_and_checksums` without the checksums)."""
-    return load_training_datasets_and_checksums(task_set, quality, data_dir, data_format,
-                                                tasks)[0]  # fmt: skip
-
-
-def load_training_datasets_and_checksums(
-    task_set: TaskSet | str,
-    quality: str,
-    data_dir: str | os.PathLike[str],
-    data_format: str = "hissd",
-    tasks: Sequence[str] = (),
-) -> tuple[
-    list[tuple[MapSpec | SmacMapSpec | MujocoTaskSpec, EpisodeData | ContinuousEpisodeData]],
-    dict[str, str],
-]:
+) -> tuple[list[tuple[MapSpec | SmacMapSpec, EpisodeData]], dict[str, str]]:
     """``(map, episodes)`` of every task of ``tasks`` (default: the task set's source
     tasks) in ``data_format`` (:data:`DATA_FORMATS`), each checked against its map, and
     each task's sha256 over its decoded arrays (task -> hex): the checksum reading the
@@ -117,27 +95,19 @@ def load_training_datasets_and_checksums(
     so a caller that records which data it used need not hash them again.
 
     Our files may hold SMAX or (converted) SMAC data; the authors' tree holds SMAC data.
-    Either way all the datasets of a run must be in one layout. A MaMuJoCo task set's
-    files are read by :func:`load_mujoco_datasets` (our format only).
+    Either way all the datasets of a run must be in one layout. (MaMuJoCo task sets:
+    :func:`read_mujoco_datasets`; the benchmark of a task set chooses,
+    :func:`hissd.benchmarks.load_training_datasets`.)
 
     Raises:
         DatasetNotFoundError: naming the first missing file or directory.
         LayoutMismatchError: naming the first file whose layout is not the first file's.
         DatasetError: a file that does not hold that task's data.
     """
-    from hissd.config import ConfigError
     from hissd.envs import get_map, get_task_set
 
     if isinstance(task_set, str):
         task_set = get_task_set(task_set)
-    if data_format not in DATA_FORMATS:
-        raise ConfigError(f"field 'data_format' is {data_format!r}, expected one of "
-                          f"{', '.join(DATA_FORMATS)}")  # fmt: skip
-    if task_set.kind == "mamujoco":
-        if data_format != "hissd":
-            raise ConfigError(f"field 'data_format' is {data_format!r}: MaMuJoCo data "
-                              f"({task_set.name}) exist only in our format, 'hissd'")  # fmt: skip
-        return _read_mujoco_datasets(task_set, quality, data_dir, tasks)
     if quality not in QUALITIES:
         raise DatasetNotFoundError(
             data_dir, "quality", f"expected one of {', '.join(QUALITIES)}, got {quality!r}"
@@ -177,16 +147,16 @@ def load_training_datasets_and_checksums(
     return datasets, checksums
 
 
-def load_mujoco_datasets(
+def read_mujoco_datasets(
     task_set: TaskSet | str,
     quality: str,
     data_dir: str | os.PathLike[str],
     tasks: Sequence[str] = (),
-) -> list[tuple[MujocoTaskSpec, ContinuousEpisodeData]]:
+) -> tuple[list[tuple[MujocoTaskSpec, ContinuousEpisodeData]], dict[str, str]]:
     """``(task spec, episodes)`` of every task of ``tasks`` (default: the MaMuJoCo task set's
     source tasks) in our files, each read strictly against its task
     (:func:`~hissd.data.continuous.read_continuous_dataset`: sizes, action dimension,
-    masks, checksum).
+    masks, checksum), and each task's verified sha256.
 
     Raises:
         DatasetNotFoundError: an unknown quality, or naming the first missing file and the
@@ -195,16 +165,6 @@ def load_mujoco_datasets(
             and the field: :class:`~hissd.data.errors.TaskMismatchError`,
             :class:`~hissd.data.errors.ShapeMismatchError`, ...).
     """
-    return _read_mujoco_datasets(task_set, quality, data_dir, tasks)[0]
-
-
-def _read_mujoco_datasets(
-    task_set: TaskSet | str,
-    quality: str,
-    data_dir: str | os.PathLike[str],
-    tasks: Sequence[str] = (),
-) -> tuple[list[tuple[MujocoTaskSpec, ContinuousEpisodeData]], dict[str, str]]:
-    """:func:`load_mujoco_datasets` and each task's verified sha256."""
     from hissd.data.continuous import MUJOCO_QUALITIES, read_continuous_dataset
     from hissd.envs import get_task_set
     from hissd.envs.mamujoco import UnknownMujocoTaskError, get_mujoco_task

@@ -58,14 +58,20 @@ from hissd.data.errors import (
     ShapeMismatchError,
     TaskMismatchError,
 )
-from hissd.data.h5files import ReadingErrors, open_hdf5, require_fields
+from hissd.data.h5files import (
+    COMPRESSIONS,
+    PADDED_STEPS_ATTR,
+    ReadingErrors,
+    open_hdf5,
+    require_fields,
+)
 from hissd.data.info import DatasetInfo, attr_text, fixed_text, info_from_attrs, info_to_attrs
 from hissd.io import temporary_sibling
+from hissd.layouts import MAMUJOCO_LAYOUT
 
 if TYPE_CHECKING:
     from hissd.envs.mamujoco import MujocoTaskSpec
 
-MAMUJOCO_LAYOUT = "mamujoco-padded-v1"  # MujocoTaskSpec.data_layout
 # D4RL's "random" quality on top of the SMAX qualities: phase 1 collects uniform-random and
 # zero-action data before any behaviour policy exists
 MUJOCO_QUALITIES = (*QUALITIES, "random")
@@ -311,8 +317,6 @@ def write_continuous_dataset(
     Raises:
         DatasetError: (a subclass) when the data or the info do not fit the format.
     """
-    from hissd.data.hdf5 import COMPRESSIONS, PADDED_STEPS_ATTR
-
     path = Path(path)
     if data.num_episodes == 0:
         raise InconsistentDataError(path, None, "expected at least one episode")

@@ -31,8 +31,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hissd.data.continuous import MAMUJOCO_LAYOUT, ContinuousEpisodeData
+from hissd.data.continuous import ContinuousEpisodeData
 from hissd.data.errors import InconsistentDataError, LayoutMismatchError, ShapeMismatchError
+from hissd.layouts import MAMUJOCO_LAYOUT
 
 if TYPE_CHECKING:
     from hissd.envs.mamujoco import MujocoTaskSpec

@@ -23,10 +23,6 @@ from hissd.data.errors import (
 if TYPE_CHECKING:
     from hissd.envs.maps import MapSpec
 
-# Observation layouts: ours (hissd.envs.tokens can split it into entity tokens) and SMAC's
-# as recorded by PyMARL, which cannot be tokenised the same way.
-SMAX_LAYOUT = "smax-unit-list-v1"
-PYMARL_LAYOUT = "pymarl-smac"
 QUALITIES = ("expert", "medium", "medium-expert", "medium-replay")
 
 # Field name -> (stored dtype, symbolic shape). The order is fixed: it is the order of the

@@ -18,6 +18,27 @@ from hissd.data.errors import (
     MissingFieldError,
 )
 
+# Filter settings by name, for the writers (hissd.data.hdf5.write_dataset,
+# hissd.data.continuous.write_continuous_dataset) and benchmarks/dataset_io.py.
+# Every one is combined with fletcher32 (see the module docstring).
+COMPRESSIONS: dict[str, dict[str, Any]] = {
+    "gzip-1": {"compression": "gzip", "compression_opts": 1, "shuffle": True},
+    "gzip-4": {"compression": "gzip", "compression_opts": 4, "shuffle": True},
+    "lzf": {"compression": "lzf", "shuffle": True},
+    "none": {},
+}
+# gzip level 4 with shuffle, by benchmarks/results/dataset_io.md (2000 9m_vs_10m expert
+# battles, compact, one core): the smallest file (50 MB; gzip-1 56, LZF 79, none 645) and
+# the fastest compressed read (2.9 s verified; gzip-1 3.3, LZF 5.0, none 2.5: reading is
+# mostly the sha256 and the copy, not inflating). Writing costs 1.3 s more than gzip-1,
+# once per file. gzip is also the one filter every HDF5 build reads; LZF needs h5py's.
+COMPRESSION = "gzip-4"
+
+# Attribute holding the step count the arrays had before write_dataset cut them (usually
+# episode_limit + 1). Informational only: files without it (written before the cut) read
+# the same way, and the reader never pads back to it.
+PADDED_STEPS_ATTR = "padded_steps"
+
 
 class ReadingErrors:
     """Maps h5py's exceptions while reading one file to :class:`CorruptFileError`."""

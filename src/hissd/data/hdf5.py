@@ -21,17 +21,15 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
 
-from hissd.data.continuous import MAMUJOCO_LAYOUT
+from hissd.data.continuous import read_continuous_dataset
 from hissd.data.episodes import (
     FIELDS,
-    PYMARL_LAYOUT,
     QUALITIES,
-    SMAX_LAYOUT,
     DatasetSummary,
     EpisodeData,
     bind_dims,
@@ -45,35 +43,22 @@ from hissd.data.errors import (
     LayoutMismatchError,
     TaskMismatchError,
 )
-from hissd.data.h5files import ReadingErrors, open_hdf5, require_fields
+from hissd.data.h5files import (
+    COMPRESSION,
+    COMPRESSIONS,
+    PADDED_STEPS_ATTR,
+    ReadingErrors,
+    open_hdf5,
+    require_fields,
+)
 from hissd.data.info import DatasetInfo, attr_text, fixed_text, info_from_attrs, info_to_attrs
 from hissd.data.pymarl import infer_task_quality, read_pymarl_dir
 from hissd.io import temporary_sibling
+from hissd.layouts import MAMUJOCO_LAYOUT, PYMARL_LAYOUT, SMAX_LAYOUT
 
 if TYPE_CHECKING:
     from hissd.envs.maps import MapSpec
     from hissd.envs.smac_layout import SmacMapSpec
-
-# Filter settings by name, for write_dataset(compression=...) and benchmarks/dataset_io.py.
-# Every one is combined with fletcher32 (see the module docstring).
-COMPRESSIONS: dict[str, dict[str, Any]] = {
-    "gzip-1": {"compression": "gzip", "compression_opts": 1, "shuffle": True},
-    "gzip-4": {"compression": "gzip", "compression_opts": 4, "shuffle": True},
-    "lzf": {"compression": "lzf", "shuffle": True},
-    "none": {},
-}
-# gzip level 4 with shuffle, by benchmarks/results/dataset_io.md (2000 9m_vs_10m expert
-# battles, compact, one core): the smallest file (50 MB; gzip-1 56, LZF 79, none 645) and
-# the fastest compressed read (2.9 s verified; gzip-1 3.3, LZF 5.0, none 2.5: reading is
-# mostly the sha256 and the copy, not inflating). Writing costs 1.3 s more than gzip-1,
-# once per file. gzip is also the one filter every HDF5 build reads; LZF needs h5py's.
-COMPRESSION = "gzip-4"
-
-# Attribute holding the step count the arrays had before write_dataset cut them (usually
-# episode_limit + 1). Informational only: files without it (written before the cut) read
-# the same way, and the reader never pads back to it.
-PADDED_STEPS_ATTR = "padded_steps"
-
 
 def _spec_for(task: str, path: str | os.PathLike[str]) -> MapSpec:
     from hissd.envs.maps import UnknownMapError, get_map
@@ -232,49 +217,56 @@ def read_dataset(
         DatasetError: a subclass naming the file and the field, see the module docstring.
     """
     path = Path(path)
-    with open_hdf5(path) as handle, ReadingErrors(path):
-        authors = not handle.attrs.keys()
-    if authors:
-        # The authors' part files carry no attributes at all.
-        if spec is not None:
-            task, quality = infer_task_quality(path.parent)
-            info = DatasetInfo(task, quality, layout=PYMARL_LAYOUT, source=str(path))
-            check_layout(info, spec)
-        data, info = read_pymarl_dir(path)
-        if spec is not None:
-            check_against_spec({n: a.shape for n, a in data.arrays().items()}, spec, path)
-        return data, info
-    with open_hdf5(path) as handle, ReadingErrors(path):
-        layout = attr_text(handle.attrs.get("layout", ""))
-    if layout == MAMUJOCO_LAYOUT or getattr(spec, "data_layout", None) == MAMUJOCO_LAYOUT:
-        # continuous MaMuJoCo episodes: their own fields and checks (hissd.data.continuous)
-        from hissd.data.continuous import read_continuous_dataset
-
-        return read_continuous_dataset(path, spec, verify)  # type: ignore[return-value]
+    # One open for our SMAX files; the other two kinds, told apart by the attributes, are
+    # read again by their own readers.
     with open_hdf5(path) as handle, ReadingErrors(path) as reading:
-        info = info_from_attrs(dict(handle.attrs), path)
-        require_fields(handle, path, FIELDS)
-        shapes = {name: handle[name].shape for name in FIELDS}
-        bind_dims(shapes, {name: handle[name].dtype for name in FIELDS}, path)
-        if info.layout != SMAX_LAYOUT:
-            if spec is not None:
-                check_layout(info, spec, path)
-                check_against_spec(shapes, spec, path)
-        else:
-            if spec is None:
-                spec = _spec_for(info.task, path)
+        attrs = dict(handle.attrs)
+        authors = not attrs  # the authors' part files carry no attributes at all
+        layout = attr_text(attrs.get("layout", ""))
+        continuous = MAMUJOCO_LAYOUT in (layout, getattr(spec, "data_layout", None))
+        if not (authors or continuous):
+            return _read_smax(handle, attrs, path, spec, verify, reading)
+    if continuous:
+        # continuous MaMuJoCo episodes: their own fields and checks (hissd.data.continuous)
+        return read_continuous_dataset(path, spec, verify)  # type: ignore[return-value]
+    if spec is not None:
+        task, quality = infer_task_quality(path.parent)
+        info = DatasetInfo(task, quality, layout=PYMARL_LAYOUT, source=str(path))
+        check_layout(info, spec)
+    data, info = read_pymarl_dir(path)
+    if spec is not None:
+        check_against_spec({n: a.shape for n, a in data.arrays().items()}, spec, path)
+    return data, info
+
+
+def _read_smax(
+    handle: h5py.File, attrs: dict, path: Path, spec: MapSpec | SmacMapSpec | None,
+    verify: bool, reading: ReadingErrors,
+) -> tuple[EpisodeData, DatasetInfo]:  # fmt: skip
+    """:func:`read_dataset` of one of our SMAX (or converted SMAC) files, open."""
+    info = info_from_attrs(attrs, path)
+    require_fields(handle, path, FIELDS)
+    shapes = {name: handle[name].shape for name in FIELDS}
+    bind_dims(shapes, {name: handle[name].dtype for name in FIELDS}, path)
+    if info.layout != SMAX_LAYOUT:
+        if spec is not None:
+            check_layout(info, spec, path)
             check_against_spec(shapes, spec, path)
-            if spec.name != info.task:
-                raise TaskMismatchError(
-                    path, "attrs['task']", f"expected {spec.name!r}, got {info.task!r}"
-                )
-        arrays = {}
-        stored_sums = {}
-        for name in FIELDS:
-            reading.field = name
-            arrays[name] = handle[name][()]
-            stored_sums[name] = attr_text(handle[name].attrs.get("sha256", ""))
-        reading.field = None
+    else:
+        if spec is None:
+            spec = _spec_for(info.task, path)
+        check_against_spec(shapes, spec, path)
+        if spec.name != info.task:
+            raise TaskMismatchError(
+                path, "attrs['task']", f"expected {spec.name!r}, got {info.task!r}"
+            )
+    arrays = {}
+    stored_sums = {}
+    for name in FIELDS:
+        reading.field = name
+        arrays[name] = handle[name][()]
+        stored_sums[name] = attr_text(handle[name].attrs.get("sha256", ""))
+    reading.field = None
     data = EpisodeData(**arrays)
     if verify:
         checksum, per_field = field_checksums(data.arrays())

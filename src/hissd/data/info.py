@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 
 from hissd import __version__ as HISSD_VERSION
-from hissd.data.episodes import SMAX_LAYOUT, DatasetSummary
+from hissd.data.episodes import DatasetSummary
 from hissd.data.errors import CorruptFileError, MissingFieldError
+from hissd.layouts import SMAX_LAYOUT
 
 FORMAT_NAME = "hissd-episodes"
 FORMAT_VERSION = 1

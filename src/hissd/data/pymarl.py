@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 
 from hissd.data.episodes import (
-    PYMARL_LAYOUT,
     QUALITIES,
     STEP_FIELDS,
     DatasetSummary,
@@ -26,6 +25,7 @@ from hissd.data.episodes import (
 from hissd.data.errors import DatasetNotFoundError, InconsistentDataError, ShapeMismatchError
 from hissd.data.h5files import ReadingErrors, open_hdf5, require_fields
 from hissd.data.info import DatasetInfo
+from hissd.layouts import PYMARL_LAYOUT
 
 # SMAC scales rewards so that the best possible episode (every enemy killed, plus the win
 # bonus) returns exactly this much (smac.env.StarCraft2Env(reward_scale_rate=20)).

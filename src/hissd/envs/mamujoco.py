@@ -29,10 +29,11 @@ from typing import Any, ClassVar
 import gymnasium
 import numpy as np
 
+from hissd.errors import HissdError
+
 # The observation layout of MaMuJoCo datasets: per-agent local observations zero-padded to
 # the largest, in MaMuJoCo's agent order (defined with the format, as SMAX_LAYOUT is).
-from hissd.data.continuous import MAMUJOCO_LAYOUT
-from hissd.errors import HissdError
+from hissd.layouts import MAMUJOCO_LAYOUT
 
 # HalfCheetah "6x1": gymnasium-robotics' agent order (agent_0 ... agent_5) and the local
 # observation sizes with agent_obsk=1 (checked against the installed package when an

@@ -21,8 +21,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from hissd.data.episodes import SMAX_LAYOUT
 from hissd.errors import HissdError
+from hissd.layouts import SMAX_LAYOUT
 
 # SMAX unit type ids (jaxmarl.environments.smax.SMAX.unit_type_names).
 MARINE, STALKER, ZEALOT = 0, 2, 3

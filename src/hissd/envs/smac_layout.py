@@ -62,7 +62,6 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from hissd.data.episodes import PYMARL_LAYOUT
 from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS, STOP_ACTION, MapSpec, UnknownMapError
 from hissd.envs.tokens import (
     DEFAULT_ID_BITS,
@@ -77,8 +76,8 @@ from hissd.envs.tokens import (
     pad_axis,
     previous_actions,
 )
+from hissd.layouts import SMAC_LAYOUT
 
-SMAC_LAYOUT = PYMARL_LAYOUT  # the dataset cards' name of SMAC's observation layout
 NUM_MOVE_FEATURES = 4  # SMAC's n_actions_move (no pathing grid, no terrain height)
 SMAC_NUM_NON_ATTACK = 6  # no-op, stop, north, south, east, west
 SMAC_NOOP, SMAC_STOP, SMAC_FIRST_MOVE = 0, 1, 2
@@ -508,7 +507,6 @@ def with_state_size(spec: SmacMapSpec, state_size: int) -> SmacMapSpec:
 
 
 __all__ = [
-    "SMAC_LAYOUT",
     "SmacMapSpec",
     "SmacTokenLayout",
     "common_actions",

@@ -1,15 +1,15 @@
 """The registry of multi-task sets (the paper's section 5, docs/design.md section 2): source
 tasks for training, unseen
-tasks for zero-shot evaluation. Task sets only name tasks; sizes come from
-:func:`hissd.envs.maps.get_map` for SMAX sets (``kind == "smax"``) and from
-:func:`hissd.envs.mamujoco.get_mujoco_task` for the MaMuJoCo set (``kind == "mamujoco"``)."""
+tasks for zero-shot evaluation. Task sets only name tasks and their benchmark
+(:mod:`hissd.benchmarks`); sizes come from the benchmark's tasks
+(:func:`hissd.envs.maps.get_map`, :func:`hissd.envs.mamujoco.get_mujoco_task`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from hissd.envs.maps import MapSpec, get_map
+from hissd.envs.maps import MapSpec, UnknownMapError, get_map
 from hissd.errors import HissdError
 
 if TYPE_CHECKING:
@@ -28,7 +28,9 @@ class TaskSet:
     name: str
     source: tuple[str, ...]
     unseen: tuple[str, ...]
-    kind: str = "smax"  # "smax": SMAX maps; "mamujoco": continuous MaMuJoCo tasks
+    # the benchmark it belongs to (hissd.benchmarks.BENCHMARKS): "smax" (SMAX maps) or
+    # "mamujoco" (continuous MaMuJoCo tasks)
+    benchmark: str = "smax"
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -41,9 +43,11 @@ class TaskSet:
         Raises:
             HissdError: for a MaMuJoCo set, whose tasks are no maps (:meth:`mujoco_tasks`).
         """
-        if self.kind != "smax":
-            raise HissdError(f"task set {self.name!r} holds {self.kind} tasks, not SMAX maps")
-        return tuple(get_map(name) for name in self.tasks)
+        try:
+            return tuple(get_map(name) for name in self.tasks)
+        except UnknownMapError:
+            raise HissdError(f"task set {self.name!r} holds {self.benchmark} tasks, not SMAX "
+                             "maps") from None
 
     def mujoco_tasks(self) -> tuple[MujocoTaskSpec, ...]:
         """The task specs of a MaMuJoCo set (:mod:`hissd.envs.mamujoco`).
@@ -51,11 +55,13 @@ class TaskSet:
         Raises:
             HissdError: for a SMAX set.
         """
-        if self.kind != "mamujoco":
-            raise HissdError(f"task set {self.name!r} holds {self.kind} maps, not MaMuJoCo tasks")
-        from hissd.envs.mamujoco import get_mujoco_task
+        from hissd.envs.mamujoco import UnknownMujocoTaskError, get_mujoco_task
 
-        return tuple(get_mujoco_task(name) for name in self.tasks)
+        try:
+            return tuple(get_mujoco_task(name) for name in self.tasks)
+        except UnknownMujocoTaskError:
+            raise HissdError(f"task set {self.name!r} holds {self.benchmark} maps, not "
+                             "MaMuJoCo tasks") from None
 
     def is_source(self, task: str) -> bool:
         return task in self.source
@@ -101,7 +107,7 @@ TASK_SETS: dict[str, TaskSet] = {
             "halfcheetah-front-thigh", "halfcheetah-front-shin",
         ),
         unseen=("halfcheetah-back-shin", "halfcheetah-front-foot"),
-        kind="mamujoco",
+        benchmark="mamujoco",
     ),
 }  # fmt: skip
 

@@ -102,7 +102,7 @@ def replay_gif(run_dir: str | Path, task_name: str, out: str | Path, seed: int =
                fps: int = 8) -> tuple[Path, dict]:  # fmt: skip
     """Play one greedy episode of the run's final policy on ``task_name`` and write a GIF."""
     from hissd.envs import get_map
-    from hissd.methods import load_trained_policy
+    from hissd.trained import load_trained_policy
 
     get_map(task_name)
     method, params, record = load_trained_policy(run_dir)

@@ -21,32 +21,19 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from hissd.envs.task_sets import get_task_set
+from hissd.benchmarks import benchmark_of
 from hissd.runs import RunResult
 
 
-def _is_mamujoco(task_set: str) -> bool:
-    return get_task_set(task_set).kind == "mamujoco"
-
-
 def environment_name(task_set: str, quality: str) -> str:
-    return f"{'mamujoco' if _is_mamujoco(task_set) else 'smax'}_{task_set}_{quality}"
-
-
-def _metrics(recorded: dict | None, score: float, mamujoco: bool) -> dict[str, list[float]]:
-    """One evaluation's metric lists: per episode where recorded, else the run's mean."""
-    if mamujoco:
-        return {"return": recorded["return"] if recorded else [score]}
-    if recorded:
-        return {"win_rate": recorded["won"], "return": recorded["return"]}
-    return {"win_rate": [score]}
+    return f"{benchmark_of(task_set).name}_{task_set}_{quality}"
 
 
 def to_marl_eval(runs: Sequence[RunResult]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for run in sorted(runs, key=lambda r: (r.task_set, r.quality, r.method, r.seed)):
         env = out.setdefault(environment_name(run.task_set, run.quality), {})
-        mamujoco = _is_mamujoco(run.task_set)
+        benchmark = benchmark_of(run.task_set)
         episodes = run.episodes or {}
         for task in run.final:
             entry: dict[str, Any] = {}
@@ -55,8 +42,8 @@ def to_marl_eval(runs: Sequence[RunResult]) -> dict[str, Any]:
                     continue
                 recorded = episodes.get(step, {}).get(task)
                 entry[f"step_{index}"] = {
-                    "step_count": step, **_metrics(recorded, rates[task], mamujoco)}
+                    "step_count": step, **benchmark.marl_eval_metrics(recorded, rates[task])}
             final = episodes.get(run.updates, {}).get(task)
-            entry["absolute_metrics"] = _metrics(final, run.final[task], mamujoco)
+            entry["absolute_metrics"] = benchmark.marl_eval_metrics(final, run.final[task])
             env.setdefault(task, {}).setdefault(run.method, {})[f"run_{run.seed}"] = entry
     return out

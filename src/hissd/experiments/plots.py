@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hissd.benchmarks import score_display
 from hissd.envs.task_sets import TaskSet
 from hissd.io import atomic_write_bytes
-from hissd.runs import RunResult, group_by_method, score_display
+from hissd.runs import RunResult, group_by_method
 
 
 def pyplot():

@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hissd.benchmarks import benchmark_of, score_display
 from hissd.envs.task_sets import TaskSet, get_task_set
-from hissd.runs import RunResult, distinguish_settings, group_by_method, score_display
+from hissd.runs import RunResult, distinguish_settings, group_by_method
 
 # Marine-Hard average test win rates (%) of the paper (its Table 1; docs/design.md section 7).
 PAPER_MARINE_HARD = {
@@ -53,8 +54,8 @@ def aggregate(
     runs: Iterable[RunResult], task_set: TaskSet, which: str = "final"
 ) -> dict[str, dict]:
     """``{method: {"tasks": {task: (mean, std, n)}, "source": ..., "unseen": ...}}`` of the
-    score over seeds (:func:`hissd.runs.score_display`: the win rate in percent, or the average
-    return), for one task set and quality's runs."""
+    score over seeds (:func:`hissd.benchmarks.score_display`: the win rate in percent, or
+    the average return), for one task set and quality's runs."""
     scale, _ = score_display(task_set)
     out: dict[str, dict] = {}
     for method, method_runs in group_by_method(list(runs)).items():
@@ -125,13 +126,14 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
         iqm_intervals,
         score_matrices,
     )
-    from hissd.methods import METHODS, report_baseline
+    from hissd.methods import METHODS, ablation_reference, report_baseline
 
     methods = sorted({r.method for r in group})
     baseline = report_baseline(methods)
-    # HiSSD's ablations are compared with HiSSD itself, run by run (the ablation table)
-    variants = [m for m in methods if m in METHODS and METHODS[m].ablation]
-    compared = ["hissd", *variants] if "hissd" in methods and variants else []
+    # ablations are compared with their full method itself, run by run (the ablation table)
+    full = ablation_reference(methods)
+    variants = [m for m in methods if m in METHODS and METHODS[m].ablation_of == full]
+    compared = [full, *variants] if full and variants else []
     scale, _ = score_display(task_set)
     data: dict[str, dict] = {}
     for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen)):
@@ -142,7 +144,9 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
         }
         if compared:
             pairs = {m: matrices[m] for m in compared if m in matrices}
-            data[split]["vs_hissd"] = improvement_intervals(pairs, "hissd", reps)
+            # (the key keeps its name in report.json: HiSSD's is the only full method with
+            # registered ablations)
+            data[split]["vs_hissd"] = improvement_intervals(pairs, full, reps)
     vs = f"P(> {baseline})" if baseline else "P(> BC)"
     lines = [f"| method | source IQM [95% CI] | unseen IQM [95% CI] | {vs} source | {vs} unseen |",
              "|---|---|---|---|---|"]  # fmt: skip
@@ -166,24 +170,26 @@ def ablation_table(
     on the seeds both have, with its 95 % interval: wholly below 0.5, HiSSD is the better
     on these seeds run by run, a finer test than two IQM intervals), and the paper's
     number where it has one (:data:`PAPER_ABLATIONS`)."""
-    from hissd.methods import METHODS
+    from hissd.methods import METHODS, ablation_reference
 
-    variants = [m for m in METHODS if METHODS[m].ablation and m in final]
+    reference = ablation_reference(final)
+    variants = [m for m in METHODS if m in final and METHODS[m].ablation_of == reference]
     scale, _ = score_display(get_task_set(set_name))
-    if "hissd" not in final or not variants:
+    if reference is None or not variants:
         return None
     paper = PAPER_ABLATIONS.get((set_name, quality), {})
     iqm = statistics["unseen"]["iqm"]
     vs_hissd = statistics["unseen"].get("vs_hissd", {})
-    full = iqm.get("hissd")
-    lines = ["| variant | removes | source | unseen | unseen IQM [95% CI] | vs HiSSD (unseen IQM) "
-             "| P(> HiSSD) unseen | paper unseen |",
+    full = iqm.get(reference)
+    title = METHODS[reference].title or reference
+    lines = [f"| variant | removes | source | unseen | unseen IQM [95% CI] | vs {title} (unseen "
+             f"IQM) | P(> {title}) unseen | paper unseen |",
              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     data = {}
-    for m in ["hissd", *variants]:
+    for m in [reference, *variants]:
         entry = METHODS[m]
         interval = iqm.get(m)
-        if m == "hissd" or interval is None or full is None:
+        if m == reference or interval is None or full is None:
             order = "-"
         elif None in (*interval[1:], *full[1:]):
             order = "one seed: not compared"
@@ -193,9 +199,9 @@ def ablation_table(
             order = "above, intervals apart"
         else:
             order = "intervals overlap"
-        name = "HiSSD" if m == "hissd" else f"{entry.ablation} (`{m}`)"
+        name = title if m == reference else f"{entry.ablation} (`{m}`)"
         improvement = vs_hissd.get(m)
-        if m == "hissd":
+        if m == reference:
             improvement_cell = "-"
         elif improvement is None:
             improvement_cell = "fewer than 2 shared seeds"
@@ -345,7 +351,7 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) 
     for (set_name, quality), group in group_runs(runs).items():
         name = f"curves_{set_name}_{quality}.png"
         task_set = get_task_set(set_name)
-        score_name = "average return" if task_set.kind == "mamujoco" else "win rate"
+        score_name = benchmark_of(task_set).score.name
         title = f"{set_name}, {quality} data: greedy {score_name} during training"
         learning_curves(group, task_set, out / name, title)
         figures[(set_name, quality)] = name

@@ -92,7 +92,7 @@ def skill_figures(
 ) -> dict[str, Path]:
     """Write ``skills_common.png``, ``skills_task.png`` and ``skills.json`` into ``out``."""
     from hissd.envs import get_map
-    from hissd.methods import load_trained_policy
+    from hissd.trained import load_trained_policy
 
     for name in maps:
         get_map(name)

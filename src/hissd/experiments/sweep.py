@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from hissd.behavior.families import DEFAULT_FAMILY
+from hissd.benchmarks import benchmark_of
 from hissd.cores import available_cores
 from hissd.errors import HissdError
 from hissd.io import provenance, write_json
@@ -104,20 +105,17 @@ def make_grid(
     overrides: Sequence[str] = (),
 ) -> list[RunSpec]:
     """Every combination, checked: unknown methods, task sets, qualities and presets (and
-    overrides that fit no config field), and a method on a task set of another kind
-    (:func:`hissd.methods.check_kind`), raise before anything runs.
+    overrides that fit no config field), and a method on a task set of another benchmark
+    (:func:`hissd.methods.check_benchmark`), raise before anything runs.
 
     Seed-major within each (task set, quality): every method's first seed, then every
     method's second, ... The lanes keep this order, the costliest run of a seed first
     (:func:`start_order`), so a sweep of HiSSD and its ablations stopped part-way leaves
     the same seeds of every variant: a table it can report."""
-    from hissd.data import QUALITIES
-    from hissd.data.continuous import MUJOCO_QUALITIES
-    from hissd.envs import get_task_set
-    from hissd.methods import build, check_kind
+    from hissd.methods import build, check_benchmark
 
     for name in task_sets:
-        known = MUJOCO_QUALITIES if get_task_set(name).kind == "mamujoco" else QUALITIES
+        known = benchmark_of(name).qualities
         for quality in qualities:
             if quality not in known:
                 raise SweepError(f"unknown quality {quality!r} for {name}: expected one of "
@@ -125,7 +123,7 @@ def make_grid(
     for method in methods:
         build(method, preset, overrides)
         for name in task_sets:
-            check_kind(method, name)
+            check_benchmark(method, name)
     return [
         RunSpec(m, t, q, int(s), preset, tuple(overrides))
         for t in task_sets for q in qualities for s in seeds for m in methods
@@ -447,8 +445,9 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
     """Collect the source datasets the runs need and that are not on disk yet (or fail with
     the command that would make them, when ``collect`` is False), from ``policy_dir``
     (default: the behaviour ``family``'s policies). A SMAX dataset on disk made by another
-    family's policies is refused. MaMuJoCo datasets are never collected here (their
-    collector has its own sizes): a missing one fails."""
+    family's policies is refused. Datasets of a benchmark that does not collect in sweeps
+    (MaMuJoCo: its collector has its own sizes) are never collected here: a missing one
+    fails."""
     from hissd.behavior.collect import collect_quality
     from hissd.behavior.families import require_family_policies
     from hissd.data.catalog import dataset_path
@@ -459,25 +458,18 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
                      for task in get_task_set(spec.task_set).source})  # fmt: skip
     for task, quality, set_name in needed:
         path = dataset_path(data_dir, task, quality)
-        mujoco = get_task_set(set_name).kind == "mamujoco"
+        benchmark = benchmark_of(set_name)
         if path.exists():
-            made_by = read_info(path).behaviour_family if not mujoco and policy_dir is None else ""
+            # files of policies in no family (MaMuJoCo's) record none
+            made_by = read_info(path).behaviour_family if policy_dir is None else ""
             if made_by and made_by != family:
                 raise SweepError(f"{path}: field 'behaviour_family' is {made_by!r}, expected "
                                  f"{family!r}; use --data with another directory or "
                                  f"--family {made_by}")  # fmt: skip
             continue
-        if mujoco:
-            raise SweepError(
-                f"{path}: missing; collect it with "
-                f"`hissd data collect --task-set {set_name} --maps {task} --quality {quality}`"
-            )
-        if not collect:
-            raise SweepError(
-                f"{path}: missing; collect it with "
-                f"`hissd data collect --maps {task} --quality {quality} --family {family} "
-                f"--out {data_dir}`"
-            )
+        if not (collect and benchmark.collects_in_sweeps):
+            hint = benchmark.collect_hint(set_name, task, quality, family, data_dir)
+            raise SweepError(f"{path}: missing; collect it with {hint}")
         policies = policy_dir or require_family_policies(family, [task])
         path = collect_quality(task, quality, data_dir, policies, episodes, 0,
                                compile_mode=compile_mode)  # fmt: skip

@@ -4,10 +4,12 @@
 state their cost; ``key=value`` overrides go to the trainer's config when the key is one
 of its fields, to the method's config otherwise.
 
-A method trains on one kind of task set (:attr:`hissd.envs.task_sets.TaskSet.kind`): the
-SMAX methods (entity transformers, discrete actions) on ``smax`` sets, the MaMuJoCo
-methods (per-agent MLPs, continuous actions: ``bc``, ``td3-bc``, ``iql``, ``hissd-mujoco``)
-on ``mamujoco`` sets. Each kind has its own presets (:data:`PRESETS`, :data:`MUJOCO_PRESETS`).
+A method trains on the task sets of one benchmark (its class's ``benchmark``, the
+:attr:`hissd.envs.task_sets.TaskSet.benchmark` of the sets it takes): the SMAX methods
+(entity transformers, discrete actions) on ``smax`` sets, the MaMuJoCo methods (per-agent
+MLPs, continuous actions: ``bc``, ``td3-bc``, ``iql``, ``odis-mujoco``, ``hissd-mujoco``) on
+``mamujoco`` sets. Each benchmark has its own presets (:data:`PRESETS`,
+:data:`MUJOCO_PRESETS`).
 """
 
 from __future__ import annotations
@@ -15,11 +17,9 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 from hissd.config import ConfigError, apply_overrides
-from hissd.data.episodes import SMAX_LAYOUT
+from hissd.envs.task_sets import TASK_SETS
 from hissd.methods.base import Method
 from hissd.methods.bc import BcConfig, BehaviourCloning
 from hissd.methods.bc_continuous import ContinuousBcConfig, ContinuousBehaviourCloning
@@ -30,7 +30,8 @@ from hissd.methods.odis import Odis, OdisConfig
 from hissd.methods.odis_continuous import OdisContinuous, OdisContinuousConfig
 from hissd.methods.td3bc import Td3Bc, Td3BcConfig
 from hissd.methods.updet_m import UpdetConfig, UpdetM
-from hissd.training import TrainConfig
+from hissd.runs import jsonable_config
+from hissd.train_config import TrainConfig
 
 
 @dataclass(frozen=True)
@@ -53,27 +54,38 @@ class MethodEntry:
     # report's ablation table)
     ablation: str | None = None
     removes: str = ""
-    # the kind of task set it trains on (TaskSet.kind): "smax" or "mamujoco"
-    kind: str = "smax"
+    # the full method an ablation is compared with, run by run (the report's ablation table)
+    ablation_of: str | None = None
+    title: str = ""  # its name in a report's prose and headers (default: the registry name)
+
+    @property
+    def benchmark(self) -> str:
+        """The benchmark whose task sets it trains on (the method class declares it)."""
+        return self.method.benchmark
 
 
 METHODS: dict[str, MethodEntry] = {
-    "hissd": MethodEntry(Hissd, HissdConfig, relative_cost=4.8),
+    "hissd": MethodEntry(Hissd, HissdConfig, relative_cost=4.8, title="HiSSD"),
     # the ablations of the paper's section 6.3 (Table 3)
     "hissd-no-planning": MethodEntry(
         Hissd, HissdConfig, {"planning": False}, 3.2, ablation="w/o planning",
+        ablation_of="hissd",
         removes="the planner's objective (Eq. 6): the controller learns alone"),
     "hissd-no-prediction": MethodEntry(
         Hissd, HissdConfig, {"state_prediction": False}, 4.8, ablation="w/o prediction",
+        ablation_of="hissd",
         removes="the state-prediction term of Eq. 6 (local information kept)"),
     "hissd-half-negative": MethodEntry(
         Hissd, HissdConfig, {"negative_fraction": 0.5}, 4.8, ablation="half-negative",
+        ablation_of="hissd",
         removes="a random half of each other task's InfoNCE negatives (Eq. 8)"),
     "hissd-l2-loss": MethodEntry(
         Hissd, HissdConfig, {"contrastive": "l2"}, 4.8, ablation="L2-loss",
+        ablation_of="hissd",
         removes="the negatives: Eq. 8 becomes BYOL's l2 loss with a predictor"),
     "hissd-no-specific": MethodEntry(
         Hissd, HissdConfig, {"task_specific": False}, 4.8, ablation="w/o specific",
+        ablation_of="hissd",
         removes="the task-specific skill and its contrastive term"),
     "bc-t": MethodEntry(BehaviourCloning, BcConfig, baseline_rank=0),
     "bc-r": MethodEntry(BehaviourCloning, BcConfig, {"return_conditioned": True},
@@ -83,19 +95,27 @@ METHODS: dict[str, MethodEntry] = {
     # the paper's MAMuJoCo baselines (continuous actions, the halfcheetah set); costs are
     # relative to this BC's, per update at the small preset (BC 7.4 ms, TD3-BC 26 ms, IQL
     # 36 ms, ODIS 20 ms in one run, benchmarks/results/mamujoco_update.md)
-    "bc": MethodEntry(ContinuousBehaviourCloning, ContinuousBcConfig, baseline_rank=0,
-                      kind="mamujoco"),
-    "td3-bc": MethodEntry(Td3Bc, Td3BcConfig, relative_cost=3.5, kind="mamujoco"),
-    "iql": MethodEntry(Iql, IqlConfig, relative_cost=4.9, kind="mamujoco"),
+    "bc": MethodEntry(ContinuousBehaviourCloning, ContinuousBcConfig, baseline_rank=0),
+    "td3-bc": MethodEntry(Td3Bc, Td3BcConfig, relative_cost=3.5),
+    "iql": MethodEntry(Iql, IqlConfig, relative_cost=4.9),
     # ODIS on MaMuJoCo ("odis" is the SMAX one's name); its two phases cost the same
-    "odis-mujoco": MethodEntry(OdisContinuous, OdisContinuousConfig, relative_cost=2.8,
-                               kind="mamujoco"),
+    "odis-mujoco": MethodEntry(OdisContinuous, OdisContinuousConfig, relative_cost=2.8),
     # HiSSD on MaMuJoCo (hissd.methods.hissd_continuous; "hissd" is the SMAX method's
     # name): 26-29x this BC's update time at the small preset, measured in one process
     # (benchmarks/results/hissd_mujoco_update.md)
-    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=28.0,
-                                kind="mamujoco"),
+    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=28.0),
 }
+
+
+def ablation_reference(methods: Iterable[str]) -> str | None:
+    """The full method the ablations among ``methods`` remove parts of (HiSSD), if it is
+    among them too."""
+    methods = list(methods)
+    full = {METHODS[m].ablation_of for m in methods if m in METHODS and METHODS[m].ablation_of}
+    if len(full) > 1:
+        raise ConfigError(f"ablations of {', '.join(sorted(full))} in one report group: "
+                          "report them apart")  # fmt: skip
+    return next((m for m in full if m in methods), None)
 
 
 def report_baseline(methods: Iterable[str]) -> str | None:
@@ -109,8 +129,6 @@ def recorded_defaults(name: str) -> dict[str, dict]:
     """What a run record of method ``name`` means by a field it lacks (written before the
     field existed): ``{"method_config": ..., "train_config": ...}`` as JSON, the method's
     defaults with its variant's values (empty for a method not registered here)."""
-    from hissd.runs import jsonable_config
-
     entry = METHODS.get(name)
     method = jsonable_config(entry.config(**entry.variant)) if entry is not None else {}
     return {"method_config": method, "train_config": jsonable_config(TrainConfig())}
@@ -218,7 +236,7 @@ MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     ),
 }  # fmt: skip
 
-PRESETS_BY_KIND: dict[str, dict[str, tuple[TrainConfig, dict]]] = {
+PRESETS_BY_BENCHMARK: dict[str, dict[str, tuple[TrainConfig, dict]]] = {
     "smax": PRESETS, "mamujoco": MUJOCO_PRESETS,
 }
 
@@ -226,18 +244,17 @@ PRESETS_BY_KIND: dict[str, dict[str, tuple[TrainConfig, dict]]] = {
 def build(
     name: str, preset: str = "small", overrides: Iterable[str] = (), **train_fields
 ) -> tuple[Method, TrainConfig]:
-    """The method ``name`` and a trainer config from a preset of the method's kind
-    (:data:`PRESETS_BY_KIND`, with its values for the task set and the data format of the
+    """The method ``name`` and a trainer config from a preset of the method's benchmark
+    (:data:`PRESETS_BY_BENCHMARK`, with its values for the task set and the data format of the
     trainer's config, :data:`PER_TASK_SET` and :data:`PER_DATA_FORMAT`) plus overrides,
-    which win. A method and a task set of different kinds are refused."""
+    which win. A method and a task set of different benchmarks are refused."""
     if name not in METHODS:
         raise ConfigError(f"unknown method {name!r}: expected one of {', '.join(METHODS)}")
     entry = METHODS[name]
-    presets = PRESETS_BY_KIND[entry.kind]
+    presets = PRESETS_BY_BENCHMARK[entry.benchmark]
     if preset not in presets:
-        which = "" if entry.kind == "smax" else f" for the {entry.kind} method {name!r}"
-        raise ConfigError(f"unknown config {preset!r}{which}: expected one of "
-                          f"{', '.join(presets)}")  # fmt: skip
+        raise ConfigError(f"unknown config {preset!r} for the {entry.benchmark} method "
+                          f"{name!r}: expected one of {', '.join(presets)}")  # fmt: skip
     config_cls, variant = entry.config, entry.variant
     train_config, preset_values = presets[preset]
     fields = {f.name for f in dataclasses.fields(config_cls)}
@@ -248,7 +265,7 @@ def build(
         (train_overrides if item.partition("=")[0].strip() in train_names
          else method_overrides).append(item)  # fmt: skip
     train_config = apply_overrides(train_config, train_overrides)
-    check_kind(name, train_config.task_set)
+    check_benchmark(name, train_config.task_set)
     # presets size every method alike; a method takes the sizes it has
     preset_values = (preset_values | PER_TASK_SET.get((preset, train_config.task_set), {})
                      | PER_DATA_FORMAT.get(train_config.data_format, {}))  # fmt: skip
@@ -258,20 +275,25 @@ def build(
     return make(name, method_config), train_config
 
 
-def check_kind(name: str, task_set: str) -> None:
-    """Refuse a method on a task set of another kind (a SMAX method on ``halfcheetah``, a
-    MaMuJoCo method on a SMAX set); unknown task-set names are left to the loaders.
+def check_benchmark(name: str, task_set: str) -> None:
+    """Refuse a method on a task set of another benchmark (a SMAX method on
+    ``halfcheetah``, a MaMuJoCo method on a SMAX set); unknown task-set names are left to
+    the loaders.
 
     Raises:
-        ConfigError: naming the methods of the task set's kind.
+        ConfigError: naming the methods of the task set's benchmark.
     """
-    from hissd.envs.task_sets import TASK_SETS
-
     entry, spec = METHODS[name], TASK_SETS.get(task_set)
-    if spec is not None and spec.kind != entry.kind:
-        fitting = [m for m, e in METHODS.items() if e.kind == spec.kind]
-        raise ConfigError(f"method {name!r} trains on {entry.kind} task sets, but {task_set!r} "
-                          f"holds {spec.kind} tasks: expected one of {', '.join(fitting)}")
+    if spec is not None and spec.benchmark != entry.benchmark:
+        fitting = methods_of(spec.benchmark)
+        raise ConfigError(f"method {name!r} trains on {entry.benchmark} task sets, but "
+                          f"{task_set!r} holds {spec.benchmark} tasks: expected one of "
+                          f"{', '.join(fitting)}")  # fmt: skip
+
+
+def methods_of(benchmark: str) -> list[str]:
+    """The registered methods that train on ``benchmark``'s task sets, in registry order."""
+    return [m for m, e in METHODS.items() if e.benchmark == benchmark]
 
 
 def make(name: str, config) -> Method:
@@ -283,76 +305,18 @@ def make(name: str, config) -> Method:
     return method
 
 
-def load_trained_policy(
-    run_dir: str | Path, layout: str = SMAX_LAYOUT
-) -> tuple[Method, Any, dict]:
-    """``(method, policy parameters, config record)`` of a training run directory, the
-    method rebuilt from the run's own ``config.json`` (so any method or variant loads).
-
-    Args:
-        layout: the observation layout the caller will feed the policy (SMAX's,
-            :data:`~hissd.envs.smac_layout.SMAC_LAYOUT` for StarCraft II, or
-            :data:`~hissd.data.continuous.MAMUJOCO_LAYOUT` for MaMuJoCo).
-
-    Raises:
-        LayoutMismatchError: the run was trained on another layout (a SMAC policy cannot
-            act in SMAX, nor a SMAX policy in StarCraft II).
-    """
-    from hissd.config import from_dict
-    from hissd.data.continuous import MAMUJOCO_LAYOUT
-    from hissd.data.sampler import example_batch
-    from hissd.envs import get_map
-    from hissd.envs.smac_layout import SMAC_LAYOUT, get_smac_map
-    from hissd.training import load_policy_params
-
-    record = read_run_config(run_dir, layout)
-    config = from_dict(METHODS[record["method"]].config, record["method_config"])
-    method = make(record["method"], config)
-    if layout == MAMUJOCO_LAYOUT:
-        from hissd.data.continuous_sampler import example_transition_batch
-        from hissd.envs.mamujoco import get_mujoco_task
-
-        batch = example_transition_batch([get_mujoco_task(name) for name in record["tasks"]])
-    else:
-        spec_of = get_smac_map if layout == SMAC_LAYOUT else get_map
-        batch = example_batch([spec_of(name) for name in record["tasks"]])
-    return method, load_policy_params(method, run_dir, batch), record
-
-
-def read_run_config(run_dir: str | Path, layout: str = SMAX_LAYOUT) -> dict:
-    """A training run's ``config.json``, checked to be of a known method and trained on
-    ``layout`` (cheap: reads one file, builds nothing).
-
-    Raises:
-        LayoutMismatchError: naming the file and the field ``layout``.
-        HissdError: an unreadable file or an unknown method.
-    """
-    from hissd.data.continuous import MAMUJOCO_LAYOUT
-    from hissd.data.errors import LayoutMismatchError
-    from hissd.envs.smac_layout import SMAC_LAYOUT
-    from hissd.errors import HissdError
-    from hissd.runs import CONFIG, read_json
-    from hissd.training import run_layout
-
-    path = Path(run_dir) / CONFIG
-    record = read_json(path, "config of a training run")
-    if record.get("method") not in METHODS:
-        raise HissdError(f"{path}: field 'method' is {record.get('method')!r}, "
-                         f"expected one of {', '.join(METHODS)}")  # fmt: skip
-    trained_on = run_layout(record)
-    if trained_on != layout:
-        where = {SMAX_LAYOUT: "in SMAX (`hissd evaluate --checkpoint RUN`)",
-                 SMAC_LAYOUT: "on StarCraft II (`hissd evaluate --env smac --checkpoint RUN`)",
-                 MAMUJOCO_LAYOUT: "on MaMuJoCo (`hissd evaluate --checkpoint RUN`)"}
-        raise LayoutMismatchError(
-            path, "layout", f"expected {layout!r}, got {trained_on!r}: the policy was "
-            f"trained on other observations; evaluate it {where.get(trained_on, 'elsewhere')}",
-        )  # fmt: skip
-    return record
-
-
 __all__ = [
-    "METHODS", "MUJOCO_PRESETS", "PRESETS", "PRESETS_BY_KIND", "Method", "MethodEntry",
-    "build", "check_kind", "load_trained_policy", "make", "read_run_config",
-    "recorded_defaults", "report_baseline",
+    "METHODS",
+    "MUJOCO_PRESETS",
+    "PRESETS",
+    "PRESETS_BY_BENCHMARK",
+    "Method",
+    "MethodEntry",
+    "ablation_reference",
+    "build",
+    "check_benchmark",
+    "make",
+    "methods_of",
+    "recorded_defaults",
+    "report_baseline",
 ]

@@ -12,15 +12,14 @@ state (PureJaxRL style):
 - ``policy`` and ``policy_params(state)``: a :class:`~hissd.policy.Policy` and the
   parameters it acts with, for the evaluator (decentralised execution).
 
-The MaMuJoCo methods (``task_kind = "mamujoco"``) have the same four members over
-transitions: their batches are one stacked
-:class:`~hissd.data.continuous_sampler.TransitionBatch` of every source task, and their
-policy a :class:`~hissd.continuous_policy.ContinuousPolicy`. A method without
-``task_kind`` trains on SMAX (or SMAC) data.
+Three class attributes say what the trainer (:mod:`hissd.training`) must know of it:
 
-Two optional class attributes tell the trainer (:mod:`hissd.training`) more, both false
-when absent:
-
+- ``benchmark``: the benchmark whose task sets it trains on (:mod:`hissd.benchmarks`):
+  ``"smax"`` methods take one :class:`~hissd.data.sampler.Batch` per source task
+  (:data:`~hissd.data.sampler.TaskBatches`, SMAC's data included) and act through a
+  :class:`~hissd.policy.Policy`; ``"mamujoco"`` methods take one stacked
+  :class:`~hissd.data.continuous_sampler.TransitionBatch` of every source task and act
+  through a :class:`~hissd.continuous_policy.ContinuousPolicy`;
 - ``horizon_invariant``: trailing padded steps never change the update, so batches may
   be cut to the sampler's smallest bucket that holds them (same numbers, less compute);
 - ``uses_data_statistics``: ``init`` takes a third argument, the
@@ -32,12 +31,15 @@ when absent:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar
 
 import jax
 
 from hissd.data.sampler import TaskBatches
 from hissd.policy import Params, Policy
+
+if TYPE_CHECKING:
+    pass
 
 
 @dataclass(frozen=True)
@@ -62,17 +64,28 @@ State = Any
 Metrics = dict[str, jax.Array]
 
 
-class Method(Protocol):
+BatchT = TypeVar("BatchT", contravariant=True)
+
+
+class Method(Protocol[BatchT]):
+    """An offline method over batches of type ``BatchT`` (:data:`SmaxMethod`,
+    :data:`MujocoMethod`)."""
+
     name: str
     config: Any
+    benchmark: ClassVar[str]
+    horizon_invariant: ClassVar[bool]
+    uses_data_statistics: ClassVar[bool]
 
-    def init(self, key: jax.Array, batches: TaskBatches) -> State: ...
+    def init(self, key: jax.Array, batches: BatchT) -> State: ...
 
-    def update(
-        self, state: State, batches: TaskBatches, key: jax.Array
-    ) -> tuple[State, Metrics]: ...
+    def update(self, state: State, batches: BatchT, key: jax.Array) -> tuple[State, Metrics]: ...
 
     @property
     def policy(self) -> Policy: ...
 
     def policy_params(self, state: State) -> Params: ...
+
+
+SmaxMethod = Method[TaskBatches]  # SMAX's and SMAC's methods
+MujocoMethod = Method["TransitionBatch"]  # MaMuJoCo's

@@ -25,7 +25,7 @@ from flax import struct
 
 from hissd.data.continuous_sampler import TransitionBatch
 from hissd.methods.continuous import (
-    TASK_KIND,
+    BENCHMARK,
     Actor,
     ContinuousConfig,
     DeterministicPolicy,
@@ -50,7 +50,9 @@ class ContinuousBcState:
 class ContinuousBehaviourCloning:
     """BC with a deterministic ``tanh`` MLP behind the Method interface."""
 
-    task_kind = TASK_KIND
+    benchmark = BENCHMARK
+    horizon_invariant = False  # transitions: no padded steps to cut
+    uses_data_statistics = False
 
     def __init__(self, config: ContinuousBcConfig | None = None):
         self.config = config or ContinuousBcConfig()

@@ -30,7 +30,7 @@ from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import flat, task_mean
 from hissd.nets import MLP
 
-TASK_KIND = "mamujoco"  # the task-set kind these methods train on (TaskSet.kind)
+BENCHMARK = "mamujoco"  # the benchmark these methods train on (hissd.benchmarks)
 
 
 @dataclass(frozen=True)

@@ -144,7 +144,9 @@ class Hissd:
     # trailing padded steps change nothing: masked sums, and the contrastive agent-steps
     # are drawn by rank among the alive ones (uniform_true_cells), so the trainer may cut
     # each batch to its length bucket (tests/data/test_sampler.py)
+    benchmark = "smax"
     horizon_invariant = True
+    uses_data_statistics = False
 
     def __init__(self, config: HissdConfig | None = None):
         self.config = config or HissdConfig()

@@ -86,7 +86,7 @@ from flax import struct
 from hissd.data.continuous_sampler import TransitionBatch
 from hissd.methods.common import flat, momentum_update
 from hissd.methods.continuous import (
-    TASK_KIND,
+    BENCHMARK,
     ContinuousConfig,
     check_action_dim,
     per_task_mean,
@@ -234,7 +234,9 @@ class HissdMujocoState:
 class HissdMujoco:
     """HiSSD with continuous actions behind the :class:`hissd.methods.base.Method` interface."""
 
-    task_kind = TASK_KIND
+    benchmark = BENCHMARK
+    horizon_invariant = False  # transitions: no padded steps to cut
+    uses_data_statistics = False
 
     def __init__(self, config: HissdMujocoConfig | None = None):
         self.config = config or HissdMujocoConfig()

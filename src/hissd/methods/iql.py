@@ -54,7 +54,7 @@ from flax import struct
 from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import momentum_update
 from hissd.methods.continuous import (
-    TASK_KIND,
+    BENCHMARK,
     Actor,
     ContinuousConfig,
     NormalisedPolicy,
@@ -110,7 +110,8 @@ class IqlState:
 class Iql:
     """Independent multi-agent IQL behind the Method interface."""
 
-    task_kind = TASK_KIND
+    benchmark = BENCHMARK
+    horizon_invariant = False  # transitions: no padded steps to cut
     uses_data_statistics = True  # the trainer passes init the data's statistics
 
     def __init__(self, config: IqlConfig | None = None):

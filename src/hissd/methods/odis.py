@@ -194,7 +194,9 @@ class Odis:
     # trailing padded steps change nothing: masked sums, and the skill-discovery Gumbel
     # noise of a step depends on the step alone (per_step_gumbel), so the trainer may cut
     # each batch to its length bucket (tests/data/test_sampler.py)
+    benchmark = "smax"
     horizon_invariant = True
+    uses_data_statistics = False
 
     def __init__(self, config: OdisConfig | None = None):
         self.config = config or OdisConfig()

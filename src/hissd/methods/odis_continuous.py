@@ -95,7 +95,7 @@ from flax import struct
 from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import agent_q_values, momentum_update
 from hissd.methods.continuous import (
-    TASK_KIND,
+    BENCHMARK,
     Actor,
     ContinuousConfig,
     Normaliser,
@@ -220,7 +220,8 @@ class OdisContinuousState:
 class OdisContinuous:
     """ODIS with a continuous skill-conditioned decoder behind the Method interface."""
 
-    task_kind = TASK_KIND
+    benchmark = BENCHMARK
+    horizon_invariant = False  # transitions: no padded steps to cut
     uses_data_statistics = True  # the trainer passes init the data's statistics
 
     def __init__(self, config: OdisContinuousConfig | None = None):

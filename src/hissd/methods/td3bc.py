@@ -46,7 +46,7 @@ from flax import struct
 from hissd.data.continuous_sampler import TransitionBatch
 from hissd.methods.common import momentum_update
 from hissd.methods.continuous import (
-    TASK_KIND,
+    BENCHMARK,
     Actor,
     ContinuousConfig,
     DeterministicPolicy,
@@ -88,7 +88,9 @@ class Td3BcState:
 class Td3Bc:
     """Independent TD3-BC behind the Method interface."""
 
-    task_kind = TASK_KIND
+    benchmark = BENCHMARK
+    horizon_invariant = False  # transitions: no padded steps to cut
+    uses_data_statistics = False
 
     def __init__(self, config: Td3BcConfig | None = None):
         self.config = config or Td3BcConfig()

@@ -85,7 +85,9 @@ class UpdetM:
     name = "updet-m"
     # trailing padded steps change nothing (masked sums, no random draws shaped by the
     # horizon), so the trainer may cut each batch to its length bucket (tested)
+    benchmark = "smax"
     horizon_invariant = True
+    uses_data_statistics = False
 
     def __init__(self, config: UpdetConfig | None = None):
         self.config = config or UpdetConfig()

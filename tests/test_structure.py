@@ -1,0 +1,154 @@
+"""Structural checks of ``src/hissd`` that anyone can run: no import circle (counting the
+imports inside functions, which hide one), no source file over 500 lines (a shrinking list
+of known exceptions, each no longer than it was), and no test of which benchmark a task
+set belongs to outside the benchmark packages."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+SOURCE = Path(__file__).resolve().parents[1] / "src"
+PACKAGE = SOURCE / "hissd"
+MAX_LINES = 500
+# Files still over MAX_LINES, with their length when this list was written: each may only
+# shrink, and leaves the list once it fits (the split each needs is noted).
+OVERSIZE = {
+    "behavior/sac.py": 759,  # learner apart from its networks, replay buffer and evaluation
+    "behavior/ppo.py": 558,  # MAT/MAPPO networks apart from the loop
+    "behavior/mappo.py": 558,  # the episode-batch learner: retire or split
+    "experiments/sweep.py": 594,  # the lanes (local, Ray) apart from the grid and records
+    "envs/smac_layout.py": 526,  # SMAC's token layout apart from its map registry
+}
+# Where knowing a benchmark by name is the point: the benchmark packages themselves, and
+# the modules that hold one benchmark's own format and environment (they move into its
+# package next).
+BENCHMARK_OWNED = ("benchmarks/", "envs/mamujoco.py", "data/continuous.py",
+                   "data/continuous_sampler.py", "evaluation_mamujoco.py")  # fmt: skip
+# A comparison with a benchmark's name or its layout: what a `kind ==` branch looks like.
+BRANCH = re.compile(
+    r"""(==|!=)\s*["'](smax|mamujoco)["']|["'](smax|mamujoco)["']\s*(==|!=)"""
+    r"""|\.(kind|benchmark)\s*(==|!=)\s*["']|(==|!=)\s*MAMUJOCO_LAYOUT|MAMUJOCO_LAYOUT\s*(==|!=)"""
+)
+
+
+def _sources() -> dict[str, Path]:
+    out = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = list(path.relative_to(SOURCE).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+def _imports(path: Path, modules: set[str]) -> set[str]:
+    """The package's modules ``path`` imports, at any depth (functions included) except
+    under ``if TYPE_CHECKING:`` (never executed)."""
+    found: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
+                for part in child.orelse:
+                    visit(part)
+                continue
+            if isinstance(child, ast.Import):
+                found.update(a.name for a in child.names if a.name in modules)
+            elif isinstance(child, ast.ImportFrom) and child.module and child.level == 0:
+                base = child.module
+                found.update(n for n in (base, *(f"{base}.{a.name}" for a in child.names))
+                             if n in modules)  # fmt: skip
+            visit(child)
+
+    visit(ast.parse(path.read_text()))
+    return found
+
+
+def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    circles: list[list[str]] = []
+
+    def strong(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            strong(v)
+    return circles
+
+
+def test_no_import_circle_even_through_imports_inside_functions():
+    modules = _sources()
+    # a package's own submodules importing it back is how packages work, not a circle
+    graph = {name: {m for m in _imports(path, set(modules)) if m != name}
+             for name, path in modules.items()}  # fmt: skip
+    assert _circles(graph) == []
+
+
+def test_the_circle_finder_finds_a_circle():
+    assert _circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _circles({"a": {"b"}, "b": set()}) == []
+
+
+@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")),
+                         ids=lambda p: str(p.relative_to(PACKAGE)))  # fmt: skip
+def test_no_source_file_over_500_lines(path):
+    name = str(path.relative_to(PACKAGE))
+    lines = len(path.read_text().splitlines())
+    allowed = OVERSIZE.get(name, MAX_LINES)
+    assert lines <= allowed, f"{name}: {lines} lines, at most {allowed}"
+
+
+def test_the_oversize_list_names_only_files_still_over_the_limit():
+    for name in OVERSIZE:
+        path = PACKAGE / name
+        assert path.exists(), f"{name} no longer exists: drop it from OVERSIZE"
+        assert len(path.read_text().splitlines()) > MAX_LINES, f"{name} fits: drop it"
+
+
+def test_no_branch_on_the_benchmark_outside_the_benchmark_packages():
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        name = str(path.relative_to(PACKAGE))
+        if name.startswith(BENCHMARK_OWNED):
+            continue
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            code = line.split("#", 1)[0]
+            if BRANCH.search(code):
+                found.append(f"{name}:{number}: {line.strip()}")
+    assert found == [], "ask the task set's benchmark instead (hissd.benchmarks):\n" + "\n".join(
+        found)
+
+
+def test_the_branch_pattern_catches_the_usual_spellings():
+    for line in ('if task_set.kind == "mamujoco":', "if 'smax' != b:",
+                 "if layout == MAMUJOCO_LAYOUT:"):  # fmt: skip
+        assert BRANCH.search(line), line
+    assert not BRANCH.search('benchmark = "smax"')
+    assert not BRANCH.search("return src.kind in accepts[dst.kind]")  # numpy's dtype kinds
