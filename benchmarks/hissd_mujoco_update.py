@@ -25,10 +25,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from hissd.data.continuous import ContinuousEpisodeData
-from hissd.data.continuous_sampler import TransitionSampler
 from hissd.envs import get_task_set
-from hissd.envs.mamujoco import get_mujoco_task
+from hissd.mamujoco.data import ContinuousEpisodeData
+from hissd.mamujoco.env import get_mujoco_task
+from hissd.mamujoco.sampler import TransitionSampler
 from hissd.methods import METHODS, build
 from hissd.training import compiled_programs
 

@@ -1,5 +1,5 @@
 """MaMuJoCo evaluator throughput: environment steps per second with the policy in the loop,
-for each way of holding the episodes' environments (hissd.evaluation_mamujoco).
+for each way of holding the episodes' environments (hissd.mamujoco.evaluation).
 
     python benchmarks/mamujoco_evaluator.py [--episodes 32] [--steps 1000] [--workers 1,2]
         [--out benchmarks/results/mamujoco_evaluator.md]
@@ -31,9 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hissd.continuous_policy import MLPPolicy
-from hissd.envs.mamujoco import environment_version, get_mujoco_task, make_env
-from hissd.evaluation_mamujoco import episode_seeds, make_actor, make_episodes, policy_key
+from hissd.mamujoco.env import environment_version, get_mujoco_task, make_env
+from hissd.mamujoco.evaluation import episode_seeds, make_actor, make_episodes, policy_key
+from hissd.mamujoco.policy import MLPPolicy
 
 TASK = "halfcheetah-back-shin"
 
@@ -150,7 +150,7 @@ def main() -> None:
     full = ""
     if args.full:
         from hissd.envs import get_task_set
-        from hissd.evaluation_mamujoco import evaluate_mujoco_tasks
+        from hissd.mamujoco.evaluation import evaluate_mujoco_tasks
 
         task_set = get_task_set("halfcheetah")
         start = time.perf_counter()

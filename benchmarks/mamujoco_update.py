@@ -22,9 +22,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from hissd.behavior.collect_mamujoco import collect_mujoco_episodes
-from hissd.continuous_policy import UniformRandomPolicy
 from hissd.envs import get_task_set
+from hissd.mamujoco.collect import collect_mujoco_episodes
+from hissd.mamujoco.policy import UniformRandomPolicy
 from hissd.methods import build
 from hissd.training import compiled_programs, make_sampler
 

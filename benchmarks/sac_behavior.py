@@ -1,4 +1,4 @@
-"""SAC behaviour learner throughput (hissd.behavior.sac) on one core: SAC updates per second,
+"""SAC behaviour learner throughput (hissd.mamujoco.sac) on one core: SAC updates per second,
 environment steps per second with the actor in the loop, and the whole learner's rate.
 
     taskset -c 0 python benchmarks/sac_behavior.py [--batch 256] [--hidden 256]
@@ -13,7 +13,7 @@ Rows:
   temperature steps, target update) from a full replay ring, per update;
 - acting: ``num_envs`` HalfCheetah environments stepped with the compiled exploring actor
   (one call for all of them per step), per environment step;
-- learner: a short run of ``hissd.behavior.sac.train`` (uniform-random steps, then one
+- learner: a short run of ``hissd.mamujoco.sac.train`` (uniform-random steps, then one
   update per environment step), environment steps per second after the first round,
   evaluations included; and the process's peak resident memory.
 """
@@ -31,7 +31,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hissd.behavior.sac import (
+from hissd.io import peak_memory_gb
+from hissd.mamujoco.env import get_mujoco_task
+from hissd.mamujoco.evaluation import SyncEpisodes
+from hissd.mamujoco.sac import (
     SACConfig,
     TaskGeometry,
     init_state,
@@ -40,9 +43,6 @@ from hissd.behavior.sac import (
     round_seeds,
     train,
 )
-from hissd.envs.mamujoco import get_mujoco_task
-from hissd.evaluation_mamujoco import SyncEpisodes
-from hissd.io import peak_memory_gb
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from mamujoco_evaluator import machine

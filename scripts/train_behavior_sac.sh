@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# SAC behaviour policies for the HalfCheetah source tasks (hissd.behavior.sac), one after
+# SAC behaviour policies for the HalfCheetah source tasks (hissd.mamujoco.sac), one after
 # another, pinned to one core, in the background: the runs the committed
 # behavior_policies/halfcheetah-*/ come from (expert and medium checkpoints both). One
 # environment, evaluated every 1000 steps: HalfCheetah's return climbs by up to 1,000

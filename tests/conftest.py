@@ -179,9 +179,9 @@ def _tiny_hissd_first_update():
 def _random_mujoco_dataset(name: str, episodes: int = 3, steps: int = 20, seed: int = 0):
     """``(spec, ContinuousEpisodeData)`` of uniformly random play on the MaMuJoCo task
     ``name`` in ``steps``-step episodes (cached per session)."""
-    from hissd.behavior.collect_mamujoco import collect_mujoco_episodes
-    from hissd.continuous_policy import UniformRandomPolicy
-    from hissd.envs.mamujoco import get_mujoco_task
+    from hissd.mamujoco.collect import collect_mujoco_episodes
+    from hissd.mamujoco.env import get_mujoco_task
+    from hissd.mamujoco.policy import UniformRandomPolicy
 
     spec = get_mujoco_task(name)
     data = collect_mujoco_episodes(UniformRandomPolicy(), None, spec.with_episode_limit(steps),

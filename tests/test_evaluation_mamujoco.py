@@ -7,12 +7,12 @@ import jax
 import numpy as np
 import pytest
 
-from hissd.continuous_policy import MLPPolicy, UniformRandomPolicy, ZeroPolicy
 from hissd.envs import get_task_set
-from hissd.envs.mamujoco import get_mujoco_task
 from hissd.evaluation import EvalResult, summarise
-from hissd.evaluation_mamujoco import evaluate_mujoco, evaluate_mujoco_tasks, run_episodes
 from hissd.experiments.marl_eval import to_marl_eval
+from hissd.mamujoco.env import get_mujoco_task
+from hissd.mamujoco.evaluation import evaluate_mujoco, evaluate_mujoco_tasks, run_episodes
+from hissd.mamujoco.policy import MLPPolicy, UniformRandomPolicy, ZeroPolicy
 from hissd.runs import load_run
 
 STEPS = 20

@@ -82,9 +82,9 @@ def test_an_interrupted_run_resumes_to_the_same_parameters(data_dir, tmp_path, n
     full = (tmp_path / "full" / CHECKPOINT).read_bytes()
     assert (tmp_path / "cut" / CHECKPOINT).read_bytes() == full
     # the record names each task's data by the checksum its file gives
-    from hissd.data.continuous import read_continuous_dataset
-    from hissd.envs.mamujoco import get_mujoco_task
     from hissd.io import cpu_model
+    from hissd.mamujoco.data import read_continuous_dataset
+    from hissd.mamujoco.env import get_mujoco_task
 
     record = json.loads((tmp_path / "cut" / "config.json").read_text())
     for task, checksum in record["datasets"].items():
@@ -107,9 +107,9 @@ def test_the_data_normalisation_travels_with_the_checkpoint(data_dir, tmp_path):
     import jax
     import jax.numpy as jnp
 
-    from hissd.data.continuous_sampler import TransitionSampler
     from hissd.layouts import MAMUJOCO_LAYOUT
-    from hissd.methods.continuous import Normaliser
+    from hissd.mamujoco.sampler import TransitionSampler
+    from hissd.methods.mujoco_common import Normaliser
     from hissd.trained import load_trained_policy
 
     datasets = load_training_datasets("halfcheetah", "random", data_dir)

@@ -24,6 +24,7 @@ from hissd.envs.smax import SmaxTask
 from hissd.envs.task_sets import TaskSet
 from hissd.envs.tokens import TokenLayout
 from hissd.policy import Params, Policy
+from hissd.progress import progress_bar
 from hissd.rollout import make_episode_loop
 
 
@@ -40,7 +41,7 @@ class EvalResult:
     lengths: np.ndarray  # [episodes] env steps
     invalid_actions: int  # unavailable actions the policy chose (replaced by stop)
     # the headline metric: "win_rate" on SMAX; "return" on MaMuJoCo, which has no wins
-    # (hissd.evaluation_mamujoco; won is then all False)
+    # (hissd.mamujoco.evaluation; won is then all False)
     metric: str = "win_rate"
 
     @property
@@ -171,8 +172,6 @@ def evaluate_tasks(
             such as the SMAX heuristic).
         pad_to: ``(max_agents, max_enemies)`` token padding; default each task's own size.
     """
-    from hissd.progress import progress_bar
-
     runs = {}
     for name in tasks:
         spec = get_map(name)

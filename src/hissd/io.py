@@ -19,11 +19,15 @@ import os
 import platform
 import secrets
 import subprocess
+import sys
 import tempfile
 from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 from typing import Any
+
+import jax
+import numpy as np
 
 RECORDED_PACKAGES = ("hissd", "jax", "jaxlib", "flax", "optax", "jaxmarl", "numpy", "h5py")
 
@@ -81,8 +85,6 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
 
 
 def _jsonable(x: Any) -> Any:
-    import numpy as np
-
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, np.ndarray):
@@ -125,8 +127,6 @@ def peak_memory_gb() -> float:
     """This process's peak resident memory so far, in GiB (``getrusage``: Linux reports
     kB, macOS bytes)."""
     import resource
-    import sys
-
     unit = 1024**3 if sys.platform == "darwin" else 1024**2
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / unit
 
@@ -160,8 +160,6 @@ def collection_machine() -> str:
 
 def provenance() -> dict[str, Any]:
     """What a result file records about where it came from."""
-    import jax
-
     return {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "git_revision": git_revision(),

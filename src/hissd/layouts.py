@@ -7,7 +7,7 @@ without importing one another.
 - :data:`PYMARL_LAYOUT` (= :data:`SMAC_LAYOUT`): SMAC's observations as PyMARL records
   them (the authors' ODIS/HiSSD data), tokenised by :mod:`hissd.envs.smac_layout`;
 - :data:`MAMUJOCO_LAYOUT`: MaMuJoCo's per-agent observations padded to the task set's
-  widest (:mod:`hissd.envs.mamujoco`).
+  widest (:mod:`hissd.mamujoco.env`).
 """
 
 SMAX_LAYOUT = "smax-unit-list-v1"

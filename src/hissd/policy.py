@@ -23,8 +23,13 @@ from typing import Any, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
+from jaxmarl.environments.smax.heuristic_enemy import (
+    create_heuristic_policy,
+    get_heuristic_policy_initial_state,
+)
 
 from hissd.envs.maps import STOP_ACTION, MapSpec
+from hissd.envs.smax import SmaxTask
 from hissd.envs.tokens import ObservationTokens, TokenLayout, tokens_to_observation
 
 Params = Any
@@ -94,10 +99,6 @@ class HeuristicPolicy:
     """
 
     def __init__(self, spec: MapSpec, attack_mode: str = "closest"):
-        from jaxmarl.environments.smax.heuristic_enemy import create_heuristic_policy
-
-        from hissd.envs.smax import SmaxTask
-
         self.spec = spec
         self.layout = TokenLayout.for_map(spec)
         self._heuristic = create_heuristic_policy(
@@ -105,8 +106,6 @@ class HeuristicPolicy:
         )
 
     def initial_carry(self, layout: TokenLayout) -> Carry:
-        from jaxmarl.environments.smax.heuristic_enemy import get_heuristic_policy_initial_state
-
         if (layout.num_agents, layout.num_enemies) != (self.spec.num_allies, self.spec.num_enemies):
             raise ValueError(f"HeuristicPolicy for {self.spec.name} cannot act on another map")
         state = get_heuristic_policy_initial_state()

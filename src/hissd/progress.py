@@ -22,6 +22,7 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from rich.text import Text
 
 
 class _Rate(TextColumn):
@@ -32,8 +33,6 @@ class _Rate(TextColumn):
         self.unit = unit
 
     def render(self, task):  # type: ignore[override]
-        from rich.text import Text
-
         speed = task.finished_speed or task.speed
         unit = task.fields.get("unit", self.unit)
         return Text("" if speed is None else f"{speed:,.2f} {unit}/s", style="cyan")

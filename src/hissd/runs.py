@@ -27,7 +27,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
+from flax import serialization
 
 from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, atomic_write_text, write_json
@@ -127,9 +129,6 @@ def save_checkpoint(
     """The training state as a msgpack tree and its JSON record (configs + step, and the
     training time of the ``step`` updates so far: a resumed run's time goes on from it),
     each written atomically (the state first: a record never points at a missing state)."""
-    import jax
-    from flax import serialization
-
     path = Path(run_dir) / CHECKPOINT
     atomic_write_bytes(path, serialization.to_bytes(jax.device_get(state)))
     timing = {} if wall_s is None else {"wall_s": wall_s}
@@ -178,8 +177,6 @@ def load_checkpoint(
         CheckpointMismatchError: naming the record file, the key and the fields.
         HissdError: an unreadable record or state.
     """
-    from flax import serialization
-
     run_dir = Path(run_dir)
     meta_path = checkpoint_record_path(run_dir)
     meta = read_checkpoint_record(run_dir)

@@ -28,7 +28,7 @@ def load_trained_policy(
     Args:
         layout: the observation layout the caller will feed the policy (SMAX's,
             :data:`~hissd.envs.smac_layout.SMAC_LAYOUT` for StarCraft II, or
-            :data:`~hissd.data.continuous.MAMUJOCO_LAYOUT` for MaMuJoCo).
+            :data:`~hissd.mamujoco.data.MAMUJOCO_LAYOUT` for MaMuJoCo).
 
     Raises:
         LayoutMismatchError: the run was trained on another layout (a SMAC policy cannot

@@ -11,9 +11,9 @@ run directory's files are :mod:`hissd.runs`'s.
 The datasets' benchmark (:mod:`hissd.benchmarks`) supplies the parts that differ: its
 reader, the sampler (:class:`Sampler`: SMAX/SMAC episodes as entity tokens,
 :class:`~hissd.data.sampler.MultiTaskSampler`; MaMuJoCo transitions,
-:class:`~hissd.data.continuous_sampler.TransitionSampler`) and the evaluator
+:class:`~hissd.mamujoco.sampler.TransitionSampler`) and the evaluator
 (:class:`~hissd.benchmarks.TaskEvaluator`: SMAX's vmapped episodes, or MuJoCo's batched
-policy, :mod:`hissd.evaluation_mamujoco`). Everything else is shared.
+policy, :mod:`hissd.mamujoco.evaluation`). Everything else is shared.
 """
 
 from __future__ import annotations
@@ -26,16 +26,18 @@ from typing import TYPE_CHECKING, Any, Protocol
 import jax
 
 from hissd.benchmarks import benchmark_of_datasets, load_training_datasets_and_checksums
+from hissd.benchmarks.base import Datasets
 from hissd.compilation import jit
 from hissd.config import ConfigError
-from hissd.data.continuous import ContinuousEpisodeData
-from hissd.data.episodes import EpisodeData
+from hissd.data.catalog import dataset_path
+from hissd.data.episodes import field_checksums
 from hissd.data.errors import LayoutMismatchError
-from hissd.envs.maps import MapSpec
-from hissd.envs.smac_layout import SmacMapSpec
+from hissd.data.hdf5 import read_info
+from hissd.envs import get_task_set
 from hissd.io import peak_memory_gb, provenance, write_json
 from hissd.layouts import SMAX_LAYOUT
 from hissd.methods import METHODS, recorded_defaults
+from hissd.progress import progress_bar
 from hissd.runs import (
     CHECKPOINT,
     CONFIG,
@@ -53,7 +55,6 @@ from hissd.runs import (
 from hissd.train_config import EVAL_TASK_CHOICES, TrainConfig
 
 if TYPE_CHECKING:  # methods import the trainer's config; the trainer needs only the type
-    from hissd.envs.mamujoco import MujocoTaskSpec
     from hissd.methods.base import Method
 
 def config_defaults(method: Method) -> dict[str, dict]:
@@ -97,9 +98,6 @@ def data_provenance(config: TrainConfig, tasks: Sequence[str]) -> dict[str, dict
     """Per task, what its dataset's attributes say made it: the behaviour family, the
     policy and its checkpoint, and the policy's initialisation history (our SMAX files;
     ``{}`` for the authors' files and for data handed in memory, which record none)."""
-    from hissd.data.catalog import dataset_path
-    from hissd.data.hdf5 import read_info
-
     if config.data_format != "hissd":
         return {}
     out = {}
@@ -122,13 +120,8 @@ def dataset_checksums(datasets: Datasets) -> dict[str, str]:
     trainer takes a read file's from the read (:func:`~hissd.data.catalog.
     load_training_datasets_and_checksums`), as this costs ~2.5 s per GB of episodes here
     (two sha256 passes; Stalker-Zealot expert data, 3 GB: ~7 s)."""
-    from hissd.data import continuous, episodes
-
-    sums = {}
-    for spec, data in datasets:
-        fields = continuous.FIELDS if isinstance(data, ContinuousEpisodeData) else episodes.FIELDS
-        sums[spec.name] = episodes.field_checksums(data.arrays(), fields)[0]
-    return sums
+    fields = benchmark_of_datasets(datasets).dataset_fields
+    return {spec.name: field_checksums(data.arrays(), fields)[0] for spec, data in datasets}
 
 
 def run_layout(record: dict) -> str:
@@ -139,8 +132,6 @@ def run_layout(record: dict) -> str:
 def evaluation_tasks(config: TrainConfig, trained_on: Sequence[str]) -> list[str]:
     """The maps a run evaluates (``config.eval_tasks``): ``source`` the tasks it trained
     on; ``all`` those and the task set's unseen tasks; ``none`` nothing (smoke runs)."""
-    from hissd.envs import get_task_set
-
     if config.eval_tasks not in EVAL_TASK_CHOICES:
         raise ConfigError(f"field 'eval_tasks' is {config.eval_tasks!r}, expected one of "
                           f"{', '.join(EVAL_TASK_CHOICES)}")  # fmt: skip
@@ -169,11 +160,6 @@ class Sampler(Protocol):
     def task_names(self) -> tuple[str, ...]: ...
 
     def sample_tasks(self, data: Any, key: jax.Array) -> Any: ...
-
-
-Datasets = Sequence[
-    tuple[MapSpec | SmacMapSpec, EpisodeData] | tuple["MujocoTaskSpec", ContinuousEpisodeData]
-]
 
 
 def make_sampler(datasets: Datasets, batch_per_task: int) -> Sampler:
@@ -212,7 +198,7 @@ def sample_and_init(method: Method, sampler: Sampler) -> Callable:
     """The pure ``init(data, key)``: the state of ``method`` for a batch drawn with ``key``.
 
     A method with a true ``uses_data_statistics`` attribute is also given the sampler's
-    statistics of the whole dataset (:meth:`~hissd.data.continuous_sampler.
+    statistics of the whole dataset (:meth:`~hissd.mamujoco.sampler.
     TransitionSampler.statistics`: IQL's and ODIS's normalisations), which it keeps in its
     state, so in the checkpoint: a resumed run and ``hissd evaluate --checkpoint`` read
     them back instead of recomputing them.
@@ -254,7 +240,7 @@ def train(
     Args:
         datasets: ``(map, episodes)`` per source task (SMAX or SMAC maps and
             :class:`~hissd.data.episodes.EpisodeData`, or MaMuJoCo task specs and
-            :class:`~hissd.data.continuous.ContinuousEpisodeData`); default the config's
+            :class:`~hissd.mamujoco.data.ContinuousEpisodeData`); default the config's
             (:func:`hissd.data.catalog.load_training_datasets` of ``task_set``,
             ``quality``, ``data_dir``, ``data_format``, ``source_maps``).
         resume: continue from the run directory's checkpoint (refused when it belongs to
@@ -273,8 +259,6 @@ def train(
 
     Returns the summary written to ``summary.json``.
     """
-    from hissd.progress import progress_bar
-
     checksums = None  # verified as the files are read; datasets passed in are hashed here
     if datasets is None:
         datasets, checksums = load_training_datasets_and_checksums(

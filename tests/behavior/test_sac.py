@@ -14,7 +14,10 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from hissd.behavior.sac import (
+from hissd.errors import HissdError
+from hissd.mamujoco.env import MaMuJoCoEnv, get_mujoco_task
+from hissd.mamujoco.evaluation import evaluate_mujoco
+from hissd.mamujoco.sac import (
     SACConfig,
     TaskGeometry,
     _check_same_run,
@@ -31,9 +34,6 @@ from hissd.behavior.sac import (
     temperature_loss,
     train,
 )
-from hissd.envs.mamujoco import MaMuJoCoEnv, get_mujoco_task
-from hissd.errors import HissdError
-from hissd.evaluation_mamujoco import evaluate_mujoco
 
 # 3 rounds of 2 environments x 20 steps; no updates until 40 random steps are in
 TINY = SACConfig(task="halfcheetah-back-thigh", num_envs=2, total_env_steps=120,
@@ -201,8 +201,8 @@ def test_config_errors_name_the_field():
 
 def test_export_chooses_on_reevaluation_and_the_data_follow(tmp_path, monkeypatch):
     from hissd.behavior import export_sac
-    from hissd.behavior.collect_mamujoco import collect_behaviour_dataset
-    from hissd.data.continuous import read_continuous_dataset
+    from hissd.mamujoco.collect import collect_behaviour_dataset
+    from hissd.mamujoco.data import read_continuous_dataset
 
     run = tmp_path / "run"
     train(TINY, run, progress=False)  # checkpoints at 40, 80, 120 steps (compiled once above)

@@ -6,13 +6,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hissd.behavior.collect_mamujoco import collect_mujoco_episodes, write_mujoco_dataset
-from hissd.continuous_policy import UniformRandomPolicy
-from hissd.data import read_dataset
+from hissd.benchmarks import read_dataset
 from hissd.data.cards import card_path
-from hissd.data.continuous import ContinuousEpisodeData, read_continuous_dataset
 from hissd.data.errors import InconsistentDataError, ShapeMismatchError, TaskMismatchError
-from hissd.envs.mamujoco import get_mujoco_task
+from hissd.mamujoco.collect import collect_mujoco_episodes, write_mujoco_dataset
+from hissd.mamujoco.data import ContinuousEpisodeData, read_continuous_dataset
+from hissd.mamujoco.env import get_mujoco_task
+from hissd.mamujoco.policy import UniformRandomPolicy
 
 TASK = get_mujoco_task("halfcheetah-back-shin").with_episode_limit(20)
 

@@ -8,10 +8,10 @@ import jax
 import numpy as np
 import pytest
 
-from hissd.data.continuous import ContinuousEpisodeData
-from hissd.data.continuous_sampler import TransitionSampler, example_transition_batch
 from hissd.data.errors import LayoutMismatchError, ShapeMismatchError
-from hissd.envs.mamujoco import get_mujoco_task, policy_features
+from hissd.mamujoco.data import ContinuousEpisodeData
+from hissd.mamujoco.env import get_mujoco_task, policy_features
+from hissd.mamujoco.sampler import TransitionSampler, example_transition_batch
 
 
 def datasets():
@@ -109,7 +109,7 @@ def test_statistics_are_task_balanced_over_the_filled_steps():
     and IQL's reward scale is 1000 / 17.5. The feature moments are the mean of the two
     tasks' own (one task has 10 transitions, the other 120), padding never counted; the
     agent id and the padded columns keep mean 0 and standard deviation 1."""
-    from hissd.methods.continuous import Normaliser
+    from hissd.methods.mujoco_common import Normaliser
 
     (small_spec, small), (spec, big) = datasets()
     small = dataclasses.replace(small, reward=np.full_like(small.reward, 0.25))

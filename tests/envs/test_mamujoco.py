@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from hissd.envs import get_task_set
-from hissd.envs.mamujoco import (
+from hissd.mamujoco.env import (
     MUJOCO_TASKS,
     MaMuJoCoEnv,
     UnknownMujocoTaskError,
@@ -114,7 +114,7 @@ def test_shared_policy_acts_on_every_task():
     """One MLP, one set of parameters, every task of the set: same input and output shapes."""
     import jax
 
-    from hissd.continuous_policy import MLPPolicy
+    from hissd.mamujoco.policy import MLPPolicy
 
     policy = MLPPolicy(hidden=(16,))
     spec0 = get_mujoco_task("halfcheetah-complete")

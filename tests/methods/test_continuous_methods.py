@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from hissd.config import ConfigError
-from hissd.data.continuous_sampler import TransitionSampler
+from hissd.mamujoco.sampler import TransitionSampler
 from hissd.methods import METHODS, build
-from hissd.methods.continuous import per_task_mean
+from hissd.methods.mujoco_common import per_task_mean
 from hissd.training import compiled_programs
 
 CONTINUOUS = sorted(name for name, entry in METHODS.items() if entry.benchmark == "mamujoco")
@@ -78,8 +78,8 @@ def test_numerics_are_the_recorded_ones(name):
 
 @pytest.mark.parametrize("name", CONTINUOUS)
 def test_policy_acts_within_bounds_on_an_unseen_task(name):
-    from hissd.envs.mamujoco import get_mujoco_task
-    from hissd.evaluation_mamujoco import evaluate_mujoco
+    from hissd.mamujoco.env import get_mujoco_task
+    from hissd.mamujoco.evaluation import evaluate_mujoco
 
     method, _, _, state, _ = trained(name)
     spec = get_mujoco_task("halfcheetah-front-foot").with_episode_limit(10)
@@ -190,9 +190,9 @@ def test_bc_overfits_a_fixed_policys_actions():
     """BC regresses onto a fixed (randomly initialised) MLP policy's actions: after 400
     updates on 2 episodes of 25 steps its squared error on the acting agents is below
     3e-4, 0.3 % of the actions' variance (0.1)."""
-    from hissd.behavior.collect_mamujoco import collect_mujoco_episodes
-    from hissd.continuous_policy import MLPPolicy
-    from hissd.envs.mamujoco import get_mujoco_task, policy_features
+    from hissd.mamujoco.collect import collect_mujoco_episodes
+    from hissd.mamujoco.env import get_mujoco_task, policy_features
+    from hissd.mamujoco.policy import MLPPolicy
 
     spec = get_mujoco_task("halfcheetah-back-foot")
     teacher = MLPPolicy(hidden=(16,))
@@ -247,7 +247,7 @@ def test_a_method_and_a_task_set_of_different_kinds_are_refused(tmp_path):
 @pytest.mark.parametrize("name", ["iql", "odis-mujoco"])
 def test_losses_see_the_data_only_through_its_normalisation(name):
     """IQL and ODIS standardise observations and states and scale rewards by 1000 over the
-    return range (:class:`hissd.methods.continuous.Normaliser`): shifting every feature
+    return range (:class:`hissd.methods.mujoco_common.Normaliser`): shifting every feature
     and state by a constant and multiplying every reward by 10 leaves each loss term of
     an update as it was (ODIS: both phases), on one scale whatever the data's units."""
     import dataclasses

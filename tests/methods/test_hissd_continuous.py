@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from hissd.config import ConfigError
-from hissd.data.continuous_sampler import TransitionSampler
+from hissd.mamujoco.sampler import TransitionSampler
 from hissd.methods import build
-from hissd.methods.hissd_continuous import ValueNet, features
+from hissd.methods.hissd_mujoco import ValueNet, features
 
 NAME = "hissd-mujoco"
 

@@ -36,12 +36,16 @@ from typing import Any
 import jax
 import numpy as np
 
+from hissd.behavior.policies import checkpoint_name, load_actor
 from hissd.compilation import jit
 from hissd.data import DatasetNotFoundError, EpisodeData, dataset_path, read_dataset
 from hissd.envs.maps import MapSpec, get_map
 from hissd.envs.tokens import TokenLayout, observation_tokens, pad_avail_actions
 from hissd.errors import HissdError
+from hissd.experiments.plots import pyplot, save_figure
 from hissd.io import atomic_write_text, provenance, write_json
+from hissd.progress import progress_bar
+from hissd.runs import read_json
 
 DEFAULT_CHUNK = 4096  # recorded steps per compiled call
 EXPERT_CHECKPOINT = "expert.msgpack"
@@ -151,8 +155,6 @@ def checkpoint_agreement(
 ) -> AgreementCounts:  # fmt: skip
     """:class:`AgreementCounts` of the greedy policy of a behaviour checkpoint (any format
     :func:`hissd.behavior.policies.load_actor` reads) on ``data`` of map ``spec``."""
-    from hissd.behavior.policies import load_actor
-
     checkpoint = Path(checkpoint)
     if not checkpoint.exists():
         raise HissdError(f"{checkpoint}: no behaviour checkpoint there")
@@ -195,10 +197,6 @@ def agreement_matrix(
     (``living_agent_steps[B]``, ``agreeing_agent_steps[A][B]``), the episodes used, each
     dataset's sha256 and each checkpoint's name.
     """
-    from hissd.behavior.policies import checkpoint_name, load_actor
-    from hissd.progress import progress_bar
-    from hissd.runs import read_json
-
     maps = list(maps)
     if not maps:
         raise HissdError("agreement: no maps given")
@@ -283,8 +281,6 @@ def agreement_markdown(result: dict, title: str) -> str:
 
 def plot_agreement(result: dict, path: str | Path, title: str) -> Path:
     """``agreement.png``: the matrix as a heatmap (0 to 1), every value annotated."""
-    from hissd.experiments.plots import pyplot, save_figure
-
     plt = pyplot()
     maps = result["maps"]
     values = np.array([[np.nan if result["matrix"][a][b] is None else result["matrix"][a][b]

@@ -15,6 +15,7 @@ and vmapped over episodes, in chunks. Which checkpoints are used is
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -30,14 +31,17 @@ from hissd.behavior.policies import (
     select_checkpoints,
 )
 from hissd.behavior.replay import read_replay
+from hissd.behavior.search import RolloutSearch
 from hissd.compilation import jit
 from hissd.cores import available_cores
 from hissd.data import DatasetInfo, EpisodeData, dataset_path, read_dataset, write_dataset
+from hissd.data.cards import write_card
 from hissd.data.hdf5 import compact
 from hissd.envs.maps import MapSpec, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
 from hissd.io import collection_machine
+from hissd.progress import progress_bar
 from hissd.rollout import make_episode_rollout
 from hissd.runs import read_json
 
@@ -95,11 +99,6 @@ def collect_episodes(
     at once: one per core this process may use (JAX releases the GIL while a program
     runs, and one chunk's rollout keeps about one core busy).
     """
-    from concurrent.futures import ThreadPoolExecutor
-
-    from hissd.behavior.search import RolloutSearch
-    from hissd.progress import progress_bar
-
     policy, params = load_actor(checkpoint)
     task = SmaxTask(spec)
     if search:
@@ -145,8 +144,6 @@ def collect_quality(
     compile_mode: str = "optimized",
 ) -> Path:
     """Write ``<data_dir>/<task>/<quality>.h5`` and its card; returns the file."""
-    from hissd.data.cards import write_card
-
     spec = get_map(task)
     map_dir = Path(policy_dir) / task
     chosen = select_checkpoints(map_dir)

@@ -32,6 +32,7 @@ from flax import serialization
 
 from hissd.behavior.ppo import CHECKPOINT_FORMAT, agent_for, checkpoint_config, init_state
 from hissd.compilation import jit
+from hissd.data import read_dataset
 from hissd.envs.maps import get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.tokens import (
@@ -41,7 +42,9 @@ from hissd.envs.tokens import (
     state_tokens,
 )
 from hissd.errors import HissdError
+from hissd.evaluation import make_evaluator, task_key
 from hissd.io import atomic_write_bytes, provenance, write_json
+from hissd.progress import progress_bar
 
 DISTILLED = "distilled.msgpack"
 
@@ -65,8 +68,6 @@ class DistillConfig:
 def recorded_steps(datasets: list[Path], map_name: str) -> dict[str, np.ndarray]:
     """Every recorded step of the datasets (``[M, ...]``): observations, the previous
     joint action (``-1`` at an episode's first step), availability, world state, actions."""
-    from hissd.data import read_dataset
-
     spec = get_map(map_name)
     parts = []
     for path in datasets:
@@ -157,9 +158,6 @@ def distill(
 ) -> dict:  # fmt: skip
     """Behaviour-clone the agent of checkpoint ``init`` on ``datasets``; write
     ``out_dir/distilled.msgpack`` (+ ``.json``) and return its metadata."""
-    from hissd.evaluation import make_evaluator, task_key
-    from hissd.progress import progress_bar
-
     init, out_dir = Path(init), Path(out_dir)
     meta, ppo_config = checkpoint_config(init)
     task = SmaxTask(get_map(ppo_config.map))

@@ -30,7 +30,7 @@ from hissd.behavior.policies import (
     run_checkpoint_label,
     select_checkpoints,
 )
-from hissd.behavior.replay import read_replay
+from hissd.behavior.replay import ReplayWriter, read_replay
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, get_map
 from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, write_json
@@ -55,8 +55,6 @@ def _run_totals(run_dir: Path, curve: list[dict]) -> dict:
 
 def _export_replay(chosen: BehaviorCheckpoints, out: Path, budget_mb: float, seed: int) -> dict:
     """The training episodes up to the medium checkpoint, subsampled to fit ``budget_mb``."""
-    from hissd.behavior.replay import ReplayWriter
-
     chunks = [c for c in sorted(chosen.replay.glob("chunk_*.h5"))
               if int(c.stem.split("_")[1]) <= chosen.medium_update]  # fmt: skip
     arrays = read_replay(chosen.replay, chosen.medium_update)

@@ -21,10 +21,15 @@ in a family: they stay at ``behavior_policies/<task>/``.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from hissd.errors import HissdError
+
+# The committed behaviour policies, installed with the package (defined here, a light
+# module the command line reads at start-up, rather than beside the policies' loaders)
+DEFAULT_POLICY_DIR = Path(__file__).resolve().parent.parent / "behavior_policies"
 
 FAMILIES = {
     "independent": "each map's behaviour policy learnt on that map alone, from random weights",
@@ -55,8 +60,6 @@ def check_family(family: str) -> str:
 def family_policy_dir(family: str, root: str | Path | None = None) -> Path:
     """``<root>/<family>``: where a family's maps live (``root``: the committed
     ``behavior_policies/`` of the package by default)."""
-    from hissd.behavior.policies import DEFAULT_POLICY_DIR
-
     return Path(root or DEFAULT_POLICY_DIR) / check_family(family)
 
 
@@ -133,8 +136,6 @@ def known_history(run_name: str, roots: Sequence[Path]) -> list[dict] | None:
     """The recorded history that ends with run ``run_name``, from any exported map's
     ``behavior.json`` under ``roots`` (a run fine-tuned from a committed policy's run
     inherits that run's history), or None."""
-    import json
-
     for root in roots:
         for path in sorted(Path(root).glob("*/*/behavior.json")):
             meta = json.loads(path.read_text())

@@ -31,6 +31,7 @@ import numpy as np
 import optax
 from flax import serialization, struct
 
+from hissd.behavior.replay import ReplayWriter
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, NUM_NON_ATTACK_ACTIONS, STOP_ACTION, get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.tokens import (
@@ -42,8 +43,10 @@ from hissd.envs.tokens import (
     state_tokens,
 )
 from hissd.errors import HissdError
+from hissd.evaluation import make_evaluator, task_key
 from hissd.io import atomic_write_bytes, provenance, write_json
 from hissd.policy import masked_logits, select_actions
+from hissd.progress import progress_bar
 from hissd.rollout import make_episode_rollout
 from hissd.runs import (
     CONFIG,
@@ -470,10 +473,6 @@ def train(
     evaluator. A killed run started again with ``resume=True`` continues from its last
     checkpoint. Returns the summary that is also written to ``summary.json``.
     """
-    from hissd.behavior.replay import ReplayWriter
-    from hissd.evaluation import make_evaluator, task_key
-    from hissd.progress import progress_bar
-
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     task = SmaxTask(config.map, config.episode_limit)

@@ -24,13 +24,15 @@ import jax
 import numpy as np
 
 from hissd.behavior import mappo, ppo
+from hissd.behavior.families import DEFAULT_POLICY_DIR
 from hissd.envs.maps import get_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
+from hissd.evaluation import make_evaluator, task_key
 from hissd.io import write_json
+from hissd.progress import progress_bar
 from hissd.runs import CONFIG, EVALUATIONS, read_json, read_jsonl
 
-DEFAULT_POLICY_DIR = Path(__file__).resolve().parent.parent / "behavior_policies"
 MEDIUM_BAND = (0.4, 0.6)  # medium win rate as a fraction of the expert's
 SELECTION_FILE = "selection.json"
 REEVALUATION_EPISODES = 1024
@@ -200,9 +202,6 @@ def reevaluate_expert(
     actions, as the data is collected; another seed than the curve's) and the best of
     *that* evaluation is the expert. :func:`select_checkpoints` then uses this choice.
     """
-    from hissd.evaluation import make_evaluator, task_key
-    from hissd.progress import progress_bar
-
     run_dir = Path(run_dir)
     curve = read_curve(run_dir)
     config = read_json(run_dir / CONFIG, "behaviour run config")["config"]

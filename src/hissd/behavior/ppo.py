@@ -41,12 +41,17 @@ import optax
 from flax import serialization, struct
 
 from hissd.behavior.agents import ActorCritic, make_agent
+from hissd.behavior.mappo import load_params as load_mappo
+from hissd.behavior.replay import ReplayWriter
 from hissd.compilation import jit
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, OWN_FEATURES, STOP_ACTION, get_map
 from hissd.envs.smax import SmaxTask, Transition
 from hissd.envs.tokens import observation_tokens, parallel_step_tokens, state_tokens
 from hissd.errors import HissdError
+from hissd.evaluation import make_evaluator, task_key
 from hissd.io import atomic_write_bytes, provenance, write_json
+from hissd.progress import progress_bar
+from hissd.rollout import make_episode_rollout
 from hissd.runs import (
     CONFIG,
     EVALUATIONS,
@@ -381,8 +386,6 @@ def load_params(path: str | Path, template: Any) -> Any:
     path = Path(path)
     meta = _read_meta(path.with_suffix(".json"))
     if meta.get("format") != CHECKPOINT_FORMAT:  # a MAPPO-v1 checkpoint: actor + critic
-        from hissd.behavior.mappo import load_params as load_mappo
-
         if set(template) != {"actor", "critic"}:
             raise HissdError(f"{path}: a MAPPO checkpoint cannot start a "
                              f"{meta.get('agent', 'MAT')} learner")  # fmt: skip
@@ -436,10 +439,6 @@ def train(
 ) -> dict:
     """Train on ``config.map`` until ``total_env_steps`` (or the target); see the module
     docstring for the files of ``run_dir``. Returns the summary (also ``summary.json``)."""
-    from hissd.behavior.replay import ReplayWriter
-    from hissd.evaluation import task_key
-    from hissd.progress import progress_bar
-
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     task, agent, train_fn, greedy_eval, sampled_eval, replay_rollout = _programs(
@@ -525,9 +524,6 @@ def _programs(key: PPOConfig):
     """``(task, agent, train, greedy evaluator, sampled evaluator, replay rollout)`` of a
     :func:`_program_key`, jitted once per process: a run resumed, extended or repeated in
     the same process (a notebook, the tests) is not traced and compiled again."""
-    from hissd.evaluation import make_evaluator
-    from hissd.rollout import make_episode_rollout
-
     task = SmaxTask(key.map, key.episode_limit)
     agent = agent_for(key)
     policy = agent.policy()

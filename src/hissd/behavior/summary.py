@@ -6,6 +6,8 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 
 from hissd.behavior.families import FAMILIES, initialisation_of, is_from_scratch
@@ -24,13 +26,9 @@ def _sparkline(curve: list[dict], points: int = 8) -> str:
 
 def plot_curve(meta: dict, path: Path) -> None:
     """``curve.png``: sampled (and greedy) win rate against environment steps."""
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     curve = meta["curve"]
-    returns = meta.get("metric") == "return"  # a MaMuJoCo run (hissd.behavior.export_sac)
+    returns = meta.get("metric") == "return"  # a MaMuJoCo run (hissd.mamujoco.export)
     metric = "return" if returns else "win_rate"
     scale, unit = (1e3, "k") if returns else (1e6, "M")
     steps = np.array([e["env_steps"] for e in curve]) / scale
@@ -155,7 +153,7 @@ def _win_rate_table(metas: list[tuple[Path, dict]], plot: bool) -> list[str]:
 
 
 def _returns_table(metas: list[tuple[Path, dict]], plot: bool) -> list[str]:
-    """The MaMuJoCo runs (returns, not win rates; :mod:`hissd.behavior.export_sac`)."""
+    """The MaMuJoCo runs (returns, not win rates; :mod:`hissd.mamujoco.export`)."""
     lines = [
         "", "## MaMuJoCo (returns)", "",
         "Returns of the sampling policy (the one the datasets are collected with): 10",

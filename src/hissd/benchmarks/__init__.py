@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
@@ -20,8 +21,12 @@ from hissd.benchmarks.mamujoco import MAMUJOCO
 from hissd.benchmarks.smax import SMAX
 from hissd.config import ConfigError
 from hissd.data.catalog import DATA_FORMATS
+from hissd.data.errors import LayoutMismatchError
+from hissd.data.h5files import ReadingErrors, open_hdf5
+from hissd.data.info import DatasetInfo, attr_text
 from hissd.envs.task_sets import TaskSet, get_task_set
 from hissd.errors import HissdError
+from hissd.layouts import PYMARL_LAYOUT
 
 if TYPE_CHECKING:
     pass
@@ -61,6 +66,26 @@ def benchmark_of_datasets(datasets: Datasets) -> Benchmark:
 def benchmark_of_task(name: str) -> Benchmark | None:
     """The benchmark one of whose tasks is ``name``, or None."""
     return next((b for b in BENCHMARKS.values() if b.is_task(name)), None)
+
+
+def read_dataset(
+    path: str | os.PathLike[str], spec: Any = None, verify: bool = True
+) -> tuple[Any, DatasetInfo]:
+    """Any of our dataset files (or an authors' part file), read by the benchmark its
+    layout belongs to (:meth:`Benchmark.read_dataset`): the one reader for a file of
+    unknown kind, e.g. ``hissd data card PATH``.
+
+    Raises:
+        DatasetError: a missing, unreadable or corrupt file, or one of an unknown layout.
+    """
+    path = Path(path)
+    with open_hdf5(path) as handle, ReadingErrors(path):
+        layout = attr_text(handle.attrs.get("layout", "")) or PYMARL_LAYOUT  # authors': none
+    try:
+        benchmark = benchmark_of_layout(layout)
+    except HissdError as error:
+        raise LayoutMismatchError(path, "layout", str(error)) from None
+    return benchmark.read_dataset(path, spec, verify)
 
 
 def score_display(task_set: TaskSet | str) -> tuple[float, str]:
@@ -115,5 +140,6 @@ def load_training_datasets(
 __all__ = [
     "BENCHMARKS", "Benchmark", "Score", "TaskEvaluator", "benchmark_of",
     "benchmark_of_datasets", "benchmark_of_layout", "benchmark_of_task", "get_benchmark",
-    "load_training_datasets", "load_training_datasets_and_checksums", "score_display",
+    "load_training_datasets", "load_training_datasets_and_checksums", "read_dataset",
+    "score_display",
 ]  # fmt: skip

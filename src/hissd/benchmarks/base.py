@@ -88,6 +88,15 @@ class Benchmark(ABC):
         """``(task spec, episodes)`` of every task of ``tasks`` (default: the set's source
         tasks), each read strictly against its task, and each task's verified sha256."""
 
+    # the arrays of one of its datasets and their shapes (the checksum covers them)
+    dataset_fields: ClassVar[dict[str, tuple]]
+
+    @abstractmethod
+    def read_dataset(self, path: str | os.PathLike[str], spec: Any = None,
+                     verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
+        """``(episodes, DatasetInfo)`` of one of its dataset files, read strictly (against
+        ``spec``, default the file's own task) and its checksum verified (``verify``)."""
+
     @abstractmethod
     def make_sampler(self, datasets: Datasets, batch_per_task: int) -> Sampler:
         """The sampler the trainer draws multi-task batches with."""

@@ -11,23 +11,27 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from rich.table import Table
 
-from hissd.behavior.collect_mamujoco import (
+from hissd.behavior.policies import DEFAULT_POLICY_DIR
+from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
+from hissd.errors import HissdError
+from hissd.evaluation import EvalResult
+from hissd.layouts import MAMUJOCO_LAYOUT
+from hissd.mamujoco.collect import (
     BEHAVIOUR_QUALITIES,
     DEFAULT_EPISODES,
     collect_behaviour_dataset,
     collect_reference_dataset,
 )
-from hissd.behavior.policies import DEFAULT_POLICY_DIR
-from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
-from hissd.continuous_policy import reference_policy
-from hissd.data.catalog import read_mujoco_datasets
-from hissd.data.continuous import MUJOCO_QUALITIES
-from hissd.data.continuous_sampler import TransitionSampler, example_transition_batch
-from hissd.envs.mamujoco import MujocoTaskSpec, get_mujoco_task, is_mujoco_task
-from hissd.errors import HissdError
-from hissd.evaluation import EvalResult
-from hissd.evaluation_mamujoco import evaluate_mujoco_tasks, make_actor
-from hissd.layouts import MAMUJOCO_LAYOUT
+from hissd.mamujoco.data import (
+    FIELDS,
+    MUJOCO_QUALITIES,
+    read_continuous_dataset,
+    read_mujoco_datasets,
+)
+from hissd.mamujoco.env import MujocoTaskSpec, get_mujoco_task, is_mujoco_task
+from hissd.mamujoco.evaluation import evaluate_mujoco_tasks, make_actor
+from hissd.mamujoco.policy import reference_policy
+from hissd.mamujoco.sampler import TransitionSampler, example_transition_batch
 
 if TYPE_CHECKING:
     from hissd.envs.task_sets import TaskSet
@@ -77,13 +81,19 @@ class MujocoBenchmark(Benchmark):
     ) -> tuple[list[tuple[Any, Any]], dict[str, str]]:  # fmt: skip
         return read_mujoco_datasets(task_set, quality, data_dir, tasks)
 
+    dataset_fields: ClassVar[dict[str, tuple]] = FIELDS
+
+    def read_dataset(self, path: str | os.PathLike[str], spec: Any = None,
+                     verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
+        return read_continuous_dataset(path, spec, verify)
+
     def make_sampler(self, datasets: Datasets, batch_per_task: int) -> TransitionSampler:
         return TransitionSampler(datasets, batch_per_task)
 
     def make_evaluator(
         self, method: Method, tasks: Sequence[str], config: TrainConfig
     ) -> TaskEvaluator:
-        """MaMuJoCo episodes of every task (:func:`~hissd.evaluation_mamujoco.
+        """MaMuJoCo episodes of every task (:func:`~hissd.mamujoco.evaluation.
         evaluate_mujoco_tasks`, metric ``return``), the policy compiled once for the run;
         ``config.eval_episode_limit`` shortens the episodes."""
         actor = make_actor(method.policy)

@@ -16,7 +16,8 @@ from hissd.behavior.collect import DEFAULT_EPISODES, collect_quality
 from hissd.behavior.families import family_data_dir, require_family_policies
 from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
 from hissd.data.catalog import DATA_FORMATS, read_smax_datasets
-from hissd.data.episodes import QUALITIES
+from hissd.data.episodes import FIELDS, QUALITIES
+from hissd.data.hdf5 import read_dataset
 from hissd.data.sampler import MultiTaskSampler, example_batch
 from hissd.envs.maps import MapSpec, UnknownMapError, get_map
 from hissd.envs.smac_layout import get_smac_map
@@ -77,6 +78,12 @@ class SmaxBenchmark(Benchmark):
         data_format: str = "hissd", tasks: Sequence[str] = (),
     ) -> tuple[list[tuple[Any, Any]], dict[str, str]]:  # fmt: skip
         return read_smax_datasets(task_set, quality, data_dir, data_format, tasks)
+
+    dataset_fields: ClassVar[dict[str, tuple]] = FIELDS
+
+    def read_dataset(self, path: str | os.PathLike[str], spec: Any = None,
+                     verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
+        return read_dataset(path, spec, verify)
 
     def make_sampler(self, datasets: Datasets, batch_per_task: int) -> MultiTaskSampler:
         return MultiTaskSampler(datasets, batch_per_task)

@@ -14,7 +14,7 @@ from hissd.errors import HissdError
 def cmd_behavior_train(args: argparse.Namespace) -> None:
     from hissd.config import apply_overrides
     from hissd.envs import get_map
-    from hissd.envs.mamujoco import is_mujoco_task
+    from hissd.mamujoco.env import is_mujoco_task
 
     if is_mujoco_task(args.map):
         return _behavior_train_sac(args)
@@ -41,10 +41,10 @@ def cmd_behavior_train(args: argparse.Namespace) -> None:
 
 
 def _behavior_train_sac(args: argparse.Namespace) -> None:
-    """``hissd behavior train --map halfcheetah-...``: the SAC learner (hissd.behavior.sac);
+    """``hissd behavior train --map halfcheetah-...``: the SAC learner (hissd.mamujoco.sac);
     ``--target`` is a return there."""
-    from hissd.behavior.sac import SACConfig, train
     from hissd.config import apply_overrides
+    from hissd.mamujoco.sac import SACConfig, train
 
     config = SACConfig(task=args.map, seed=args.seed, total_env_steps=args.steps,
                        init_from=args.init_from, target_return=args.target)  # fmt: skip
@@ -110,7 +110,7 @@ def cmd_behavior_export(args: argparse.Namespace) -> None:
 
 
 def _behavior_export_sac(args: argparse.Namespace) -> None:
-    from hissd.behavior.export_sac import export_sac_run
+    from hissd.mamujoco.export import export_sac_run
 
     out = export_sac_run(args.run, args.out, medium_run=args.medium_run,
                          max_return=None if args.max_return < 0 else args.max_return)

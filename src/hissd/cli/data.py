@@ -60,7 +60,7 @@ def _task_set_of(tasks):
 
 
 def cmd_data_card(args: argparse.Namespace) -> None:
-    from hissd.data import read_dataset
+    from hissd.benchmarks import read_dataset
     from hissd.data.cards import dataset_card, write_card
 
     data, info = read_dataset(args.path)

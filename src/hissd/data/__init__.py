@@ -1,5 +1,6 @@
 """Offline datasets: the episode arrays (``episodes``), their metadata (``info``), our
-HDF5 files (``hdf5``), the authors' PyMARL files (``pymarl``), dataset cards (``cards``),
+HDF5 files (``hdf5``), the authors' PyMARL files (``pymarl``), dataset cards
+(``cards``, imported from there: they describe MaMuJoCo's files too),
 where a task set's files live and loading them for training (``catalog``) and the sampler
 (``sampler``).
 
@@ -7,7 +8,6 @@ Importing this package is cheap: the SMAX map table (and jaxmarl) is loaded only
 file's task has to be looked up.
 """
 
-from hissd.data.cards import card_path, dataset_card, write_card
 from hissd.data.catalog import dataset_path, load_source_datasets
 from hissd.data.episodes import (
     EPISODE_FIELDS,
@@ -61,16 +61,13 @@ __all__ = [
     "MissingFieldError",
     "ShapeMismatchError",
     "TaskMismatchError",
-    "card_path",
     "check_layout",
     "check_smax_layout",
     "compute_checksum",
-    "dataset_card",
     "dataset_path",
     "load_source_datasets",
     "read_dataset",
     "read_info",
     "read_pymarl_dir",
-    "write_card",
     "write_dataset",
 ]

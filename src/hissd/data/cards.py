@@ -12,12 +12,14 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from hissd.data.continuous import FIELDS as CONTINUOUS_FIELDS
-from hissd.data.continuous import ContinuousEpisodeData
 from hissd.data.episodes import DatasetSummary, EpisodeData, compute_checksum, field_checksums
 from hissd.data.info import DatasetInfo
+from hissd.data.outcomes import won_label_agreement
+from hissd.envs.maps import UnknownMapError, get_map
 from hissd.io import temporary_sibling
 from hissd.layouts import MAMUJOCO_LAYOUT, SMAX_LAYOUT
+from hissd.mamujoco.data import FIELDS as CONTINUOUS_FIELDS
+from hissd.mamujoco.data import ContinuousEpisodeData
 
 _LAYOUT_NOTES = {
     SMAX_LAYOUT: "SMAX unit-list observations (jaxmarl 0.2.x), tokenised by hissd.envs.tokens",
@@ -26,7 +28,7 @@ _LAYOUT_NOTES = {
     "not a SMAX layout",
     MAMUJOCO_LAYOUT: "MaMuJoCo local observations zero-padded to the largest agent's "
     "(obs_mask marks the real features), continuous applied actions (action_mask marks the "
-    "joints they reach; 0 on the disabled agent), hissd.envs.mamujoco",
+    "joints they reach; 0 on the disabled agent), hissd.mamujoco.env",
 }
 
 
@@ -112,9 +114,6 @@ def dataset_card(
 def _won_check(data: EpisodeData, info: DatasetInfo) -> str:
     """Whether the ``won`` labels agree with the recorded final world states (SMAX data of
     a known map; SMAC's state layout differs and its files record no final state)."""
-    from hissd.data.outcomes import won_label_agreement
-    from hissd.envs.maps import UnknownMapError, get_map
-
     if info.layout != SMAX_LAYOUT or not info.win_known:
         return "not checked (not SMAX data with known outcomes)"
     try:

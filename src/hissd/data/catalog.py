@@ -1,8 +1,9 @@
 """Where a task set's datasets live and loading them for training.
 
 Two formats: ours, ``<data_dir>/<task>/<quality>.h5`` (card beside it), which collection
-(:mod:`hissd.behavior.collect`, :mod:`hissd.behavior.collect_mamujoco`) writes, for SMAX
-maps and MaMuJoCo tasks alike (:func:`read_mujoco_datasets`); and the authors' (ODIS/PyMARL),
+(:mod:`hissd.behavior.collect`, :mod:`hissd.mamujoco.collect`) writes, for SMAX maps
+and MaMuJoCo tasks alike (:func:`hissd.mamujoco.data.read_mujoco_datasets`); and the
+authors' (ODIS/PyMARL),
 ``<data_dir>/<task>/<quality>/part_*.h5`` of SMAC observations
 (:func:`~hissd.data.pymarl.read_pymarl_dir`). One training run takes one observation
 layout: its datasets are either SMAX's or SMAC's. The trainer, the sweep and the CLI read
@@ -20,11 +21,12 @@ from hissd.data.episodes import QUALITIES, EpisodeData, check_against_spec
 from hissd.data.errors import DatasetNotFoundError, LayoutMismatchError, TaskMismatchError
 from hissd.data.hdf5 import read_dataset
 from hissd.data.pymarl import read_pymarl_dir
+from hissd.envs import get_map, get_task_set
+from hissd.envs.maps import UnknownMapError
+from hissd.envs.smac_layout import get_smac_map, with_state_size
 from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
 if TYPE_CHECKING:
-    from hissd.data.continuous import ContinuousEpisodeData
-    from hissd.envs.mamujoco import MujocoTaskSpec
     from hissd.envs.maps import MapSpec
     from hissd.envs.smac_layout import SmacMapSpec
     from hissd.envs.task_sets import TaskSet
@@ -69,9 +71,6 @@ def smac_spec_for(
         TaskMismatchError: the task is not a marine or stalker and zealot map.
         ShapeMismatchError: naming the field whose size does not fit SMAC's layout.
     """
-    from hissd.envs.maps import UnknownMapError
-    from hissd.envs.smac_layout import get_smac_map, with_state_size
-
     try:
         spec = get_smac_map(task)
     except UnknownMapError as error:
@@ -96,7 +95,7 @@ def read_smax_datasets(
 
     Our files may hold SMAX or (converted) SMAC data; the authors' tree holds SMAC data.
     Either way all the datasets of a run must be in one layout. (MaMuJoCo task sets:
-    :func:`read_mujoco_datasets`; the benchmark of a task set chooses,
+    :func:`hissd.mamujoco.data.read_mujoco_datasets`; the benchmark of a task set chooses,
     :func:`hissd.benchmarks.load_training_datasets`.)
 
     Raises:
@@ -104,8 +103,6 @@ def read_smax_datasets(
         LayoutMismatchError: naming the first file whose layout is not the first file's.
         DatasetError: a file that does not hold that task's data.
     """
-    from hissd.envs import get_map, get_task_set
-
     if isinstance(task_set, str):
         task_set = get_task_set(task_set)
     if quality not in QUALITIES:
@@ -142,52 +139,6 @@ def read_smax_datasets(
         else:
             raise LayoutMismatchError(path, "layout", f"expected {SMAX_LAYOUT!r} or "
                                       f"{PYMARL_LAYOUT!r}, got {info.layout!r}")  # fmt: skip
-        datasets.append((spec, data))
-        checksums[name] = info.checksum
-    return datasets, checksums
-
-
-def read_mujoco_datasets(
-    task_set: TaskSet | str,
-    quality: str,
-    data_dir: str | os.PathLike[str],
-    tasks: Sequence[str] = (),
-) -> tuple[list[tuple[MujocoTaskSpec, ContinuousEpisodeData]], dict[str, str]]:
-    """``(task spec, episodes)`` of every task of ``tasks`` (default: the MaMuJoCo task set's
-    source tasks) in our files, each read strictly against its task
-    (:func:`~hissd.data.continuous.read_continuous_dataset`: sizes, action dimension,
-    masks, checksum), and each task's verified sha256.
-
-    Raises:
-        DatasetNotFoundError: an unknown quality, or naming the first missing file and the
-            command that writes it.
-        DatasetError: a file that does not hold that task's data (one line naming the file
-            and the field: :class:`~hissd.data.errors.TaskMismatchError`,
-            :class:`~hissd.data.errors.ShapeMismatchError`, ...).
-    """
-    from hissd.data.continuous import MUJOCO_QUALITIES, read_continuous_dataset
-    from hissd.envs import get_task_set
-    from hissd.envs.mamujoco import UnknownMujocoTaskError, get_mujoco_task
-
-    if isinstance(task_set, str):
-        task_set = get_task_set(task_set)
-    if quality not in MUJOCO_QUALITIES:
-        raise DatasetNotFoundError(data_dir, "quality", f"expected one of "
-                                   f"{', '.join(MUJOCO_QUALITIES)}, got {quality!r}")  # fmt: skip
-    datasets, checksums = [], {}
-    for name in list(tasks) or list(task_set.source):
-        path = dataset_path(data_dir, name, quality)
-        try:
-            spec = get_mujoco_task(name)
-        except UnknownMujocoTaskError as error:
-            raise TaskMismatchError(path, "task", str(error)) from None
-        if not path.exists():
-            which = f"--maps {name} " if tasks else ""
-            raise DatasetNotFoundError(
-                path, None, f"no {quality} dataset for {name}; collect it with "
-                f"`hissd data collect --task-set {task_set.name} {which}--quality {quality}`",
-            )  # fmt: skip
-        data, info = read_continuous_dataset(path, spec)
         datasets.append((spec, data))
         checksums[name] = info.checksum
     return datasets, checksums

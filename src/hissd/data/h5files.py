@@ -19,7 +19,7 @@ from hissd.data.errors import (
 )
 
 # Filter settings by name, for the writers (hissd.data.hdf5.write_dataset,
-# hissd.data.continuous.write_continuous_dataset) and benchmarks/dataset_io.py.
+# hissd.mamujoco.data.write_continuous_dataset) and benchmarks/dataset_io.py.
 # Every one is combined with fletcher32 (see the module docstring).
 COMPRESSIONS: dict[str, dict[str, Any]] = {
     "gzip-1": {"compression": "gzip", "compression_opts": 1, "shuffle": True},

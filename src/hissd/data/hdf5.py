@@ -26,7 +26,6 @@ from typing import TYPE_CHECKING
 import h5py
 import numpy as np
 
-from hissd.data.continuous import read_continuous_dataset
 from hissd.data.episodes import (
     FIELDS,
     QUALITIES,
@@ -53,16 +52,15 @@ from hissd.data.h5files import (
 )
 from hissd.data.info import DatasetInfo, attr_text, fixed_text, info_from_attrs, info_to_attrs
 from hissd.data.pymarl import infer_task_quality, read_pymarl_dir
+from hissd.envs.maps import UnknownMapError, get_map
 from hissd.io import temporary_sibling
-from hissd.layouts import MAMUJOCO_LAYOUT, PYMARL_LAYOUT, SMAX_LAYOUT
+from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
 if TYPE_CHECKING:
     from hissd.envs.maps import MapSpec
     from hissd.envs.smac_layout import SmacMapSpec
 
 def _spec_for(task: str, path: str | os.PathLike[str]) -> MapSpec:
-    from hissd.envs.maps import UnknownMapError, get_map
-
     try:
         return get_map(task)
     except UnknownMapError as error:
@@ -209,26 +207,28 @@ def read_dataset(
     file's task); the task is ``spec``'s; the arrays decode; their checksum (if ``verify``).
 
     An authors' PyMARL part file (no attributes) is read too, as :data:`PYMARL_LAYOUT`
-    (see :func:`read_pymarl_dir`), but only with ``spec=None``. A MaMuJoCo file (or any
-    file read for a MaMuJoCo task spec) is read by
-    :func:`hissd.data.continuous.read_continuous_dataset`, as continuous episodes.
+    (see :func:`read_pymarl_dir`), but only with ``spec=None``. A MaMuJoCo file is
+    refused: its benchmark reads it (:func:`hissd.benchmarks.read_dataset` reads any of
+    our files by its layout).
 
     Raises:
         DatasetError: a subclass naming the file and the field, see the module docstring.
     """
     path = Path(path)
-    # One open for our SMAX files; the other two kinds, told apart by the attributes, are
-    # read again by their own readers.
+    # One open for our SMAX files; the authors' files, told apart by having no attributes,
+    # are read again by their own reader.
     with open_hdf5(path) as handle, ReadingErrors(path) as reading:
         attrs = dict(handle.attrs)
         authors = not attrs  # the authors' part files carry no attributes at all
         layout = attr_text(attrs.get("layout", ""))
-        continuous = MAMUJOCO_LAYOUT in (layout, getattr(spec, "data_layout", None))
-        if not (authors or continuous):
+        if not authors and layout not in (SMAX_LAYOUT, PYMARL_LAYOUT):
+            raise LayoutMismatchError(
+                path, "layout", f"expected {SMAX_LAYOUT!r} or {PYMARL_LAYOUT!r}, got "
+                f"{layout!r}: read it with hissd.benchmarks.read_dataset, which reads any of "
+                "our files by its layout (`hissd data card` does)",
+            )  # fmt: skip
+        if not authors:
             return _read_smax(handle, attrs, path, spec, verify, reading)
-    if continuous:
-        # continuous MaMuJoCo episodes: their own fields and checks (hissd.data.continuous)
-        return read_continuous_dataset(path, spec, verify)  # type: ignore[return-value]
     if spec is not None:
         task, quality = infer_task_quality(path.parent)
         info = DatasetInfo(task, quality, layout=PYMARL_LAYOUT, source=str(path))

@@ -20,6 +20,7 @@ from functools import cache
 from typing import ClassVar
 
 import numpy as np
+from jaxmarl.environments.smax.smax_env import MAP_NAME_TO_SCENARIO
 
 from hissd.errors import HissdError
 from hissd.layouts import SMAX_LAYOUT
@@ -117,8 +118,6 @@ def _parse(name: str) -> tuple[tuple[int, ...], tuple[int, ...]] | None:
 
 
 def _builtin_specs() -> dict[str, MapSpec]:
-    from jaxmarl.environments.smax.smax_env import MAP_NAME_TO_SCENARIO
-
     specs = {}
     for name, scenario in MAP_NAME_TO_SCENARIO.items():
         if scenario.smacv2_position_generation or scenario.smacv2_unit_type_generation:

@@ -14,6 +14,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from flax import struct
+from jaxmarl.environments.smax import HeuristicEnemySMAX
+from jaxmarl.environments.smax.smax_env import Scenario
 
 from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, MapSpec, get_map
 from hissd.envs.tokens import TokenLayout
@@ -41,9 +43,6 @@ class SmaxTask:
     """
 
     def __init__(self, spec: MapSpec | str, episode_limit: int = DEFAULT_EPISODE_LIMIT):
-        from jaxmarl.environments.smax import HeuristicEnemySMAX
-        from jaxmarl.environments.smax.smax_env import Scenario
-
         self.spec = get_map(spec) if isinstance(spec, str) else spec
         self.episode_limit = episode_limit
         scenario = Scenario(

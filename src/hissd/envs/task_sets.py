@@ -2,7 +2,7 @@
 tasks for training, unseen
 tasks for zero-shot evaluation. Task sets only name tasks and their benchmark
 (:mod:`hissd.benchmarks`); sizes come from the benchmark's tasks
-(:func:`hissd.envs.maps.get_map`, :func:`hissd.envs.mamujoco.get_mujoco_task`)."""
+(:func:`hissd.envs.maps.get_map`, :func:`hissd.mamujoco.env.get_mujoco_task`)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ from typing import TYPE_CHECKING
 
 from hissd.envs.maps import MapSpec, UnknownMapError, get_map
 from hissd.errors import HissdError
+from hissd.mamujoco.env import UnknownMujocoTaskError, get_mujoco_task
 
 if TYPE_CHECKING:
-    from hissd.envs.mamujoco import MujocoTaskSpec
+    from hissd.mamujoco.env import MujocoTaskSpec
 
 
 class UnknownTaskSetError(HissdError):
@@ -50,13 +51,11 @@ class TaskSet:
                              "maps") from None
 
     def mujoco_tasks(self) -> tuple[MujocoTaskSpec, ...]:
-        """The task specs of a MaMuJoCo set (:mod:`hissd.envs.mamujoco`).
+        """The task specs of a MaMuJoCo set (:mod:`hissd.mamujoco.env`).
 
         Raises:
             HissdError: for a SMAX set.
         """
-        from hissd.envs.mamujoco import UnknownMujocoTaskError, get_mujoco_task
-
         try:
             return tuple(get_mujoco_task(name) for name in self.tasks)
         except UnknownMujocoTaskError:

@@ -12,20 +12,21 @@ import os
 import tempfile
 from pathlib import Path
 
+import jax
 import numpy as np
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.colors import to_rgb
 
+from hissd.envs import SmaxTask, get_map
+from hissd.evaluation import task_key
 from hissd.experiments.plots import pyplot
+from hissd.rollout import make_episode_rollout
+from hissd.trained import load_trained_policy
 
 
 def record_episode(policy, params, task_name: str, seed: int = 0) -> dict[str, np.ndarray]:
     """``positions [T, N, 2]``, ``health [T, N]`` (fraction of the maximum), ``alive
     [T, N]`` for ``T = length + 1`` frames, plus ``won``, ``length`` and ``num_allies``."""
-    import jax
-
-    from hissd.envs import SmaxTask
-    from hissd.evaluation import task_key
-    from hissd.rollout import make_episode_rollout
-
     task = SmaxTask(task_name)
     max_health = task.env.unit_type_health
 
@@ -48,9 +49,6 @@ def record_episode(policy, params, task_name: str, seed: int = 0) -> dict[str, n
 
 def render_gif(episode: dict, title: str, path: str | Path, fps: int = 8) -> Path:
     """Draw the frames of :func:`record_episode` and write them as a GIF (atomically)."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
-    from matplotlib.colors import to_rgb
-
     plt = pyplot()
     k = episode["num_allies"]
     width, height = episode["size"]
@@ -101,9 +99,6 @@ def render_gif(episode: dict, title: str, path: str | Path, fps: int = 8) -> Pat
 def replay_gif(run_dir: str | Path, task_name: str, out: str | Path, seed: int = 0,
                fps: int = 8) -> tuple[Path, dict]:  # fmt: skip
     """Play one greedy episode of the run's final policy on ``task_name`` and write a GIF."""
-    from hissd.envs import get_map
-    from hissd.trained import load_trained_policy
-
     get_map(task_name)
     method, params, record = load_trained_policy(run_dir)
     episode = record_episode(method.policy, params, task_name, seed)

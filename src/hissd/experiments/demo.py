@@ -15,8 +15,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from rich.console import Console
+
 from hissd.behavior.families import DEFAULT_FAMILY
 from hissd.envs.task_sets import get_task_set
+from hissd.experiments.report import aggregate, per_task_table, write_report
+from hissd.experiments.sweep import ensure_datasets, make_grid, run_sweep
+from hissd.runs import load_runs
 
 
 @dataclass(frozen=True)
@@ -41,12 +46,6 @@ def run_demo(out: str | Path, tiny: bool = False, console=None,
              family: str = DEFAULT_FAMILY) -> dict[str, Path]:  # fmt: skip
     """Run the demo into ``out`` (data, runs, report) on the data of the behaviour
     ``family``'s policies; return the report's paths."""
-    from rich.console import Console
-
-    from hissd.experiments.report import aggregate, per_task_table, write_report
-    from hissd.experiments.sweep import ensure_datasets, make_grid, run_sweep
-    from hissd.runs import load_runs
-
     settings = TINY if tiny else DEMO
     console = console or Console(stderr=True)
     out = Path(out)

@@ -10,6 +10,8 @@ import io
 from collections.abc import Sequence
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 
 from hissd.benchmarks import score_display
@@ -20,11 +22,7 @@ from hissd.runs import RunResult, group_by_method
 
 def pyplot():
     """matplotlib's pyplot on the Agg backend (no display needed)."""
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     return plt
 
 

@@ -24,6 +24,11 @@ import numpy as np
 
 from hissd.benchmarks import benchmark_of, score_display
 from hissd.envs.task_sets import TaskSet, get_task_set
+from hissd.experiments.marl_eval import to_marl_eval
+from hissd.experiments.plots import learning_curves
+from hissd.experiments.statistics import improvement_intervals, iqm_intervals, score_matrices
+from hissd.io import atomic_write_text, provenance, write_json
+from hissd.methods import METHODS, ablation_reference, recorded_defaults, report_baseline
 from hissd.runs import RunResult, distinguish_settings, group_by_method
 
 # Marine-Hard average test win rates (%) of the paper (its Table 1; docs/design.md section 7).
@@ -121,13 +126,6 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
     """Markdown and JSON of the rliable aggregates of one (task set, quality) group: IQM
     with 95 % CIs, the probability of improvement over behaviour cloning, and, where HiSSD
     and its ablations are in the group, each ablation's over HiSSD (``vs_hissd``)."""
-    from hissd.experiments.statistics import (
-        improvement_intervals,
-        iqm_intervals,
-        score_matrices,
-    )
-    from hissd.methods import METHODS, ablation_reference, report_baseline
-
     methods = sorted({r.method for r in group})
     baseline = report_baseline(methods)
     # ablations are compared with their full method itself, run by run (the ablation table)
@@ -170,8 +168,6 @@ def ablation_table(
     on the seeds both have, with its 95 % interval: wholly below 0.5, HiSSD is the better
     on these seeds run by run, a finer test than two IQM intervals), and the paper's
     number where it has one (:data:`PAPER_ABLATIONS`)."""
-    from hissd.methods import METHODS, ablation_reference
-
     reference = ablation_reference(final)
     variants = [m for m in METHODS if m in final and METHODS[m].ablation_of == reference]
     scale, _ = score_display(get_task_set(set_name))
@@ -330,8 +326,6 @@ def _told_apart(runs: Sequence[RunResult]) -> list[RunResult]:
     only where a method's runs differ)."""
 
     def defaults(method: str) -> dict:
-        from hissd.methods import recorded_defaults
-
         return recorded_defaults(method)
 
     return distinguish_settings(runs, defaults)
@@ -340,10 +334,6 @@ def _told_apart(runs: Sequence[RunResult]) -> list[RunResult]:
 def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) -> dict[str, Path]:
     """Write ``report.md``, ``report.json``, ``marl_eval.json`` and one learning-curve PNG per
     (task set, quality) into ``out``; return the paths by kind."""
-    from hissd.experiments.marl_eval import to_marl_eval
-    from hissd.experiments.plots import learning_curves
-    from hissd.io import atomic_write_text, provenance, write_json
-
     runs = _told_apart(runs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

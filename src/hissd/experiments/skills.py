@@ -15,11 +15,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import jax
 import numpy as np
+from sklearn.manifold import TSNE
+from sklearn.metrics import silhouette_score
 
+from hissd.envs import SmaxTask, get_map
 from hissd.errors import HissdError
+from hissd.evaluation import task_key
 from hissd.experiments.plots import pyplot, save_figure
 from hissd.io import provenance, write_json
+from hissd.rollout import make_episode_rollout
+from hissd.trained import load_trained_policy
 
 WINDOWS = 4  # quarters of each episode's length
 
@@ -29,12 +36,6 @@ def record_skills(
 ) -> dict[str, np.ndarray]:
     """``{"common_skill": [n, d], "task_skill": [n, d], "window": [n]}`` over the living
     agents of every step of ``episodes`` greedy episodes of ``task_name``."""
-    import jax
-
-    from hissd.envs import SmaxTask
-    from hissd.evaluation import task_key
-    from hissd.rollout import make_episode_rollout
-
     def extras(params, carry, env_state, tokens, avail):
         return {**policy.skills(params, carry, tokens), "alive": tokens.agent_alive}
 
@@ -59,16 +60,12 @@ def _subsample(n: int, limit: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def _tsne(points: np.ndarray, seed: int) -> np.ndarray:
-    from sklearn.manifold import TSNE
-
     perplexity = float(min(30, max(2, len(points) // 4)))
     return TSNE(n_components=2, perplexity=perplexity, init="pca", random_state=seed,
                 metric="cosine").fit_transform(points)  # fmt: skip
 
 
 def _silhouette(points: np.ndarray, labels: np.ndarray) -> float | None:
-    from sklearn.metrics import silhouette_score
-
     if len(set(labels.tolist())) < 2 or len(points) <= len(set(labels.tolist())):
         return None
     return float(silhouette_score(points, labels, metric="cosine"))
@@ -91,9 +88,6 @@ def skill_figures(
     points_per_map: int = 400,
 ) -> dict[str, Path]:
     """Write ``skills_common.png``, ``skills_task.png`` and ``skills.json`` into ``out``."""
-    from hissd.envs import get_map
-    from hissd.trained import load_trained_policy
-
     for name in maps:
         get_map(name)
     method, params, record = load_trained_policy(run_dir)

@@ -18,6 +18,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from rliable import library as rly
+from rliable import metrics
 
 from hissd.runs import RunResult
 
@@ -56,8 +58,6 @@ def score_matrices(
 
 
 def _estimates(score_dict, func, reps: int, seed: int):
-    from rliable import library as rly
-
     # rliable's StratifiedBootstrap draws its resamples from NumPy's global generator
     # (np.random.choice in update_indices), not from the random_state it is given, so the
     # global generator is seeded for the call (and restored after it) to make a report
@@ -86,8 +86,6 @@ def iqm_intervals(
     a method with one run gets its IQM and no bounds (``None``): resampling one run per
     task gives it back unchanged, an interval of width 0 that claims a certainty one
     seed does not have."""
-    from rliable import metrics
-
     several = {m: s.scores for m, s in matrices.items() if len(s.seeds) >= 2}
     out: dict[str, Interval] = {}
     if several:
@@ -106,8 +104,6 @@ def improvement_intervals(
 ) -> dict[str, Interval | None]:
     """P(method > baseline), averaged over tasks, with a 95 % bootstrap CI, on the seeds
     both have (None where they share fewer than two)."""
-    from rliable import metrics
-
     if baseline not in matrices:
         return {}
     base = matrices[baseline]

@@ -30,6 +30,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import platform
 import queue
 import subprocess
 import sys
@@ -40,11 +41,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hissd.behavior.families import DEFAULT_FAMILY
+from hissd.behavior.collect import collect_quality
+from hissd.behavior.families import DEFAULT_FAMILY, require_family_policies
 from hissd.benchmarks import benchmark_of
 from hissd.cores import available_cores
+from hissd.data.catalog import dataset_path
+from hissd.data.hdf5 import read_info
+from hissd.envs import get_task_set
 from hissd.errors import HissdError
 from hissd.io import provenance, write_json
+from hissd.methods import METHODS, build, check_benchmark
+from hissd.progress import progress_bar
 from hissd.runs import (
     SUMMARY,
     checkpoint_record_path,
@@ -54,6 +61,7 @@ from hissd.runs import (
     read_checkpoint_record,
     run_status,
 )
+from hissd.training import config_defaults
 
 MANIFEST = "manifest.json"
 TRAIN_LOG = "train.log"
@@ -81,8 +89,6 @@ class RunSpec:
     @property
     def cost(self) -> float:
         """The method's relative update cost (the registry's), to start the costliest first."""
-        from hissd.methods import METHODS
-
         entry = METHODS.get(self.method)
         return entry.relative_cost if entry is not None else 1.0
 
@@ -112,8 +118,6 @@ def make_grid(
     method's second, ... The lanes keep this order, the costliest run of a seed first
     (:func:`start_order`), so a sweep of HiSSD and its ablations stopped part-way leaves
     the same seeds of every variant: a table it can report."""
-    from hissd.methods import build, check_benchmark
-
     for name in task_sets:
         known = benchmark_of(name).qualities
         for quality in qualities:
@@ -137,8 +141,6 @@ def _check_finished_config(
     and ``train_config`` are what the spec builds) and, where it recorded its data's
     sha256 (runs since the field), on the episodes that our files in ``data_dir`` hold
     now (their stored checksums: nothing is decoded)."""
-    from hissd.training import config_defaults
-
     path = run_dir / SUMMARY
     try:
         summary = json.loads(path.read_text())
@@ -202,9 +204,6 @@ def _check_recorded_data(path: Path, record: dict, spec: RunSpec, train_config,
 def _changed_datasets(recorded: dict[str, str], data_dir: str, quality: str) -> list[str]:
     """The tasks whose file in ``data_dir`` stores another checksum than ``recorded``
     (a task whose file is missing is not compared: the sweep collects it first)."""
-    from hissd.data.catalog import dataset_path
-    from hissd.data.hdf5 import read_info
-
     changed = []
     for task, checksum in sorted(recorded.items()):
         path = dataset_path(data_dir, task, quality)
@@ -411,8 +410,6 @@ def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
 
     @ray.remote(num_cpus=1)
     def run_on_worker(argv: list[str], log: str) -> tuple[int, float, str]:
-        import platform
-
         os.chdir(cwd)
         code, wall = _run_command(argv, Path(log), None)
         return code, wall, platform.node()
@@ -448,12 +445,6 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
     family's policies is refused. Datasets of a benchmark that does not collect in sweeps
     (MaMuJoCo: its collector has its own sizes) are never collected here: a missing one
     fails."""
-    from hissd.behavior.collect import collect_quality
-    from hissd.behavior.families import require_family_policies
-    from hissd.data.catalog import dataset_path
-    from hissd.data.hdf5 import read_info
-    from hissd.envs import get_task_set
-
     needed = sorted({(task, spec.quality, spec.task_set) for spec in specs
                      for task in get_task_set(spec.task_set).source})  # fmt: skip
     for task, quality, set_name in needed:
@@ -502,9 +493,6 @@ def run_sweep(
             ``allow_other_data``, on other data), a checkpoint on other data, or runs that
             failed (after every other run has had its turn).
     """
-    from hissd.methods import build
-    from hissd.progress import progress_bar
-
     results = Path(results)
     results.mkdir(parents=True, exist_ok=True)
     data_dir = str(Path(data_dir).resolve())

@@ -22,12 +22,12 @@ from hissd.config import ConfigError, apply_overrides
 from hissd.envs.task_sets import TASK_SETS
 from hissd.methods.base import Method
 from hissd.methods.bc import BcConfig, BehaviourCloning
-from hissd.methods.bc_continuous import ContinuousBcConfig, ContinuousBehaviourCloning
+from hissd.methods.bc_mujoco import ContinuousBcConfig, ContinuousBehaviourCloning
 from hissd.methods.hissd import Hissd, HissdConfig
-from hissd.methods.hissd_continuous import HissdMujoco, HissdMujocoConfig
+from hissd.methods.hissd_mujoco import HissdMujoco, HissdMujocoConfig
 from hissd.methods.iql import Iql, IqlConfig
 from hissd.methods.odis import Odis, OdisConfig
-from hissd.methods.odis_continuous import OdisContinuous, OdisContinuousConfig
+from hissd.methods.odis_mujoco import OdisContinuous, OdisContinuousConfig
 from hissd.methods.td3bc import Td3Bc, Td3BcConfig
 from hissd.methods.updet_m import UpdetConfig, UpdetM
 from hissd.runs import jsonable_config
@@ -100,7 +100,7 @@ METHODS: dict[str, MethodEntry] = {
     "iql": MethodEntry(Iql, IqlConfig, relative_cost=4.9),
     # ODIS on MaMuJoCo ("odis" is the SMAX one's name); its two phases cost the same
     "odis-mujoco": MethodEntry(OdisContinuous, OdisContinuousConfig, relative_cost=2.8),
-    # HiSSD on MaMuJoCo (hissd.methods.hissd_continuous; "hissd" is the SMAX method's
+    # HiSSD on MaMuJoCo (hissd.methods.hissd_mujoco; "hissd" is the SMAX method's
     # name): 26-29x this BC's update time at the small preset, measured in one process
     # (benchmarks/results/hissd_mujoco_update.md)
     "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=28.0),

@@ -18,12 +18,12 @@ Three class attributes say what the trainer (:mod:`hissd.training`) must know of
   ``"smax"`` methods take one :class:`~hissd.data.sampler.Batch` per source task
   (:data:`~hissd.data.sampler.TaskBatches`, SMAC's data included) and act through a
   :class:`~hissd.policy.Policy`; ``"mamujoco"`` methods take one stacked
-  :class:`~hissd.data.continuous_sampler.TransitionBatch` of every source task and act
-  through a :class:`~hissd.continuous_policy.ContinuousPolicy`;
+  :class:`~hissd.mamujoco.sampler.TransitionBatch` of every source task and act
+  through a :class:`~hissd.mamujoco.policy.ContinuousPolicy`;
 - ``horizon_invariant``: trailing padded steps never change the update, so batches may
   be cut to the sampler's smallest bucket that holds them (same numbers, less compute);
 - ``uses_data_statistics``: ``init`` takes a third argument, the
-  :class:`~hissd.data.continuous_sampler.DataStatistics` of the whole training data
+  :class:`~hissd.mamujoco.sampler.DataStatistics` of the whole training data
   (IQL's and ODIS's normalisations), and keeps what it needs in the state, so that a
   checkpoint carries it.
 """

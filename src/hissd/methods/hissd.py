@@ -4,7 +4,7 @@ Eqs. 3, 6, 8, 9; docs/design.md sections 4-5).
 Reads top to bottom: config, the update step with its three losses, the policy. The
 networks are in :mod:`hissd.methods.hissd_nets`, each equation's term (a small pure
 function citing it) in :mod:`hissd.methods.losses`, shared with the MaMuJoCo variant
-(:mod:`hissd.methods.hissd_continuous`).
+(:mod:`hissd.methods.hissd_mujoco`).
 
 High-level planner: a recurrent *common skill encoder* ``pi_h`` turns each agent's tokens
 and history into common skill tokens ``c_t^k`` (we keep the whole set of output tokens:

@@ -16,13 +16,13 @@ with the expectile ``tau`` (``expectile``), the inverse temperature ``beta``
 (``temperature``), and the target Q an exponential moving average (rate ``target_rate``).
 The policy is IQL's Gaussian for MuJoCo: a ``tanh`` mean and a state-independent log
 standard deviation (clipped to [-5, 2]); it acts with its mean. Each expectation is the
-mean over tasks of each task's mean (:func:`hissd.methods.continuous.per_task_mean`).
+mean over tasks of each task's mean (:func:`hissd.methods.mujoco_common.per_task_mean`).
 
 The disabled agent: its critic and value terms stay (its applied action, 0, and the team
 reward are real data), but it is left out of the policy loss; its log-likelihood would
 only teach the policy that agent's forced 0.
 
-Normalisation (:class:`hissd.methods.continuous.Normaliser`, computed once from the whole
+Normalisation (:class:`hissd.methods.mujoco_common.Normaliser`, computed once from the whole
 source data and kept in the state, so in the checkpoint and the policy parameters):
 
 - rewards times ``1000 / (max return - min return)`` over the datasets' episodes, IQL's
@@ -51,9 +51,17 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
+from hissd.mamujoco.sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import momentum_update
-from hissd.methods.continuous import (
+from hissd.methods.losses import (
+    advantage_weight,
+    gaussian_log_prob,
+    iql_actor_error,
+    iql_value_error,
+    td_target,
+    twin_critic_error,
+)
+from hissd.methods.mujoco_common import (
     BENCHMARK,
     Actor,
     ContinuousConfig,
@@ -64,14 +72,6 @@ from hissd.methods.continuous import (
     adam,
     check_action_dim,
     per_task_mean,
-)
-from hissd.methods.losses import (
-    advantage_weight,
-    gaussian_log_prob,
-    iql_actor_error,
-    iql_value_error,
-    td_target,
-    twin_critic_error,
 )
 
 LOG_STD_BOUNDS = (-5.0, 2.0)  # IQL's Gaussian policy

@@ -2,7 +2,7 @@
 takes arrays and hyper-parameters, returns a per-sample term unless its docstring says
 it reduces, and cites the equation it implements. How samples are averaged (over a
 task's masked samples, then over the tasks) is the method's business
-(:func:`hissd.methods.common.task_mean`, :func:`hissd.methods.continuous.per_task_mean`).
+(:func:`hissd.methods.common.task_mean`, :func:`hissd.methods.mujoco_common.per_task_mean`).
 
 Grouped by use: temporal-difference and value terms (all value methods; IQL and HiSSD's
 expectile), policy terms (IQL, TD3-BC, behaviour cloning), HiSSD's planner and InfoNCE
@@ -196,7 +196,7 @@ def vector_prediction_error(
     """The bracket of HiSSD Eq. 6 per transition on a state vector (MaMuJoCo),
     ``||s' - s||^2 + ||l - sg(e_bar(o'))||^2`` as mean squared errors per feature: the
     state term over its ``S`` numbers, each in units of its ``state_scale``, the local term
-    over the ``D`` numbers of every agent's ``l`` (:mod:`hissd.methods.hissd_continuous`).
+    over the ``D`` numbers of every agent's ``l`` (:mod:`hissd.methods.hissd_mujoco`).
     Returns ``(error, state_error, local_error)``."""
     state_error = (((next_state - state_target) / state_scale) ** 2).mean(-1)
     local_error = ((next_local - local_target) ** 2).mean((-2, -1))

@@ -21,7 +21,7 @@ moved towards the online ones (rate ``target_rate``) at the same steps::
 
 ``lambda`` is computed from the batch as in the authors' code (the paper writes the mean
 over the data's ``Q(s, a)``). Each expectation is the mean over tasks of each task's mean
-(:func:`hissd.methods.continuous.per_task_mean`).
+(:func:`hissd.methods.mujoco_common.per_task_mean`).
 
 The disabled agent: the environment applies 0 for it, so every action fed to a critic is
 the applied one (data actions and policy actions times the action mask). Its critic
@@ -43,9 +43,10 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import TransitionBatch
+from hissd.mamujoco.sampler import TransitionBatch
 from hissd.methods.common import momentum_update
-from hissd.methods.continuous import (
+from hissd.methods.losses import td3bc_actor_loss, td_target, twin_critic_error
+from hissd.methods.mujoco_common import (
     BENCHMARK,
     Actor,
     ContinuousConfig,
@@ -55,7 +56,6 @@ from hissd.methods.continuous import (
     check_action_dim,
     per_task_mean,
 )
-from hissd.methods.losses import td3bc_actor_loss, td_target, twin_critic_error
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,14 @@
 """Datasets of MaMuJoCo tasks: play a continuous policy and record its episodes in our HDF5
-format (:mod:`hissd.data.continuous`) with a card.
+format (:mod:`hissd.mamujoco.data`) with a card.
 
 Qualities (the paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task):
 
 - ``expert`` and ``medium``: sampled actions of the SAC behaviour policies committed in
-  ``behavior_policies/<task>/`` (:mod:`hissd.behavior.sac`, chosen by
-  :mod:`hissd.behavior.export_sac`), played with the actor their checkpoint's config
+  ``behavior_policies/<task>/`` (:mod:`hissd.mamujoco.sac`, chosen by
+  :mod:`hissd.mamujoco.export`), played with the actor their checkpoint's config
   names (decentralised or centralised), which the card states;
 - ``medium-expert``: the union of the two;
-- ``random``: uniform-random actions (:mod:`hissd.continuous_policy`'s reference).
+- ``random``: uniform-random actions (:mod:`hissd.mamujoco.policy`'s reference).
 
 There is no ``medium-replay`` here: the SAC learner's replay ring keeps transitions, not
 the episodes of a medium run, and the paper's MAMuJoCo table uses expert and medium only.
@@ -20,15 +20,22 @@ from pathlib import Path
 from typing import Any
 
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, checkpoint_name
-from hissd.continuous_policy import ContinuousPolicy, reference_policy
+from hissd.data.cards import write_card
 from hissd.data.catalog import dataset_path
-from hissd.data.continuous import ContinuousEpisodeData, from_rollout, write_continuous_dataset
 from hissd.data.info import DatasetInfo
-from hissd.envs.mamujoco import MujocoTaskSpec, environment_version, get_mujoco_task
 from hissd.errors import HissdError
-from hissd.evaluation_mamujoco import DEFAULT_VECTORISATION, run_episodes
 from hissd.io import collection_machine
 from hissd.layouts import MAMUJOCO_LAYOUT
+from hissd.mamujoco.data import (
+    ContinuousEpisodeData,
+    from_rollout,
+    read_continuous_dataset,
+    write_continuous_dataset,
+)
+from hissd.mamujoco.env import MujocoTaskSpec, environment_version, get_mujoco_task
+from hissd.mamujoco.evaluation import DEFAULT_VECTORISATION, run_episodes
+from hissd.mamujoco.policy import ContinuousPolicy, reference_policy
+from hissd.mamujoco.sac import config_from_record, load_policy
 from hissd.runs import read_json
 
 # The paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task
@@ -63,8 +70,6 @@ def write_mujoco_dataset(
 ) -> Path:
     """Write ``data`` of ``task`` to ``path`` with its info and Markdown card; returns
     the file. The card names the environment's versions (HalfCheetah-v5 here)."""
-    from hissd.data.cards import write_card
-
     spec = get_mujoco_task(task)
     info = DatasetInfo(
         task=spec.name, quality=quality, layout=MAMUJOCO_LAYOUT,
@@ -102,7 +107,7 @@ def collect_reference_dataset(
 
 
 BEHAVIOUR_QUALITIES = ("expert", "medium", "medium-expert")
-# what made the data, for the card (hissd.behavior.sac's two actors; the critic is
+# what made the data, for the card (hissd.mamujoco.sac's two actors; the critic is
 # centralised with either)
 ACTOR_TEXT = {
     "centralised": "centralised: all agents' observations -> the joint action",
@@ -123,9 +128,6 @@ def collect_behaviour_dataset(
     """``<data_dir>/<task>/<quality>.h5`` (and its card) from the committed SAC behaviour
     policy of ``task`` (``expert``, ``medium``) or the union of those two files
     (``medium-expert``, collecting a missing part first)."""
-
-    from hissd.behavior.sac import config_from_record, load_policy
-    from hissd.data.continuous import read_continuous_dataset
 
     spec = get_mujoco_task(task)
     path = dataset_path(data_dir, spec.name, quality)
@@ -157,7 +159,7 @@ def collect_behaviour_dataset(
     data = collect_mujoco_episodes(policy, actor, spec, episodes, seed * 2 + (quality == "medium"),
                                    vector)  # fmt: skip
     description = (f"SAC ({ACTOR_TEXT[config_from_record(record['config']).actor]}; "
-                   f"hissd.behavior.sac) after {record['env_steps']:,} environment steps, "
+                   f"hissd.mamujoco.sac) after {record['env_steps']:,} environment steps, "
                    f"sampled actions, re-evaluated return "
                    f"{record['reevaluation']['return']:,.0f}")  # fmt: skip
     return write_mujoco_dataset(path, data, spec, quality, description,

@@ -13,7 +13,7 @@ sums over tasks of per-task expectations; :func:`hissd.methods.common.task_mean`
 Bootstrapping: ``terminated`` is the environment's termination only. HalfCheetah never
 terminates; its episodes end by truncation at the step limit, so the last filled step of
 an episode still bootstraps from ``o_{t+1}`` (stored: observations are valid for
-``t = 0..len``, :mod:`hissd.data.continuous`).
+``t = 0..len``, :mod:`hissd.mamujoco.data`).
 
 Nothing here scales rewards or builds method targets; methods do. Actions are returned as
 stored (the applied actions, 0 on the disabled agent); methods that must not depend on
@@ -31,12 +31,13 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hissd.data.continuous import ContinuousEpisodeData
 from hissd.data.errors import InconsistentDataError, LayoutMismatchError, ShapeMismatchError
 from hissd.layouts import MAMUJOCO_LAYOUT
+from hissd.mamujoco.data import ContinuousEpisodeData
+from hissd.mamujoco.env import policy_features
 
 if TYPE_CHECKING:
-    from hissd.envs.mamujoco import MujocoTaskSpec
+    from hissd.mamujoco.env import MujocoTaskSpec
 
 
 @struct.dataclass
@@ -45,7 +46,7 @@ class TransitionBatch:
     MaMuJoCo set has the same sizes: ``K`` agents, ``F`` policy features, ``A`` action
     dimensions, ``S`` state size).
 
-    ``obs`` and ``next_obs`` are the policy's inputs (:func:`~hissd.envs.mamujoco.
+    ``obs`` and ``next_obs`` are the policy's inputs (:func:`~hissd.mamujoco.env.
     policy_features`: padded observation, padding zeroed, one-hot agent id), the same
     features the evaluator feeds the policy.
     """
@@ -99,7 +100,7 @@ def _task_arrays(spec: MujocoTaskSpec, data: ContinuousEpisodeData) -> dict[str,
 @struct.dataclass
 class DataStatistics:
     """Statistics of the source datasets, for the methods' normalisations
-    (:class:`hissd.methods.continuous.Normaliser`): the mean and standard deviation of the
+    (:class:`hissd.methods.mujoco_common.Normaliser`): the mean and standard deviation of the
     policy features and of the global state, and the range of the episodes' returns.
 
     Moments are task-balanced, the mean over tasks of each task's moments over its filled
@@ -123,8 +124,8 @@ class TransitionSampler:
 
     Args:
         datasets: ``(task spec, episodes)`` per source task, in task order
-            (:class:`~hissd.envs.mamujoco.MujocoTaskSpec`,
-            :class:`~hissd.data.continuous.ContinuousEpisodeData`), all of one size.
+            (:class:`~hissd.mamujoco.env.MujocoTaskSpec`,
+            :class:`~hissd.mamujoco.data.ContinuousEpisodeData`), all of one size.
         batch_per_task: ``B``, transitions drawn from each task per call.
 
     ``data`` is the pytree of device arrays to pass to the jitted :meth:`sample_tasks`.
@@ -180,8 +181,6 @@ class TransitionSampler:
         self, data: tuple[dict[str, jax.Array], ...], key: jax.Array
     ) -> TransitionBatch:
         """``B`` transitions of every task, stacked ``[N, B, ...]``. Pure and jittable."""
-        from hissd.envs.mamujoco import policy_features
-
         parts = []
         for spec, task, key_i in zip(self.specs, data, jax.random.split(key, len(data)),
                                      strict=True):  # fmt: skip
@@ -204,8 +203,6 @@ class TransitionSampler:
 
     def statistics(self, data: tuple[dict[str, jax.Array], ...]) -> DataStatistics:
         """:class:`DataStatistics` of every task's filled steps. Pure and jittable."""
-        from hissd.envs.mamujoco import policy_features
-
         def moments(x: jax.Array) -> tuple[jax.Array, jax.Array]:
             return x.mean(0), (x**2).mean(0)
 

@@ -1,4 +1,4 @@
-"""Exporting a SAC behaviour run (:mod:`hissd.behavior.sac`) of a MaMuJoCo task into the
+"""Exporting a SAC behaviour run (:mod:`hissd.mamujoco.sac`) of a MaMuJoCo task into the
 committed policies, ``behavior_policies/<task>/``: the expert and medium actors, their
 records, ``behavior.json`` (curve, choices, run totals) and ``curve.png``.
 
@@ -29,11 +29,12 @@ import numpy as np
 from flax import serialization
 
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, MEDIUM_BAND
-from hissd.behavior.sac import config_from_record, load_policy
-from hissd.envs.mamujoco import get_mujoco_task
+from hissd.behavior.summary import plot_curve
 from hissd.errors import HissdError
-from hissd.evaluation_mamujoco import run_episodes
 from hissd.io import atomic_write_bytes, write_json
+from hissd.mamujoco.env import get_mujoco_task
+from hissd.mamujoco.evaluation import run_episodes
+from hissd.mamujoco.sac import config_from_record, load_policy
 from hissd.runs import CONFIG, EVALUATIONS, SUMMARY, read_json, read_jsonl
 
 TOP = 3
@@ -131,8 +132,6 @@ def export_sac_run(
         HissdError: the run has no medium checkpoint in the band (the message gives the
             candidates' returns and the band).
     """
-    from hissd.behavior.summary import plot_curve
-
     run_dir = Path(run_dir)
     config = config_from_record(read_json(run_dir / CONFIG, "behaviour run config")["config"])
     task = config.task

@@ -2,7 +2,7 @@
 and the strict reader and atomic writer.
 
 The file is the SMAX one's sibling (:mod:`hissd.data.hdf5`): the same attributes
-(:class:`~hissd.data.info.DatasetInfo`, layout :data:`~hissd.envs.mamujoco.MAMUJOCO_LAYOUT`),
+(:class:`~hissd.data.info.DatasetInfo`, layout :data:`~hissd.mamujoco.env.MAMUJOCO_LAYOUT`),
 fletcher32-checked, gzip-compressed datasets with a sha256 per field and over all, written
 to a temporary file and renamed; nothing is pickled. Its fields:
 
@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING
 import h5py
 import numpy as np
 
+from hissd.data.catalog import dataset_path
 from hissd.data.episodes import (
     QUALITIES,
     DatasetSummary,
@@ -53,6 +54,7 @@ from hissd.data.episodes import (
 from hissd.data.errors import (
     ChecksumMismatchError,
     DatasetError,
+    DatasetNotFoundError,
     InconsistentDataError,
     LayoutMismatchError,
     ShapeMismatchError,
@@ -66,11 +68,13 @@ from hissd.data.h5files import (
     require_fields,
 )
 from hissd.data.info import DatasetInfo, attr_text, fixed_text, info_from_attrs, info_to_attrs
+from hissd.envs.task_sets import TaskSet, get_task_set
 from hissd.io import temporary_sibling
 from hissd.layouts import MAMUJOCO_LAYOUT
+from hissd.mamujoco.env import MujocoTaskSpec, UnknownMujocoTaskError, get_mujoco_task
 
 if TYPE_CHECKING:
-    from hissd.envs.mamujoco import MujocoTaskSpec
+    from hissd.mamujoco.env import MujocoTaskSpec
 
 # D4RL's "random" quality on top of the SMAX qualities: phase 1 collects uniform-random and
 # zero-action data before any behaviour policy exists
@@ -238,7 +242,7 @@ class ContinuousEpisodeData:
 
 
 def from_rollout(out: dict[str, np.ndarray], spec: MujocoTaskSpec) -> ContinuousEpisodeData:
-    """The recorded arrays of :func:`hissd.evaluation_mamujoco.run_episodes` (``record``)
+    """The recorded arrays of :func:`hissd.mamujoco.evaluation.run_episodes` (``record``)
     as a dataset of ``spec``: the step fields get their trailing 1 and ``filled``."""
     n, steps = out["reward"].shape
     lengths = np.asarray(out["lengths"], np.int64)
@@ -292,8 +296,6 @@ def _check_masks(data: ContinuousEpisodeData, spec: MujocoTaskSpec, path: object
 
 
 def _task_for(task: str, path: object) -> MujocoTaskSpec:
-    from hissd.envs.mamujoco import UnknownMujocoTaskError, get_mujoco_task
-
     try:
         return get_mujoco_task(task)
     except UnknownMujocoTaskError as error:
@@ -364,8 +366,6 @@ def read_continuous_dataset(
     """
     path = Path(path)
     if isinstance(spec, str):
-        from hissd.envs.mamujoco import get_mujoco_task
-
         spec = get_mujoco_task(spec)
     with open_hdf5(path) as handle, ReadingErrors(path) as reading:
         info = info_from_attrs(dict(handle.attrs), path)
@@ -399,3 +399,45 @@ def read_continuous_dataset(
                 "from the ones written)",
             )  # fmt: skip
     return data, info
+
+
+def read_mujoco_datasets(
+    task_set: TaskSet | str,
+    quality: str,
+    data_dir: str | os.PathLike[str],
+    tasks: Sequence[str] = (),
+) -> tuple[list[tuple[MujocoTaskSpec, ContinuousEpisodeData]], dict[str, str]]:
+    """``(task spec, episodes)`` of every task of ``tasks`` (default: the MaMuJoCo task set's
+    source tasks) in our files, each read strictly against its task
+    (:func:`~hissd.mamujoco.data.read_continuous_dataset`: sizes, action dimension,
+    masks, checksum), and each task's verified sha256.
+
+    Raises:
+        DatasetNotFoundError: an unknown quality, or naming the first missing file and the
+            command that writes it.
+        DatasetError: a file that does not hold that task's data (one line naming the file
+            and the field: :class:`~hissd.data.errors.TaskMismatchError`,
+            :class:`~hissd.data.errors.ShapeMismatchError`, ...).
+    """
+    if isinstance(task_set, str):
+        task_set = get_task_set(task_set)
+    if quality not in MUJOCO_QUALITIES:
+        raise DatasetNotFoundError(data_dir, "quality", f"expected one of "
+                                   f"{', '.join(MUJOCO_QUALITIES)}, got {quality!r}")  # fmt: skip
+    datasets, checksums = [], {}
+    for name in list(tasks) or list(task_set.source):
+        path = dataset_path(data_dir, name, quality)
+        try:
+            spec = get_mujoco_task(name)
+        except UnknownMujocoTaskError as error:
+            raise TaskMismatchError(path, "task", str(error)) from None
+        if not path.exists():
+            which = f"--maps {name} " if tasks else ""
+            raise DatasetNotFoundError(
+                path, None, f"no {quality} dataset for {name}; collect it with "
+                f"`hissd data collect --task-set {task_set.name} {which}--quality {quality}`",
+            )  # fmt: skip
+        data, info = read_continuous_dataset(path, spec)
+        datasets.append((spec, data))
+        checksums[name] = info.checksum
+    return datasets, checksums

@@ -5,16 +5,16 @@ A continuous policy is one pure, jittable function
     ``act(params, obs, mask, key) -> actions``
 
 with ``obs`` ``[N, K, F]`` (N episodes, K agents, F = padded observation + one-hot agent id,
-:func:`hissd.envs.mamujoco.policy_features`), ``mask`` ``[K, F]`` (1 on real features,
-the task's :meth:`~hissd.envs.mamujoco.MujocoTaskSpec.feature_mask`) and actions
+:func:`hissd.mamujoco.env.policy_features`), ``mask`` ``[K, F]`` (1 on real features,
+the task's :meth:`~hissd.mamujoco.env.MujocoTaskSpec.feature_mask`) and actions
 ``[N, K, A]`` in [-1, 1]. One set of parameters acts for every agent and every task: the
 policy never learns which agent a task disables (that agent's action is cut by the
-environment, :class:`~hissd.envs.mamujoco.MaMuJoCoEnv`). Policies are stateless here
+environment, :class:`~hissd.mamujoco.env.MaMuJoCoEnv`). Policies are stateless here
 (no recurrence): the paper's MAMuJoCo methods act on the current observation.
 
 The SMAX interface (:mod:`hissd.policy`) is separate: its actions are discrete and its
 inputs entity tokens. Learned continuous methods (phase 2 of issue 15) provide ``init``
-and ``act`` with this signature, so the evaluator (:mod:`hissd.evaluation_mamujoco`) and
+and ``act`` with this signature, so the evaluator (:mod:`hissd.mamujoco.evaluation`) and
 the collector take them unchanged.
 """
 
@@ -24,10 +24,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from hissd.envs.mamujoco import MujocoTaskSpec
+from hissd.errors import HissdError
+from hissd.mamujoco.env import MujocoTaskSpec
 
 Params = Any
 
@@ -75,8 +77,6 @@ class MLPPolicy:
     _module: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        import flax.linen as nn
-
         hidden, action_dim = tuple(self.hidden), self.action_dim
 
         class _MLP(nn.Module):
@@ -98,8 +98,6 @@ class MLPPolicy:
 
 def reference_policy(name: str, spec: MujocoTaskSpec) -> ContinuousPolicy:
     """``zero`` or ``random`` (:class:`ZeroPolicy`, :class:`UniformRandomPolicy`)."""
-    from hissd.errors import HissdError
-
     if name == "zero":
         return ZeroPolicy(spec.action_dim)
     if name == "random":

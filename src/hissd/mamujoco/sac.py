@@ -6,7 +6,7 @@ temperature tuned to a target entropy, its Eqs. 5, 7 and 18) over the *joint* ac
 task's agents, with one of two actors (:attr:`SACConfig.actor`):
 
 - ``"decentralised"`` (the default): one MLP, shared by all agents, applied to each
-  agent's own :func:`~hissd.envs.mamujoco.policy_features` row (its masked local
+  agent's own :func:`~hissd.mamujoco.env.policy_features` row (its masked local
   observation and one-hot id), giving that agent's tanh-Gaussian action; the joint
   action is the agents' actions stacked, and its log-probability the sum of theirs. The
   offline methods the data train act exactly so (per agent, on the local observation,
@@ -16,7 +16,7 @@ task's agents, with one of two actors (:attr:`SACConfig.actor`):
   1,358 +- 201 on the source tasks (``results/small-halfcheetah-expert-centralised/``);
 - ``"centralised"``: one MLP on every agent's padded observation at once (together they
   cover HalfCheetah's whole state,
-  :attr:`~hissd.envs.mamujoco.MaMuJoCoEnv.observation_index`), outputting all six joints.
+  :attr:`~hissd.mamujoco.env.MaMuJoCoEnv.observation_index`), outputting all six joints.
   The earlier data were made so; run configs and checkpoints without the field are
   read as this one (:func:`config_from_record`).
 
@@ -68,9 +68,17 @@ import optax
 from flax import serialization, struct
 
 from hissd.compilation import jit
-from hissd.envs.mamujoco import EPISODE_LIMIT, MujocoTaskSpec, get_mujoco_task, policy_features
 from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, provenance, write_json
+from hissd.mamujoco.env import (
+    EPISODE_LIMIT,
+    MaMuJoCoEnv,
+    MujocoTaskSpec,
+    get_mujoco_task,
+    policy_features,
+)
+from hissd.mamujoco.evaluation import SyncEpisodes, make_actor, run_episodes
+from hissd.progress import progress_bar
 from hissd.runs import (
     CONFIG,
     EVALUATIONS,
@@ -302,8 +310,6 @@ class TaskGeometry:
 
     @classmethod
     def of(cls, spec: MujocoTaskSpec) -> TaskGeometry:
-        from hissd.envs.mamujoco import MaMuJoCoEnv
-
         env = MaMuJoCoEnv(spec)  # the installed factorisation, checked against the spec
         index = jnp.asarray(env.observation_index)
         env.close()
@@ -460,7 +466,7 @@ def make_learn(config: SACConfig, geometry: TaskGeometry) -> Callable:
 # ---------------------------------------------------------------------------------- acting
 @dataclass(frozen=True)
 class SACPolicy:
-    """The trained actor as a :class:`~hissd.continuous_policy.ContinuousPolicy`: all
+    """The trained actor as a :class:`~hissd.mamujoco.policy.ContinuousPolicy`: all
     agents' features ``[N, K, F]`` in, the joint action ``[N, K, A]`` out (each agent's
     from its own row with the decentralised ``actor``); ``stochastic`` samples from the
     squashed Gaussian (the behaviour policy of the datasets), otherwise ``tanh(mean)``."""
@@ -580,8 +586,6 @@ def evaluate(config: SACConfig, spec: MujocoTaskSpec, actor: Any, round_index: i
              actors: dict) -> dict:  # fmt: skip
     """Sampled and greedy returns of ``eval_episodes`` episodes (batched, as the collector
     plays them); ``actors`` caches the compiled policies across evaluations."""
-    from hissd.evaluation_mamujoco import make_actor, run_episodes
-
     out = {}
     for name, stochastic in (("sampled", True), ("greedy", False)):
         policy = policy_for(config, spec, stochastic)
@@ -628,9 +632,6 @@ def train(
 ) -> dict:
     """Train on ``config.task`` until ``total_env_steps`` (or the target return); see the
     module docstring for the files of ``run_dir``. Returns the summary (``summary.json``)."""
-    from hissd.evaluation_mamujoco import SyncEpisodes
-    from hissd.progress import progress_bar
-
     config.check()
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

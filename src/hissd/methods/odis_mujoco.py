@@ -54,7 +54,7 @@ Two phases in one method (chosen by the update counter, inside jit):
 Execution: each agent picks ``z = argmax_z Q(o_k, z)`` and acts with ``pi(o_k, z)``.
 
 Each expectation is the mean over tasks of each task's mean
-(:func:`hissd.methods.continuous.per_task_mean`). The disabled agent (its ``action_mask``
+(:func:`hissd.methods.mujoco_common.per_task_mean`). The disabled agent (its ``action_mask``
 row is 0): its skill choice changes nothing in the environment, so it is left out of
 every skill and action term (the decoder's error, the mixer's inputs, the CQL penalty);
 the encoder still sees its applied action (0) when labelling it, and the state model
@@ -67,7 +67,7 @@ over the padded features instead of the entity transformer (every task has the s
 agents), the global state (HalfCheetah's 17 numbers) instead of state tokens, and a
 QMIX mixer instead of the multi-task attention mixer, which mixes over state tokens.
 
-Normalisation (:class:`hissd.methods.continuous.Normaliser`, from the whole source data,
+Normalisation (:class:`hissd.methods.mujoco_common.Normaliser`, from the whole source data,
 kept in the state, so in the checkpoint and the policy parameters): the features and the
 global state are standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5),
 and the rewards scaled by ``1000 / (max return - min return)`` of the datasets' episodes
@@ -92,9 +92,17 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
+from hissd.config import ConfigError
+from hissd.mamujoco.sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import agent_q_values, momentum_update
-from hissd.methods.continuous import (
+from hissd.methods.losses import (
+    conservative_penalty,
+    odis_discovery_loss,
+    skill_usage_entropy,
+    straight_through_gumbel_softmax,
+    td_target,
+)
+from hissd.methods.mujoco_common import (
     BENCHMARK,
     Actor,
     ContinuousConfig,
@@ -102,13 +110,6 @@ from hissd.methods.continuous import (
     adam,
     check_action_dim,
     per_task_mean,
-)
-from hissd.methods.losses import (
-    conservative_penalty,
-    odis_discovery_loss,
-    skill_usage_entropy,
-    straight_through_gumbel_softmax,
-    td_target,
 )
 from hissd.nets import MLP
 
@@ -236,8 +237,6 @@ class OdisContinuous:
         self.mixer = MonotonicMixer(c.mixer_dim)
         self._policy = OdisContinuousPolicy(self)
         if c.conservative_form not in ("mixed", "logsumexp"):
-            from hissd.config import ConfigError
-
             raise ConfigError(f"field 'conservative_form' is {c.conservative_form!r}, "
                               "expected 'mixed' or 'logsumexp'")  # fmt: skip
 
@@ -383,7 +382,7 @@ class OdisContinuous:
 
 @dataclass(frozen=True)
 class OdisContinuousPolicy:
-    """A :class:`~hissd.continuous_policy.ContinuousPolicy`: each agent picks the skill with
+    """A :class:`~hissd.mamujoco.policy.ContinuousPolicy`: each agent picks the skill with
     the highest Q and acts with the skill-conditioned decoder (greedy; the key is unused)."""
 
     method: OdisContinuous

@@ -21,12 +21,14 @@ The SMAX task sets (:mod:`hissd.envs.smax`, :mod:`hissd.envs.maps`) do not depen
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from typing import Any, ClassVar
 
 import gymnasium
+import jax.numpy as jnp
 import numpy as np
 
 from hissd.errors import HissdError
@@ -207,8 +209,6 @@ def features_to_observations(spec: MujocoTaskSpec, features: Any) -> Any:
 def _array_module(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return np
-    import jax.numpy as jnp
-
     return jnp
 
 
@@ -228,9 +228,9 @@ def _route_mujoco_warnings() -> None:
     # MuJoCo's C warnings (gymnasium's HalfCheetah XML uses a compiler attribute MuJoCo 4
     # deprecates) otherwise go to stderr and to MUJOCO_LOG.TXT in the working directory,
     # once per environment built. Python's warnings show each message once; a handler
-    # someone else installed is kept.
-    import warnings
-
+    # someone else installed is kept. (MuJoCo and gymnasium-robotics load only with the
+    # first environment: gymnasium-robotics prints a notice when imported, and neither is
+    # needed to name or size a task.)
     import mujoco
 
     if mujoco.get_mju_user_warning() is None:

@@ -23,8 +23,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import TransitionBatch
-from hissd.methods.continuous import (
+from hissd.mamujoco.sampler import TransitionBatch
+from hissd.methods.mujoco_common import (
     BENCHMARK,
     Actor,
     ContinuousConfig,

@@ -9,7 +9,7 @@ and the batch (transitions, not episodes).
 
 There is no entity decomposition here: every task of a MaMuJoCo set has the same six
 agents, and an agent's whole feature vector (padded local observation + one-hot agent id,
-:func:`hissd.envs.mamujoco.policy_features`) is one token. The per-agent modules are
+:func:`hissd.mamujoco.env.policy_features`) is one token. The per-agent modules are
 MLPs shared across agents and tasks, each with the hidden layers ``hidden`` (two of 256 in
 the paper preset, like the baselines' networks) and a ``dim = hidden[-1]`` output; the
 forward predictor is the one transformer, a single layer across the ``K`` agents' skill
@@ -38,7 +38,7 @@ IQL value (Eq. 3), the advantage-weighted prediction loss of the planner (Eq. 6,
 the freshly updated ``V_tot(o_t)``), then behaviour cloning plus ``beta`` InfoNCE (Eq. 9),
 whose behaviour-cloning gradient reaches the planner's skill encoder too (end to end).
 Each loss is the mean over tasks of each task's mean
-(:func:`hissd.methods.continuous.per_task_mean`). Execution is decentralised: an agent's
+(:func:`hissd.methods.mujoco_common.per_task_mean`). Execution is decentralised: an agent's
 action is a function of its own features only.
 
 The disabled agent of a task (its ``action_mask`` row is 0) still observes, so its
@@ -54,7 +54,7 @@ Choices the paper leaves open, made here:
   variance shrinks, so its scale against ``beta`` InfoNCE (``beta = 2``, Eq. 9) would drift
   over training; it needs ``atanh`` of the data's actions, infinite at the +-1 a saturated
   behaviour policy stores; and the evaluator acts with the mean anyway. The squared error
-  is also the BC baseline's loss (:mod:`hissd.methods.bc_continuous`), so the two compare
+  is also the BC baseline's loss (:mod:`hissd.methods.bc_mujoco`), so the two compare
   on the same footing.
 - Balance of Eq. 6's two predictions: the squared errors are averaged per feature (the
   ``S`` state numbers; the ``dim`` numbers of every agent's ``l``) and added, as in the
@@ -83,14 +83,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import TransitionBatch
+from hissd.mamujoco.sampler import TransitionBatch
 from hissd.methods.common import flat, momentum_update
-from hissd.methods.continuous import (
-    BENCHMARK,
-    ContinuousConfig,
-    check_action_dim,
-    per_task_mean,
-)
 from hissd.methods.losses import (
     hissd_planner_error,
     hissd_value_error,
@@ -98,6 +92,12 @@ from hissd.methods.losses import (
     positive_partners,
     squared_action_error,
     vector_prediction_error,
+)
+from hissd.methods.mujoco_common import (
+    BENCHMARK,
+    ContinuousConfig,
+    check_action_dim,
+    per_task_mean,
 )
 from hissd.nets import MLP, EntityTransformer
 
@@ -465,7 +465,7 @@ def not_done(batch: TransitionBatch) -> jax.Array:
 
 @dataclass(frozen=True)
 class HissdMujocoPolicy:
-    """Decentralised execution, a :class:`~hissd.continuous_policy.ContinuousPolicy`:
+    """Decentralised execution, a :class:`~hissd.mamujoco.policy.ContinuousPolicy`:
     ``act(params, obs [N, K, F], mask [K, F], key) -> actions [N, K, A]``, each agent's
     action from its own features only (``c_k = pi_h(o_k)``, ``z_k = g(o_k)``, ``pi_l``);
     greedy (the key is unused)."""

@@ -5,7 +5,7 @@ mean over stacked transition batches, and the dataset normalisation of IQL and O
 
 The paper's MAMuJoCo baselines (BC, independent TD3-BC, multi-agent IQL) are per-agent
 learners with shared parameters: one network takes one agent's features (padded local
-observation + one-hot agent id, :func:`hissd.envs.mamujoco.policy_features`) and, for a
+observation + one-hot agent id, :func:`hissd.mamujoco.env.policy_features`) and, for a
 critic, that agent's own action. Every task of the set has the same agents, so these are
 plain MLPs, not the SMAX methods' entity transformers (:mod:`hissd.nets`).
 
@@ -26,7 +26,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.data.continuous_sampler import DataStatistics, TransitionBatch
+from hissd.config import ConfigError
+from hissd.mamujoco.sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import flat, task_mean
 from hissd.nets import MLP
 
@@ -53,8 +54,6 @@ def adam(config: ContinuousConfig) -> optax.GradientTransformation:
 
 def check_action_dim(config: ContinuousConfig, batch: Any) -> None:
     """Refuse batches whose actions do not have the config's ``action_dim``."""
-    from hissd.config import ConfigError
-
     got = int(batch.actions.shape[-1])
     if got != config.action_dim:
         raise ConfigError(f"field 'action_dim' is {config.action_dim}, but the data's actions "
@@ -79,7 +78,7 @@ class Normaliser:
     and training all see one set of numbers.
 
     - Observations (and the global state): ``(x - mean) / (std + eps)`` with the source
-      datasets' task-balanced statistics (:class:`~hissd.data.continuous_sampler.
+      datasets' task-balanced statistics (:class:`~hissd.mamujoco.sampler.
       DataStatistics`), TD3-BC's state normalisation (Fujimoto & Gu 2021, Eq. 5, eps
       1e-3). HalfCheetah's features differ in scale by 100x (joint angles' standard
       deviation 0.11, the torso's forward velocity 10.5, on the expert data), which the
@@ -203,7 +202,7 @@ class Value(nn.Module):
 # ---------------------------------------------------------------------------------- policy
 @dataclass(frozen=True)
 class DeterministicPolicy:
-    """A :class:`~hissd.continuous_policy.ContinuousPolicy` of an :class:`Actor`:
+    """A :class:`~hissd.mamujoco.policy.ContinuousPolicy` of an :class:`Actor`:
     ``act(params, obs [N, K, F], mask [K, F], key) -> actions [N, K, A]``, greedy (the key
     is unused). Masked features are zeroed before the first layer."""
 

@@ -4,7 +4,7 @@ SMAX evaluator of :mod:`hissd.evaluation` and with its result record
 curves and the marl-eval export read it unchanged.
 
 MuJoCo runs on the CPU outside JAX, so episodes cannot be vmapped into one program as
-SMAX's are. Instead the policy (:mod:`hissd.continuous_policy`) is jit-compiled once and
+SMAX's are. Instead the policy (:mod:`hissd.mamujoco.policy`) is jit-compiled once and
 batched over all episodes: each step, one call acts for every agent of every episode,
 then every episode's environment steps. Two ways to hold the environments:
 
@@ -33,10 +33,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hissd.continuous_policy import ContinuousPolicy, Params
-from hissd.envs.mamujoco import MaMuJoCoEnv, MujocoTaskSpec, get_mujoco_task, make_env
+from hissd.cores import available_cores
 from hissd.errors import HissdError
 from hissd.evaluation import EvalResult
+from hissd.mamujoco.env import MaMuJoCoEnv, MujocoTaskSpec, get_mujoco_task, make_env
+from hissd.mamujoco.policy import ContinuousPolicy, Params
+from hissd.progress import progress_bar
 
 VECTORISATIONS = ("sync", "workers")
 DEFAULT_VECTORISATION = "sync"  # benchmarks/results/mamujoco_evaluator.md
@@ -178,8 +180,6 @@ def make_episodes(
 ) -> SyncEpisodes | WorkerEpisodes:  # fmt: skip
     """``num_envs`` environments of ``spec`` held as ``vector`` says (see the module
     docstring); ``workers`` defaults to the cores this process may use."""
-    from hissd.cores import available_cores
-
     if vector == "sync":
         return SyncEpisodes(spec, num_envs)
     if vector == "workers":
@@ -191,7 +191,7 @@ def make_episodes(
 def make_actor(policy: ContinuousPolicy):
     """``actor(params, obs [N, K, O], feature_mask [K, F], key, t) -> actions [N, K, A]``,
     jit-compiled once per batch shape (so once for all tasks of a set): the policy's
-    features (:func:`~hissd.envs.mamujoco.policy_features`), the policy and the per-step
+    features (:func:`~hissd.mamujoco.env.policy_features`), the policy and the per-step
     key in one call, so each step costs one dispatch."""
 
     @jax.jit
@@ -220,7 +220,7 @@ def run_episodes(
 
     Returns per-episode ``returns`` ``[N]``, ``lengths`` ``[N]``, ``clipped`` (action values
     the policy gave outside [-1, 1], clipped by the environment) and, with ``record``, the
-    episode arrays in the dataset convention (:mod:`hissd.data.continuous`): ``obs``
+    episode arrays in the dataset convention (:mod:`hissd.mamujoco.data`): ``obs``
     ``[N, T+1, K, O]``, ``state`` ``[N, T+1, S]``, ``actions`` (the applied actions)
     ``[N, T, K, A]``, ``reward`` and ``terminated`` ``[N, T]``, with ``T`` the episode
     limit. ``actor`` (:func:`make_actor`) reuses one compiled policy across calls.
@@ -314,8 +314,6 @@ def evaluate_mujoco_tasks(
     """:func:`evaluate_mujoco` on every task, one after another, with a progress bar;
     ``episode_limit`` shortens every episode (smoke runs and tests); ``actor``
     (:func:`make_actor`) reuses one compiled policy across calls (a trainer's evaluations)."""
-    from hissd.progress import progress_bar
-
     specs = [get_mujoco_task(t) for t in tasks]
     if episode_limit is not None:
         specs = [s.with_episode_limit(episode_limit) for s in specs]
