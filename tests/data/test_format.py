@@ -20,16 +20,14 @@ from hissd.data import (
     MissingFieldError,
     ShapeMismatchError,
     TaskMismatchError,
-    card_path,
     check_smax_layout,
     compute_checksum,
-    dataset_card,
     read_dataset,
     read_info,
     read_pymarl_dir,
-    write_card,
     write_dataset,
 )
+from hissd.data.cards import card_path, dataset_card, write_card
 from hissd.envs.maps import MapSpec, get_map
 from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 

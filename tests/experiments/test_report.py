@@ -209,10 +209,10 @@ def test_mamujoco_runs_are_reported_as_average_returns(tmp_path, monkeypatch):
     assert final["unseen"][:2] == pytest.approx((3050.0, 50.0))  # not x100, not a percent
     assert "score: average return" in markdown and "3050.0 ± 50.0" in markdown
     assert "average score over all tasks (win rate, or return on MaMuJoCo" in markdown
-    from hissd.experiments import plots, write_report
+    from hissd.experiments import report, write_report
 
-    titles, draw = [], plots.learning_curves
-    monkeypatch.setattr(plots, "learning_curves",
+    titles, draw = [], report.learning_curves
+    monkeypatch.setattr(report, "learning_curves",
                         lambda *a: titles.append(a[3]) or draw(*a))  # fmt: skip
     paths = write_report(load_runs(tmp_path), tmp_path / "report", reps=200)
     assert paths["curves halfcheetah/expert"].stat().st_size > 0
