@@ -162,7 +162,8 @@ def reference_train(map_name: str, num_envs: int, steps: int):
 
 # ------------------------------------------------------------------------------ measuring
 def ours_train(map_name: str, agent: str, num_envs: int, steps: int):
-    from hissd.behavior.ppo import PPOConfig, agent_for, init_state, make_train
+    from hissd.behavior.ppo_config import PPOConfig, agent_for
+    from hissd.behavior.ppo_update import init_state, make_train
     from hissd.envs.smax import SmaxTask
 
     settings = (dict(hidden=128, entity_width=32, epochs=4, minibatches=4) if agent == "mappo"

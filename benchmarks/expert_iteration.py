@@ -34,7 +34,7 @@ def agreement(checkpoint: Path, steps: dict, map_name: str) -> tuple[float, floa
     """``(agent-step, joint-action)`` agreement of the checkpoint's greedy actions with the
     recorded actions, over living agents."""
     from hissd.behavior.distill import greedy_actions
-    from hissd.behavior.ppo import load_policy
+    from hissd.behavior.ppo_checkpoints import load_policy
     from hissd.envs import SmaxTask
 
     policy, params = load_policy(checkpoint)
@@ -44,7 +44,7 @@ def agreement(checkpoint: Path, steps: dict, map_name: str) -> tuple[float, floa
 
 
 def sampled_win_rate(checkpoint: Path, map_name: str, episodes: int, seed: int) -> float:
-    from hissd.behavior.ppo import load_policy
+    from hissd.behavior.ppo_checkpoints import load_policy
     from hissd.envs import SmaxTask
     from hissd.evaluation import make_evaluator, task_key
 
@@ -68,7 +68,7 @@ def main() -> None:
 
     from hissd.behavior.collect import collect_episodes
     from hissd.behavior.distill import DistillConfig, distill, recorded_steps
-    from hissd.behavior.ppo import checkpoint_config
+    from hissd.behavior.ppo_checkpoints import checkpoint_config
     from hissd.data import DatasetInfo, read_dataset, write_dataset
     from hissd.envs import get_map
 

@@ -34,15 +34,9 @@ import numpy as np
 from hissd.io import peak_memory_gb
 from hissd.mamujoco.env import get_mujoco_task
 from hissd.mamujoco.evaluation import SyncEpisodes
-from hissd.mamujoco.sac import (
-    SACConfig,
-    TaskGeometry,
-    init_state,
-    make_explore,
-    make_learn,
-    round_seeds,
-    train,
-)
+from hissd.mamujoco.sac import round_seeds, train
+from hissd.mamujoco.sac_config import SACConfig
+from hissd.mamujoco.sac_update import TaskGeometry, init_state, make_explore, make_learn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from mamujoco_evaluator import machine

@@ -17,7 +17,9 @@ from hissd.behavior.distill import (
     step_weights,
 )
 from hissd.behavior.policies import DEFAULT_POLICY_DIR, load_actor
-from hissd.behavior.ppo import PPOConfig, agent_for, checkpoint_config, init_state, load_policy
+from hissd.behavior.ppo_checkpoints import checkpoint_config, load_policy
+from hissd.behavior.ppo_config import PPOConfig, agent_for
+from hissd.behavior.ppo_update import init_state
 from hissd.data import DatasetInfo, write_dataset
 from hissd.envs import SmaxTask
 from hissd.errors import HissdError

@@ -5,7 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hissd.behavior.mappo import Actor, Critic, gae, load_params
+from hissd.behavior.mappo import gae
+from hissd.behavior.mappo_checkpoints import load_params
+from hissd.behavior.mappo_networks import Actor, Critic
 from hissd.envs import SmaxTask, observation_tokens, state_tokens
 from hissd.errors import HissdError
 

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from hissd.behavior.agents import MatAgent
-from hissd.behavior.ppo import PPOConfig, agent_for, gae, init_state, make_train, train
+from hissd.behavior.ppo import train
+from hissd.behavior.ppo_config import PPOConfig, agent_for
+from hissd.behavior.ppo_update import gae, init_state, make_train
 from hissd.envs import SmaxTask, observation_tokens, state_tokens
 from hissd.envs.tokens import pad_avail_actions
 from hissd.errors import HissdError

@@ -17,22 +17,18 @@ from flax import serialization
 from hissd.errors import HissdError
 from hissd.mamujoco.env import MaMuJoCoEnv, get_mujoco_task
 from hissd.mamujoco.evaluation import evaluate_mujoco
-from hissd.mamujoco.sac import (
-    SACConfig,
+from hissd.mamujoco.sac import _check_same_run, train
+from hissd.mamujoco.sac_checkpoints import load_policy, save_checkpoint
+from hissd.mamujoco.sac_config import SACConfig, config_from_record
+from hissd.mamujoco.sac_networks import policy_for, squashed_sample
+from hissd.mamujoco.sac_update import (
     TaskGeometry,
-    _check_same_run,
     actor_loss,
-    config_from_record,
     critic_loss,
     init_state,
-    load_policy,
     make_explore,
-    policy_for,
-    save_checkpoint,
     soft_target,
-    squashed_sample,
     temperature_loss,
-    train,
 )
 
 # 3 rounds of 2 environments x 20 steps; no updates until 40 random steps are in
@@ -200,7 +196,7 @@ def test_config_errors_name_the_field():
 
 
 def test_export_chooses_on_reevaluation_and_the_data_follow(tmp_path, monkeypatch):
-    from hissd.behavior import export_sac
+    from hissd.mamujoco import export as export_sac
     from hissd.mamujoco.collect import collect_behaviour_dataset
     from hissd.mamujoco.data import read_continuous_dataset
 

@@ -8,7 +8,7 @@ token), so a policy trained on one map starts a curriculum on another.
 
 - :class:`MappoAgent`: MAPPO (Yu et al., 2022) with parameter sharing: a decentralised
   actor (each agent's action from its own tokens) and a centralised critic that also
-  reads the world state (Deep-Sets encoders, as in :mod:`hissd.behavior.mappo`).
+  reads the world state (Deep-Sets encoders, as in :mod:`hissd.behavior.mappo_networks`).
 - :class:`MatAgent`: a Multi-Agent Transformer (Wen et al., 2022, "Multi-Agent
   Reinforcement Learning is a Sequence Modeling Problem"). An encoder attends across the
   agents' observation summaries and gives each agent's value; a decoder picks the agents'
@@ -29,7 +29,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from hissd.behavior.mappo import DeepSetEncoder, masked_pool
+from hissd.behavior.mappo_networks import DeepSetEncoder, masked_pool
 from hissd.envs.maps import NUM_NON_ATTACK_ACTIONS, STOP_ACTION
 from hissd.envs.tokens import ObservationTokens, StateTokens, TokenLayout
 from hissd.policy import masked_logits, select_actions

@@ -30,7 +30,9 @@ import numpy as np
 import optax
 from flax import serialization
 
-from hissd.behavior.ppo import CHECKPOINT_FORMAT, agent_for, checkpoint_config, init_state
+from hissd.behavior.ppo_checkpoints import CHECKPOINT_FORMAT, checkpoint_config
+from hissd.behavior.ppo_config import agent_for
+from hissd.behavior.ppo_update import init_state
 from hissd.compilation import jit
 from hissd.data import read_dataset
 from hissd.envs.maps import get_map

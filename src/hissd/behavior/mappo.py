@@ -11,41 +11,38 @@ on any number of allies and enemies. That allows a curriculum: a 5m policy initi
 rollout the collector uses), so the episodes the learner saw can be kept as
 medium-replay data without cutting them at update boundaries.
 
-Reads top to bottom: config, networks, policy wrapper, loss, update, training loop.
+The parts: the networks and the policy wrapper in :mod:`~hissd.behavior.mappo_networks`,
+checkpoints in :mod:`~hissd.behavior.mappo_checkpoints`; this module reads top to bottom:
+config, state, loss, update, training loop.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import serialization, struct
 
+# read as mappo.CHECKPOINT_FORMAT and mappo.load_mappo_actor (hissd.behavior.policies)
+from hissd.behavior.mappo_checkpoints import CHECKPOINT_FORMAT as CHECKPOINT_FORMAT
+from hissd.behavior.mappo_checkpoints import load_mappo_actor as load_mappo_actor
+from hissd.behavior.mappo_checkpoints import load_params, save_checkpoint, save_resume_state
+from hissd.behavior.mappo_networks import Actor, Critic, MappoPolicy
 from hissd.behavior.replay import ReplayWriter
-from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, NUM_NON_ATTACK_ACTIONS, STOP_ACTION, get_map
+from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, STOP_ACTION
 from hissd.envs.smax import SmaxTask
-from hissd.envs.tokens import (
-    ObservationTokens,
-    StateTokens,
-    TokenLayout,
-    episode_tokens,
-    observation_tokens,
-    state_tokens,
-)
-from hissd.errors import HissdError
+from hissd.envs.tokens import episode_tokens, observation_tokens, state_tokens
 from hissd.evaluation import make_evaluator, task_key
-from hissd.io import atomic_write_bytes, provenance, write_json
-from hissd.policy import masked_logits, select_actions
+from hissd.io import provenance, write_json
+from hissd.policy import masked_logits
 from hissd.progress import progress_bar
 from hissd.rollout import make_episode_rollout
 from hissd.runs import (
@@ -84,96 +81,6 @@ class MappoConfig:
     replay_episodes_per_update: int = 16  # training episodes kept for medium-replay data
     init_from: str | None = None  # checkpoint to start from (curriculum)
     target_win_rate: float | None = None  # stop once the sampled policy's win rate reaches it
-
-
-# ------------------------------------------------------------------------------- networks
-def masked_pool(x: jax.Array, mask: jax.Array) -> jax.Array:
-    """Masked mean and max over axis -2 (entities), concatenated; zeros when none is real."""
-    m = mask[..., None].astype(x.dtype)
-    count = m.sum(-2)
-    mean = (x * m).sum(-2) / jnp.maximum(count, 1.0)
-    largest = jnp.where(mask[..., None], x, -jnp.inf).max(-2)
-    largest = jnp.where(count > 0, largest, 0.0)
-    return jnp.concatenate([mean, largest], axis=-1)
-
-
-class DeepSetEncoder(nn.Module):
-    """Per-agent summary of own, ally and enemy tokens; also returns enemy embeddings.
-
-    ``entity_width`` (default ``hidden``) is the width of the per-entity embeddings: the
-    ally and enemy activations are ``K x (A + E)`` times wider than the summary, so on a
-    CPU a narrow entity width is what makes a wide actor fast.
-    """
-
-    hidden: int
-    entity_width: int | None = None
-
-    @nn.compact
-    def __call__(self, tokens: ObservationTokens) -> tuple[jax.Array, jax.Array]:
-        width = self.entity_width or self.hidden
-        own = nn.relu(nn.Dense(self.hidden, name="own")(tokens.own))
-        allies = nn.relu(nn.Dense(width, name="ally")(tokens.allies))
-        enemies = nn.relu(nn.Dense(width, name="enemy")(tokens.enemies))
-        z = jnp.concatenate(
-            [own, masked_pool(allies, tokens.ally_mask), masked_pool(enemies, tokens.enemy_mask)],
-            axis=-1,
-        )
-        z = nn.relu(nn.Dense(self.hidden)(z))
-        z = nn.relu(nn.Dense(self.hidden)(z))
-        return z, enemies
-
-
-class Actor(nn.Module):
-    """Logits ``[K, 5 + E]``: non-attack actions from the agent summary, one attack logit
-    per enemy token from (summary, enemy embedding)."""
-
-    hidden: int
-
-    @nn.compact
-    def __call__(self, tokens: ObservationTokens) -> jax.Array:
-        z, enemies = DeepSetEncoder(self.hidden)(tokens)
-        move = nn.Dense(NUM_NON_ATTACK_ACTIONS, kernel_init=nn.initializers.orthogonal(0.01))(z)
-        pair = jnp.concatenate(
-            [jnp.broadcast_to(z[..., None, :], (*enemies.shape[:-1], z.shape[-1])), enemies], -1
-        )
-        attack = nn.Dense(1, kernel_init=nn.initializers.orthogonal(0.01))(
-            nn.relu(nn.Dense(self.hidden)(pair))
-        )[..., 0]
-        return jnp.concatenate([move, attack], axis=-1)
-
-
-class Critic(nn.Module):
-    """Per-agent value ``[K]`` from the agent's tokens and the pooled world-state tokens."""
-
-    hidden: int
-
-    @nn.compact
-    def __call__(self, tokens: ObservationTokens, state: StateTokens) -> jax.Array:
-        z, _ = DeepSetEncoder(self.hidden)(tokens)
-        allies = nn.relu(nn.Dense(self.hidden, name="state_ally")(state.allies))
-        enemies = nn.relu(nn.Dense(self.hidden, name="state_enemy")(state.enemies))
-        s = jnp.concatenate(
-            [masked_pool(allies, state.ally_alive), masked_pool(enemies, state.enemy_alive)], -1
-        )
-        s = jnp.broadcast_to(s[..., None, :], (*z.shape[:-1], s.shape[-1]))
-        h = nn.relu(nn.Dense(self.hidden)(jnp.concatenate([z, s], -1)))
-        h = nn.relu(nn.Dense(self.hidden)(h))
-        return nn.Dense(1)(h)[..., 0]
-
-
-# -------------------------------------------------------------------------- policy wrapper
-class MappoPolicy:
-    """The MAPPO actor behind the :class:`hissd.policy.Policy` interface (any map)."""
-
-    def __init__(self, hidden: int = 128):
-        self.actor = Actor(hidden)
-
-    def initial_carry(self, layout: TokenLayout):
-        return ()
-
-    def act(self, params, carry, tokens, avail_actions, key, greedy):
-        logits = self.actor.apply(params, tokens)
-        return select_actions(logits, avail_actions, key, greedy), carry
 
 
 # ----------------------------------------------------------------------------------- state
@@ -370,93 +277,6 @@ def init_state(config: MappoConfig, task: SmaxTask, optimizer) -> TrainState:
         opt_state=optimizer.init((actor_params, critic_params)), key=key,
         update=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32),
     )  # fmt: skip
-
-
-# ----------------------------------------------------------------------------- checkpoints
-CHECKPOINT_FORMAT = "hissd-mappo-v1"
-
-
-def save_checkpoint(
-    directory: Path, state: TrainState, config: MappoConfig, evaluation: dict
-) -> Path:
-    """``ckpt_<update>.msgpack`` (actor + critic) and ``ckpt_<update>.json`` (metadata)."""
-    update = int(state.update)
-    path = directory / f"ckpt_{update:05d}.msgpack"
-    payload = {"actor": state.actor, "critic": state.critic}
-    atomic_write_bytes(path, serialization.msgpack_serialize(jax.device_get(
-        serialization.to_state_dict(payload))))  # fmt: skip
-    meta = {"format": CHECKPOINT_FORMAT, "update": update, "env_steps": int(state.env_steps),
-            "config": dataclasses.asdict(config), "evaluation": evaluation}  # fmt: skip
-    write_json(path.with_suffix(".json"), meta)
-    return path
-
-
-def save_resume_state(directory: Path, state: TrainState) -> None:
-    """Everything needed to continue training (optimizer state and key included)."""
-    atomic_write_bytes(directory / "resume.msgpack", serialization.to_bytes(jax.device_get(state)))
-
-
-def best_checkpoint(run_dir: str | Path) -> Path:
-    """The checkpoint of a finished run with the highest sampled win rate."""
-    run_dir = Path(run_dir)
-    try:
-        best = json.loads((run_dir / SUMMARY).read_text())["best"]
-    except (OSError, ValueError, KeyError) as e:
-        raise HissdError(f"{run_dir / SUMMARY}: no finished MAPPO run here ({e})") from None
-    return run_dir / f"ckpt_{best['update']:05d}.msgpack"
-
-
-def load_params(path: str | Path, actor_template, critic_template=None):
-    """Actor (and critic) parameters of a checkpoint file (msgpack, no code is run).
-
-    ``path`` may also be a finished run directory (its best checkpoint is used). Without
-    a critic template only the actor is read. Exported behaviour policies hold no critic;
-    starting from one (a curriculum) keeps the template's fresh critic.
-    """
-    path = Path(path)
-    if path.is_dir():
-        path = best_checkpoint(path)
-    try:
-        raw = serialization.msgpack_restore(path.read_bytes())
-    except (OSError, ValueError) as e:
-        raise HissdError(f"{path}: cannot read MAPPO checkpoint ({e})") from None
-    wanted = {"actor": actor_template}
-    restored = {}
-    if critic_template is not None:
-        if isinstance(raw, dict) and "critic" not in raw:
-            restored["critic"] = critic_template
-        else:
-            wanted["critic"] = critic_template
-    for name, template in wanted.items():
-        try:
-            restored[name] = serialization.from_state_dict(template, raw[name])
-        except (KeyError, ValueError, TypeError) as e:
-            raise HissdError(f"{path}: field {name!r} does not match the network ({e})") from None
-        for got, want in zip(jax.tree.leaves(restored[name]), jax.tree.leaves(template),
-                             strict=True):  # fmt: skip
-            if np.shape(got) != np.shape(want):
-                raise HissdError(f"{path}: field {name!r} has a parameter of shape "
-                                 f"{np.shape(got)}, expected {np.shape(want)} "
-                                 "(checkpoint from another hidden size?)")  # fmt: skip
-    return restored["actor"], restored.get("critic")
-
-
-def load_mappo_actor(path: str | Path, meta: dict) -> tuple[Any, Any]:
-    """The policy and actor parameters of one of this learner's checkpoints (``meta``: its
-    JSON record); :func:`hissd.behavior.policies.load_actor` reads either learner's."""
-    path = Path(path)
-    hidden = meta["config"]["hidden"]
-    spec = get_map(meta["config"]["map"])
-    task = SmaxTask(spec)
-
-    def actor_template():
-        _, tr = task.reset(jax.random.PRNGKey(0))
-        tokens = observation_tokens(task.layout(), tr.obs, jnp.full((task.num_agents,), -1))
-        return Actor(hidden).init(jax.random.PRNGKey(0), tokens)
-
-    # shapes only: running the reset and init op by op would compile each op (~6 s)
-    actor, _ = load_params(path, jax.eval_shape(actor_template))
-    return MappoPolicy(hidden), actor
 
 
 # ---------------------------------------------------------------------------- train loop

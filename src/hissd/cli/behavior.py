@@ -20,8 +20,8 @@ def cmd_behavior_train(args: argparse.Namespace) -> None:
         return _behavior_train_sac(args)
     get_map(args.map)
     if args.learner == "ppo":
-        from hissd.behavior.ppo import PPOConfig as Config
         from hissd.behavior.ppo import train
+        from hissd.behavior.ppo_config import PPOConfig as Config
     else:
         from hissd.behavior.mappo import MappoConfig as Config
         from hissd.behavior.mappo import train
@@ -44,7 +44,8 @@ def _behavior_train_sac(args: argparse.Namespace) -> None:
     """``hissd behavior train --map halfcheetah-...``: the SAC learner (hissd.mamujoco.sac);
     ``--target`` is a return there."""
     from hissd.config import apply_overrides
-    from hissd.mamujoco.sac import SACConfig, train
+    from hissd.mamujoco.sac import train
+    from hissd.mamujoco.sac_config import SACConfig
 
     config = SACConfig(task=args.map, seed=args.seed, total_env_steps=args.steps,
                        init_from=args.init_from, target_return=args.target)  # fmt: skip

@@ -35,7 +35,8 @@ from hissd.mamujoco.data import (
 from hissd.mamujoco.env import MujocoTaskSpec, environment_version, get_mujoco_task
 from hissd.mamujoco.evaluation import DEFAULT_VECTORISATION, run_episodes
 from hissd.mamujoco.policy import ContinuousPolicy, reference_policy
-from hissd.mamujoco.sac import config_from_record, load_policy
+from hissd.mamujoco.sac_checkpoints import load_policy
+from hissd.mamujoco.sac_config import config_from_record
 from hissd.runs import read_json
 
 # The paper's MAMuJoCo data: 100 trajectories of 1000 steps per source task

@@ -34,7 +34,8 @@ from hissd.errors import HissdError
 from hissd.io import atomic_write_bytes, write_json
 from hissd.mamujoco.env import get_mujoco_task
 from hissd.mamujoco.evaluation import run_episodes
-from hissd.mamujoco.sac import config_from_record, load_policy
+from hissd.mamujoco.sac_checkpoints import load_policy
+from hissd.mamujoco.sac_config import config_from_record
 from hissd.runs import CONFIG, EVALUATIONS, SUMMARY, read_json, read_jsonl
 
 TOP = 3
