@@ -16,7 +16,7 @@ from hissd.data import DatasetInfo, EpisodeData, LayoutMismatchError, write_data
 from hissd.data.catalog import parse_data_option
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs import get_map
-from hissd.envs.smac_layout import SmacMapSpec, get_smac_map
+from hissd.envs.smac_maps import SmacMapSpec, get_smac_map
 from hissd.layouts import PYMARL_LAYOUT
 
 

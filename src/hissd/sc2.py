@@ -84,7 +84,7 @@ def register_maps(names: Sequence[str]) -> None:
     list, which holds every subclass of ``SMACMap``), with the layout's parameters."""
     from smac.env.starcraft2.maps import smac_maps
 
-    from hissd.envs.smac_layout import get_smac_map
+    from hissd.envs.smac_maps import get_smac_map
 
     registry = smac_maps.get_smac_map_registry()
     for name in names:
@@ -101,13 +101,8 @@ def play(
     import jax.numpy as jnp
 
     from hissd.envs.maps import STOP_ACTION
-    from hissd.envs.smac_layout import (
-        SmacTokenLayout,
-        common_avail,
-        get_smac_map,
-        smac_actions,
-        smac_observation_tokens,
-    )
+    from hissd.envs.smac_layout import common_avail, smac_actions, smac_observation_tokens
+    from hissd.envs.smac_maps import SmacTokenLayout, get_smac_map
     from hissd.envs.tokens import pad_avail_actions
     from hissd.layouts import SMAC_LAYOUT
     from hissd.policy import observe_reward

@@ -27,7 +27,7 @@ def load_trained_policy(
 
     Args:
         layout: the observation layout the caller will feed the policy (SMAX's,
-            :data:`~hissd.envs.smac_layout.SMAC_LAYOUT` for StarCraft II, or
+            :data:`~hissd.layouts.SMAC_LAYOUT` for StarCraft II, or
             :data:`~hissd.mamujoco.data.MAMUJOCO_LAYOUT` for MaMuJoCo).
 
     Raises:

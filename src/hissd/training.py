@@ -249,7 +249,7 @@ def train(
             updates and at the end (default: :func:`evaluation_tasks` of the config).
         on_checkpoint: called with the step after each checkpoint is written.
 
-    A run on SMAC data (:class:`~hissd.envs.smac_layout.SmacMapSpec` datasets) cannot be
+    A run on SMAC data (:class:`~hissd.envs.smac_maps.SmacMapSpec` datasets) cannot be
     evaluated in SMAX, whose observations are laid out otherwise: it evaluates nothing
     (the summary's ``evaluation`` says why; ``hissd evaluate --env smac`` plays it on
     StarCraft II), and an explicit ``evaluate_tasks`` is refused.

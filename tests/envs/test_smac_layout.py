@@ -11,10 +11,8 @@ import numpy as np
 from hissd.data import read_pymarl_dir
 from hissd.data.sampler import MultiTaskSampler
 from hissd.envs.smac_layout import (
-    SmacTokenLayout,
     common_actions,
     common_avail,
-    get_smac_map,
     smac_actions,
     smac_episode_tokens,
     smac_observation_tokens,
@@ -22,6 +20,7 @@ from hissd.envs.smac_layout import (
     smac_tokens_to_observation,
     smac_tokens_to_state,
 )
+from hissd.envs.smac_maps import SmacTokenLayout, get_smac_map
 from hissd.envs.tokens import previous_actions
 
 

@@ -13,7 +13,8 @@ import pytest
 
 from hissd.config import ConfigError
 from hissd.data import DatasetInfo, dataset_path, read_info, write_dataset
-from hissd.experiments.sweep import SweepError, make_grid, read_manifest, run_sweep
+from hissd.experiments.grid import SweepError, make_grid
+from hissd.experiments.sweep import read_manifest, run_sweep
 from hissd.runs import CHECKPOINT
 
 SOURCES = ("3m", "5m_vs_6m", "9m_vs_10m")  # marine-hard's source tasks
@@ -50,7 +51,7 @@ def test_grid_is_the_product_and_bad_names_fail_before_running():
 def test_runs_start_seed_by_seed_the_costliest_of_a_seed_first():
     from pathlib import Path
 
-    from hissd.experiments.sweep import start_order
+    from hissd.experiments.lanes import start_order
 
     grid = make_grid(["bc-t", "hissd-no-planning", "hissd"], ["marine-hard"], ["expert"],
                      [0, 1], "tiny")  # fmt: skip
@@ -168,7 +169,7 @@ def test_runs_go_to_a_ray_cluster(tmp_path, data_dir, monkeypatch):
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
 def test_a_lane_out_of_work_lends_its_core_to_every_thread_of_a_running_run():
-    from hissd.experiments.sweep import _CoreLending
+    from hissd.experiments.lanes import _CoreLending
 
     cores = sorted(os.sched_getaffinity(0))[:2]
     # a run with a second thread, started before the lending (as XLA's threads are)

@@ -20,7 +20,7 @@ from hissd.data.episodes import FIELDS, QUALITIES
 from hissd.data.hdf5 import read_dataset
 from hissd.data.sampler import MultiTaskSampler, example_batch
 from hissd.envs.maps import MapSpec, UnknownMapError, get_map
-from hissd.envs.smac_layout import get_smac_map
+from hissd.envs.smac_maps import get_smac_map
 from hissd.envs.smax import SmaxTask
 from hissd.errors import HissdError
 from hissd.evaluation import (

@@ -135,7 +135,7 @@ def _evaluate_checkpoint(args: argparse.Namespace) -> None:
 
 
 def _evaluate_sc2(args: argparse.Namespace) -> None:
-    from hissd.envs.smac_layout import get_smac_map
+    from hissd.envs.smac_maps import get_smac_map
     from hissd.envs.task_sets import get_task_set
     from hissd.evaluation import summarise
     from hissd.layouts import SMAC_LAYOUT

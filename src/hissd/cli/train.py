@@ -69,7 +69,8 @@ def cmd_sweep(args: argparse.Namespace) -> None:
     from hissd.benchmarks import benchmark_of
     from hissd.data import QUALITIES
     from hissd.experiments import load_runs, write_report
-    from hissd.experiments.sweep import ensure_datasets, make_grid, run_sweep
+    from hissd.experiments.grid import make_grid
+    from hissd.experiments.sweep import ensure_datasets, run_sweep
 
     qualities = list(QUALITIES) if args.qualities == "all" else names(args.qualities)
     chosen_seeds = seeds(args.seeds)

@@ -23,12 +23,12 @@ from hissd.data.hdf5 import read_dataset
 from hissd.data.pymarl import read_pymarl_dir
 from hissd.envs import get_map, get_task_set
 from hissd.envs.maps import UnknownMapError
-from hissd.envs.smac_layout import get_smac_map, with_state_size
+from hissd.envs.smac_maps import get_smac_map, with_state_size
 from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
 if TYPE_CHECKING:
     from hissd.envs.maps import MapSpec
-    from hissd.envs.smac_layout import SmacMapSpec
+    from hissd.envs.smac_maps import SmacMapSpec
     from hissd.envs.task_sets import TaskSet
 
 # "hissd": our files; "pymarl": the authors' ODIS/PyMARL directory tree

@@ -58,7 +58,7 @@ from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
 if TYPE_CHECKING:
     from hissd.envs.maps import MapSpec
-    from hissd.envs.smac_layout import SmacMapSpec
+    from hissd.envs.smac_maps import SmacMapSpec
 
 def _spec_for(task: str, path: str | os.PathLike[str]) -> MapSpec:
     try:
@@ -170,7 +170,7 @@ def check_layout(
 ) -> None:
     """Refuse a dataset whose observation layout is not ``spec``'s (``spec.data_layout``:
     SMAX's for a :class:`~hissd.envs.maps.MapSpec`, SMAC's for a
-    :class:`~hissd.envs.smac_layout.SmacMapSpec`).
+    :class:`~hissd.envs.smac_maps.SmacMapSpec`).
 
     Raises:
         LayoutMismatchError: naming the file and the field ``layout``.

@@ -39,14 +39,13 @@ from hissd.data.episodes import EpisodeData
 from hissd.data.errors import LayoutMismatchError
 from hissd.envs.maps import STOP_ACTION, MapSpec
 from hissd.envs.smac_layout import (
-    SmacMapSpec,
-    SmacTokenLayout,
     common_actions,
     common_avail,
     smac_episode_tokens,
     token_layout,
     token_widths,
 )
+from hissd.envs.smac_maps import SmacMapSpec, SmacTokenLayout
 from hissd.envs.tokens import ObservationTokens, StateTokens, episode_tokens
 
 
@@ -203,7 +202,7 @@ class MultiTaskSampler:
     Args:
         datasets: ``(map spec, episodes)`` per source task, in task-id order: SMAX maps
             (:class:`~hissd.envs.maps.MapSpec`) or SMAC maps
-            (:class:`~hissd.envs.smac_layout.SmacMapSpec`), not both, whose tokens have
+            (:class:`~hissd.envs.smac_maps.SmacMapSpec`), not both, whose tokens have
             the same widths (one network takes them all).
         max_agents, max_enemies: the task set's padding for :meth:`sample` (default: the
             largest here).

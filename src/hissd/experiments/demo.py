@@ -19,8 +19,9 @@ from rich.console import Console
 
 from hissd.behavior.families import DEFAULT_FAMILY
 from hissd.envs.task_sets import get_task_set
+from hissd.experiments.grid import make_grid
 from hissd.experiments.report import aggregate, per_task_table, write_report
-from hissd.experiments.sweep import ensure_datasets, make_grid, run_sweep
+from hissd.experiments.sweep import ensure_datasets, run_sweep
 from hissd.runs import load_runs
 
 
