@@ -15,15 +15,9 @@ import pytest
 SOURCE = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SOURCE / "hissd"
 MAX_LINES = 500
-# Files still over MAX_LINES, with their length when this list was written: each may only
-# shrink, and leaves the list once it fits (the split each needs is noted).
-OVERSIZE = {
-    "mamujoco/sac.py": 760,  # learner apart from its networks, replay buffer and evaluation
-    "behavior/ppo.py": 554,  # MAT/MAPPO networks apart from the loop
-    "behavior/mappo.py": 557,  # the episode-batch learner: retire or split
-    "experiments/sweep.py": 574,  # the lanes (local, Ray) apart from the grid and records
-    "envs/smac_layout.py": 524,  # SMAC's token layout apart from its map registry
-}
+# Files over MAX_LINES, with their length, while a split is pending: each may only shrink,
+# and leaves the list once it fits (none today).
+OVERSIZE: dict[str, int] = {}
 # Where knowing a benchmark by name is the point: the benchmark adapters and registry, and
 # the package holding MaMuJoCo's own environment, format, sampler and evaluator.
 BENCHMARK_OWNED = ("benchmarks/", "mamujoco/")
@@ -41,7 +35,7 @@ LAZY_IMPORTS = {
     "cli/": "start-up time of the command line",
     "compilation.py": "XLA flags must be set before JAX is imported",
     "sc2.py": "the optional [smac] extra (StarCraft II)",
-    "experiments/sweep.py": "the optional Ray cluster",
+    "experiments/lanes.py": "the optional Ray cluster",
     "io.py": "resource is POSIX-only",
     "mamujoco/env.py": "gymnasium-robotics prints a notice when imported; MuJoCo loads "
                         "with the first environment",
