@@ -5,7 +5,8 @@
 # from its last evaluation and skips finished ones (summary.json), so it survives restarts.
 #   scripts/train_behavior_independent.sh CHAIN CORE
 # CHAIN: quick (2s4z, 3s5z, 5m, 3m, 10m: decentralised MAPPO-size actors, minutes to an
-# hour each) or mat9 (9m_vs_10m with a MAT, Mava's settings: the long pole, ~365 env steps/s).
+# hour each), mat9 (9m_vs_10m with a MAT, Mava's settings: the long pole, ~1,400 env
+# steps/s on a core of its own) or mat9b (a second such run: seed 2, half the lr).
 # Runs: runs/behavior/ppo_NAME/ (NAME: <map>_scratch, 9m_vs_10m_mat_scratch; restored from
 # the committed behavior_runs/ppo_NAME/ on a fresh clone; scripts/save_behavior_run.sh
 # NAME keeps them there); chain log runs/behavior/independent_CHAIN.log.
@@ -53,7 +54,12 @@ case "$chain" in
     } ;;
   mat9)
     run_chain() { one 9m_vs_10m_mat_scratch 9m_vs_10m 30000000 0.95 "${MAT[@]}" seed=1; } ;;
-  *) echo "$0: unknown chain '$chain': expected quick or mat9" >&2; exit 2 ;;
+  # a second 9m_vs_10m run from random weights, at half the learning rate: seed 1's sampled
+  # win rate swung between 0.48 and 0.78 from 7 to 11 M steps instead of climbing
+  mat9b)
+    run_chain() { one 9m_vs_10m_mat_scratch_s2 9m_vs_10m 30000000 0.95 "${MAT[@]}" lr=0.0005 \
+                    seed=2; } ;;
+  *) echo "$0: unknown chain '$chain': expected quick, mat9 or mat9b" >&2; exit 2 ;;
 esac
 run_chain >> "runs/behavior/independent_$chain.log" 2>&1 &
 echo "started chain $chain on core $core (pid $!), log runs/behavior/independent_$chain.log"
