@@ -13,7 +13,8 @@ in. Measured in ``benchmarks/compile_time.py``. Real experiments keep ``optimize
 The ``hissd`` command keeps compiled programs in JAX's persistent compilation cache
 (:func:`use_persistent_cache`), so a run after the first at the same shapes loads its
 update and evaluators instead of compiling them: a BC-t run on Marine-Hard medium data
-took 7.2 min with an empty cache and 2.5 min in the next seed (README, Compilation).
+took 7.2 min with an empty cache and 2.5 min in the next seed (docs/performance.md,
+Compilation).
 """
 
 from __future__ import annotations

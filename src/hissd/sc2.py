@@ -28,7 +28,7 @@ import numpy as np
 from hissd.errors import HissdError
 from hissd.evaluation import EvalResult
 
-INSTALL_HINT = "see the README's section 'The SMAC path' for installing SMAC and StarCraft II"
+INSTALL_HINT = "see docs/smac.md for installing SMAC and StarCraft II"
 
 
 class Sc2UnavailableError(HissdError):
