@@ -69,3 +69,10 @@ def test_mamujoco_reference_policy_evaluation_and_collection(tmp_path, capsys):
     assert main(["data", "collect", "--task-set", "halfcheetah", "--quality", "medium-replay"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no medium-replay for MaMuJoCo" in err
+
+
+def test_behavior_train_of_an_unknown_task_is_a_one_line_error(capsys, tmp_path):
+    assert main(["behavior", "train", "--map", "7x_vs_2q", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "7x_vs_2q" in err
+    assert not any(tmp_path.iterdir())  # nothing written

@@ -166,3 +166,23 @@ def test_the_committed_behaviour_summary_is_current():
     from hissd.behavior.summary import summarise_policies
 
     assert (DEFAULT_POLICY_DIR / "README.md").read_text() == summarise_policies(plot=False)
+
+
+def test_behavior_export_on_the_command_line_goes_through_the_runs_benchmark(tmp_path, capsys):
+    from hissd.cli import main
+
+    source = family_policy_dir("shared") / "10m" / "expert"
+    tuned = _run(tmp_path / "ppo_3m_tuned", source, "3m",
+                 "runs/behavior/ppo_10m/ckpt_00306.msgpack")
+    out = tmp_path / "policies" / "independent" / "3m"
+    assert main(["behavior", "export", "--run", str(tuned), "--out", str(out),
+                 "--expert-only"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "takes only policies learnt on 3m from random" in err
+    scratch = _run(tmp_path / "ppo_3m_scratch", source, "3m", None)
+    assert main(["behavior", "export", "--run", str(scratch), "--out", str(out),
+                 "--expert-only"]) == 0  # fmt: skip
+    assert "3m: expert expert.msgpack (win 0.950), no medium" in capsys.readouterr().out
+    assert (out / "expert.msgpack").exists()
+    assert main(["behavior", "export", "--run", str(tmp_path / "absent")]) == 2
+    assert "config.json" in capsys.readouterr().err  # one line naming the missing record

@@ -141,6 +141,21 @@ class Benchmark(ABC):
         """Episodes of the reference policy ``name`` (:attr:`reference_policies`)."""
 
     @abstractmethod
+    def train_behavior(self, task: str, out: str | None, *, seed: int, steps: int,
+                       init_from: str | None, target: float | None, overrides: Sequence[str],
+                       resume: bool, learner: str = "ppo") -> str:  # fmt: skip
+        """Train a behaviour policy (a data maker) on one task into ``out`` (default
+        ``runs/behavior/...``), resuming it if asked; returns the one-line summary."""
+
+    @abstractmethod
+    def export_behavior(self, run: Path, out: str | None, *, family: str,
+                        options: dict[str, Any]) -> str:  # fmt: skip
+        """Choose a behaviour run's expert and medium and copy them into the committed
+        policies (default: the benchmark's place for them, SMAX: the ``family``'s);
+        ``options`` are the export's own (``hissd behavior export --help``); returns the
+        one-line summary."""
+
+    @abstractmethod
     def example_batch(self, task_names: Sequence[str], layout: str) -> Any:
         """Zero batches with the tasks' shapes, from which a method's state template is
         built (loading a checkpoint), for data in ``layout``."""

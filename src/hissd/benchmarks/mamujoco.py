@@ -13,6 +13,7 @@ from rich.table import Table
 
 from hissd.behavior.policies import DEFAULT_POLICY_DIR
 from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
+from hissd.config import apply_overrides
 from hissd.errors import HissdError
 from hissd.evaluation import EvalResult
 from hissd.layouts import MAMUJOCO_LAYOUT
@@ -30,8 +31,12 @@ from hissd.mamujoco.data import (
 )
 from hissd.mamujoco.env import MujocoTaskSpec, get_mujoco_task, is_mujoco_task
 from hissd.mamujoco.evaluation import evaluate_mujoco_tasks, make_actor
+from hissd.mamujoco.export import export_sac_run
 from hissd.mamujoco.policy import reference_policy
+from hissd.mamujoco.sac import train as train_sac
+from hissd.mamujoco.sac_config import SACConfig
 from hissd.mamujoco.sampler import TransitionSampler, example_transition_batch
+from hissd.runs import read_json
 
 if TYPE_CHECKING:
     from hissd.envs.task_sets import TaskSet
@@ -153,6 +158,35 @@ class MujocoBenchmark(Benchmark):
                              "no MaMuJoCo counterpart)")  # fmt: skip
         policy = reference_policy(name, get_mujoco_task(tasks[0]))
         return self.evaluate(policy, None, tasks, episodes, seed, episode_limit)
+
+    def train_behavior(self, task: str, out: str | None, *, seed: int, steps: int,
+                       init_from: str | None, target: float | None, overrides: Sequence[str],
+                       resume: bool, learner: str = "ppo") -> str:  # fmt: skip
+        """The SAC learner (:mod:`hissd.mamujoco.sac`, whatever ``learner``); ``target`` is
+        a sampled return."""
+        config = apply_overrides(SACConfig(task=task, seed=seed, total_env_steps=steps,
+                                           init_from=init_from, target_return=target),
+                                 overrides)  # fmt: skip
+        out = Path(out or f"runs/behavior/sac_{task}")
+        summary = train_sac(config, out, resume=resume)
+        best = summary["best"]
+        return (f"{task}: {summary['updates']:,} updates, {summary['env_steps']:,} env steps, "
+                f"{summary['wall_s'] / 60:.1f} min; best sampled return "
+                f"{best['sampled_return']:,.0f} (greedy {best['greedy_return']:,.0f}) at "
+                f"{best['env_steps']:,} steps; wrote {out}")  # fmt: skip
+
+    def export_behavior(self, run: Path, out: str | None, *, family: str,
+                        options: dict[str, Any]) -> str:  # fmt: skip
+        """Into ``behavior_policies/TASK`` (its policies are in no family; ``options``:
+        medium_run, max_return, -1 for the best)."""
+        max_return = options.get("max_return", -1)
+        exported = export_sac_run(run, out, medium_run=options.get("medium_run"),
+                                  max_return=None if max_return < 0 else max_return)
+        meta = read_json(exported / "behavior.json", "behaviour record")
+        expert, medium = meta["expert"], meta["medium"]
+        return (f"{meta['map']}: expert {expert['reevaluated_return']:,.0f} at "
+                f"{expert['env_steps']:,} steps, medium {medium['reevaluated_return']:,.0f} at "
+                f"{medium['env_steps']:,} steps (32 re-evaluated episodes each) -> {exported}")
 
     def example_batch(self, task_names: Sequence[str], layout: str) -> Any:
         return example_transition_batch([get_mujoco_task(name) for name in task_names])

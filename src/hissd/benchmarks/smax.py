@@ -13,8 +13,15 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from rich.table import Table
 
 from hissd.behavior.collect import DEFAULT_EPISODES, collect_quality
-from hissd.behavior.families import family_data_dir, require_family_policies
+from hissd.behavior.export import export_behavior
+from hissd.behavior.families import family_data_dir, family_policy_dir, require_family_policies
+from hissd.behavior.mappo import MappoConfig
+from hissd.behavior.mappo import train as train_mappo
+from hissd.behavior.policies import select_checkpoints
+from hissd.behavior.ppo import train as train_ppo
+from hissd.behavior.ppo_config import PPOConfig
 from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
+from hissd.config import apply_overrides
 from hissd.data.catalog import DATA_FORMATS, read_smax_datasets
 from hissd.data.episodes import FIELDS, QUALITIES
 from hissd.data.hdf5 import read_dataset
@@ -32,6 +39,7 @@ from hissd.evaluation import (
 )
 from hissd.layouts import PYMARL_LAYOUT, SMAC_LAYOUT, SMAX_LAYOUT
 from hissd.policy import scripted_policy
+from hissd.runs import CONFIG, read_json
 
 if TYPE_CHECKING:
     from hissd.envs.task_sets import TaskSet
@@ -150,6 +158,52 @@ class SmaxBenchmark(Benchmark):
             get_map(task)
         return evaluate_tasks(lambda spec: scripted_policy(name, spec), None, tasks, episodes,
                               seed, greedy=True)  # fmt: skip
+
+    def train_behavior(self, task: str, out: str | None, *, seed: int, steps: int,
+                       init_from: str | None, target: float | None, overrides: Sequence[str],
+                       resume: bool, learner: str = "ppo") -> str:  # fmt: skip
+        """The PPO learner (MAT or MAPPO-size, ``agent=``), or the earlier episode-batch
+        MAPPO (``learner="episodes"``); ``target`` is a sampled win rate."""
+        get_map(task)
+        config_type, train = (PPOConfig, train_ppo) if learner == "ppo" else (
+            MappoConfig, train_mappo)  # fmt: skip
+        config = apply_overrides(config_type(map=task, seed=seed, total_env_steps=steps,
+                                             init_from=init_from, target_win_rate=target),
+                                 overrides)  # fmt: skip
+        out = Path(out or f"runs/behavior/{task}")
+        summary = train(config, out, resume=resume)
+        best = summary["best"]
+        return (f"{task}: {summary['updates']} updates, {summary['env_steps']:,} env steps, "
+                f"{summary['wall_s'] / 60:.1f} min; best sampled win rate "
+                f"{best['sampled_win_rate']:.3f} (greedy {best['greedy_win_rate']:.3f}) at "
+                f"update {best['update']}; wrote {out}")  # fmt: skip
+
+    def export_behavior(self, run: Path, out: str | None, *, family: str,
+                        options: dict[str, Any]) -> str:  # fmt: skip
+        """Into ``behavior_policies/FAMILY/MAP`` (``options``: medium_run, expert_only,
+        keep_medium, search as ``"C,H"``)."""
+        config = read_json(run / CONFIG, "behaviour run config")["config"]
+        out_dir = Path(out) if out else family_policy_dir(family) / config.get("map", run.name)
+        search = None
+        if options.get("search"):
+            try:
+                candidates, horizon = (int(x) for x in options["search"].split(","))
+            except ValueError:
+                raise HissdError(f"--search {options['search']!r}: expected "
+                                 "CANDIDATES,HORIZON, e.g. 8,24") from None  # fmt: skip
+            search = {"candidates": candidates, "horizon": horizon}
+        exported = export_behavior(run, out_dir, medium_run=options.get("medium_run"),
+                                   expert_only=options.get("expert_only", False),
+                                   search=search,
+                                   keep_medium=options.get("keep_medium", False))  # fmt: skip
+        chosen = select_checkpoints(exported)  # what was exported
+        medium = ("no medium" if chosen.medium is None else
+                  f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f})")  # fmt: skip
+        searched = read_json(exported / "behavior.json", "behaviour record").get("search")
+        data = (f", its data with search {searched['candidates']},{searched['horizon']} win "
+                f"{searched['win_rate']:.3f}" if searched else "")  # fmt: skip
+        return (f"{chosen.map}: expert {chosen.expert.name} (win "
+                f"{chosen.expert_win_rate:.3f}{data}), {medium} -> {exported}")
 
     def example_batch(self, task_names: Sequence[str], layout: str) -> Any:
         spec_of = get_smac_map if layout == SMAC_LAYOUT else get_map

@@ -4,60 +4,20 @@ distill, summary, agreement)."""
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from hissd.cli.common import UserError, console, data_dir, family_argument, names
-from hissd.errors import HissdError
 
 
 def cmd_behavior_train(args: argparse.Namespace) -> None:
-    from hissd.config import apply_overrides
-    from hissd.envs import get_map
-    from hissd.mamujoco.env import is_mujoco_task
+    from hissd.benchmarks import SMAX, benchmark_of_task
 
-    if is_mujoco_task(args.map):
-        return _behavior_train_sac(args)
-    get_map(args.map)
-    if args.learner == "ppo":
-        from hissd.behavior.ppo import train
-        from hissd.behavior.ppo_config import PPOConfig as Config
-    else:
-        from hissd.behavior.mappo import MappoConfig as Config
-        from hissd.behavior.mappo import train
-    config = Config(
-        map=args.map, seed=args.seed, total_env_steps=args.steps, init_from=args.init_from,
-        target_win_rate=args.target,
-    )  # fmt: skip
-    config = apply_overrides(config, args.overrides)
-    out = Path(args.out or f"runs/behavior/{args.map}")
-    summary = train(config, out, resume=args.resume)
-    best = summary["best"]
-    console().print(
-        f"{args.map}: {summary['updates']} updates, {summary['env_steps']:,} env steps, "
-        f"{summary['wall_s'] / 60:.1f} min; best sampled win rate {best['sampled_win_rate']:.3f} "
-        f"(greedy {best['greedy_win_rate']:.3f}) at update {best['update']}; wrote {out}"
-    )
-
-
-def _behavior_train_sac(args: argparse.Namespace) -> None:
-    """``hissd behavior train --map halfcheetah-...``: the SAC learner (hissd.mamujoco.sac);
-    ``--target`` is a return there."""
-    from hissd.config import apply_overrides
-    from hissd.mamujoco.sac import train
-    from hissd.mamujoco.sac_config import SACConfig
-
-    config = SACConfig(task=args.map, seed=args.seed, total_env_steps=args.steps,
-                       init_from=args.init_from, target_return=args.target)  # fmt: skip
-    config = apply_overrides(config, args.overrides)
-    out = Path(args.out or f"runs/behavior/sac_{args.map}")
-    summary = train(config, out, resume=args.resume)
-    best = summary["best"]
-    console().print(
-        f"{args.map}: {summary['updates']:,} updates, {summary['env_steps']:,} env steps, "
-        f"{summary['wall_s'] / 60:.1f} min; best sampled return {best['sampled_return']:,.0f} "
-        f"(greedy {best['greedy_return']:,.0f}) at {best['env_steps']:,} steps; wrote {out}"
-    )
+    # a name no benchmark knows gets SMAX's error, which lists the map names
+    benchmark = benchmark_of_task(args.map) or SMAX
+    console().print(benchmark.train_behavior(
+        args.map, args.out, seed=args.seed, steps=args.steps, init_from=args.init_from,
+        target=args.target, overrides=args.overrides, resume=args.resume, learner=args.learner,
+    ))  # fmt: skip
 
 
 def cmd_behavior_distill(args: argparse.Namespace) -> None:
@@ -76,52 +36,18 @@ def cmd_behavior_distill(args: argparse.Namespace) -> None:
 
 
 def cmd_behavior_export(args: argparse.Namespace) -> None:
-    from hissd.behavior.export import export_behavior
-    from hissd.behavior.families import family_policy_dir
-    from hissd.behavior.policies import select_checkpoints
-    from hissd.runs import read_json
+    from hissd.benchmarks import SMAX, benchmark_of_task
+    from hissd.runs import CONFIG, read_json
 
     run = Path(args.run)
-    config = read_json(run / "config.json", "behaviour run config")["config"] if (
-        run / "config.json").exists() else {}
-    if "task" in config:  # a SAC run of a MaMuJoCo task
-        return _behavior_export_sac(args)
-    out_dir = (Path(args.out) if args.out
-               else family_policy_dir(args.family) / config.get("map", run.name))  # fmt: skip
-    search = None
-    if args.search:
-        try:
-            candidates, horizon = (int(x) for x in args.search.split(","))
-        except ValueError:
-            raise HissdError(f"--search {args.search!r}: expected CANDIDATES,HORIZON, "
-                             "e.g. 8,24") from None  # fmt: skip
-        search = {"candidates": candidates, "horizon": horizon}
-    out = export_behavior(run, out_dir, medium_run=args.medium_run, expert_only=args.expert_only,
-                          search=search, keep_medium=args.keep_medium)  # fmt: skip
-    chosen = select_checkpoints(out)  # what was exported
-    medium = ("no medium" if chosen.medium is None
-              else f"medium {chosen.medium.name} (win {chosen.medium_win_rate:.3f})")  # fmt: skip
-    searched = json.loads((out / "behavior.json").read_text()).get("search")
-    data = (f", its data with search {searched['candidates']},{searched['horizon']} win "
-            f"{searched['win_rate']:.3f}" if searched else "")  # fmt: skip
-    console().print(
-        f"{chosen.map}: expert {chosen.expert.name} (win {chosen.expert_win_rate:.3f}{data}), "
-        f"{medium} -> {out}"
-    )
-
-
-def _behavior_export_sac(args: argparse.Namespace) -> None:
-    from hissd.mamujoco.export import export_sac_run
-
-    out = export_sac_run(args.run, args.out, medium_run=args.medium_run,
-                         max_return=None if args.max_return < 0 else args.max_return)
-    meta = json.loads((out / "behavior.json").read_text())
-    expert, medium = meta["expert"], meta["medium"]
-    console().print(
-        f"{meta['map']}: expert {expert['reevaluated_return']:,.0f} at {expert['env_steps']:,} "
-        f"steps, medium {medium['reevaluated_return']:,.0f} at {medium['env_steps']:,} steps "
-        f"(32 re-evaluated episodes each) -> {out}"
-    )
+    config = read_json(run / CONFIG, "behaviour run config")["config"]
+    # the run's task: a SMAX map ("map") or a MaMuJoCo task ("task", the SAC learner's)
+    benchmark = benchmark_of_task(config.get("map") or config.get("task", "")) or SMAX
+    options = {"medium_run": args.medium_run, "expert_only": args.expert_only,
+               "keep_medium": args.keep_medium, "search": args.search,
+               "max_return": args.max_return}  # fmt: skip
+    console().print(benchmark.export_behavior(run, args.out, family=args.family,
+                                              options=options))  # fmt: skip
 
 
 def cmd_behavior_summary(args: argparse.Namespace) -> None:
