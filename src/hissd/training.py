@@ -117,7 +117,7 @@ def dataset_checksums(datasets: Datasets) -> dict[str, str]:
     """Each task's sha256 over its episodes' arrays (:func:`~hissd.data.episodes.
     field_checksums`): the ``checksum`` its file's attributes and card give, as reading a
     file verifies that the decoded arrays hash to it. For datasets handed in memory: the
-    trainer takes a read file's from the read (:func:`~hissd.data.catalog.
+    trainer takes a read file's from the read (:func:`~hissd.benchmarks.
     load_training_datasets_and_checksums`), as this costs ~2.5 s per GB of episodes here
     (two sha256 passes; Stalker-Zealot expert data, 3 GB: ~7 s)."""
     fields = benchmark_of_datasets(datasets).dataset_fields
@@ -241,7 +241,7 @@ def train(
         datasets: ``(map, episodes)`` per source task (SMAX or SMAC maps and
             :class:`~hissd.data.episodes.EpisodeData`, or MaMuJoCo task specs and
             :class:`~hissd.mamujoco.data.ContinuousEpisodeData`); default the config's
-            (:func:`hissd.data.catalog.load_training_datasets` of ``task_set``,
+            (:func:`hissd.benchmarks.load_training_datasets` of ``task_set``,
             ``quality``, ``data_dir``, ``data_format``, ``source_maps``).
         resume: continue from the run directory's checkpoint (refused when it belongs to
             another config).
