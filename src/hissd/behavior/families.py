@@ -6,8 +6,8 @@ families of the eight SMAX source maps' behaviour policies live side by side und
 ``behavior_policies/<family>/<map>/``:
 
 - ``independent``: each map's policy learnt on that map alone, from random weights: no
-  ``--init-from``, no curriculum, no other map's policy in its history; the default as
-  soon as all eight maps have one (:data:`DEFAULT_FAMILY`);
+  ``--init-from``, no curriculum, no other map's policy in its history; the default
+  (:data:`DEFAULT_FAMILY`) since all eight maps have one;
 - ``shared``: the earlier policies, most of them one policy fine-tuned across maps
   (5m_vs_6m's MAT expert made 3m's, 5m's and 9m_vs_10m's; 2s3z's made 2s4z's, whose made
   3s5z's), kept so that the results trained on their data stay reproducible.
@@ -35,12 +35,10 @@ FAMILIES = {
     "independent": "each map's behaviour policy learnt on that map alone, from random weights",
     "shared": "the earlier behaviour policies, most fine-tuned from another map's policy",
 }
-# The default of `hissd data collect`, `hissd sweep`, `hissd train` and the demo. It becomes
-# "independent" when that family holds all eight source maps (9m_vs_10m's MAT from scratch
-# is the long pole, ~365 env steps/s on one core): until then the demo's Marine-Hard data
-# could not be collected from it. tests/behavior/test_families.py fails once the family is
-# complete and this still says otherwise.
-DEFAULT_FAMILY = "shared"
+# The default of `hissd data collect`, `hissd sweep`, `hissd train` and the demo: the
+# independent family, complete since 9m_vs_10m's MAT from scratch met its target (12.6 M
+# steps). tests/behavior/test_families.py checks that the family still holds every map.
+DEFAULT_FAMILY = "independent"
 # The commands that make a family's policies, for the error that says one is missing.
 _MAKES = {
     "independent": "scripts/train_behavior_independent.sh, then `hissd behavior export --run "
