@@ -8,6 +8,12 @@ run never leaves a half-written file under the final name. Logs (``metrics.jsonl
 line at a time, so an interruption can cut at most the last line; readers skip a line
 that does not parse, and a resumed run rewrites the log up to its checkpoint (atomically)
 before appending again.
+
+A write that fails (no space left, a file-size limit, a read-only directory) is a
+:class:`~hissd.errors.WriteError`: one line naming the path and the cause, the temporary
+file removed, the file under the final name as it was. JSON is strict (:func:`to_json`):
+a NaN or an infinity is written as ``null``, so every reader (jq, a browser, another
+language's parser) reads every file.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import json
+import math
 import os
 import platform
 import secrets
@@ -29,24 +36,31 @@ from typing import Any
 import jax
 import numpy as np
 
+from hissd.errors import writing
+
 RECORDED_PACKAGES = ("hissd", "jax", "jaxlib", "flax", "optax", "jaxmarl", "numpy", "h5py")
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` via a temporary file and ``os.replace``."""
+    """Write ``data`` to ``path`` via a temporary file and ``os.replace``.
+
+    Raises:
+        WriteError: the directory cannot be made or written, or the disk is full.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes 0600; give the usual file mode
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with writing(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes 0600; give the usual file mode
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
     return path
 
 
@@ -64,13 +78,15 @@ def temporary_sibling(path: Path) -> Iterator[Path]:
     Same directory, so ``os.replace`` is an atomic rename on one filesystem. The name is
     fresh, so the file is created with the usual permissions (``mkstemp`` would make 0600).
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
+    with writing(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:
-        yield temporary
-        with open(temporary, "rb+") as handle:
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
+        with writing(path):
+            yield temporary
+            with open(temporary, "rb+") as handle:
+                os.fsync(handle.fileno())
+            os.replace(temporary, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(temporary)
@@ -81,14 +97,27 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> Path:
-    return atomic_write_text(path, json.dumps(obj, indent=2, default=_jsonable) + "\n")
+    return atomic_write_text(path, to_json(obj, indent=2) + "\n")
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
+def to_json(obj: Any, indent: int | None = None) -> str:
+    """Strict JSON of ``obj`` (dicts, lists, numbers, strings, NumPy and JAX arrays and
+    scalars, paths): a NaN or an infinity becomes ``null``, as RFC 8259 has no such
+    numbers and strict readers refuse Python's ``NaN``."""
+    return json.dumps(_finite(obj), indent=indent, allow_nan=False)
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, (str, int, bool)) or x is None:
+        return x
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, (np.generic, np.ndarray, jax.Array)):
+        return _finite(np.asarray(x).tolist())
     if isinstance(x, Path):
         return str(x)
     raise TypeError(f"cannot write {type(x).__name__} as JSON")

@@ -32,7 +32,7 @@ import numpy as np
 from flax import serialization
 
 from hissd.errors import HissdError
-from hissd.io import atomic_write_bytes, atomic_write_text, write_json
+from hissd.io import atomic_write_bytes, atomic_write_text, to_json, write_json, writing
 
 CONFIG = "config.json"
 SUMMARY = "summary.json"
@@ -41,6 +41,10 @@ CHECKPOINT = "checkpoint.msgpack"
 # flat vector per optimiser (hissd.methods.common.flat); a record without the field was
 # written with per-array moments (1) and cannot be restored into today's state.
 STATE_FORMAT = 2
+# written instead of a summary when a run stops at a non-finite value (the reason, the
+# update, the term, the last finite checkpoint): the sweep and the report list it, and
+# --resume refuses it
+STOPPED = "stopped.json"
 METRICS = "metrics.jsonl"
 EVALUATIONS = "evaluations.jsonl"
 LOGS = (METRICS, EVALUATIONS)
@@ -79,9 +83,11 @@ def read_jsonl(path: Path) -> list[dict]:
 
 
 def append_jsonl(path: Path, record: dict) -> None:
-    """Append one record as one line (the only write that is not atomic, see above)."""
-    with open(path, "a") as f:
-        f.write(json.dumps(record) + "\n")
+    """Append one record as one line of strict JSON (the only write that is not atomic,
+    see above; a failed write is a :class:`~hissd.errors.WriteError`)."""
+    line = to_json(record) + "\n"
+    with writing(path), open(path, "a") as f:
+        f.write(line)
 
 
 def truncate_logs(run_dir: Path, last: int, key: str = "step") -> None:
@@ -90,7 +96,7 @@ def truncate_logs(run_dir: Path, last: int, key: str = "step") -> None:
     for name in LOGS:
         path = Path(run_dir) / name
         if path.exists():
-            kept = [json.dumps(r) for r in read_jsonl(path) if r[key] <= last]
+            kept = [to_json(r) for r in read_jsonl(path) if r[key] <= last]
             atomic_write_text(path, "".join(line + "\n" for line in kept))
 
 
@@ -216,9 +222,12 @@ def load_checkpoint(
 
 # ------------------------------------------------------------------------- run progress
 def run_status(run_dir: Path) -> str:
-    """``finished`` (a summary), ``partial`` (a checkpoint to resume) or ``pending``."""
+    """``finished`` (a summary), ``stopped`` (at a non-finite value, :data:`STOPPED`),
+    ``partial`` (a checkpoint to resume) or ``pending``."""
     if (run_dir / SUMMARY).exists():
         return "finished"
+    if (run_dir / STOPPED).exists():
+        return "stopped"
     if (run_dir / CHECKPOINT).exists():
         return "partial"
     return "pending"
@@ -314,6 +323,19 @@ def load_runs(root: str | Path) -> list[RunResult]:
 # learns: runs differing only in these are one setting
 NOT_SETTINGS = ("seed", "task_set", "quality", "data_dir", "checkpoint_every", "log_every",
                 "eval_every", "compile")  # fmt: skip
+
+
+def stopped_runs(root: str | Path) -> list[dict]:
+    """The runs under ``root`` that stopped at a non-finite value: each one's
+    :data:`STOPPED` record with its ``path``, for a report to list beside (never inside)
+    its averages."""
+    root = Path(root)
+    records = []
+    for path in sorted(root.rglob(STOPPED)):
+        if not (path.parent / SUMMARY).exists():
+            records.append({**read_json(path, "record of a stopped run"),
+                            "path": str(path.parent)})  # fmt: skip
+    return records
 
 
 def distinguish_settings(

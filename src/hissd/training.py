@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import jax
+import jax.numpy as jnp
 
 from hissd.benchmarks import benchmark_of_datasets, load_training_datasets_and_checksums
 from hissd.benchmarks.base import Datasets
@@ -34,8 +35,10 @@ from hissd.data.episodes import field_checksums
 from hissd.data.errors import LayoutMismatchError
 from hissd.data.hdf5 import read_info
 from hissd.envs import get_task_set
+from hissd.finite import refuse_stopped, stop_run, term_name, watch_finite
 from hissd.io import peak_memory_gb, provenance, write_json
 from hissd.layouts import SMAX_LAYOUT
+from hissd.locks import one_writer
 from hissd.methods import METHODS, recorded_defaults
 from hissd.progress import progress_bar
 from hissd.runs import (
@@ -43,6 +46,7 @@ from hissd.runs import (
     CONFIG,
     EVALUATIONS,
     METRICS,
+    STOPPED,
     SUMMARY,
     append_jsonl,
     checkpoint_wall,
@@ -210,21 +214,34 @@ def sample_and_init(method: Method, sampler: Sampler) -> Callable:
 
 
 def compiled_programs(
-    method: Method, sampler: Sampler, compile_mode: str = "optimized"
+    method: Method, sampler: Sampler, compile_mode: str = "optimized", watch: bool = False
 ) -> tuple[Callable, Callable]:
     """``(init(data, key), step(state, data, key, i))`` jit-compiled once per method,
     sampler shape and compile mode (runs with the same shapes reuse the programs). One
-    compiled ``init``: sampling and initialising op by op would compile every op."""
-    signature = (id(method), compile_mode, *sampler.signature)
+    compiled ``init``: sampling and initialising op by op would compile every op. With
+    ``watch``, the step is :func:`watch_finite`'s, ``step(state, data, key, i, watch)``."""
+    signature = (id(method), compile_mode, watch, *sampler.signature)
     cached = _PROGRAMS.get(signature)
     if cached is not None and cached[0] is method:
         return cached[1], cached[2]
     init = jit(sample_and_init(method, sampler), compile_mode)
-    step = jit(sample_and_update(method, sampler), compile_mode)
+    step = sample_and_update(method, sampler)
+    step = jit(watch_finite(step) if watch else step, compile_mode)
     _PROGRAMS[signature] = (method, init, step)
     return init, step
 
 
+def stop_nonfinite(run_dir: Path, method: Method, watch: jax.Array, metrics: dict,
+                   checkpoint: int | None) -> None:  # fmt: skip
+    """Stop the run (:func:`hissd.finite.stop_run`) if ``watch`` saw a non-finite value;
+    ``checkpoint``: the last update saved."""
+    update, term = (int(x) for x in jax.device_get(watch))
+    if update >= 0:
+        kept = None if checkpoint is None else f"update {checkpoint} in {run_dir / CHECKPOINT}"
+        stop_run(run_dir, method.name, update + 1, term_name(sorted(metrics), term), kept)
+
+
+@one_writer("run", "run_dir")
 def train(
     method: Method,
     config: TrainConfig,
@@ -291,8 +308,10 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     key = jax.random.PRNGKey(config.seed)
     init_key, loop_key = jax.random.split(key)
-    init, step_fn = compiled_programs(method, sampler, config.compile)
-    start, prior_wall = 0, 0.0
+    init, step_fn = compiled_programs(method, sampler, config.compile, watch=True)
+    start, prior_wall, saved = 0, 0.0, None
+    if resume:
+        refuse_stopped(run_dir)
     if resume and (run_dir / CHECKPOINT).exists():
         # shapes only: a checkpoint of another config is refused before anything compiles
         template = jax.eval_shape(init, sampler.data, init_key)
@@ -303,9 +322,10 @@ def train(
                                        ignore={"train_config": ("updates",)})  # fmt: skip
         prior_wall = checkpoint_wall(run_dir)  # before truncate_logs (its fallback)
         truncate_logs(run_dir, start)
+        saved = start
     else:
         state = init(sampler.data, init_key)
-        remove_logs(run_dir)
+        remove_logs(run_dir, STOPPED)
     write_json(run_dir / CONFIG, {**record, "provenance": provenance()})
 
     evaluator = benchmark.make_evaluator(method, eval_names, config)
@@ -335,18 +355,26 @@ def train(
     with progress_bar(enabled=progress, unit="updates") as bar:
         title = f"{method.name} {config.task_set}"
         job = bar.add_task(title, total=config.updates, completed=start)
+        watch = jnp.full((2,), -1, jnp.int32)
         for step in range(start, config.updates):
-            state, metrics = step_fn(state, sampler.data, loop_key, step)
+            state, metrics, watch = step_fn(state, sampler.data, loop_key, step, watch)
             done = step + 1
-            if done % config.log_every == 0 or done == config.updates:
+            logging = done % config.log_every == 0 or done == config.updates
+            evaluating = bool(config.eval_every) and done % config.eval_every == 0
+            checkpointing = done % config.checkpoint_every == 0 or done == config.updates
+            if logging or evaluating or checkpointing:
+                # before anything is written: no NaN in a log, a checkpoint or an episode
+                stop_nonfinite(run_dir, method, watch, metrics, saved)
+            if logging:
                 values = {k: float(v) for k, v in jax.device_get(metrics).items()}
                 append_jsonl(run_dir / METRICS,
                              {**values, "step": done, "wall_s": wall(),
                               "peak_memory_gb": peak_memory()})
-            if config.eval_every and done % config.eval_every == 0 and done != config.updates:
+            if evaluating and done != config.updates:
                 evaluate_all(done)
-            if done % config.checkpoint_every == 0 or done == config.updates:
+            if checkpointing:
                 save_checkpoint(run_dir, state, done, record, wall())
+                saved = done
                 if on_checkpoint is not None:
                     on_checkpoint(done)
             bar.update(job, completed=done)

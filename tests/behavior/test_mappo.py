@@ -49,7 +49,7 @@ def test_actor_is_population_invariant_and_checkpoints_round_trip(tmp_path):
     assert Actor(16).apply(actor, tokens).shape == (3, 5 + 3)
 
     other_actor, other_critic, _ = _templates("3m", hidden=32)
-    with pytest.raises(HissdError, match="another hidden size"):
+    with pytest.raises(HissdError, match="another network size"):
         load_params(path, other_actor, other_critic)
     (tmp_path / "bad.msgpack").write_bytes(b"\x00garbage")
     with pytest.raises(HissdError, match=r"bad\.msgpack"):

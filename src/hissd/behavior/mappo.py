@@ -41,7 +41,9 @@ from hissd.envs.maps import DEFAULT_EPISODE_LIMIT, STOP_ACTION
 from hissd.envs.smax import SmaxTask
 from hissd.envs.tokens import episode_tokens, observation_tokens, state_tokens
 from hissd.evaluation import make_evaluator, task_key
+from hissd.finite import STATE_TERM, first_nonfinite_row, refuse_stopped, stop_run, tree_is_finite
 from hissd.io import provenance, write_json
+from hissd.locks import one_writer
 from hissd.policy import masked_logits
 from hissd.progress import progress_bar
 from hissd.rollout import make_episode_rollout
@@ -49,6 +51,7 @@ from hissd.runs import (
     CONFIG,
     EVALUATIONS,
     METRICS,
+    STOPPED,
     SUMMARY,
     append_jsonl,
     read_jsonl,
@@ -280,6 +283,7 @@ def init_state(config: MappoConfig, task: SmaxTask, optimizer) -> TrainState:
 
 
 # ---------------------------------------------------------------------------- train loop
+@one_writer("run", "run_dir")
 def train(
     config: MappoConfig,
     run_dir: str | Path,
@@ -301,11 +305,12 @@ def train(
     state = init_state(config, task, optimizer)
     resume_path = run_dir / "resume.msgpack"
     if resume and resume_path.exists():
+        refuse_stopped(run_dir)
         state = serialization.from_bytes(state, resume_path.read_bytes())
     else:
         record = {"config": dataclasses.asdict(config), "provenance": provenance()}
         write_json(run_dir / CONFIG, record)
-        remove_logs(run_dir)
+        remove_logs(run_dir, STOPPED)
     policy = MappoPolicy(config.hidden)
     greedy_eval = make_evaluator(policy, task, config.eval_episodes, greedy=True)
     sampled_eval = make_evaluator(policy, task, config.eval_episodes, greedy=False)
@@ -315,6 +320,7 @@ def train(
     rng = np.random.default_rng(config.seed)
 
     start_update = int(state.update)
+    saved = start_update or None  # the update of the last checkpoint (resume file)
     started = time.perf_counter()
     with progress_bar(enabled=progress, unit="updates") as bar:
         job = bar.add_task(f"MAPPO {config.map}", total=num_updates, completed=start_update)
@@ -326,6 +332,11 @@ def train(
             state, metrics = learn_fn(state, {k: v[:, :horizon] if v.ndim > 1 else v
                                               for k, v in episodes.items()})  # fmt: skip
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+            bad = first_nonfinite_row({k: [v] for k, v in metrics.items()})
+            if bad is not None or not bool(tree_is_finite((state.actor, state.critic))):
+                kept = None if saved is None else f"update {saved} in {resume_path}"
+                stop_run(run_dir, f"MAPPO on {config.map}", int(state.update),
+                         bad[1] if bad else STATE_TERM, kept)  # fmt: skip
             metrics.update(update=int(state.update), env_steps=int(state.env_steps),
                            wall_s=time.perf_counter() - started)  # fmt: skip
             append_jsonl(run_dir / METRICS, metrics)
@@ -350,6 +361,7 @@ def train(
                 save_checkpoint(run_dir, state, config, evaluation)
                 replay.flush()
                 save_resume_state(run_dir, state)
+                saved = int(state.update)
                 append_jsonl(run_dir / EVALUATIONS, evaluation)
                 if on_checkpoint:
                     on_checkpoint(evaluation)

@@ -11,7 +11,6 @@ from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import serialization
 
 from hissd.behavior.mappo_networks import Actor, MappoPolicy
@@ -19,7 +18,8 @@ from hissd.envs.maps import get_map
 from hissd.envs.smax import SmaxTask
 from hissd.envs.tokens import observation_tokens
 from hissd.errors import HissdError
-from hissd.io import atomic_write_bytes, write_json
+from hissd.io import atomic_write_bytes
+from hissd.learner_checkpoints import read_params_tree, restore_params, write_params_checkpoint
 from hissd.runs import SUMMARY
 
 if TYPE_CHECKING:  # the learner starts from a checkpoint; saving one needs only its types
@@ -35,14 +35,10 @@ def save_checkpoint(
 ) -> Path:
     """``ckpt_<update>.msgpack`` (actor + critic) and ``ckpt_<update>.json`` (metadata)."""
     update = int(state.update)
-    path = directory / f"ckpt_{update:05d}.msgpack"
-    payload = {"actor": state.actor, "critic": state.critic}
-    atomic_write_bytes(path, serialization.msgpack_serialize(jax.device_get(
-        serialization.to_state_dict(payload))))  # fmt: skip
-    meta = {"format": CHECKPOINT_FORMAT, "update": update, "env_steps": int(state.env_steps),
-            "config": dataclasses.asdict(config), "evaluation": evaluation}  # fmt: skip
-    write_json(path.with_suffix(".json"), meta)
-    return path
+    record = {"format": CHECKPOINT_FORMAT, "update": update, "env_steps": int(state.env_steps),
+              "config": dataclasses.asdict(config), "evaluation": evaluation}  # fmt: skip
+    return write_params_checkpoint(directory / f"ckpt_{update:05d}.msgpack",
+                                   {"actor": state.actor, "critic": state.critic}, record)
 
 
 def save_resume_state(directory: Path, state: TrainState) -> None:
@@ -70,28 +66,16 @@ def load_params(path: str | Path, actor_template, critic_template=None):
     path = Path(path)
     if path.is_dir():
         path = best_checkpoint(path)
-    try:
-        raw = serialization.msgpack_restore(path.read_bytes())
-    except (OSError, ValueError) as e:
-        raise HissdError(f"{path}: cannot read MAPPO checkpoint ({e})") from None
+    raw = read_params_tree(path, "MAPPO checkpoint")
+    critic_kept = critic_template is not None and isinstance(raw, dict) and "critic" not in raw
+    restored = {"critic": critic_template} if critic_kept else {}
     wanted = {"actor": actor_template}
-    restored = {}
-    if critic_template is not None:
-        if isinstance(raw, dict) and "critic" not in raw:
-            restored["critic"] = critic_template
-        else:
-            wanted["critic"] = critic_template
+    if critic_template is not None and not critic_kept:
+        wanted["critic"] = critic_template
     for name, template in wanted.items():
-        try:
-            restored[name] = serialization.from_state_dict(template, raw[name])
-        except (KeyError, ValueError, TypeError) as e:
-            raise HissdError(f"{path}: field {name!r} does not match the network ({e})") from None
-        for got, want in zip(jax.tree.leaves(restored[name]), jax.tree.leaves(template),
-                             strict=True):  # fmt: skip
-            if np.shape(got) != np.shape(want):
-                raise HissdError(f"{path}: field {name!r} has a parameter of shape "
-                                 f"{np.shape(got)}, expected {np.shape(want)} "
-                                 "(checkpoint from another hidden size?)")  # fmt: skip
+        if not isinstance(raw, dict) or name not in raw:
+            raise HissdError(f"{path}: field {name!r} is missing from the MAPPO checkpoint")
+        restored[name] = restore_params(path, template, "MAPPO checkpoint", raw[name], name)
     return restored["actor"], restored.get("critic")
 
 

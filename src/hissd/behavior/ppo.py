@@ -31,6 +31,7 @@ import functools
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import jax
 import numpy as np
@@ -45,13 +46,16 @@ from hissd.behavior.ppo_update import init_state, make_train
 from hissd.behavior.replay import ReplayWriter
 from hissd.envs.smax import SmaxTask
 from hissd.evaluation import make_evaluator, task_key
+from hissd.finite import STATE_TERM, first_nonfinite_row, refuse_stopped, stop_run, tree_is_finite
 from hissd.io import atomic_write_bytes, provenance, write_json
+from hissd.locks import one_writer
 from hissd.progress import progress_bar
 from hissd.rollout import make_episode_rollout
 from hissd.runs import (
     CONFIG,
     EVALUATIONS,
     METRICS,
+    STOPPED,
     SUMMARY,
     append_jsonl,
     check_same_run,
@@ -64,6 +68,7 @@ from hissd.runs import (
 
 
 # ------------------------------------------------------------------------------ train loop
+@one_writer("run", "run_dir")
 def train(
     config: PPOConfig,
     run_dir: str | Path,
@@ -84,13 +89,14 @@ def train(
     state = init_state(dataclasses.replace(config, init_from=None) if resuming else config,
                        task, agent)  # fmt: skip
     if resuming:
+        refuse_stopped(run_dir)
         recorded = read_json(run_dir / CONFIG, "behaviour run config")["config"]
         _check_same_run(recorded, config, run_dir)
         state = serialization.from_bytes(state, resume_path.read_bytes())
     else:
         write_json(run_dir / CONFIG,
                    {"config": dataclasses.asdict(config), "provenance": provenance()})  # fmt: skip
-        remove_logs(run_dir, SUMMARY)
+        remove_logs(run_dir, SUMMARY, STOPPED)
     replay = ReplayWriter(run_dir / "replay", task.spec, config.episode_limit)
     replay.truncate(int(state.update))
     truncate_logs(run_dir, int(state.update), key="update")
@@ -105,6 +111,7 @@ def train(
             first = int(state.update)
             state, metrics = train_fn(state, updates)
             metrics = jax.device_get(metrics)
+            _stop_if_nonfinite(run_dir, config, metrics, state, first)
             wall = time.perf_counter() - started
             for i in range(updates):
                 row = {name: float(v[i]) for name, v in metrics.items()}
@@ -141,6 +148,19 @@ def train(
                 break
     replay.close()
     return write_summary(run_dir, config)
+
+
+def _stop_if_nonfinite(run_dir: Path, config: PPOConfig, metrics: dict, state: Any,
+                       first: int) -> None:  # fmt: skip
+    """Stop at the first update of this call whose metrics, or whose parameters after it,
+    hold a NaN or an infinity (nothing of the call is written; the checkpoint of update
+    ``first``, written at the end of the previous call, is kept)."""
+    bad = first_nonfinite_row(metrics)
+    if bad is None and not bool(tree_is_finite(state.params)):
+        bad = (len(next(iter(metrics.values()))) - 1, STATE_TERM)
+    if bad is not None:
+        kept = f"update {first} in {run_dir / 'resume.msgpack'}" if first else None
+        stop_run(run_dir, f"{config.agent} on {config.map}", first + bad[0] + 1, bad[1], kept)
 
 
 def _program_key(config: PPOConfig) -> PPOConfig:

@@ -8,15 +8,13 @@ the chunks written after its last checkpoint.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from hissd.data.h5files import new_hdf5
 from hissd.envs.maps import MapSpec
-from hissd.io import umask
 
 
 class ReplayWriter:
@@ -44,19 +42,11 @@ class ReplayWriter:
             return
         arrays = {k: np.concatenate([p[k] for p in self._pending]) for k in self._pending[0]}
         last = int(arrays["update"].max())
-        fd, tmp = tempfile.mkstemp(suffix=".tmp", dir=self.directory)
-        os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes 0600; chunks are shared like datasets
-        os.close(fd)
-        try:
-            with h5py.File(tmp, "w") as f:
-                for name, value in arrays.items():
-                    f.create_dataset(name, data=value, compression="gzip", compression_opts=4)
-                f.attrs["map"] = self.spec.name
-                f.attrs["episode_limit"] = self.episode_limit
-            os.replace(tmp, self.directory / f"chunk_{last:05d}.h5")
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with new_hdf5(self.directory / f"chunk_{last:05d}.h5") as f:
+            for name, value in arrays.items():
+                f.create_dataset(name, data=value, compression="gzip", compression_opts=4)
+            f.attrs["map"] = self.spec.name
+            f.attrs["episode_limit"] = self.episode_limit
         self._pending.clear()
 
     def close(self) -> None:

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
-if TYPE_CHECKING:
-    from rich.table import Table
+from rich.table import Table
 
+if TYPE_CHECKING:
     from hissd.envs.task_sets import TaskSet
     from hissd.evaluation import EvalResult
     from hissd.methods.base import Method
@@ -76,9 +76,28 @@ class Benchmark(ABC):
     def is_task(self, name: str) -> bool:
         """Whether ``name`` is one of its tasks."""
 
+    # the columns of `hissd tasks` after each task's name and split (its sizes), and those
+    # of them that hold words (left-justified; numbers are right-justified)
+    task_columns: ClassVar[tuple[str, ...]]
+    text_columns: ClassVar[frozenset[str]] = frozenset()
+    task_noun: ClassVar[str] = "task"  # what its tasks are called: SMAX's are maps
+
     @abstractmethod
+    def task_row(self, name: str) -> Sequence[str]:
+        """The :attr:`task_columns` of task ``name``, as text."""
+
     def tasks_table(self, task_set: TaskSet) -> Table:
         """The task set's tasks and sizes, as ``hissd tasks`` prints them."""
+        table = Table(title=f"task set {task_set.name} ({self.title})", title_justify="left")
+        # the names are what a user copies: never cut, whatever the terminal's width
+        table.add_column(self.task_noun, no_wrap=True, min_width=len(max(task_set.tasks, key=len)))
+        table.add_column("split")
+        for column in self.task_columns:
+            table.add_column(column, justify="left" if column in self.text_columns else "right")
+        for name in task_set.tasks:
+            split = "source" if task_set.is_source(name) else "unseen"
+            table.add_row(name, split, *self.task_row(name))
+        return table
 
     @abstractmethod
     def load_datasets(

@@ -9,8 +9,6 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from rich.table import Table
-
 from hissd.behavior.policies import DEFAULT_POLICY_DIR
 from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
 from hissd.config import apply_overrides
@@ -62,23 +60,15 @@ class MujocoBenchmark(Benchmark):
     def is_task(self, name: str) -> bool:
         return is_mujoco_task(name)
 
-    def tasks_table(self, task_set: TaskSet) -> Table:
-        table = Table(title=f"task set {task_set.name} ({self.title})", title_justify="left")
-        for column in ("task", "split", "agents", "disabled", "obs sizes", "state size",
-                       "action dims", "episode limit"):  # fmt: skip
-            # the names are what a user copies: never cut, whatever the terminal's width
-            table.add_column(column, justify="left" if column in ("task", "split", "disabled")
-                             else "right", no_wrap=column == "task",
-                             min_width=len(max(task_set.tasks, key=len))
-                             if column == "task" else None)  # fmt: skip
-        for spec in (get_mujoco_task(name) for name in task_set.tasks):
-            table.add_row(
-                spec.name, "source" if task_set.is_source(spec.name) else "unseen",
-                str(spec.num_agents), spec.disabled_name or "none",
+    task_columns: ClassVar[tuple[str, ...]] = ("agents", "disabled", "obs sizes", "state size",
+                                               "action dims", "episode limit")  # fmt: skip
+    text_columns: ClassVar[frozenset[str]] = frozenset({"disabled"})
+
+    def task_row(self, name: str) -> Sequence[str]:
+        spec = get_mujoco_task(name)
+        return [str(spec.num_agents), spec.disabled_name or "none",
                 "/".join(map(str, spec.obs_sizes)), str(spec.state_size),
-                "/".join(map(str, spec.action_dims)), str(spec.episode_limit),
-            )  # fmt: skip
-        return table
+                "/".join(map(str, spec.action_dims)), str(spec.episode_limit)]  # fmt: skip
 
     def load_datasets(
         self, task_set: TaskSet, quality: str, data_dir: str | os.PathLike[str],

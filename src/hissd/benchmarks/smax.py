@@ -10,8 +10,6 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from rich.table import Table
-
 from hissd.behavior.collect import DEFAULT_EPISODES, collect_quality
 from hissd.behavior.export import export_behavior
 from hissd.behavior.families import family_data_dir, family_policy_dir, require_family_policies
@@ -68,18 +66,14 @@ class SmaxBenchmark(Benchmark):
             return False
         return True
 
-    def tasks_table(self, task_set: TaskSet) -> Table:
-        table = Table(title=f"task set {task_set.name}", title_justify="left")
-        for column in ("map", "split", "allies", "enemies", "obs size", "state size", "actions"):
-            # the names are what a user copies: never cut, whatever the terminal's width
-            table.add_column(column, justify="left" if column in ("map", "split") else "right",
-                             no_wrap=column == "map", min_width=len(max(task_set.tasks, key=len))
-                             if column == "map" else None)  # fmt: skip
-        for spec in (get_map(name) for name in task_set.tasks):
-            table.add_row(spec.name, "source" if task_set.is_source(spec.name) else "unseen",
-                          str(spec.num_allies), str(spec.num_enemies), str(spec.obs_size),
-                          str(spec.state_size), str(spec.num_actions))  # fmt: skip
-        return table
+    task_noun: ClassVar[str] = "map"
+    task_columns: ClassVar[tuple[str, ...]] = ("allies", "enemies", "obs size", "state size",
+                                               "actions")  # fmt: skip
+
+    def task_row(self, name: str) -> Sequence[str]:
+        spec = get_map(name)
+        return [str(n) for n in (spec.num_allies, spec.num_enemies, spec.obs_size,
+                                 spec.state_size, spec.num_actions)]  # fmt: skip
 
     def load_datasets(
         self, task_set: TaskSet, quality: str, data_dir: str | os.PathLike[str],

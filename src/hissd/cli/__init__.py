@@ -36,7 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from hissd.compilation import use_persistent_cache
+    from hissd.locks import die_with_parent
 
+    die_with_parent()  # a run a sweep started ends with it
     args = build_parser().parse_args(argv)
     use_persistent_cache()  # a command after the first at the same shapes compiles less
     try:

@@ -56,11 +56,13 @@ def _results_from_summary(summary: dict, task_set) -> None:
 
 def cmd_report(args: argparse.Namespace) -> None:
     from hissd.experiments import load_runs, write_report
+    from hissd.runs import stopped_runs
 
     runs = load_runs(args.results)
     if not runs:
         raise UserError(f"{args.results}: no finished runs (no summary.json) under it")
-    paths = write_report(runs, args.out or args.results, reps=args.reps)
+    paths = write_report(runs, args.out or args.results, reps=args.reps,
+                         stopped=stopped_runs(args.results))  # fmt: skip
     print(paths["markdown"].read_text())
     print(f"wrote {', '.join(str(p) for p in paths.values())} ({len(runs)} runs)")
 
@@ -70,7 +72,8 @@ def cmd_sweep(args: argparse.Namespace) -> None:
     from hissd.data import QUALITIES
     from hissd.experiments import load_runs, write_report
     from hissd.experiments.grid import make_grid
-    from hissd.experiments.sweep import ensure_datasets, run_sweep
+    from hissd.experiments.sweep import RunsFailedError, ensure_datasets, run_sweep
+    from hissd.runs import stopped_runs
 
     qualities = list(QUALITIES) if args.qualities == "all" else names(args.qualities)
     chosen_seeds = seeds(args.seeds)
@@ -87,11 +90,18 @@ def cmd_sweep(args: argparse.Namespace) -> None:
                   "qualities": qualities, "seeds": chosen_seeds, "config": args.config,
                   "overrides": list(args.overrides), "family": args.family,
                   "data": directory}  # fmt: skip
-    run_sweep(specs, results, directory, lanes=args.lanes, ray_address=args.ray,
-              sweep_info=sweep_info, allow_other_data=args.allow_other_data)  # fmt: skip
-    if not args.no_report:
-        paths = write_report(load_runs(results), results)
+    failure = None
+    try:
+        run_sweep(specs, results, directory, lanes=args.lanes, ray_address=args.ray,
+                  sweep_info=sweep_info, allow_other_data=args.allow_other_data)  # fmt: skip
+    except RunsFailedError as error:  # the report still shows the others, and lists these
+        failure = error
+    runs = load_runs(results)
+    if not args.no_report and runs:
+        paths = write_report(runs, results, stopped=stopped_runs(results))
         screen.print(f"report: {paths['markdown']}")
+    if failure is not None:
+        raise failure
 
 
 def cmd_demo(args: argparse.Namespace) -> None:

@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import contextlib
+import io
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +19,7 @@ from hissd.data.errors import (
     DatasetNotFoundError,
     MissingFieldError,
 )
+from hissd.io import atomic_write_bytes
 
 # Filter settings by name, for the writers (hissd.data.hdf5.write_dataset,
 # hissd.mamujoco.data.write_continuous_dataset) and benchmarks/dataset_io.py.
@@ -61,6 +64,24 @@ class ReadingErrors:
                 self.path, self.field, f"expected readable HDF5, {what} failed: {error}"
             ) from error
         return False
+
+
+@contextlib.contextmanager
+def new_hdf5(path: str | Path, **options: Any) -> Iterator[h5py.File]:
+    """A new HDF5 file to fill in the block, built in memory and written to ``path``
+    atomically when the block ends (``options``: ``h5py.File``'s, e.g. ``libver``).
+
+    Why in memory: the HDF5 library, meeting a full disk or a file-size limit in the
+    middle of a file, can leave its state broken and crash the process on close (a
+    segmentation fault, seen under ``ulimit -f``). Writing the finished bytes in one
+    :func:`~hissd.io.atomic_write_bytes` turns any such failure into one
+    :class:`~hissd.errors.WriteError` naming the path and the cause, with nothing left
+    under the final name. The files are compressed, so memory holds their compressed size.
+    """
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w", **options) as handle:
+        yield handle
+    atomic_write_bytes(path, buffer.getbuffer())
 
 
 def open_hdf5(path: Path) -> h5py.File:

@@ -47,13 +47,13 @@ from hissd.data.h5files import (
     COMPRESSIONS,
     PADDED_STEPS_ATTR,
     ReadingErrors,
+    new_hdf5,
     open_hdf5,
     require_fields,
 )
 from hissd.data.info import DatasetInfo, attr_text, fixed_text, info_from_attrs, info_to_attrs
 from hissd.data.pymarl import infer_task_quality, read_pymarl_dir
 from hissd.envs.maps import UnknownMapError, get_map
-from hissd.io import temporary_sibling
 from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
 if TYPE_CHECKING:
@@ -133,10 +133,7 @@ def write_dataset(
     )
     # libver v110+: superblock, object headers and chunk indexes carry checksums, so a
     # damaged header is detected as well as a damaged chunk.
-    with (
-        temporary_sibling(path) as temporary,
-        h5py.File(temporary, "w-", libver=("v110", "latest")) as handle,
-    ):
+    with new_hdf5(path, libver=("v110", "latest")) as handle:
         for name, array in data.arrays().items():
             dataset = handle.create_dataset(
                 name, data=array, fletcher32=True, **COMPRESSIONS[compression]

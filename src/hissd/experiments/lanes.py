@@ -32,6 +32,7 @@ from typing import Any
 
 from hissd.cores import available_cores
 from hissd.experiments.grid import RunSpec, SweepError
+from hissd.locks import PARENT_ENV
 
 Outcome = tuple[int, float]  # (exit status, wall seconds)
 
@@ -43,7 +44,9 @@ def _run_command(
     """Run ``argv`` with stdout and stderr appended to ``log``, pinned to ``cores``; call
     ``on_spawn`` with its pid, and ``poll`` about once a second while it runs."""
     log.parent.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # the run dies with this process (hissd.locks.die_with_parent): a sweep killed and
+    # started again finds none of its runs still training
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
     started = time.perf_counter()
     with open(log, "ab") as out:
         out.write(f"$ {' '.join(argv)}\n".encode())
@@ -65,6 +68,24 @@ def _run_command(
                 process.kill()
                 process.wait()
     return process.returncode, time.perf_counter() - started
+
+
+def failure(code: int, log: Path) -> dict[str, str]:
+    """``{"error": line}`` of a run that failed: the last ``hissd: error:`` line of its
+    log (the trainer's one-line reason), else its exit status; ``{}`` for a run that
+    finished."""
+    if code == 0:
+        return {}
+    try:
+        lines = Path(log).read_text(errors="replace").splitlines()
+    except OSError:
+        lines = []
+    errors = [line.removeprefix(ERROR_PREFIX) for line in lines if line.startswith(ERROR_PREFIX)]
+    killed = f"killed by signal {-code}" if code < 0 else f"exit status {code}"
+    return {"error": errors[-1] if errors else f"{killed}, see {log}"}
+
+
+ERROR_PREFIX = "hissd: error: "
 
 
 def _set_process_affinity(pid: int, cores: set[int]) -> None:
@@ -156,7 +177,7 @@ def _run_local(jobs: list[Job], lanes: int, report: Report) -> None:
             for pid in pids:
                 lending.finished(pid)
             report(spec, "finished" if code == 0 else "failed",
-                   {"returncode": code, "wall_s": wall})  # fmt: skip
+                   {"returncode": code, "wall_s": wall, **failure(code, log)})  # fmt: skip
 
     threads = [threading.Thread(target=lane, args=(i,), daemon=True) for i in range(lanes)]
     for thread in threads:
@@ -197,4 +218,5 @@ def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
             report(spec, "failed", {"returncode": -1, "worker": f"ray: {e}"})
             continue
         report(spec, "finished" if code == 0 else "failed",
-               {"returncode": code, "wall_s": wall, "worker": f"ray node {node}"})  # fmt: skip
+               {"returncode": code, "wall_s": wall, "worker": f"ray node {node}",
+                **failure(code, log)})  # fmt: skip

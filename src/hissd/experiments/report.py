@@ -331,9 +331,25 @@ def _told_apart(runs: Sequence[RunResult]) -> list[RunResult]:
     return distinguish_settings(runs, defaults)
 
 
-def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) -> dict[str, Path]:
+def stopped_section(stopped: Sequence[dict]) -> str:
+    """The report's list of runs that did not finish (a NaN or an infinity stopped them):
+    none of their numbers is in the tables above."""
+    lines = [f"\n## Runs that stopped before the end ({len(stopped)}, not in the tables)\n",
+             "| run | method | update | not finite | last finite checkpoint |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for r in stopped:
+        kept = r.get("checkpoint")
+        lines.append(f"| {r['path']} | {r.get('method', '?')} | {r.get('update', '?')} "
+                     f"| {r.get('term', '?')} | {'none' if kept is None else kept} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
+                 stopped: Sequence[dict] = ()) -> dict[str, Path]:  # fmt: skip
     """Write ``report.md``, ``report.json``, ``marl_eval.json`` and one learning-curve PNG per
-    (task set, quality) into ``out``; return the paths by kind."""
+    (task set, quality) into ``out``; return the paths by kind. ``stopped``: the records
+    of runs that stopped at a non-finite value (:func:`hissd.runs.stopped_runs`), listed
+    under the tables, never averaged."""
     runs = _told_apart(runs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -347,6 +363,9 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000) 
         figures[(set_name, quality)] = name
         paths[f"curves {set_name}/{quality}"] = out / name
     markdown, data = _report(runs, reps, figures)  # runs told apart above, once
+    if stopped:
+        markdown += stopped_section(stopped)
+        data = {**data, "stopped": list(stopped)}
     paths["markdown"] = atomic_write_text(out / "report.md", markdown)
     paths["json"] = write_json(out / "report.json", {**data, "provenance": provenance()})
     paths["marl-eval"] = write_json(out / "marl_eval.json", to_marl_eval(runs))

@@ -36,15 +36,18 @@ from hissd.errors import HissdError
 from hissd.experiments.grid import RunSpec, SweepError
 from hissd.experiments.lanes import Job, _run_local, _run_ray
 from hissd.io import provenance, write_json
+from hissd.locks import one_writer
 from hissd.methods import build
 from hissd.progress import progress_bar
 from hissd.runs import (
+    STOPPED,
     SUMMARY,
     checkpoint_record_path,
     config_differences,
     jsonable_config,
     last_step,
     read_checkpoint_record,
+    read_json,
     run_status,
 )
 from hissd.training import config_defaults
@@ -131,6 +134,11 @@ def _changed_datasets(recorded: dict[str, str], data_dir: str, quality: str) -> 
     return changed
 
 
+class RunsFailedError(SweepError):
+    """Runs of a sweep failed (each had its turn; the others finished or are resumable):
+    the reasons are in the manifest."""
+
+
 @dataclass
 class RunRecord:
     """What the manifest says about one run."""
@@ -147,6 +155,7 @@ class RunRecord:
     wall_s: float | None = None
     returncode: int | None = None
     worker: str | None = None
+    error: str | None = None  # a failed run's one-line reason
 
 
 class Manifest:
@@ -219,6 +228,7 @@ def ensure_datasets(specs: Iterable[RunSpec], data_dir: str, policy_dir: str | P
             console.print(f"collected {path}")
 
 
+@one_writer("sweep", "results")
 def run_sweep(
     specs: Sequence[RunSpec],
     results: str | Path,
@@ -259,6 +269,10 @@ def run_sweep(
         )  # fmt: skip
         updates[spec.name] = train_config.updates
         status = run_status(run_dir)
+        error = None
+        if status == "stopped":  # at a non-finite value: it would stop there again
+            status = "failed"
+            error = read_json(run_dir / STOPPED, "record of a stopped run").get("message")
         if status == "finished":
             _check_finished_config(spec, run_dir, method, train_config,
                                    None if allow_other_data else data_dir)  # fmt: skip
@@ -273,8 +287,8 @@ def run_sweep(
         log = run_dir / TRAIN_LOG
         records[spec.name] = RunRecord(spec.name, spec.method, spec.task_set, spec.quality,
                                        spec.seed, status, str(log.relative_to(results)),
-                                       argv)  # fmt: skip
-        if status != "finished":
+                                       argv, error=error)  # fmt: skip
+        if status not in ("finished", "failed"):
             jobs.append((spec, argv, log.resolve()))
     executor = f"ray {ray_address}" if ray_address else f"local, {lanes} lane(s), one core each"
     info = {**(sweep_info or {}), "executor": executor, "data_dir": data_dir}
@@ -320,6 +334,7 @@ def run_sweep(
                 _run_local(jobs, lanes, report)
     failed = [r for r in records.values() if r.status == "failed"]
     if failed:
-        logs = ", ".join(str(results / r.log) for r in failed)
-        raise SweepError(f"{len(failed)} of {len(specs)} runs failed; see {logs}")
+        first = failed[0].error or f"see {results / failed[0].log}"
+        raise RunsFailedError(f"{len(failed)} of {len(specs)} runs failed (their reasons are in "
+                         f"{results / MANIFEST}); {failed[0].name}: {first}")  # fmt: skip
     return read_manifest(results)

@@ -39,7 +39,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import h5py
 import numpy as np
 
 from hissd.data.catalog import dataset_path
@@ -64,12 +63,12 @@ from hissd.data.h5files import (
     COMPRESSIONS,
     PADDED_STEPS_ATTR,
     ReadingErrors,
+    new_hdf5,
     open_hdf5,
     require_fields,
 )
 from hissd.data.info import DatasetInfo, attr_text, fixed_text, info_from_attrs, info_to_attrs
 from hissd.envs.task_sets import TaskSet, get_task_set
-from hissd.io import temporary_sibling
 from hissd.layouts import MAMUJOCO_LAYOUT
 from hissd.mamujoco.env import MujocoTaskSpec, UnknownMujocoTaskError, get_mujoco_task
 
@@ -337,10 +336,7 @@ def write_continuous_dataset(
     checksum, per_field = field_checksums(data.arrays(), FIELDS)
     info = dataclasses.replace(info, summary=DatasetSummary.of(data, win_known=False),
                                win_known=False, checksum=checksum, source=str(path))  # fmt: skip
-    with (
-        temporary_sibling(path) as temporary,
-        h5py.File(temporary, "w-", libver=("v110", "latest")) as handle,
-    ):
+    with new_hdf5(path, libver=("v110", "latest")) as handle:
         for name, array in data.arrays().items():
             dataset = handle.create_dataset(name, data=array, fletcher32=True,
                                             **COMPRESSIONS[compression])  # fmt: skip

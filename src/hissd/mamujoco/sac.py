@@ -66,7 +66,9 @@ import numpy as np
 from flax import serialization
 
 from hissd.errors import HissdError
+from hissd.finite import STATE_TERM, first_nonfinite_row, refuse_stopped, stop_run, tree_is_finite
 from hissd.io import atomic_write_bytes, provenance, write_json
+from hissd.locks import one_writer
 from hissd.mamujoco.env import MujocoTaskSpec, get_mujoco_task
 from hissd.mamujoco.evaluation import SyncEpisodes, make_actor, run_episodes
 from hissd.mamujoco.sac_checkpoints import save_checkpoint
@@ -78,6 +80,7 @@ from hissd.runs import (
     CONFIG,
     EVALUATIONS,
     METRICS,
+    STOPPED,
     SUMMARY,
     append_jsonl,
     check_same_run,
@@ -132,6 +135,7 @@ def round_seeds(seed: int, round_index: int, num_envs: int) -> list[int]:
     return [int(s) for s in sequence.generate_state(num_envs, np.uint32)]
 
 
+@one_writer("run", "run_dir")
 def train(
     config: SACConfig,
     run_dir: str | Path,
@@ -150,6 +154,7 @@ def train(
     state = init_state(dataclasses.replace(config, init_from=None) if resuming else config,
                        geometry)  # fmt: skip
     if resuming:
+        refuse_stopped(run_dir)
         recorded = read_json(run_dir / CONFIG, "behaviour run config")["config"]
         _check_same_run(recorded, config, run_dir)
         try:
@@ -159,8 +164,10 @@ def train(
     else:
         write_json(run_dir / CONFIG,
                    {"config": dataclasses.asdict(config), "provenance": provenance()})  # fmt: skip
-        remove_logs(run_dir, SUMMARY)
+        remove_logs(run_dir, SUMMARY, STOPPED)
     truncate_logs(run_dir, int(state.rounds), key="round")
+    # the env steps of the last checkpoint (the resume file is written with each one)
+    saved = int(state.rounds) * config.num_envs * config.episode_limit if resuming else None
     learn, explore = _programs(_program_key(config), spec, geometry)
     envs = SyncEpisodes(spec, config.num_envs)
     eval_actors: dict = {}
@@ -199,6 +206,8 @@ def train(
                     if (t + 1) % chunk_len == 0:
                         state, m = learn(state, {k: jnp.asarray(v) for k, v in chunk.items()})
                         metrics.append(m)
+                        # before MuJoCo is stepped with the new actor's actions
+                        _stop_if_nonfinite(run_dir, state, m, saved, resume_path)
                 state = state.replace(rounds=jnp.int32(r + 1))
                 env_steps = (r + 1) * n * limit
                 wall = time.perf_counter() - started
@@ -216,6 +225,7 @@ def train(
                               "train_return": float(np.mean(returns)), "wall_s": wall}
                 save_checkpoint(run_dir, state, config, env_steps, evaluation)
                 atomic_write_bytes(resume_path, serialization.to_bytes(jax.device_get(state)))
+                saved = env_steps
                 append_jsonl(run_dir / EVALUATIONS, evaluation)
                 bar.update(job, description=f"sac {spec.name} return "
                                             f"{evaluation['sampled_return']:,.0f}")  # fmt: skip
@@ -225,6 +235,16 @@ def train(
     finally:
         envs.close()
     return write_summary(run_dir, config)
+
+
+def _stop_if_nonfinite(run_dir: Path, state: Any, metrics: dict, saved: int | None,
+                       resume_path: Path) -> None:  # fmt: skip
+    """Stop at a learning step whose losses or new parameters hold a NaN or an infinity."""
+    bad = first_nonfinite_row({k: [v] for k, v in jax.device_get(metrics).items()})
+    if bad is None and bool(tree_is_finite((state.actor, state.critic))):
+        return
+    kept = None if saved is None else f"{saved} env steps in {resume_path}"
+    stop_run(run_dir, "SAC", int(state.updates), bad[1] if bad else STATE_TERM, kept)
 
 
 def _empty_chunk(rows: int, state_size: int, action_size: int) -> dict[str, np.ndarray]:
