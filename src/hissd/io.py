@@ -64,6 +64,31 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return path
 
 
+def atomic_write_files(files: dict[Path, bytes]) -> None:
+    """Write several files that belong together (a checkpoint's state and its record):
+    every temporary file is written in full first (where a full disk fails, leaving the
+    old files as they were), then each is renamed onto its name, in the order given."""
+    temporaries = []
+    try:
+        for path, data in files.items():
+            with writing(path):
+                path.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp",
+                                           dir=path.parent)  # fmt: skip
+                temporaries.append(tmp)
+                os.fchmod(fd, 0o666 & ~umask())
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data)
+                    f.flush()
+                    os.fsync(f.fileno())
+        for path, tmp in zip(files, temporaries, strict=True):
+            with writing(path):
+                os.replace(tmp, path)
+    finally:
+        for tmp in temporaries:
+            Path(tmp).unlink(missing_ok=True)
+
+
 def umask() -> int:
     """The process's file-creation mask (read without changing it)."""
     mask = os.umask(0)

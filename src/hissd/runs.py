@@ -21,6 +21,7 @@ statistics, plots and marl-eval export read from a finished offline run.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -32,7 +33,12 @@ import numpy as np
 from flax import serialization
 
 from hissd.errors import HissdError
-from hissd.io import atomic_write_bytes, atomic_write_text, to_json, write_json, writing
+from hissd.io import (
+    atomic_write_files,
+    atomic_write_text,
+    to_json,
+    writing,
+)
 
 CONFIG = "config.json"
 SUMMARY = "summary.json"
@@ -133,13 +139,17 @@ def save_checkpoint(
     run_dir: Path, state: Any, step: int, record: dict, wall_s: float | None = None
 ) -> None:
     """The training state as a msgpack tree and its JSON record (configs + step, and the
-    training time of the ``step`` updates so far: a resumed run's time goes on from it),
-    each written atomically (the state first: a record never points at a missing state)."""
+    training time of the ``step`` updates so far: a resumed run's time goes on from it).
+    Both are written in full before either replaces the previous checkpoint's (a full
+    disk leaves that one whole), the state first; the record holds the state's sha256, so
+    a kill between the two renames is found on loading, not resumed from the wrong step."""
     path = Path(run_dir) / CHECKPOINT
-    atomic_write_bytes(path, serialization.to_bytes(jax.device_get(state)))
+    data = serialization.to_bytes(jax.device_get(state))
     timing = {} if wall_s is None else {"wall_s": wall_s}
-    write_json(checkpoint_record_path(run_dir),
-               {**record, "step": step, "state_format": STATE_FORMAT, **timing})  # fmt: skip
+    meta = {**record, "step": step, "state_format": STATE_FORMAT,
+            "state_sha256": hashlib.sha256(data).hexdigest(), **timing}  # fmt: skip
+    atomic_write_files({path: data, checkpoint_record_path(run_dir): (to_json(meta, indent=2)
+                                                                      + "\n").encode()})
 
 
 def checkpoint_record_path(run_dir: Path) -> Path:
@@ -214,9 +224,15 @@ def load_checkpoint(
             )
     path = run_dir / CHECKPOINT
     try:
-        state = serialization.from_bytes(template, path.read_bytes())
+        data = path.read_bytes()
+        state = serialization.from_bytes(template, data)
     except (OSError, ValueError, KeyError) as e:
         raise HissdError(f"{path}: cannot restore the training state ({e})") from None
+    recorded = meta.get("state_sha256")  # records before the field: not checked
+    if recorded and hashlib.sha256(data).hexdigest() != recorded:
+        raise HissdError(f"{meta_path}: field 'state_sha256' does not match {path} (the run was "
+                         "killed between writing the two; its last update is lost): start the "
+                         "run over")  # fmt: skip
     return state, int(meta["step"])
 
 
