@@ -30,13 +30,25 @@ save_run_state() {
     echo "finished $saved"
   elif [[ -f "$run/checkpoint.json" ]]; then
     mkdir -p "$saved"
-    cp "$run/checkpoint.msgpack" "$saved/" && cp "$run/checkpoint.json" "$saved/"
+    # the trainer may write its next checkpoint between the two copies: copy again until
+    # the record's state_sha256 is the copied tree's (records before the field: once)
+    for _ in 1 2 3 4 5; do
+      cp "$run/checkpoint.msgpack" "$saved/" && cp "$run/checkpoint.json" "$saved/"
+      checkpoint_consistent "$saved" && break
+    done
     for f in config.json metrics.jsonl evaluations.jsonl; do
       [[ -f "$run/$f" ]] && cp "$run/$f" "$saved/"
     done
     echo "checkpoint at update $(checkpoint_step "$saved") $saved"
   fi
   return 0
+}
+
+checkpoint_consistent() {  # whether a directory's checkpoint tree is the one its record names
+  python -c 'import hashlib, json, pathlib, sys
+d = pathlib.Path(sys.argv[1])
+want = json.loads((d / "checkpoint.json").read_text()).get("state_sha256")
+sys.exit(0 if want in (None, hashlib.sha256((d / "checkpoint.msgpack").read_bytes()).hexdigest()) else 1)' "$1"
 }
 
 checkpoint_step() {  # the update a run directory's checkpoint was written at (0: none)

@@ -431,7 +431,7 @@ def test_a_sweep_killed_again_and_again_ends_bit_identical(tmp_path, smax_data, 
     # directory free
     made += _kill_storm(argv(killed), runs, "seed1/checkpoint.json", 1, child_env, seed=1,
                         group=False)  # fmt: skip
-    assert made >= 2
+    assert made == 3
     for seed in (0, 1):
         a, b = whole / f"bc-t/marine-hard/expert/seed{seed}", runs / f"seed{seed}"
         assert (a / CHECKPOINT).read_bytes() == (b / CHECKPOINT).read_bytes(), seed
@@ -466,3 +466,19 @@ def test_a_behaviour_learner_killed_five_times_ends_bit_identical(tmp_path, chil
     assert ckpts == sorted(p.name for p in killed.glob("ckpt_*.msgpack"))
     for name in ckpts:
         assert (whole / name).read_bytes() == (killed / name).read_bytes(), name
+
+
+def test_the_robustness_page_names_these_tests_and_counts_its_rows():
+    """docs/robustness.md stays true: every test it names is here, its table has as many
+    rows as its count says, and the kills it counts are the ones these tests make."""
+    import re
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "robustness.md").read_text()
+    named = set(re.findall(r"`(test_[a-z0-9_]+)`", page))
+    here = {name for name in globals() if name.startswith("test_")}
+    assert named and named <= here, named - here
+    table = page.split("## What we tried and what happened")[1].split("\n\n")[1]
+    rows = [line for line in table.splitlines() if line.startswith("| ")][1:]  # the header
+    flat = " ".join(page.split())
+    assert f"**Counts**: {len(rows)} failure cases tried here" in flat
+    assert "13 SIGKILLs survived per suite run (3 of a sweep, 5 of PPO, 5 of SAC)" in flat

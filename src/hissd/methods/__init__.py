@@ -158,8 +158,10 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
          "lr": 1e-3},
     ),
     # `hissd demo`: the small preset for 300 updates, evaluated every 100. HiSSD pinned to
-    # one core beside BC-t on the other: 0.25 updates/s once compiled, its run 26.6 min
-    # with compilation and three evaluations of the 12 tasks (the whole demo 31 min).
+    # one core beside BC-t on the other, on the independent family's expert data: 1.35 s
+    # per update once compiled, its run 10.4 min with compilation and three evaluations of
+    # the 12 tasks (the whole demo 11.2 min; on the shared family's longer episodes 0.25
+    # updates/s and 31 min, docs/demo.md).
     "demo": (
         TrainConfig(updates=300, batch_per_task=8, eval_every=100, checkpoint_every=50),
         {"dim": 32, "mlp_dim": 64, "contrastive_samples": 32, "pretrain_updates": 90,

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The paper's SMAC grid on the independent family's data (issue 37): HiSSD, BC-t, BC-r,
+# ODIS and UPDeT-m at the small preset, at all four qualities of one task set, through
+# `hissd sweep --family independent` (missing datasets are collected first).
+#   scripts/run_smac_grid.sh TASK_SET [SEEDS] [CORE|both] [--save]
+# e.g. scripts/run_smac_grid.sh marine-hard 5 both. Runs: runs/smac-grid/TASK_SET/ (the
+# sweep's results directory). Finished runs' records are copied to the committed
+# results/smac-grid/TASK_SET/, unfinished runs' last checkpoints to
+# results/in-progress/smac-grid/TASK_SET/; both are restored on a fresh clone, so the grid
+# goes on across sessions. Marine-Hard's seeds 0-2 of HiSSD, BC-t and ODIS at expert and
+# medium are results/small-marine-hard-independent/ (issue 34: same preset, data and
+# seeds): restored as finished, never trained again. --save: only the copy, while the
+# sweep runs in another process. Cost on this CPU (Marine-Hard, one run per core): HiSSD
+# 10-19 min, ODIS 5-8, UPDeT-m and BC-r/BC-t 3-8 per run.
+set -euo pipefail
+. "$(dirname "$0")/common.sh"
+task_set=${1:?usage: $0 TASK_SET [SEEDS] [CORE|both] [--save]}
+seeds=${2:-5}
+core=${3:-both}
+sweep=runs/smac-grid/$task_set
+kept=results/smac-grid/$task_set
+saved=results/in-progress/smac-grid/$task_set
+save() {
+  local config run rel
+  for config in $(find "$sweep" -path "*/seed*/config.json" 2>/dev/null | sort); do
+    run=$(dirname "$config") rel=${run#"$sweep"/}
+    [[ $(basename "$run") =~ ^seed[0-9]+$ ]] || continue
+    if [[ -f "$run/summary.json" ]]; then
+      copy_run_records "$run" "$kept/$rel" && rm -rf "${saved:?}/$rel"
+    else
+      save_run_state "$run" "$saved/$rel"
+    fi
+  done
+}
+if [[ ${4:-} == --save ]]; then save; exit 0; fi
+mkdir -p "$sweep" "$kept"
+restore_runs "$saved" "$sweep"
+restore_runs "$kept" "$sweep"
+[[ $task_set == marine-hard ]] && restore_runs results/small-marine-hard-independent "$sweep"
+if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+"${pin[@]}" hissd sweep --family independent --methods hissd,bc-t,bc-r,odis,updet-m \
+  --task-sets "$task_set" --qualities expert,medium,medium-expert,medium-replay \
+  --seeds "$seeds" --config small --results "$sweep" --no-report "${lanes[@]}" || true
+save
+"${pin[@]}" hissd report "$kept"
