@@ -2,7 +2,7 @@
 # The paper's SMAC grid on the independent family's data (issue 37): HiSSD, BC-t, BC-r,
 # ODIS and UPDeT-m at the small preset, at all four qualities of one task set, through
 # `hissd sweep --family independent` (missing datasets are collected first).
-#   scripts/run_smac_grid.sh TASK_SET [SEEDS] [CORE|both] [--save]
+#   [METHODS=a,b] scripts/run_smac_grid.sh TASK_SET [SEEDS] [CORE|both] [--save]
 # e.g. scripts/run_smac_grid.sh marine-hard 5 both. Runs: runs/smac-grid/TASK_SET/ (the
 # sweep's results directory). Finished runs' records are copied to the committed
 # results/smac-grid/TASK_SET/, unfinished runs' last checkpoints to
@@ -38,7 +38,7 @@ restore_runs "$saved" "$sweep"
 restore_runs "$kept" "$sweep"
 [[ $task_set == marine-hard ]] && restore_runs results/small-marine-hard-independent "$sweep"
 if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
-"${pin[@]}" hissd sweep --family independent --methods hissd,bc-t,bc-r,odis,updet-m \
+"${pin[@]}" hissd sweep --family independent --methods "${METHODS:-hissd,bc-t,bc-r,odis,updet-m}" \
   --task-sets "$task_set" --qualities expert,medium,medium-expert,medium-replay \
   --seeds "$seeds" --config small --results "$sweep" --no-report "${lanes[@]}" || true
 save
