@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import hashlib
 import json
 import math
 import os
@@ -201,15 +202,31 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def cpu_features() -> str:
+    """A short digest of the processor's instruction-set flags (``/proc/cpuinfo``), or
+    ``""``: virtual machines may name every processor generation alike ("AMD EPYC"), and
+    XLA compiles for the flags, so they tell apart machines that round differently."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                flags = " ".join(sorted(line.partition(":")[2].split()))
+                return hashlib.sha256(flags.encode()).hexdigest()[:8]
+    except OSError:
+        pass
+    return ""
+
+
 def collection_machine() -> str:
     """Where episodes were played, as a dataset's ``extras['collected_on']`` records it:
-    the CPU model, the architecture and the jaxlib build (bit-for-bit reproducible only
-    on the same)."""
+    the CPU model, its instruction-set digest (:func:`cpu_features`), the architecture
+    and the jaxlib build (bit-for-bit reproducible only on the same)."""
     try:
         jaxlib = "jaxlib " + metadata.version("jaxlib")
     except metadata.PackageNotFoundError:
         jaxlib = "jaxlib not installed"
-    return f"{cpu_model()}, {platform.machine()}, {jaxlib}"
+    features = cpu_features()
+    flags = f", cpu flags {features}" if features else ""
+    return f"{cpu_model()}{flags}, {platform.machine()}, {jaxlib}"
 
 
 def provenance() -> dict[str, Any]:
