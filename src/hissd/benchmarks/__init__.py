@@ -79,13 +79,14 @@ def read_dataset(
         DatasetError: a missing, unreadable or corrupt file, or one of an unknown layout.
     """
     path = Path(path)
-    with open_hdf5(path) as handle, ReadingErrors(path):
-        layout = attr_text(handle.attrs.get("layout", "")) or PYMARL_LAYOUT  # authors': none
-    try:
-        benchmark = benchmark_of_layout(layout)
-    except HissdError as error:
-        raise LayoutMismatchError(path, "layout", str(error)) from None
-    return benchmark.read_dataset(path, spec, verify)
+    with open_hdf5(path) as handle:
+        with ReadingErrors(path):
+            layout = attr_text(handle.attrs.get("layout", "")) or PYMARL_LAYOUT  # authors'
+        try:
+            benchmark = benchmark_of_layout(layout)
+        except HissdError as error:
+            raise LayoutMismatchError(path, "layout", str(error)) from None
+        return benchmark.read_open(handle, path, spec, verify)
 
 
 def score_display(task_set: TaskSet | str) -> tuple[float, str]:

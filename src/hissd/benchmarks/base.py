@@ -18,7 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
+import h5py
 from rich.table import Table
+
+from hissd.data.h5files import open_hdf5
 
 if TYPE_CHECKING:
     from hissd.envs.task_sets import TaskSet
@@ -110,11 +113,20 @@ class Benchmark(ABC):
     # the arrays of one of its datasets and their shapes (the checksum covers them)
     dataset_fields: ClassVar[dict[str, tuple]]
 
-    @abstractmethod
     def read_dataset(self, path: str | os.PathLike[str], spec: Any = None,
                      verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
         """``(episodes, DatasetInfo)`` of one of its dataset files, read strictly (against
         ``spec``, default the file's own task) and its checksum verified (``verify``)."""
+        path = Path(path)
+        with open_hdf5(path) as handle:
+            return self.read_open(handle, path, spec, verify)
+
+    @abstractmethod
+    def read_open(self, handle: h5py.File, path: Path, spec: Any = None,
+                  verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
+        """:meth:`read_dataset` of ``path``, already open as ``handle`` (one open per
+        file, also for :func:`hissd.benchmarks.read_dataset`, which opens it to see its
+        layout)."""
 
     @abstractmethod
     def make_sampler(self, datasets: Datasets, batch_per_task: int) -> Sampler:

@@ -9,6 +9,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
+import h5py
+
 from hissd.behavior.policies import DEFAULT_POLICY_DIR
 from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
 from hissd.config import apply_overrides
@@ -24,8 +26,8 @@ from hissd.mamujoco.collect import (
 from hissd.mamujoco.data import (
     FIELDS,
     MUJOCO_QUALITIES,
-    read_continuous_dataset,
     read_mujoco_datasets,
+    read_open_continuous_dataset,
 )
 from hissd.mamujoco.env import MujocoTaskSpec, get_mujoco_task, is_mujoco_task
 from hissd.mamujoco.evaluation import evaluate_mujoco_tasks, make_actor
@@ -78,9 +80,9 @@ class MujocoBenchmark(Benchmark):
 
     dataset_fields: ClassVar[dict[str, tuple]] = FIELDS
 
-    def read_dataset(self, path: str | os.PathLike[str], spec: Any = None,
-                     verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
-        return read_continuous_dataset(path, spec, verify)
+    def read_open(self, handle: h5py.File, path: Path, spec: Any = None,
+                  verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
+        return read_open_continuous_dataset(handle, path, spec, verify)
 
     def make_sampler(self, datasets: Datasets, batch_per_task: int) -> TransitionSampler:
         return TransitionSampler(datasets, batch_per_task)

@@ -10,6 +10,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
+import h5py
+
 from hissd.behavior.collect import DEFAULT_EPISODES, collect_quality
 from hissd.behavior.export import export_behavior
 from hissd.behavior.families import family_data_dir, family_policy_dir, require_family_policies
@@ -22,7 +24,7 @@ from hissd.benchmarks.base import Benchmark, Datasets, Score, TaskEvaluator
 from hissd.config import apply_overrides
 from hissd.data.catalog import DATA_FORMATS, read_smax_datasets
 from hissd.data.episodes import FIELDS, QUALITIES
-from hissd.data.hdf5 import read_dataset
+from hissd.data.hdf5 import read_open_dataset
 from hissd.data.sampler import MultiTaskSampler, example_batch
 from hissd.envs.maps import MapSpec, UnknownMapError, get_map
 from hissd.envs.smac_maps import get_smac_map
@@ -83,9 +85,9 @@ class SmaxBenchmark(Benchmark):
 
     dataset_fields: ClassVar[dict[str, tuple]] = FIELDS
 
-    def read_dataset(self, path: str | os.PathLike[str], spec: Any = None,
-                     verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
-        return read_dataset(path, spec, verify)
+    def read_open(self, handle: h5py.File, path: Path, spec: Any = None,
+                  verify: bool = True) -> tuple[Any, Any]:  # fmt: skip
+        return read_open_dataset(handle, path, spec, verify)
 
     def make_sampler(self, datasets: Datasets, batch_per_task: int) -> MultiTaskSampler:
         return MultiTaskSampler(datasets, batch_per_task)

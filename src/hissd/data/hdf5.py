@@ -212,9 +212,17 @@ def read_dataset(
         DatasetError: a subclass naming the file and the field, see the module docstring.
     """
     path = Path(path)
-    # One open for our SMAX files; the authors' files, told apart by having no attributes,
-    # are read again by their own reader.
-    with open_hdf5(path) as handle, ReadingErrors(path) as reading:
+    with open_hdf5(path) as handle:
+        return read_open_dataset(handle, path, spec, verify)
+
+
+def read_open_dataset(
+    handle: h5py.File, path: Path, spec: MapSpec | SmacMapSpec | None = None,
+    verify: bool = True,
+) -> tuple[EpisodeData, DatasetInfo]:  # fmt: skip
+    """:func:`read_dataset` of the file ``path``, already open as ``handle`` (a reader
+    that opened it to see its layout reads it without opening it again)."""
+    with ReadingErrors(path) as reading:
         attrs = dict(handle.attrs)
         authors = not attrs  # the authors' part files carry no attributes at all
         layout = attr_text(attrs.get("layout", ""))
@@ -226,6 +234,7 @@ def read_dataset(
             )  # fmt: skip
         if not authors:
             return _read_smax(handle, attrs, path, spec, verify, reading)
+    # the authors' files, told apart by having no attributes, are read by their own reader
     if spec is not None:
         task, quality = infer_task_quality(path.parent)
         info = DatasetInfo(task, quality, layout=PYMARL_LAYOUT, source=str(path))

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import h5py
 import numpy as np
 
 from hissd.data.catalog import dataset_path
@@ -361,9 +362,18 @@ def read_continuous_dataset(
         DatasetError: a subclass naming the file and the field.
     """
     path = Path(path)
+    with open_hdf5(path) as handle:
+        return read_open_continuous_dataset(handle, path, spec, verify)
+
+
+def read_open_continuous_dataset(
+    handle: h5py.File, path: Path, spec: MujocoTaskSpec | str | None = None,
+    verify: bool = True,
+) -> tuple[ContinuousEpisodeData, DatasetInfo]:  # fmt: skip
+    """:func:`read_continuous_dataset` of the file ``path``, already open as ``handle``."""
     if isinstance(spec, str):
         spec = get_mujoco_task(spec)
-    with open_hdf5(path) as handle, ReadingErrors(path) as reading:
+    with ReadingErrors(path) as reading:
         info = info_from_attrs(dict(handle.attrs), path)
         if info.layout != MAMUJOCO_LAYOUT:
             task = f" for MaMuJoCo task {spec.name!r}" if spec is not None else ""
