@@ -24,31 +24,31 @@ import numpy as np
 
 from hissd.benchmarks import benchmark_of, score_display
 from hissd.envs.task_sets import TaskSet, get_task_set
+from hissd.errors import HissdError
 from hissd.experiments.marl_eval import to_marl_eval
+from hissd.experiments.paper import paper_averages
 from hissd.experiments.plots import learning_curves
 from hissd.experiments.statistics import improvement_intervals, iqm_intervals, score_matrices
 from hissd.io import atomic_write_text, provenance, write_json
 from hissd.methods import METHODS, ablation_reference, recorded_defaults, report_baseline
 from hissd.runs import RunResult, distinguish_settings, group_by_method
 
-# Marine-Hard average test win rates (%) of the paper (its Table 1; docs/design.md section 7).
-PAPER_MARINE_HARD = {
-    "expert": {"bc-best": (81.1, 46.8), "hissd": (84.5, 61.2)},
-    "medium": {"bc-best": (50.3, 25.6), "hissd": (55.9, 48.6)},
-    "medium-expert": {"bc-best": (41.7, 38.8), "hissd": (64.2, 57.6)},
-    "medium-replay": {"bc-best": (46.5, 41.2), "hissd": (51.9, 48.7)},
-}
+# the paper's main-table methods, in its column order (its ablation variants are shown in
+# the ablation table)
+PAPER_METHODS = ("bc-best", "updet-m", "odis", "hissd", "bc", "iql", "itd3-bc")
 
 
-# The paper's ablation table (Table 3): average test win rate (%) on Marine-Hard's unseen
-# tasks with expert data. Its "w/o specific" column repeats "w/o prediction" number for
-# number, most likely a copy error (docs/design.md section 7): shown, not a target.
-PAPER_ABLATIONS = {
-    ("marine-hard", "expert"): {
-        "hissd": 61.2, "hissd-no-planning": 45.8, "hissd-no-prediction": 55.0,
-        "hissd-half-negative": 60.9, "hissd-l2-loss": 53.2, "hissd-no-specific": 55.0,
-    },
-}  # fmt: skip
+def paper_numbers(set_name: str, quality: str) -> dict[str, tuple[float, float]]:
+    """``{method: (source, unseen)}``: the paper's average score of every method it
+    reports for this task set and quality (:func:`hissd.experiments.paper.paper_averages`:
+    its printed averages where it prints them, else the mean of its per-task means);
+    ``{}`` where the paper has no such cell."""
+    try:
+        source, unseen = (paper_averages(set_name, quality, split) for split in ("source",
+                                                                                  "unseen"))
+    except HissdError:
+        return {}
+    return {m: (source[m], unseen[m]) for m in source if m in unseen}
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
@@ -167,13 +167,15 @@ def ablation_table(
     probability that a run of the variant beats a HiSSD run on an unseen task (rliable's,
     on the seeds both have, with its 95 % interval: wholly below 0.5, HiSSD is the better
     on these seeds run by run, a finer test than two IQM intervals), and the paper's
-    number where it has one (:data:`PAPER_ABLATIONS`)."""
+    number where it has one (:func:`paper_numbers`; Marine-Hard only: its "w/o specific"
+    column repeats "w/o prediction" number for number, most likely a copy error, shown,
+    not a target)."""
     reference = ablation_reference(final)
     variants = [m for m in METHODS if m in final and METHODS[m].ablation_of == reference]
     scale, _ = score_display(get_task_set(set_name))
     if reference is None or not variants:
         return None
-    paper = PAPER_ABLATIONS.get((set_name, quality), {})
+    paper = {m: unseen for m, (_, unseen) in paper_numbers(set_name, quality).items()}
     iqm = statistics["unseen"]["iqm"]
     vs_hissd = statistics["unseen"].get("vs_hissd", {})
     full = iqm.get(reference)
@@ -307,9 +309,11 @@ def _report(
             parts += [f"![learning curves]({figures[(set_name, quality)]})", ""]
         parts += [f"## {set_name}, {quality}: best during training (labelled, online choice)",
                   "", per_task_table(best, task_set)]  # fmt: skip
-        paper = PAPER_MARINE_HARD.get(quality) if set_name == "marine-hard" else None
+        paper = {m: v for m, v in paper_numbers(set_name, quality).items()
+                 if m in PAPER_METHODS}  # fmt: skip
         if paper:
-            parts += ["Paper (docs/design.md section 7), average test win rate: "
+            score = benchmark_of(task_set).score.label
+            parts += [f"Paper (its tables, `hissd.experiments.paper`), average {score}: "
                       + "; ".join(f"{m} source {s:.1f}, unseen {u:.1f}"
                                   for m, (s, u) in paper.items()), ""]  # fmt: skip
         data[f"{set_name}/{quality}"] = dict(final=final, best=best, statistics=stats,
