@@ -264,3 +264,35 @@ def test_the_report_says_whether_its_runs_trained_on_the_same_data(tmp_path):
 def test_runs_without_a_data_record_say_so(results):
     markdown, _ = build_report(load_runs(results), reps=50)
     assert "data: not recorded (runs written before runs named their data's sha256)" in markdown
+
+
+def test_bc_best_is_the_better_behaviour_cloning_per_task_and_the_baseline(tmp_path):
+    """The paper's BC-best: per task the better of BC-t and BC-r by its mean over seeds;
+    the report's probabilities of improvement are then over BC-best, and HiSSD's over
+    every other method is shown beside them."""
+    from hissd.experiments.report import with_bc_best
+
+    # bc-t better on 3m (0.5, 0.7 vs 0.2, 0.2), bc-r better on 4m (0.9, 0.7 vs 0.4, 0.4)
+    for seed, (t3, t4, r3, r4) in enumerate([(0.5, 0.4, 0.2, 0.9), (0.7, 0.4, 0.2, 0.7)]):
+        write_run(tmp_path, "bc-t", seed, {"3m": t3, "4m": t4})
+        write_run(tmp_path, "bc-r", seed, {"3m": r3, "4m": r4})
+        write_run(tmp_path, "hissd", seed, {"3m": 0.8, "4m": 0.8})
+    runs = load_runs(tmp_path)
+    best = [r for r in with_bc_best(runs, TASK_SET) if r.method == "bc-best"]
+    assert [r.seed for r in best] == [0, 1]
+    assert [(r.final["3m"], r.final["4m"]) for r in best] == [(0.5, 0.9), (0.7, 0.7)]
+    agg = aggregate(with_bc_best(runs, TASK_SET), TASK_SET)
+    assert agg["bc-best"]["tasks"]["4m"] == pytest.approx((80.0, 10.0, 2))
+    markdown, data = build_report(runs, reps=50)
+    assert "P(> bc-best) unseen" in markdown and "P(hissd > it) unseen" in markdown
+    stats = data["marine-hard/expert"]["statistics"]
+    assert stats["baseline"] == "bc-best"
+    # unseen: 4m and eight tasks at 0 for everyone (ties: one half). HiSSD's 0.8 beats
+    # bc-t's 0.4 in all four pairs: (1 + 8 / 2) / 9; against bc-best's 0.9 and 0.7 it wins
+    # two pairs of four: (0.5 + 8 / 2) / 9
+    over = stats["unseen"]["hissd_over"]
+    assert set(over) == {"bc-best", "bc-r", "bc-t"}
+    assert over["bc-t"][0] == pytest.approx(5 / 9) and over["bc-best"][0] == pytest.approx(0.5)
+    # without BC-r there is no BC-best: BC-t is the baseline, as before
+    only_t = [r for r in runs if r.method != "bc-r"]
+    assert all(r.method != "bc-best" for r in with_bc_best(only_t, TASK_SET))

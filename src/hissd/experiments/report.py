@@ -16,6 +16,7 @@ with the paper.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -49,6 +50,41 @@ def paper_numbers(set_name: str, quality: str) -> dict[str, tuple[float, float]]
     except HissdError:
         return {}
     return {m: (source[m], unseen[m]) for m in source if m in unseen}
+
+
+BC_BEST = "bc-best"
+
+
+def with_bc_best(group: Sequence[RunResult], task_set: TaskSet) -> list[RunResult]:
+    """``group`` and, where it holds both BC-t and BC-r, runs of BC-best as the paper
+    defines it: on each task the better of the two by its mean final score over the seeds
+    both have, one BC-best run per such seed holding, task by task, the chosen method's
+    run's scores (final and best). Learning curves and exports leave it out (it has no
+    training of its own)."""
+    by_method = group_by_method(list(group))
+    if not {"bc-t", "bc-r"} <= set(by_method):
+        return list(group)
+    runs = {m: {r.seed: r for r in by_method[m]} for m in ("bc-t", "bc-r")}
+    seeds = sorted(set(runs["bc-t"]) & set(runs["bc-r"]))
+    if not seeds:
+        return list(group)
+    chosen = {}
+    for task in task_set.tasks:
+        means = {m: np.mean([runs[m][s].final.get(task, np.nan) for s in seeds])
+                 for m in ("bc-t", "bc-r")}  # fmt: skip
+        chosen[task] = "bc-r" if means["bc-r"] > means["bc-t"] else "bc-t"
+    made = []
+    for seed in seeds:
+        pick = {task: runs[m][seed] for task, m in chosen.items()}
+        first = runs["bc-t"][seed]
+        made.append(dataclasses.replace(
+            first, path=f"{BC_BEST} (seed {seed}: " + ", ".join(
+                f"{t} {m}" for t, m in chosen.items()) + ")",
+            method=BC_BEST, final={t: r.final[t] for t, r in pick.items() if t in r.final},
+            best={t: r.best[t] for t, r in pick.items() if t in r.best}, best_step=None,
+            curve=(), episodes=None, settings=None,
+        ))  # fmt: skip
+    return [*group, *made]
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
@@ -127,7 +163,8 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
     with 95 % CIs, the probability of improvement over behaviour cloning, and, where HiSSD
     and its ablations are in the group, each ablation's over HiSSD (``vs_hissd``)."""
     methods = sorted({r.method for r in group})
-    baseline = report_baseline(methods)
+    # the paper's baseline where both behaviour clonings ran (with_bc_best), else BC-t or BC-r
+    baseline = BC_BEST if BC_BEST in methods else report_baseline(methods)
     # ablations are compared with their full method itself, run by run (the ablation table)
     full = ablation_reference(methods)
     variants = [m for m in methods if m in METHODS and METHODS[m].ablation_of == full]
@@ -140,19 +177,30 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
             "iqm": iqm_intervals(matrices, reps),
             "improvement": improvement_intervals(matrices, baseline, reps) if baseline else {},
         }
+        if "hissd" in matrices and len(matrices) > 1:
+            # P(HiSSD > m): one minus P(m > HiSSD) (ties count one half both ways)
+            against = improvement_intervals(matrices, "hissd", reps)
+            data[split]["hissd_over"] = {m: None if v is None else (1 - v[0], 1 - v[2],
+                                                                    1 - v[1])
+                                         for m, v in against.items() if m != "hissd"}
         if compared:
             pairs = {m: matrices[m] for m in compared if m in matrices}
             # (the key keeps its name in report.json: HiSSD's is the only full method with
             # registered ablations)
             data[split]["vs_hissd"] = improvement_intervals(pairs, full, reps)
     vs = f"P(> {baseline})" if baseline else "P(> BC)"
-    lines = [f"| method | source IQM [95% CI] | unseen IQM [95% CI] | {vs} source | {vs} unseen |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    over = "hissd_over" in data["unseen"]
+    lines = [f"| method | source IQM [95% CI] | unseen IQM [95% CI] | {vs} source | {vs} unseen |"
+             + (" P(hissd > it) unseen |" if over else ""),
+             "|---|---|---|---|---|" + ("---|" if over else "")]  # fmt: skip
     for m in methods:
         cells = [_interval_cell(data[s]["iqm"].get(m), scale) for s in ("source", "unseen")]
         for split in ("source", "unseen"):
             poi = data[split]["improvement"].get(m)
             cells.append("(baseline)" if m == baseline else _probability_cell(poi))
+        if over:
+            cells.append("-" if m == "hissd" else
+                         _probability_cell(data["unseen"]["hissd_over"].get(m)))
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n", {**data, "baseline": baseline, "reps": reps}
 
@@ -282,6 +330,7 @@ def _report(
     data: dict[str, dict] = {}
     for (set_name, quality), group in group_runs(runs).items():
         task_set = get_task_set(set_name)
+        group = with_bc_best(group, task_set)
         final = aggregate(group, task_set, "final")
         best = aggregate(group, task_set, "best")
         seeds = {m: v["seeds"] for m, v in final.items()}
