@@ -369,11 +369,11 @@ def _written(root: Path, pattern: str) -> set[tuple[str, int]]:
 
 
 def _kill_storm(argv: list[str], root: Path, pattern: str, kills: int, env: dict, seed: int,
-                group: bool = True) -> int:  # fmt: skip
+                group: bool = True, finish: bool = True) -> int:  # fmt: skip
     """Start ``argv``, SIGKILL it once a file matching ``pattern`` under ``root`` is
-    (re)written and a random moment later, ``kills`` times, then let it finish; returns
-    the kills made. ``group``: kill its whole process group (a sweep and its runs); else
-    the process alone (its runs must then die with it)."""
+    (re)written and a random moment later, ``kills`` times, then (``finish``) let it
+    finish; returns the kills made. ``group``: kill its whole process group (a sweep and
+    its runs); else the process alone (its runs must then die with it)."""
     rng = random.Random(seed)
     made = 0
     while made < kills:
@@ -399,8 +399,9 @@ def _kill_storm(argv: list[str], root: Path, pattern: str, kills: int, env: dict
             child.kill()
         child.wait()
         made += 1
-    child = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=600)
-    assert child.returncode == 0, child.stderr[-3000:]
+    if finish:
+        child = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=600)
+        assert child.returncode == 0, child.stderr[-3000:]
     return made
 
 
@@ -426,10 +427,11 @@ def test_a_sweep_killed_again_and_again_ends_bit_identical(tmp_path, smax_data, 
     assert subprocess.run(argv(whole), env=child_env, capture_output=True).returncode == 0
     killed = tmp_path / "killed"
     runs = killed / "bc-t/marine-hard/expert"
-    made = _kill_storm(argv(killed), runs, "seed*/checkpoint.json", 2, child_env, seed=0)
-    # the sweep alone (not its group): its run dies with it, so the restart finds the run
-    # directory free
-    made += _kill_storm(argv(killed), runs, "seed1/checkpoint.json", 1, child_env, seed=1,
+    made = _kill_storm(argv(killed), runs, "seed0/checkpoint.json", 2, child_env, seed=0,
+                       finish=False)  # fmt: skip
+    # then the sweep alone (not its group): its run dies with it, so the restart finds the
+    # run directory free
+    made += _kill_storm(argv(killed), runs, "seed*/checkpoint.json", 1, child_env, seed=1,
                         group=False)  # fmt: skip
     assert made == 3
     for seed in (0, 1):
