@@ -53,3 +53,45 @@ def test_every_independent_dataset_card_is_quoted_with_its_win_rate(path):
     row = f"| {task} | {quality} | {card_field(card, 'Trajectories')} | " \
           f"{card_field(card, 'Win rate')} |"
     assert row in BEHAVIOUR_PAGE.read_text(), row
+
+
+README = ROOT / "README.md"
+HEADLINE_SOURCES = {  # README column -> (results directory, method)
+    "HiSSD": ("small-marine-hard-independent", "hissd"),
+    "BC-t": ("small-marine-hard-independent", "bc-t"),
+    "ODIS": ("small-marine-hard-independent", "odis"),
+    "HiSSD, shared": ("small-marine-hard-{quality}", "hissd"),
+    "BC-t, shared": ("small-marine-hard-{quality}", "bc-t"),
+}
+
+
+def test_the_readme_headline_table_is_the_committed_reports():
+    """Every number of the README's Marine-Hard headline table is the mean ± std of its
+    committed report (`hissd report` of the directory named above the table), and the
+    paper's columns are the paper's (hissd.experiments.paper)."""
+    import json
+
+    from hissd.experiments.paper import paper_averages
+
+    lines = README.read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| data | tasks | HiSSD |"))
+    header = [c.strip() for c in lines[start].strip("|").split("|")]
+    table = []
+    for line in lines[start + 2:]:
+        if not line.startswith("| "):
+            break
+        table.append(line)
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in table]
+    assert len(rows) == 4
+    for row in rows:
+        quality, split = row[0], row[1]
+        for column, cell in zip(header[2:], row[2:], strict=True):
+            if column.startswith("paper: "):
+                method = {"HiSSD": "hissd", "BC-best": "bc-best"}[column.removeprefix("paper: ")]
+                assert float(cell) == paper_averages("marine-hard", quality, split)[method]
+                continue
+            directory, method = HEADLINE_SOURCES[column]
+            report = json.loads((ROOT / "results" / directory.format(quality=quality)
+                                 / "report.json").read_text())  # fmt: skip
+            mean, std, _ = report[f"marine-hard/{quality}"]["final"][method][split]
+            assert cell == f"{mean:.1f} ± {std:.1f}", (quality, split, column, cell)
