@@ -284,6 +284,9 @@ class RunResult:
     # the sha256 of each task's training data (``{task: sha256}``; None for runs recorded
     # before runs named their data): runs compared in one table should share them
     datasets: dict[str, str] | None = None
+    # the run's training time in seconds (updates and evaluations, over every resumed
+    # segment; None where the summary lacks it): what a cell of a grid cost
+    wall_s: float | None = None
 
 
 def score(record: dict) -> float:
@@ -324,7 +327,8 @@ def load_run(run_dir: str | Path) -> RunResult:
     episodes = {step: tasks for step, tasks in episodes.items() if tasks} or None
     settings = {key: summary.get(key) or {} for key in ("method_config", "train_config")}
     return RunResult(str(run_dir), method, task_set, quality, seed, final, best, best_step,
-                     updates, curve, episodes, settings, summary.get("datasets"))  # fmt: skip
+                     updates, curve, episodes, settings, summary.get("datasets"),
+                     summary.get("wall_s"))  # fmt: skip
 
 
 def load_runs(root: str | Path) -> list[RunResult]:

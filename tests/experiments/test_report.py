@@ -13,7 +13,7 @@ TASK_SET = get_task_set("marine-hard")
 
 
 def write_run(root, method, seed, rates, evaluations=(), method_config=None, where=None,
-              datasets=None):
+              datasets=None, wall_s=None):
     run = root / (where or method) / f"seed{seed}"
     run.mkdir(parents=True)
     final = {t: {"task": t, "win_rate": rates.get(t, 0.0)} for t in TASK_SET.tasks}
@@ -22,6 +22,7 @@ def write_run(root, method, seed, rates, evaluations=(), method_config=None, whe
         "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": seed},
         **({"method_config": method_config} if method_config is not None else {}),
         **({"datasets": datasets} if datasets is not None else {}),
+        **({"wall_s": wall_s} if wall_s is not None else {}),
     }))  # fmt: skip
     lines = [json.dumps({"step": s, "tasks": {t: {"win_rate": r} for t, r in e.items()}})
              for s, e in evaluations]  # fmt: skip
@@ -296,3 +297,12 @@ def test_bc_best_is_the_better_behaviour_cloning_per_task_and_the_baseline(tmp_p
     # without BC-r there is no BC-best: BC-t is the baseline, as before
     only_t = [r for r in runs if r.method != "bc-r"]
     assert all(r.method != "bc-best" for r in with_bc_best(only_t, TASK_SET))
+
+
+def test_each_table_says_what_its_runs_cost_in_core_hours(tmp_path):
+    write_run(tmp_path, "hissd", 0, {"3m": 0.8}, wall_s=1800.0)
+    write_run(tmp_path, "hissd", 1, {"3m": 0.6}, wall_s=3600.0)
+    write_run(tmp_path, "bc-t", 0, {"3m": 0.5}, wall_s=360.0)
+    markdown, _ = build_report(load_runs(tmp_path), reps=20)
+    assert ("cost (core-hours, one core per run): bc-t 0.10 (1 run), hissd 1.50 (2 runs); "
+            "1.60 in all") in markdown

@@ -303,6 +303,21 @@ def data_line(group: Sequence[RunResult], versions: dict[str, dict[str, list[str
             "of the same name; report.json lists which run trained on which")
 
 
+def cost_line(group: Sequence[RunResult]) -> str:
+    """What a table's runs cost: core-hours per method (each run on one core) and in all,
+    from the runs' recorded training time (BC-best has none of its own)."""
+    hours: dict[str, list[float]] = {}
+    for run in group:
+        if run.method != BC_BEST and run.wall_s is not None:
+            hours.setdefault(run.method, []).append(run.wall_s / 3600)
+    if not hours:
+        return "cost: not recorded"
+    parts = [f"{m} {sum(h):.2f} ({len(h)} run{'s' if len(h) > 1 else ''})"
+             for m, h in sorted(hours.items())]  # fmt: skip
+    total = sum(sum(h) for h in hours.values())
+    return f"cost (core-hours, one core per run): {', '.join(parts)}; {total:.2f} in all"
+
+
 def build_report(
     runs: Sequence[RunResult], reps: int = 2_000, figures: dict[tuple[str, str], str] | None = None
 ) -> tuple[str, dict]:
@@ -338,6 +353,7 @@ def _report(
         versions = data_versions(group)
         parts += [f"## {set_name}, {quality}: final policy", "",
                   f"score: {score_display(task_set)[1]}", "", data_line(group, versions), "",
+                  cost_line(group), "",
                   "seeds: " + ", ".join(f"{m} {s}" for m, s in sorted(seeds.items())), "",
                   per_task_table(final, task_set),
                   f"Aggregates of the final policies over runs x tasks (rliable): interquartile "
