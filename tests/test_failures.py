@@ -484,3 +484,24 @@ def test_the_robustness_page_names_these_tests_and_counts_its_rows():
     flat = " ".join(page.split())
     assert f"**Counts**: {len(rows)} failure cases tried here" in flat
     assert "13 SIGKILLs survived per suite run (3 of a sweep, 5 of PPO, 5 of SAC)" in flat
+
+
+def test_a_sweep_that_cannot_write_its_manifest_stops_with_the_one_line(tmp_path, smax_data,
+                                                                         monkeypatch):  # fmt: skip
+    """A write that fails in a lane (the manifest, as a run finishes on a full disk) ends
+    the sweep with that WriteError in the caller, not a thread's traceback."""
+    import hissd.experiments.sweep as sweep_module
+
+    calls = []
+    real = sweep_module.write_json
+
+    def failing(path, obj):
+        calls.append(path)
+        if len(calls) >= 3:  # after the first records: the lane's "finished"
+            raise WriteError(f"{path}: cannot write it: no space left on the device")
+        return real(path, obj)
+
+    monkeypatch.setattr(sweep_module, "write_json", failing)
+    specs = make_grid(["bc-t"], ["marine-hard"], ["expert"], [0], "tiny", SMOKE)
+    with pytest.raises(WriteError, match=r"manifest\.json: cannot write it: no space left"):
+        run_sweep(specs, tmp_path / "results", str(smax_data), lanes=1, progress=False)

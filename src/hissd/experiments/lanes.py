@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from hissd.cores import available_cores
+from hissd.errors import HissdError
 from hissd.experiments.grid import RunSpec, SweepError
 from hissd.locks import PARENT_ENV
 
@@ -179,11 +180,27 @@ def _run_local(jobs: list[Job], lanes: int, report: Report) -> None:
             report(spec, "finished" if code == 0 else "failed",
                    {"returncode": code, "wall_s": wall, **failure(code, log)})  # fmt: skip
 
-    threads = [threading.Thread(target=lane, args=(i,), daemon=True) for i in range(lanes)]
+    errors: list[HissdError] = []
+
+    def guarded(index: int) -> None:
+        # a lane that cannot record (a full disk under the manifest) stops the sweep with
+        # its one line, in the main thread, once the runs under way have ended: no new
+        # run starts
+        try:
+            lane(index)
+        except HissdError as error:
+            errors.append(error)
+            with contextlib.suppress(queue.Empty):
+                while True:
+                    todo.get_nowait()
+
+    threads = [threading.Thread(target=guarded, args=(i,), daemon=True) for i in range(lanes)]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
+    if errors:
+        raise errors[0]
 
 
 def _run_ray(jobs: list[Job], address: str, report: Report, cwd: Path) -> None:
