@@ -95,3 +95,42 @@ def test_the_readme_headline_table_is_the_committed_reports():
                                  / "report.json").read_text())  # fmt: skip
             mean, std, _ = report[f"marine-hard/{quality}"]["final"][method][split]
             assert cell == f"{mean:.1f} ± {std:.1f}", (quality, split, column, cell)
+
+
+RESULTS_PAGE = ROOT / "docs" / "results.md"
+METHOD_NAMES = {"HiSSD": "hissd", "BC-t": "bc-t", "ODIS": "odis"}
+
+
+def test_the_independent_data_table_of_the_results_page_is_the_committed_reports():
+    """docs/results.md's table of the Marine-Hard comparison on the independent data:
+    means, IQMs and probabilities from `results/small-marine-hard-independent/report.json`,
+    the shared family's columns from `results/small-marine-hard-{quality}/report.json`."""
+    import json
+
+    text = RESULTS_PAGE.read_text()
+    section = text.split("## Results at the small preset (Marine-Hard, independent data")[1]
+    rows = [[c.strip().strip("*") for c in line.strip("|").split("|")]
+            for line in section.splitlines()
+            if line.startswith(("| expert |", "| medium |"))]  # fmt: skip
+    assert len(rows) == 6
+    independent = json.loads((ROOT / "results/small-marine-hard-independent/report.json")
+                             .read_text())  # fmt: skip
+
+    def pm(value):
+        return f"{value[0]:.1f} ± {value[1]:.1f}"
+
+    def interval(value, scale=1.0):
+        point, low, high = (f"{scale * v:.{1 if scale > 1 else 2}f}" for v in value)
+        return f"{point} [{low}, {high}]"
+
+    for quality, name, source, unseen, iqm, over, shared, _paper in rows:
+        method = METHOD_NAMES[name]
+        cell = independent[f"marine-hard/{quality}"]
+        assert pm(cell["final"][method]["source"]) == source, (quality, name)
+        assert pm(cell["final"][method]["unseen"]) == unseen, (quality, name)
+        assert interval(cell["statistics"]["unseen"]["iqm"][method], 100) == iqm
+        if method != "hissd":
+            assert interval(cell["statistics"]["unseen"]["hissd_over"][method]) == over
+        other = json.loads((ROOT / f"results/small-marine-hard-{quality}/report.json")
+                           .read_text())[f"marine-hard/{quality}"]["final"][method]  # fmt: skip
+        assert shared == f"{other['source'][0]:.1f} / {other['unseen'][0]:.1f}"
