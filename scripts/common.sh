@@ -44,6 +44,22 @@ save_run_state() {
   return 0
 }
 
+# save_sweep SWEEP KEPT SAVED: every run of the sweep directory SWEEP: a finished run's
+# records into KEPT (what results/ commits; its saved checkpoint dropped), an unfinished
+# run's state into SAVED (save_run_state), each under its own METHOD/SET/QUALITY/seedN.
+save_sweep() {
+  local sweep=$1 kept=$2 saved=$3 config run rel
+  for config in $(find "$sweep" -path "*/seed*/config.json" 2>/dev/null | sort); do
+    run=$(dirname "$config") rel=${run#"$sweep"/}
+    [[ $(basename "$run") =~ ^seed[0-9]+$ ]] || continue
+    if [[ -f "$run/summary.json" ]]; then
+      copy_run_records "$run" "$kept/$rel" && rm -rf "${saved:?}/$rel"
+    else
+      save_run_state "$run" "$saved/$rel"
+    fi
+  done
+}
+
 checkpoint_consistent() {  # whether a directory's checkpoint tree is the one its record names
   python -c 'import hashlib, json, pathlib, sys
 d = pathlib.Path(sys.argv[1])

@@ -18,18 +18,7 @@ core=${1:-both}
 sweep=runs/independent-marine-hard
 kept=results/small-marine-hard-independent
 saved=results/in-progress/independent-marine-hard
-save() {
-  local config run rel
-  for config in $(find "$sweep" -path "*/seed*/config.json" 2>/dev/null | sort); do
-    run=$(dirname "$config") rel=${run#"$sweep"/}
-    [[ $(basename "$run") =~ ^seed[0-9]+$ ]] || continue
-    if [[ -f "$run/summary.json" ]]; then
-      copy_run_records "$run" "$kept/$rel" && rm -rf "${saved:?}/$rel"
-    else
-      save_run_state "$run" "$saved/$rel"
-    fi
-  done
-}
+save() { save_sweep "$sweep" "$kept" "$saved"; }
 if [[ ${2:-} == --save ]]; then save; exit 0; fi
 mkdir -p "$sweep" "$kept"
 restore_runs "$saved" "$sweep"

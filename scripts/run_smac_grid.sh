@@ -20,18 +20,7 @@ core=${3:-both}
 sweep=runs/smac-grid/$task_set
 kept=results/smac-grid/$task_set
 saved=results/in-progress/smac-grid/$task_set
-save() {
-  local config run rel
-  for config in $(find "$sweep" -path "*/seed*/config.json" 2>/dev/null | sort); do
-    run=$(dirname "$config") rel=${run#"$sweep"/}
-    [[ $(basename "$run") =~ ^seed[0-9]+$ ]] || continue
-    if [[ -f "$run/summary.json" ]]; then
-      copy_run_records "$run" "$kept/$rel" && rm -rf "${saved:?}/$rel"
-    else
-      save_run_state "$run" "$saved/$rel"
-    fi
-  done
-}
+save() { save_sweep "$sweep" "$kept" "$saved"; }
 if [[ ${4:-} == --save ]]; then save; exit 0; fi
 mkdir -p "$sweep" "$kept"
 restore_runs "$saved" "$sweep"

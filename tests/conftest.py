@@ -233,3 +233,18 @@ if os.environ.get("HISSD_TEST_PROFILE"):
         path.parent.mkdir(parents=True, exist_ok=True)
         with path.open("a") as log:
             log.write(json.dumps(record) + "\n")
+
+
+@pytest.fixture(scope="module")
+def marine_hard_files(tmp_path_factory, random_dataset):
+    """A data directory of random-play "expert" files of Marine-Hard's source tasks (3m,
+    5m_vs_6m, 9m_vs_10m), as `hissd data collect` lays them out: for sweeps and CLI
+    runs that read files."""
+    from hissd.data import DatasetInfo, dataset_path, write_dataset
+
+    root = tmp_path_factory.mktemp("data")
+    for name in ("3m", "5m_vs_6m", "9m_vs_10m"):
+        _, data = random_dataset(name)
+        write_dataset(dataset_path(root, name, "expert"), data,
+                      DatasetInfo(task=name, quality="expert", seed=0))  # fmt: skip
+    return root

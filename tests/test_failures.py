@@ -18,7 +18,6 @@ from pathlib import Path
 import pytest
 
 from hissd.cli import main
-from hissd.data import DatasetInfo, dataset_path, write_dataset
 from hissd.errors import NonFiniteError, WriteError
 from hissd.experiments.grid import make_grid
 from hissd.experiments.report import write_report
@@ -67,13 +66,8 @@ def assert_strict_json_files(root: Path) -> int:
 
 
 @pytest.fixture(scope="module")
-def smax_data(tmp_path_factory, random_dataset):
-    root = tmp_path_factory.mktemp("data")
-    for name in SOURCES:
-        _, data = random_dataset(name)
-        write_dataset(dataset_path(root, name, "expert"), data,
-                      DatasetInfo(task=name, quality="expert", seed=0))  # fmt: skip
-    return root
+def smax_data(marine_hard_files):
+    return marine_hard_files
 
 
 @pytest.fixture(scope="module")

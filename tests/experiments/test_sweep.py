@@ -24,13 +24,8 @@ pytestmark = pytest.mark.xdist_group("sweep")
 
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory, random_dataset):
-    root = tmp_path_factory.mktemp("data")
-    for name in SOURCES:
-        _, data = random_dataset(name)
-        write_dataset(dataset_path(root, name, "expert"), data,
-                      DatasetInfo(task=name, quality="expert", seed=0))  # fmt: skip
-    return root
+def data_dir(marine_hard_files):
+    return marine_hard_files
 
 
 def test_grid_is_the_product_and_bad_names_fail_before_running():
