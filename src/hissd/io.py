@@ -43,25 +43,14 @@ RECORDED_PACKAGES = ("hissd", "jax", "jaxlib", "flax", "optax", "jaxmarl", "nump
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` via a temporary file and ``os.replace``.
+    """Write ``data`` to ``path`` via a temporary file and ``os.replace``
+    (:func:`atomic_write_files` of one file).
 
     Raises:
         WriteError: the directory cannot be made or written, or the disk is full.
     """
     path = Path(path)
-    with writing(path):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes 0600; give the usual file mode
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+    atomic_write_files({path: data})
     return path
 
 
