@@ -244,18 +244,16 @@ def test_a_method_and_a_task_set_of_different_kinds_are_refused(tmp_path):
               progress=False)  # fmt: skip
 
 
-@pytest.mark.parametrize("name", ["iql", "odis-mujoco"])
-def test_losses_see_the_data_only_through_its_normalisation(name):
-    """IQL and ODIS standardise observations and states and scale rewards by 1000 over the
-    return range (:class:`hissd.methods.mujoco_common.Normaliser`): shifting every feature
-    and state by a constant and multiplying every reward by 10 leaves each loss term of
-    an update as it was (ODIS: both phases), on one scale whatever the data's units."""
+def shifted_update_terms(name: str, overrides: tuple[str, ...] = ()) -> list:
+    """The metrics of one update (ODIS: one of each phase) on :func:`two_tasks` and on the
+    same data with every feature and state shifted by a constant and every reward times
+    10, from the same key."""
     import dataclasses
 
     shifted = [(spec, dataclasses.replace(data, obs=data.obs + 5.0, state=data.state - 3.0,
                                           reward=data.reward * 10.0))
                for spec, data in two_tasks()]  # fmt: skip
-    method, _ = build(name, "tiny")
+    method, _ = build(name, "tiny", overrides)
     key = jax.random.PRNGKey(0)
     init, update = jax.jit(method.init), jax.jit(method.update)
     steps = [0, method.config.pretrain_updates] if name == "odis-mujoco" else [0]
@@ -266,6 +264,17 @@ def test_losses_see_the_data_only_through_its_normalisation(name):
         state = init(key, batch, sampler.statistics(sampler.data))
         terms.append([jax.device_get(update(state.replace(step=jnp.full_like(state.step, i)),
                                             batch, key)[1]) for i in steps])  # fmt: skip
+    return terms
+
+
+@pytest.mark.parametrize("name", CONTINUOUS)
+def test_losses_see_the_data_only_through_its_normalisation(name):
+    """Every method standardises observations and states and scales rewards by 1000 over
+    the return range by default (the one input pipeline, :func:`hissd.methods.
+    mujoco_common.input_normaliser`): shifting every feature and state by a constant and
+    multiplying every reward by 10 leaves each loss term of an update as it was (ODIS:
+    both phases), on one scale whatever the data's units."""
+    terms = shifted_update_terms(name)
     for before, after in zip(*terms, strict=True):
         for term in before:
             if term == "reward_scale":  # the one number that must move: 10x smaller
@@ -273,3 +282,33 @@ def test_losses_see_the_data_only_through_its_normalisation(name):
                 continue
             np.testing.assert_allclose(after[term], before[term], rtol=2e-3, atol=1e-5,
                                        err_msg=term)  # fmt: skip
+
+
+def test_every_method_learns_from_one_input_pipeline():
+    """The normalisation is one switch for all five methods: on, every method's state holds
+    the same numbers (the source data's statistics); off (``normalise=false``), every one
+    holds the identity, and the data's units reach the losses (the shifted data of
+    :func:`shifted_update_terms` move BC's loss)."""
+    sampler = TransitionSampler(two_tasks(), 32)
+    key = jax.random.PRNGKey(0)
+    batch, statistics = sampler.sample_tasks(sampler.data, key), sampler.statistics(sampler.data)
+    pipelines = {}
+    for normalise in ("true", "false"):
+        for name in CONTINUOUS:
+            method, _ = build(name, "tiny", (f"normalise={normalise}",))
+            assert method.uses_data_statistics
+            pipelines[name, normalise] = method.init(key, batch, statistics).normaliser
+    for normalise in ("true", "false"):
+        first = jax.tree.leaves(pipelines[CONTINUOUS[0], normalise])
+        for name in CONTINUOUS[1:]:
+            for got, want in zip(jax.tree.leaves(pipelines[name, normalise]), first,
+                                 strict=True):  # fmt: skip
+                np.testing.assert_array_equal(got, want)
+    on, off = pipelines["bc", "true"], pipelines["bc", "false"]
+    assert float(jnp.abs(on.feature_mean).max()) > 0.01 and float(on.reward_scale) != 1.0
+    np.testing.assert_array_equal(off.feature_mean, 0.0)
+    np.testing.assert_array_equal(off.feature_std, 1.0)
+    np.testing.assert_array_equal(off.state_std, 1.0)
+    assert float(off.reward_scale) == 1.0
+    before, after = shifted_update_terms("bc", ("normalise=false",))
+    assert abs(float(after[0]["bc_loss"]) - float(before[0]["bc_loss"])) > 1e-3

@@ -195,10 +195,10 @@ PER_DATA_FORMAT: dict[str, dict] = {
 # transitions per task (TransitionSampler), read from the paper's "batch 128".
 # The paper's MAMuJoCo values (its appendix table) and where they apply here: hidden 256,
 # lr 5e-4, batch 128 and 1e6 steps to every method; gamma 0.99 and target rate 0.005 to
-# TD3-BC, IQL, ODIS and HiSSD; eps 0.9 is IQL's and HiSSD's expectile. alpha 10 (the
-# planner's temperature, Eq. 6) and beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's
-# alone: they are hissd-mujoco's config defaults, not values here, since TD3-BC's alpha
-# (2.5, its authors', as IQL's inverse temperature 3.0) shares the name.
+# TD3-BC, IQL, ODIS and HiSSD. eps 0.9, alpha 10 (the planner's temperature, Eq. 6) and
+# beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's alone: they are hissd-mujoco's
+# config defaults, not values here, since IQL's expectile (0.7 with inverse temperature
+# 3.0, its authors' locomotion setting) and TD3-BC's alpha (2.5) share the names.
 # Costs per update on one core of this 2-core CPU, shared with background jobs whose load
 # changes the rates by 2x (benchmarks/mamujoco_update.py; the files of its last runs,
 # benchmarks/results/mamujoco_update*.md, at load average 5-6; an earlier run at load 4
@@ -213,7 +213,7 @@ MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
         TrainConfig(task_set="halfcheetah", updates=1_000_000, batch_per_task=128,
                     eval_every=100_000, checkpoint_every=10_000, log_every=1_000),
         {"hidden": (256, 256), "lr": 5e-4, "gamma": 0.99, "target_rate": 0.005,
-         "expectile": 0.9, "pretrain_updates": 300_000},
+         "pretrain_updates": 300_000},
     ),
     # The four baselines x 3 seeds in about an hour on 2 cores (one run per core): width
     # 128, 64 transitions per task, 20000 updates (ODIS: 6000 of discovery). BC 7.4 ms,

@@ -69,7 +69,9 @@ Choices the paper leaves open, made here:
   ``hidden`` alone); ``temperature`` (sigma, 0.1) and ``eta`` (0.01) are the SMAX HiSSD's.
 - The optimiser is Adam (the paper's lr) after global-norm clipping at 10 (the SMAX
   HiSSD's clip, without its weight decay): the planner weights reach ``w_max = 100``.
-- Rewards are raw (HalfCheetah's own scale, as for the baselines).
+- Inputs are the shared pipeline's (:func:`hissd.methods.mujoco_common.input_normaliser`,
+  the baselines' too): by default standardised features and states and rewards scaled to a
+  return range of 1000; ``normalise=false`` for raw ones.
 """
 
 from __future__ import annotations
@@ -83,7 +85,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.mamujoco.sampler import TransitionBatch
+from hissd.mamujoco.sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import flat, momentum_update
 from hissd.methods.losses import (
     hissd_planner_error,
@@ -96,7 +98,9 @@ from hissd.methods.losses import (
 from hissd.methods.mujoco_common import (
     BENCHMARK,
     ContinuousConfig,
+    Normaliser,
     check_action_dim,
+    input_normaliser,
     per_task_mean,
 )
 from hissd.nets import MLP, EntityTransformer
@@ -118,7 +122,6 @@ class HissdMujocoConfig(ContinuousConfig):
     momentum_rate: float = 0.01  # eta: g_bar <- eta g + (1 - eta) g_bar
     heads: int = 1  # of the forward predictor's transformer layer
     max_grad_norm: float = 10.0
-    reward_scale: float = 1.0  # rewards are used raw (HalfCheetah's own scale)
 
     @property
     def dim(self) -> int:
@@ -228,6 +231,7 @@ class HissdMujocoState:
     planner_opt: Any
     controller_opt: Any  # of (planner, controller): Eq. 9 trains both
     state_scale: jax.Array  # [S] the state features' standard deviations (init's batch)
+    normaliser: Normaliser  # the input pipeline's, of the training data, fixed
     step: jax.Array
 
 
@@ -236,7 +240,7 @@ class HissdMujoco:
 
     benchmark = BENCHMARK
     horizon_invariant = False  # transitions: no padded steps to cut
-    uses_data_statistics = False
+    uses_data_statistics = True  # the trainer passes init the data's statistics
 
     def __init__(self, config: HissdMujocoConfig | None = None):
         self.config = config or HissdMujocoConfig()
@@ -258,8 +262,13 @@ class HissdMujoco:
         return ForwardPredictor(self.config, int(batch.state.shape[-1]))
 
     # -- init ------------------------------------------------------------------------------
-    def init(self, key: jax.Array, batch: TransitionBatch) -> HissdMujocoState:
+    def init(
+        self, key: jax.Array, batch: TransitionBatch, statistics: DataStatistics | None = None
+    ) -> HissdMujocoState:
+        """The initial state; the input pipeline of ``statistics`` (raw without them)."""
         check_action_dim(self.config, batch)
+        normaliser = input_normaliser(self.config, batch, statistics)
+        batch = normaliser.batch(batch)
         features, state = batch.obs[0, :1], batch.state[0, :1]  # [1, K, F], [1, S]
         k_value, k_skill, k_pred, k_task, k_dec = jax.random.split(key, 5)
         value = self.value_net(batch).init(k_value, features, state)
@@ -278,7 +287,8 @@ class HissdMujoco:
             value=value, value_target=value, planner=planner, controller=controller,
             task_target=task_params, value_opt=opt.init(value), planner_opt=opt.init(planner),
             controller_opt=opt.init((planner, controller)),
-            state_scale=state_scale(batch), step=jnp.zeros((), jnp.int32),
+            state_scale=state_scale(batch), normaliser=normaliser,
+            step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
     # -- losses ----------------------------------------------------------------------------
@@ -294,7 +304,7 @@ class HissdMujoco:
         """Eq. 3: the expectile regression of ``V_tot(o_t)`` onto the EMA net's TD target."""
         c = self.config
         v = self.value_net(batch).apply(params, features(batch), batch.state)
-        error = hissd_value_error(c.reward_scale * batch.reward, not_done(batch), next_value,
+        error = hissd_value_error(batch.reward, not_done(batch), next_value,
                                   v, c.gamma, c.expectile)  # fmt: skip
         return per_task_mean(error, jnp.ones_like(error)), {"value": per_task_mean(v, 1.0)}
 
@@ -313,7 +323,7 @@ class HissdMujoco:
                                                   method=ValueNet.total)  # fmt: skip
         error, state_error, local_error = vector_prediction_error(
             next_state, next_local, batch.next_state, local_target, scale)  # fmt: skip
-        weighted, weight = hissd_planner_error(c.reward_scale * batch.reward, not_done(batch),
+        weighted, weight = hissd_planner_error(batch.reward, not_done(batch),
                                                local_value, value_now, error, c.gamma, c.alpha,
                                                c.w_max)  # fmt: skip
         ones = jnp.ones_like(error)
@@ -390,6 +400,7 @@ class HissdMujoco:
         in that order, each step reading the parameters the earlier ones produced."""
         c = self.config
         opt = self._optimizer()
+        batch = state.normaliser.batch(batch)  # the pipeline's features, states and rewards
         local_target, next_value = self.targets(state.value_target, batch)
 
         # 1. IQL expectile value loss (Eq. 3), Vbar the EMA target.
@@ -429,6 +440,7 @@ class HissdMujoco:
             planner_opt=planner_opt,
             controller_opt=controller_opt,
             state_scale=state.state_scale,
+            normaliser=state.normaliser,
             step=state.step + 1,
         )
         metrics = dict(loss=v_loss + p_loss + c_loss, value_loss=v_loss, planner_loss=p_loss,
@@ -441,7 +453,8 @@ class HissdMujoco:
         return self._policy
 
     def policy_params(self, state: HissdMujocoState) -> dict:
-        return {"skill_encoder": state.planner["skill_encoder"], **state.controller}
+        return {"skill_encoder": state.planner["skill_encoder"], **state.controller,
+                "normaliser": state.normaliser}
 
 
 def features(batch: TransitionBatch, following: bool = False) -> jax.Array:
@@ -477,14 +490,14 @@ class HissdMujocoPolicy:
         return self.method.config.action_dim
 
     def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
-        m, features = self.method, obs * mask
+        m, features = self.method, params["normaliser"].features(obs, mask)
         skill = m.skill_encoder.apply(params["skill_encoder"], features)
         z = m.task_encoder.apply(params["task_encoder"], features)
         return m.decoder.apply(params["decoder"], features, skill, z)
 
     def skills(self, params: Any, obs: jax.Array, mask: jax.Array) -> dict[str, jax.Array]:
         """What each agent acts with: its common skill ``c_k`` and task skill ``z_k``."""
-        m, features = self.method, obs * mask
+        m, features = self.method, params["normaliser"].features(obs, mask)
         return {"common_skill": m.skill_encoder.apply(params["skill_encoder"], features),
                 "task_skill": m.task_encoder.apply(params["task_encoder"], features)}
 

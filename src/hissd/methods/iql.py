@@ -22,8 +22,9 @@ The disabled agent: its critic and value terms stay (its applied action, 0, and 
 reward are real data), but it is left out of the policy loss; its log-likelihood would
 only teach the policy that agent's forced 0.
 
-Normalisation (:class:`hissd.methods.mujoco_common.Normaliser`, computed once from the whole
-source data and kept in the state, so in the checkpoint and the policy parameters):
+Inputs: the shared pipeline's (:func:`hissd.methods.mujoco_common.input_normaliser`,
+computed once from the whole source data and kept in the state, so in the checkpoint and
+the policy parameters). By default:
 
 - rewards times ``1000 / (max return - min return)`` over the datasets' episodes, IQL's
   normalisation of MuJoCo locomotion (Kostrikov et al. 2022, Appendix B; 0.319 on the
@@ -33,10 +34,10 @@ source data and kept in the state, so in the checkpoint and the policy parameter
   an error of about 1.9 per Q, which ``beta = 3`` turns into factors of ``exp(5.6)``,
   beyond the clip at 100: the weights were mostly the critic's noise. Normalised, the
   same updates averaged 0.62 (0.56 per Q, ``exp(1.7)``);
-- observations standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5; IQL
-  leaves it open). HalfCheetah's features span 0.11 to 10.5 in standard deviation.
+- observations standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5),
+  which IQL leaves open and the pipeline gives every method alike.
 
-``return_range=0 normalise_observations=false`` give the raw version. Not done:
+``normalise=false`` gives the raw version. Not done:
 IQL's cosine schedule of the actor's learning rate; it is constant, as for the other
 methods.
 """
@@ -71,6 +72,7 @@ from hissd.methods.mujoco_common import (
     Value,
     adam,
     check_action_dim,
+    input_normaliser,
     per_task_mean,
 )
 
@@ -79,19 +81,16 @@ LOG_STD_BOUNDS = (-5.0, 2.0)  # IQL's Gaussian policy
 
 @dataclass(frozen=True)
 class IqlConfig(ContinuousConfig):
-    """IQL's hyper-parameters: the paper's MAMuJoCo expectile (eps 0.9; IQL's own MuJoCo
-    value is 0.7), gamma and target rate; IQL's inverse temperature for MuJoCo (3.0) and
-    weight clip (100)."""
+    """IQL's hyper-parameters: its authors' MuJoCo locomotion setting (expectile 0.7,
+    inverse temperature 3.0, weight clip 100; Kostrikov et al. 2022, Appendix B; 0.9 goes
+    with temperature 10 on AntMaze) with the paper's MAMuJoCo gamma and target rate. The
+    0.9 of the paper's table is HiSSD's own epsilon (Eq. 3), not IQL's."""
 
     gamma: float = 0.99
     target_rate: float = 0.005  # of the target Q's moving average
-    expectile: float = 0.9
+    expectile: float = 0.7  # tau of Eq. 5
     temperature: float = 3.0  # beta of exp(beta * advantage)
     max_weight: float = 100.0
-    # IQL's 1000 / (max return - min return) of the datasets' episodes (Appendix B)
-    return_range: float = 1000.0
-    normalise_observations: bool = True  # TD3-BC's mean / std of the data (Eq. 5)
-    reward_scale: float = 1.0  # a further factor on the rewards
 
 
 @struct.dataclass
@@ -126,12 +125,10 @@ class Iql:
     def init(
         self, key: jax.Array, batch: TransitionBatch, statistics: DataStatistics | None = None
     ) -> IqlState:
-        """The initial state; the normalisation of ``statistics`` (none without them)."""
+        """The initial state; the input pipeline of ``statistics`` (raw without them)."""
         c = self.config
         check_action_dim(c, batch)
-        normaliser = (Normaliser.identity(batch, c.reward_scale) if statistics is None
-                      else Normaliser.from_statistics(statistics, c.normalise_observations,
-                                                      c.return_range, c.reward_scale))
+        normaliser = input_normaliser(c, batch, statistics)
         actor_key, critic_key, value_key = jax.random.split(key, 3)
         obs, actions = batch.obs[0, :1], batch.actions[0, :1]
         actor = {"mean": self.actor.init(actor_key, obs),

@@ -1,7 +1,7 @@
-"""Pieces the continuous-action (MaMuJoCo) methods share: their config fields, the per-agent
-MLP networks, the deterministic policy the evaluator plays, the task-balanced masked
-mean over stacked transition batches, and the dataset normalisation of IQL and ODIS
-(:class:`Normaliser`).
+"""Pieces the continuous-action (MaMuJoCo) methods share: their config fields, the one input
+pipeline every method learns and acts through (:class:`Normaliser`, :func:`input_normaliser`),
+the per-agent MLP networks, the deterministic policy the evaluator plays, and the
+task-balanced masked mean over stacked transition batches.
 
 The paper's MAMuJoCo baselines (BC, independent TD3-BC, multi-agent IQL) are per-agent
 learners with shared parameters: one network takes one agent's features (padded local
@@ -44,6 +44,13 @@ class ContinuousConfig:
     # per-agent action size: 1 on HalfCheetah 6x1 (the output width of the policy; checked
     # against the data at init)
     action_dim: int = 1
+    # The one switch of the input pipeline, the same for every method so that no method
+    # learns from inputs another lacks: observations and states standardised with the
+    # source data's statistics (TD3-BC's Eq. 5) and rewards scaled to a return range of
+    # ``return_range`` (IQL's Appendix B). False: raw features, states and rewards.
+    normalise: bool = True
+    return_range: float = 1000.0  # R of R / (max return - min return)
+    reward_scale: float = 1.0  # a further factor on the rewards, either way
 
 
 def adam(config: ContinuousConfig) -> optax.GradientTransformation:
@@ -153,6 +160,19 @@ class Normaliser:
         )  # fmt: skip
 
 
+def input_normaliser(
+    config: ContinuousConfig, batch: TransitionBatch, statistics: DataStatistics | None
+) -> Normaliser:
+    """The :class:`Normaliser` of ``config``'s input pipeline, the one every MaMuJoCo method
+    calls in ``init``: the source data's ``statistics`` (observations, states and the
+    returns' range) when ``config.normalise``; otherwise, or without statistics (parameter
+    templates, tests), raw inputs with rewards times ``config.reward_scale``."""
+    if statistics is None or not config.normalise:
+        return Normaliser.identity(batch, config.reward_scale)
+    return Normaliser.from_statistics(statistics, True, config.return_range,
+                                      config.reward_scale)  # fmt: skip
+
+
 # -------------------------------------------------------------------------------- networks
 class Actor(nn.Module):
     """``features [..., F] -> action [..., A]`` in (-1, 1): an MLP with a ``tanh`` output (the
@@ -201,23 +221,12 @@ class Value(nn.Module):
 
 # ---------------------------------------------------------------------------------- policy
 @dataclass(frozen=True)
-class DeterministicPolicy:
+class NormalisedPolicy:
     """A :class:`~hissd.mamujoco.policy.ContinuousPolicy` of an :class:`Actor`:
     ``act(params, obs [N, K, F], mask [K, F], key) -> actions [N, K, A]``, greedy (the key
-    is unused). Masked features are zeroed before the first layer."""
-
-    actor: Actor
-    action_dim: int = 1
-
-    def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
-        return self.actor.apply(params, obs * mask)
-
-
-@dataclass(frozen=True)
-class NormalisedPolicy:
-    """A :class:`DeterministicPolicy` acting on normalised features: ``params`` is
-    ``{"actor": ..., "normaliser": Normaliser}``, the normaliser the actor learnt under
-    (:meth:`Normaliser.features`, the same function as in training)."""
+    is unused), on the features the actor learnt from: ``params`` is ``{"actor": ...,
+    "normaliser": Normaliser}`` (:meth:`Normaliser.features`, the same function as in
+    training; masked features are 0)."""
 
     actor: Actor
     action_dim: int = 1

@@ -67,8 +67,9 @@ over the padded features instead of the entity transformer (every task has the s
 agents), the global state (HalfCheetah's 17 numbers) instead of state tokens, and a
 QMIX mixer instead of the multi-task attention mixer, which mixes over state tokens.
 
-Normalisation (:class:`hissd.methods.mujoco_common.Normaliser`, from the whole source data,
-kept in the state, so in the checkpoint and the policy parameters): the features and the
+Inputs: the shared pipeline's (:func:`hissd.methods.mujoco_common.input_normaliser`, from
+the whole source data, kept in the state, so in the checkpoint and the policy parameters);
+by default (``normalise=true``) the features and the
 global state are standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5),
 and the rewards scaled by ``1000 / (max return - min return)`` of the datasets' episodes
 (IQL's, Kostrikov et al. 2022, Appendix B; ODIS's SMAC rewards come normalised by SMAC,
@@ -109,6 +110,7 @@ from hissd.methods.mujoco_common import (
     Normaliser,
     adam,
     check_action_dim,
+    input_normaliser,
     per_task_mean,
 )
 from hissd.nets import MLP
@@ -128,10 +130,6 @@ class OdisContinuousConfig(ContinuousConfig):
     target_rate: float = 0.005
     mixer_dim: int = 32  # QMIX's mixing width
     conservative_form: str = "mixed"  # or "logsumexp" (module docstring)
-    # IQL's 1000 / (max return - min return) of the datasets' episodes; 0: raw rewards
-    return_range: float = 1000.0
-    normalise_observations: bool = True  # observations and states: TD3-BC's mean / std
-    reward_scale: float = 1.0  # a further factor on the rewards
 
 
 class SkillEncoder(nn.Module):
@@ -246,9 +244,7 @@ class OdisContinuous:
         """The initial state; the normalisation of ``statistics`` (none without them)."""
         check_action_dim(self.config, batch)
         c = self.config
-        normaliser = (Normaliser.identity(batch, c.reward_scale) if statistics is None
-                      else Normaliser.from_statistics(statistics, c.normalise_observations,
-                                                      c.return_range, c.reward_scale))
+        normaliser = input_normaliser(c, batch, statistics)
         obs, actions, state = batch.obs[0, :1], batch.actions[0, :1], batch.state[0, :1]
         skill = jnp.zeros((*obs.shape[:-1], c.skills))
         keys = jax.random.split(key, 5)

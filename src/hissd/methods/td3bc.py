@@ -28,9 +28,12 @@ the applied one (data actions and policy actions times the action mask). Its cri
 terms stay (its observation and the team reward are real data), but it is left out of
 the actor's objective, both the Q term and the BC term, and out of ``lambda``.
 
-Not done: TD3-BC's normalisation of the dataset's states (mean and standard deviation),
-which every policy here would have to carry into the evaluator; the features are the raw
-padded observations, as for the other methods.
+Inputs: the shared pipeline's (:func:`hissd.methods.mujoco_common.input_normaliser`), by
+default TD3-BC's own normalisation of the dataset's states (Eq. 5: mean and standard
+deviation, epsilon 1e-3) applied to every agent's features, kept in the state and in the
+policy's parameters so the evaluator acts on the same numbers; the rewards are scaled
+too (the same switch), which TD3-BC's objective does not notice: ``lambda`` divides the
+Q term by ``|Q|``'s scale, and Adam the critic's gradients by theirs.
 """
 
 from __future__ import annotations
@@ -43,17 +46,19 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hissd.mamujoco.sampler import TransitionBatch
+from hissd.mamujoco.sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import momentum_update
 from hissd.methods.losses import td3bc_actor_loss, td_target, twin_critic_error
 from hissd.methods.mujoco_common import (
     BENCHMARK,
     Actor,
     ContinuousConfig,
-    DeterministicPolicy,
+    NormalisedPolicy,
+    Normaliser,
     TwinCritic,
     adam,
     check_action_dim,
+    input_normaliser,
     per_task_mean,
 )
 
@@ -69,7 +74,6 @@ class Td3BcConfig(ContinuousConfig):
     policy_noise: float = 0.2  # sigma of the target policy smoothing noise
     noise_clip: float = 0.5  # c
     policy_delay: int = 2  # critic updates per actor (and target) update
-    reward_scale: float = 1.0  # rewards are used raw (HalfCheetah's own scale)
 
 
 @struct.dataclass
@@ -82,6 +86,7 @@ class Td3BcState:
     critic_opt: Any
     actor_loss: jax.Array  # of the last actor update (its metrics between updates)
     bc_loss: jax.Array
+    normaliser: Normaliser  # of the training data, fixed
     step: jax.Array
 
 
@@ -90,7 +95,7 @@ class Td3Bc:
 
     benchmark = BENCHMARK
     horizon_invariant = False  # transitions: no padded steps to cut
-    uses_data_statistics = False
+    uses_data_statistics = True  # the trainer passes init the data's statistics
 
     def __init__(self, config: Td3BcConfig | None = None):
         self.config = config or Td3BcConfig()
@@ -98,9 +103,12 @@ class Td3Bc:
         hidden = tuple(self.config.hidden)
         self.actor = Actor(hidden, self.config.action_dim)
         self.critic = TwinCritic(hidden)
-        self._policy = DeterministicPolicy(self.actor, self.config.action_dim)
+        self._policy = NormalisedPolicy(self.actor, self.config.action_dim)
 
-    def init(self, key: jax.Array, batch: TransitionBatch) -> Td3BcState:
+    def init(
+        self, key: jax.Array, batch: TransitionBatch, statistics: DataStatistics | None = None
+    ) -> Td3BcState:
+        """The initial state; the input pipeline of ``statistics`` (raw without them)."""
         check_action_dim(self.config, batch)
         actor_key, critic_key = jax.random.split(key)
         obs, actions = batch.obs[0, :1], batch.actions[0, :1]
@@ -111,7 +119,9 @@ class Td3Bc:
         return Td3BcState(
             actor=actor, critic=critic, target_actor=actor, target_critic=critic,
             actor_opt=optimiser.init(actor), critic_opt=optimiser.init(critic),
-            actor_loss=zero, bc_loss=zero, step=jnp.zeros((), jnp.int32),
+            actor_loss=zero, bc_loss=zero,
+            normaliser=input_normaliser(self.config, batch, statistics),
+            step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
     def critic_loss(
@@ -130,7 +140,7 @@ class Td3Bc:
         target_q = self.critic.apply(state.target_critic, next_obs, next_actions * mask).min(0)
         # terminated only: HalfCheetah's time limit is a truncation, so it bootstraps
         not_done = 1.0 - batch.terminated.astype(jnp.float32)
-        target = td_target(c.reward_scale * batch.reward[..., None], not_done[..., None],
+        target = td_target(batch.reward[..., None], not_done[..., None],
                            target_q, c.gamma)  # fmt: skip
         q = self.critic.apply(params, obs, actions)  # [2, N, B, K]
         errors = twin_critic_error(q, target)
@@ -155,6 +165,7 @@ class Td3Bc:
     ) -> tuple[Td3BcState, dict]:
         c = self.config
         optimiser = adam(c)
+        batch = state.normaliser.batch(batch)  # the pipeline's features, states and rewards
         (critic_loss, data_q), grads = jax.value_and_grad(self.critic_loss, has_aux=True)(
             state.critic, state, batch, key
         )
@@ -184,8 +195,8 @@ class Td3Bc:
         return state, metrics
 
     @property
-    def policy(self) -> DeterministicPolicy:
+    def policy(self) -> NormalisedPolicy:
         return self._policy
 
     def policy_params(self, state: Td3BcState) -> Any:
-        return state.actor
+        return {"actor": state.actor, "normaliser": state.normaliser}
