@@ -26,6 +26,24 @@ def test_bad_overrides_name_the_field(override, message):
         apply_overrides(MappoConfig(), [override])
 
 
+@pytest.mark.parametrize("override", ["hidden=256,256", "hidden=[256, 256]", "hidden=256, 256"])
+def test_tuple_fields_take_a_list_or_a_comma_separated_one(override):
+    """``hidden=256,256`` is two layers of 256, not the one-string tuple ``('256,256',)``
+    that a network would only reject at its first call."""
+    from hissd.methods.td3bc import Td3BcConfig
+
+    assert apply_overrides(Td3BcConfig(), [override]).hidden == (256, 256)
+    assert apply_overrides(Td3BcConfig(), ["hidden=64"]).hidden == (64,)
+
+
+@pytest.mark.parametrize("override", ["hidden=256,wide", "hidden=[1.5]"])
+def test_tuple_elements_are_cast_to_their_type(override):
+    from hissd.methods.td3bc import Td3BcConfig
+
+    with pytest.raises(ConfigError, match="'hidden': expected int"):
+        apply_overrides(Td3BcConfig(), [override])
+
+
 def test_presets_route_overrides_to_trainer_or_method(tmp_path):
     method, train = build("hissd", "small", ["updates=7", "beta=0.5"])
     assert train.updates == 7 and method.config.beta == 0.5 and method.config.dim == 32

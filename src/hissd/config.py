@@ -7,6 +7,7 @@ field's name instead of silently training something else.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import types
 import typing
@@ -42,7 +43,20 @@ def _cast(config_type: type, name: str, value: Any) -> Any:
     if dataclasses.is_dataclass(target) and isinstance(value, dict):
         return from_dict(target, value)
     if typing.get_origin(target) is tuple:
-        return tuple(value if isinstance(value, list | tuple) else [value])
+        # a command line's ``hidden=256,256`` reaches here as the one string "256,256"
+        if isinstance(value, str):
+            value = [v.strip() for v in value.split(",")] if "," in value else [value]
+        items = value if isinstance(value, list | tuple) else [value]
+        element = (typing.get_args(target) or (Any,))[0]
+        return tuple(_cast_scalar(element, name, v) for v in items)
+    return _cast_scalar(target, name, value)
+
+
+def _cast_scalar(target: Any, name: str, value: Any) -> Any:
+    """``value`` as the scalar type ``target`` (int, float, str, bool; others unchanged)."""
+    if target in (int, float) and isinstance(value, str):
+        with contextlib.suppress(yaml.YAMLError):  # left as it is: the cast names it
+            value = yaml.safe_load(value)
     try:
         if target is bool and not isinstance(value, bool):
             raise ValueError

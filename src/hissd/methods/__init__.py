@@ -229,6 +229,16 @@ MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
                     eval_every=5_000, checkpoint_every=5_000, log_every=100),
         {"hidden": (128, 128), "lr": 5e-4, "pretrain_updates": 6_000},
     ),
+    # The small preset's sizes for 10x its updates (200,000; still 20 % of the paper's
+    # 1e6): does offline RL pass its data with a longer budget (issue 38)? Ten
+    # evaluations; ODIS's discovery scaled with the budget (30 %, as its authors' config).
+    # Per run on one core, from the small preset's rates: BC ~25 min, TD3-BC ~1.5 h, IQL
+    # ~2 h, ODIS ~1.2 h, HiSSD 10x its small run.
+    "long": (
+        TrainConfig(task_set="halfcheetah", updates=200_000, batch_per_task=64,
+                    eval_every=20_000, checkpoint_every=10_000, log_every=500),
+        {"hidden": (128, 128), "lr": 5e-4, "pretrain_updates": 60_000},
+    ),
     # tests and smoke runs: a few seconds of updates, short evaluations (ODIS: discovery
     # only, as SMAX's tiny preset)
     "tiny": (

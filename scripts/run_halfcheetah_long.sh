@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# A budget at which offline RL could pass its data (issue 38, item 5): BC, TD3-BC, IQL and
+# HiSSD at the `long` preset (200,000 updates, 10x the small preset's, at its width 128)
+# on the HalfCheetah expert data, 2 seeds; with `wide`, the three baselines at the
+# paper's width 256 on one seed (results/halfcheetah-long-wide/).
+#   [METHODS=a,b] [SEEDS=2] scripts/run_halfcheetah_long.sh [narrow|wide] [CORE|both] [--save]
+# e.g. nohup scripts/run_halfcheetah_long.sh narrow 1 >> runs/halfcheetah_long.log 2>&1 &
+# Runs: runs/halfcheetah-long[-wide]/; finished runs' records are copied to the committed
+# results/halfcheetah-long[-wide]/, unfinished runs' last checkpoints (every 10,000
+# updates) to results/in-progress/...; both are restored at the start, so a run goes on
+# across sessions from its last checkpoint. --save: only the copy, while the sweep runs in
+# another process. Cost on this CPU, one run per core: BC ~25 min, TD3-BC ~1.5 h, IQL ~2 h
+# (width 256: ~1.2 h, ~9 h, ~16 h), HiSSD 10x its small run.
+set -euo pipefail
+. "$(dirname "$0")/common.sh"
+width=${1:-narrow}
+core=${2:-both}
+case $width in
+  narrow) name=halfcheetah-long methods=bc,td3-bc,iql,hissd-mujoco seeds=2 extra=() ;;
+  wide) name=halfcheetah-long-wide methods=bc,td3-bc,iql seeds=1 extra=("hidden=[256,256]") ;;
+  *) echo "$0: expected narrow or wide, got '$width'" >&2; exit 2 ;;
+esac
+sweep=runs/$name
+kept=results/$name
+saved=results/in-progress/$name
+save() { save_sweep "$sweep" "$kept" "$saved"; }
+if [[ ${3:-} == --save ]]; then save; exit 0; fi
+[ -f data/halfcheetah-complete/expert.h5 ] \
+  || hissd data collect --task-set halfcheetah --quality expert --out data
+mkdir -p "$sweep" "$kept"
+restore_runs "$saved" "$sweep"
+restore_runs "$kept" "$sweep"
+if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+"${pin[@]}" hissd sweep --methods "${METHODS:-$methods}" --task-sets halfcheetah \
+  --qualities expert --seeds "${SEEDS:-$seeds}" --config long --results "$sweep" --data data \
+  --no-collect --no-report "${lanes[@]}" "${extra[@]}" || true
+save
+hissd report "$kept"
