@@ -294,6 +294,13 @@ def test_bc_best_is_the_better_behaviour_cloning_per_task_and_the_baseline(tmp_p
     over = stats["unseen"]["hissd_over"]
     assert set(over) == {"bc-best", "bc-r", "bc-t"}
     assert over["bc-t"][0] == pytest.approx(5 / 9) and over["bc-best"][0] == pytest.approx(0.5)
+    # which orderings the seeds support: on the source tasks HiSSD's 0.8 beats bc-r's 0.2
+    # on 3m in every pair (two ties elsewhere): P = (1 + 2 / 2) / 3 in every resample, its
+    # interval above 0.5; against bc-best on the unseen ones P is 0.5 itself
+    verdicts = stats["orderings"]
+    assert verdicts["source"]["bc-r"] == "HiSSD better"
+    assert verdicts["unseen"]["bc-best"] == "not separated"
+    assert "Orderings on the source tasks" in markdown
     # without BC-r there is no BC-best: BC-t is the baseline, as before
     only_t = [r for r in runs if r.method != "bc-r"]
     assert all(r.method != "bc-best" for r in with_bc_best(only_t, TASK_SET))
@@ -306,3 +313,29 @@ def test_each_table_says_what_its_runs_cost_in_core_hours(tmp_path):
     markdown, _ = build_report(load_runs(tmp_path), reps=20)
     assert ("cost (core-hours, one core per run): bc-t 0.10 (1 run), hissd 1.50 (2 runs); "
             "1.60 in all") in markdown
+
+
+def test_the_summary_table_heads_the_report_with_every_cells_averages(tmp_path):
+    """One table before the sections: a row per (task set, quality, split), a column per
+    method with mean ± std (seed count), BC-best where BC-t and BC-r both ran, the paper's
+    HiSSD and BC-best for the cell; ablation variants are left to their own table."""
+    for seed, (h, t, r) in enumerate([(0.8, 0.5, 0.2), (0.6, 0.7, 0.4)]):
+        write_run(tmp_path, "hissd", seed, {"3m": h, "4m": h})
+        write_run(tmp_path, "bc-t", seed, {"3m": t})
+        write_run(tmp_path, "bc-r", seed, {"3m": r, "4m": 0.3})
+    write_run(tmp_path, "hissd-no-planning", 0, {"3m": 0.1})
+    markdown, data = build_report(load_runs(tmp_path), reps=20)
+    summary = data["summary"]
+    assert markdown.index("## Summary") < markdown.index("## marine-hard, expert: final policy")
+    assert summary in markdown
+    lines = summary.splitlines()
+    assert lines[0] == ("| task set | data | tasks | hissd | bc-best | bc-t | bc-r "
+                        "| paper: hissd | paper: bc-best |")  # fmt: skip
+    # source (3m, 5m_vs_6m, 9m_vs_10m): hissd (80 + 0 + 0) / 3 and (60 + 0 + 0) / 3
+    # bc-best takes bc-t on 3m (60 against 30 on average), bc-r on 4m (30 against 0)
+    assert lines[2] == ("| marine-hard | expert | source | 23.3 ± 3.3 (2) | 20.0 ± 3.3 (2) "
+                        "| 20.0 ± 3.3 (2) | 10.0 ± 3.3 (2) | 84.5 | 81.1 |")  # fmt: skip
+    # unseen (9 tasks): hissd 4m 80 / 60 -> 80/9 ± 10/9; bc-best 4m 30 -> 30/9
+    assert lines[3] == ("| marine-hard | expert | unseen | 7.8 ± 1.1 (2) | 3.3 ± 0.0 (2) "
+                        "| 0.0 ± 0.0 (2) | 3.3 ± 0.0 (2) | 61.2 | 46.8 |")  # fmt: skip
+    assert "no-planning" not in summary

@@ -145,6 +145,45 @@ def per_task_table(aggregated: dict[str, dict], task_set: TaskSet) -> str:
     return "\n".join(lines) + "\n"
 
 
+# the summary table's column order (others follow, sorted): HiSSD, then the paper's
+# baselines in its column order, then the MaMuJoCo methods
+SUMMARY_ORDER = ("hissd", "bc-best", "bc-t", "bc-r", "odis", "updet-m", "hissd-mujoco", "bc",
+                 "td3-bc", "iql", "odis-mujoco")  # fmt: skip
+SUMMARY_TITLE = "## Summary: source / unseen averages of the final policies"
+
+
+def summary_table(cells: dict[str, dict]) -> str:
+    """Markdown: a row per (task set, quality, split) of ``cells`` (``{"SET/QUALITY":
+    {"final": aggregate(...), "paper": paper_numbers(...)}}``, the report's JSON), a
+    column per method with its average over the split's tasks, mean ± std over seeds and
+    the seed count, then the paper's HiSSD and BC-best for the same cell where the paper
+    has it. Ablation variants are left to each cell's ablation table."""
+    def ablation(name: str) -> bool:  # a variant, also when told apart: "NAME (field=value)"
+        entry = METHODS.get(name.split(" (")[0])
+        return entry is not None and entry.ablation is not None
+
+    present = {m for cell in cells.values() for m in cell["final"] if not ablation(m)}
+    methods = [m for m in SUMMARY_ORDER if m in present] + sorted(present - set(SUMMARY_ORDER))
+    paper_columns = [m for m in ("hissd", BC_BEST)
+                     if any(m in cell["paper"] for cell in cells.values())]  # fmt: skip
+    header = ("| task set | data | tasks | " + " | ".join(methods)
+              + "".join(f" | paper: {m}" for m in paper_columns) + " |")  # fmt: skip
+    lines = [header, "|---|---|---|" + "---|" * (len(methods) + len(paper_columns))]
+    for name, cell in cells.items():
+        set_name, quality = name.split("/")
+        for index, split in enumerate(("source", "unseen")):
+            values = []
+            for m in methods:
+                value = cell["final"].get(m, {}).get(split)
+                values.append("-" if value is None else
+                              f"{_cell(tuple(value), False)} ({value[2]})")  # fmt: skip
+            paper = [f"{cell['paper'][m][index]:.1f}" if m in cell["paper"] else "-"
+                     for m in paper_columns]  # fmt: skip
+            lines.append(f"| {set_name} | {quality} | {split} | " + " | ".join(values + paper)
+                         + " |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def _interval_cell(value, scale: float = 100.0) -> str:
     if value is None:
         return "-"
@@ -203,6 +242,43 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
                          _probability_cell(data["unseen"]["hissd_over"].get(m)))
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n", {**data, "baseline": baseline, "reps": reps}
+
+
+def orderings(statistics: dict) -> dict[str, dict[str, str]]:
+    """``{split: {method: verdict}}``: per split, whether the seeds order HiSSD and each
+    other method (P(HiSSD > it) of :func:`statistics_table`, its 95 % interval): ``"HiSSD
+    better"`` or ``"HiSSD worse"`` where the interval lies wholly above or below 0.5,
+    ``"not separated"`` where it holds 0.5, ``"fewer than 2 shared seeds"`` without one."""
+    out: dict[str, dict[str, str]] = {}
+    for split in ("source", "unseen"):
+        over = statistics.get(split, {}).get("hissd_over")
+        if not over:
+            continue
+        verdicts = {}
+        for method, value in sorted(over.items()):
+            if value is None:
+                verdicts[method] = "fewer than 2 shared seeds"
+            elif value[1] > 0.5:
+                verdicts[method] = "HiSSD better"
+            elif value[2] < 0.5:
+                verdicts[method] = "HiSSD worse"
+            else:
+                verdicts[method] = "not separated"
+        out[split] = verdicts
+    return out
+
+
+def orderings_line(verdicts: dict[str, dict[str, str]]) -> str:
+    """One Markdown line per split of :func:`orderings`' verdicts."""
+    lines = []
+    for split, by_method in verdicts.items():
+        groups: dict[str, list[str]] = {}
+        for method, verdict in by_method.items():
+            groups.setdefault(verdict, []).append(method)
+        lines.append(f"Orderings on the {split} tasks (P(HiSSD > it), 95 % interval apart "
+                     "from 0.5 or not): " + "; ".join(f"{v}: {', '.join(ms)}"
+                                                      for v, ms in groups.items()) + ".")
+    return "\n\n".join(lines)
 
 
 def ablation_table(
@@ -342,6 +418,7 @@ def _report(
              "*best during training* picks, per run, the evaluation with the highest average "
              "score over all tasks (win rate, or return on MaMuJoCo; chosen online, shown "
              "only for comparison with the paper).", ""]  # fmt: skip
+    intro = len(parts)  # the summary table goes here, once every cell is known
     data: dict[str, dict] = {}
     for (set_name, quality), group in group_runs(runs).items():
         task_set = get_task_set(set_name)
@@ -361,6 +438,9 @@ def _report(
                   "probability that a run of the method beats a run of the baseline on a task, "
                   "averaged over tasks (on the seeds both have).", "",
                   stats_md]  # fmt: skip
+        stats["orderings"] = orderings(stats)
+        if stats["orderings"]:
+            parts += [orderings_line(stats["orderings"]), ""]
         ablations = ablation_table(final, stats, set_name, quality)
         if ablations:
             parts += [f"### {set_name}, {quality}: HiSSD's ablations (final policies)", "",
@@ -386,6 +466,13 @@ def _report(
                                              ablations=ablations[1] if ablations else None)
     data["runs"] = [{k: v for k, v in asdict(r).items() if k not in ("episodes", "settings")}
                     for r in runs]  # fmt: skip
+    cells = {k: v for k, v in data.items() if k != "runs"}
+    if cells:
+        summary = summary_table(cells)
+        data["summary"] = summary
+        parts[intro:intro] = [SUMMARY_TITLE, "", "Mean ± std over seeds (the seed count in "
+                              "brackets); every cell's per-task table, seeds, data and cost "
+                              "are in its section below.", "", summary]  # fmt: skip
     return "\n".join(parts), data
 
 
