@@ -127,7 +127,9 @@ def test_write_report_writes_tables_curves_and_marl_eval_json(results, tmp_path)
 
     paths = write_report(load_runs(results), tmp_path / "report", reps=100)
     assert paths["curves marine-hard/expert"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert paths["task curves marine-hard/expert"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     markdown = paths["markdown"].read_text()
+    assert "curves_tasks_marine-hard_expert.png" in markdown
     assert "IQM" in markdown and "P(> bc-t)" in markdown
     assert "curves_marine-hard_expert.png" in markdown
     marl = json.loads(paths["marl-eval"].read_text())

@@ -1,4 +1,5 @@
-"""PNG figures of the reports: learning curves (win rate or return against updates).
+"""PNG figures of the reports: learning curves (win rate or return against updates), of the
+source and unseen averages and of every task.
 
 Figures are drawn with matplotlib's non-interactive Agg backend and written through
 :func:`hissd.io.atomic_write_bytes`, like every other result file.
@@ -74,4 +75,44 @@ def learning_curves(
         axes[0].set_ylim(-2, 102)
     axes[1].legend(loc="best", fontsize="small")
     fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def task_curves(
+    runs: Sequence[RunResult], task_set: TaskSet, path: str | Path, title: str
+) -> Path:
+    """One panel per task (source tasks first, each titled with its split): the task's
+    score against updates, mean over seeds with a +-1 std band, one line per method in
+    the same colour in every panel."""
+    scale, name = score_display(task_set)
+    plt = pyplot()
+    tasks = [(t, "source") for t in task_set.source] + [(t, "unseen") for t in task_set.unseen]
+    columns = min(4, len(tasks))
+    rows = -(-len(tasks) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 2.6 * rows), sharex=True,
+                             squeeze=False)  # fmt: skip
+    by_method = sorted(group_by_method(runs).items())
+    colours = {m: f"C{i % 10}" for i, (m, _) in enumerate(by_method)}
+    for ax, (task, split) in zip(axes.flat, tasks, strict=False):
+        for method, method_runs in by_method:
+            steps, mean, std = curve_points(method_runs, [task], scale)
+            if len(steps) == 0:
+                continue
+            ax.plot(steps, mean, marker=".", color=colours[method], label=method)
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colours[method])
+        ax.set_title(f"{task} ({split})", fontsize="small")
+        ax.grid(alpha=0.3)
+        if scale == 100.0:
+            ax.set_ylim(-2, 102)
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.axis("off")
+    for ax in axes[-1]:
+        ax.set_xlabel("updates")
+    for ax in axes[:, 0]:
+        ax.set_ylabel(f"{name}" if scale != 100.0 else f"{name} (%)")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(6, max(1, len(labels))),
+               fontsize="small", bbox_to_anchor=(0.5, -0.02))  # fmt: skip
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     return save_figure(fig, path)

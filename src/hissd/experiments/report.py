@@ -28,7 +28,7 @@ from hissd.envs.task_sets import TaskSet, get_task_set
 from hissd.errors import HissdError
 from hissd.experiments.marl_eval import to_marl_eval
 from hissd.experiments.paper import paper_averages
-from hissd.experiments.plots import learning_curves
+from hissd.experiments.plots import learning_curves, task_curves
 from hissd.experiments.statistics import improvement_intervals, iqm_intervals, score_matrices
 from hissd.io import atomic_write_text, provenance, write_json
 from hissd.methods import METHODS, ablation_reference, recorded_defaults, report_baseline
@@ -451,7 +451,10 @@ def _report(
                       "below 0.5, HiSSD is the better run by run.", "",
                       ablations[0]]  # fmt: skip
         if figures and (set_name, quality) in figures:
-            parts += [f"![learning curves]({figures[(set_name, quality)]})", ""]
+            name = figures[(set_name, quality)]
+            per_task = name.replace("curves_", "curves_tasks_", 1)
+            parts += [f"![learning curves]({name})", "",
+                      f"![learning curves of every task]({per_task})", ""]  # fmt: skip
         parts += [f"## {set_name}, {quality}: best during training (labelled, online choice)",
                   "", per_task_table(best, task_set)]  # fmt: skip
         paper = {m: v for m, v in paper_numbers(set_name, quality).items()
@@ -502,10 +505,10 @@ def stopped_section(stopped: Sequence[dict]) -> str:
 
 def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
                  stopped: Sequence[dict] = ()) -> dict[str, Path]:  # fmt: skip
-    """Write ``report.md``, ``report.json``, ``marl_eval.json`` and one learning-curve PNG per
-    (task set, quality) into ``out``; return the paths by kind. ``stopped``: the records
-    of runs that stopped at a non-finite value (:func:`hissd.runs.stopped_runs`), listed
-    under the tables, never averaged."""
+    """Write ``report.md``, ``report.json``, ``marl_eval.json`` and two learning-curve PNGs per
+    (task set, quality) into ``out`` (the split averages, and every task); return the
+    paths by kind. ``stopped``: the records of runs that stopped at a non-finite value
+    (:func:`hissd.runs.stopped_runs`), listed under the tables, never averaged."""
     runs = _told_apart(runs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -516,8 +519,12 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
         score_name = benchmark_of(task_set).score.name
         title = f"{set_name}, {quality} data: greedy {score_name} during training"
         learning_curves(group, task_set, out / name, title)
+        per_task = f"curves_tasks_{set_name}_{quality}.png"
+        task_curves(group, task_set, out / per_task, f"{set_name}, {quality} data: greedy "
+                    f"{score_name} of every task during training")  # fmt: skip
         figures[(set_name, quality)] = name
         paths[f"curves {set_name}/{quality}"] = out / name
+        paths[f"task curves {set_name}/{quality}"] = out / per_task
     markdown, data = _report(runs, reps, figures)  # runs told apart above, once
     if stopped:
         markdown += stopped_section(stopped)
