@@ -341,3 +341,24 @@ def test_the_summary_table_heads_the_report_with_every_cells_averages(tmp_path):
     assert lines[3] == ("| marine-hard | expert | unseen | 7.8 ± 1.1 (2) | 3.3 ± 0.0 (2) "
                         "| 0.0 ± 0.0 (2) | 3.3 ± 0.0 (2) | 61.2 | 46.8 |")  # fmt: skip
     assert "no-planning" not in summary
+
+
+def test_probability_of_improvement_is_rliables_number_for_number():
+    """The vectorised P(X > Y) of the reports' bootstraps equals rliable's own on random
+    scores, on scores with ties (win rates repeat), on equal columns and on run counts
+    that differ."""
+    import numpy as np
+    from rliable import metrics
+
+    from hissd.experiments.statistics import probability_of_improvement
+
+    rng = np.random.default_rng(0)
+    cases = [(rng.random((5, 9)), rng.random((5, 9))),
+             (rng.integers(0, 4, (5, 12)) / 4, rng.integers(0, 4, (3, 12)) / 4),
+             (np.ones((2, 3)), np.ones((2, 3))),
+             (rng.random((1, 7)), rng.random((4, 7)))]  # fmt: skip
+    same = rng.random((4, 5))
+    cases.append((same, same.copy()))
+    for x, y in cases:
+        assert probability_of_improvement(x, y) == pytest.approx(
+            metrics.probability_of_improvement(x, y), abs=1e-12)

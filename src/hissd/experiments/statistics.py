@@ -99,6 +99,17 @@ def iqm_intervals(
     return {m: out[m] for m in matrices}
 
 
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
+    """P(X > Y) averaged over tasks for ``[runs, tasks]`` score matrices: rliable's
+    ``metrics.probability_of_improvement`` (Agarwal et al. 2021, Eq. 4: per task the
+    Mann-Whitney U statistic over every pair of runs, ties counting one half, divided by
+    the number of pairs), the same numbers without its per-task ``scipy.stats`` calls. A
+    bootstrap evaluates it once per resample, and rliable's version costs ~8 ms a call:
+    minutes per table of a grid report (tested equal to it)."""
+    x, y = np.asarray(scores_x)[:, None, :], np.asarray(scores_y)[None, :, :]
+    return float(np.mean((x > y).mean((0, 1)) + 0.5 * (x == y).mean((0, 1))))
+
+
 def improvement_intervals(
     matrices: dict[str, ScoreMatrix], baseline: str, reps: int = 2_000, seed: int = 0
 ) -> dict[str, Interval | None]:
@@ -117,7 +128,7 @@ def improvement_intervals(
             continue
         pair = {method: [matrix.for_seeds(shared), base.for_seeds(shared)]}
         points, intervals = _estimates(
-            pair, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps, seed
+            pair, lambda x, y: np.array([probability_of_improvement(x, y)]), reps, seed
         )
         out[method] = _interval(points[method], intervals[method])
     return out
