@@ -134,3 +134,15 @@ def test_the_independent_data_table_of_the_results_page_is_the_committed_reports
         other = json.loads((ROOT / f"results/small-marine-hard-{quality}/report.json")
                            .read_text())[f"marine-hard/{quality}"]["final"][method]  # fmt: skip
         assert shared == f"{other['source'][0]:.1f} / {other['unseen'][0]:.1f}"
+
+
+def test_the_grid_summary_on_the_readme_and_the_results_page_is_the_committed_reports():
+    """The README's and docs/results.md's summary of the SMAC grid is, character for
+    character, the summary table that `hissd report results/smac-grid` wrote from the
+    committed run records."""
+    import json
+
+    summary = json.loads((ROOT / "results/smac-grid/report.json").read_text())["summary"]
+    assert summary.count("\n") > 2
+    for page in (README, RESULTS_PAGE):
+        assert summary in page.read_text(), page.name
