@@ -174,12 +174,14 @@ def test_odis_switches_from_skill_discovery_to_conservative_q_learning():
         metrics.append(jax.device_get(m))
         decoders.append(jax.device_get(state.discovery["decoder"]))
     # discovery: no TD term yet; then the skill-value phase, whose loss goes down
-    assert all(m["td_loss"] == 0 for m in metrics[:3])
-    assert all(m["td_loss"] > 0 and m["skill_entropy"] == 0 for m in metrics[3:])
+    assert all(m["td_loss"] == 0 and m["skill_ce"] == 0 for m in metrics[:3])
+    assert all(m["td_loss"] > 0 and m["prior_kl"] == 0 for m in metrics[3:])
     q_losses = [float(m["loss"]) for m in metrics[3:]]
     assert np.mean(q_losses[-3:]) < np.mean(q_losses[:3])
     # the skills the encoder found are not all one
-    assert metrics[2]["skill_entropy"] > 0.1
+    batch = state.normaliser.batch(sampler.sample_tasks(sampler.data, key))
+    labels = np.asarray(method.labels(state.discovery["encoder"], batch))
+    assert len(np.unique(labels[np.broadcast_to(np.asarray(batch.acting()), labels.shape) > 0])) > 1
     # the action decoder learns in discovery, then is frozen (no gradient in phase 2)
     same = lambda a, b: all(jax.tree.leaves(jax.tree.map(np.array_equal, a, b)))
     assert not same(decoders[0], decoders[2])

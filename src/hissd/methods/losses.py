@@ -288,10 +288,13 @@ def byol_loss(prediction: jax.Array, target: jax.Array) -> jax.Array:
 # -------------------------------------------------------------------- ODIS's skill discovery
 # ODIS (Zhang et al., 2023) discovers discrete skills with a beta-VAE over each agent's
 # (state, action): the skill-conditioned action decoder's log-likelihood and a KL to a
-# uniform skill prior. The port here (hissd.methods.odis, odis_continuous) samples the
-# skill with a straight-through Gumbel-softmax, adds a state model's reconstruction of
-# s_{t+1}, and keeps every skill in use with a bonus on the entropy of the average skill
-# use instead of the per-sample KL.
+# uniform skill prior. The SMAX port (hissd.methods.odis) samples the skill with a
+# straight-through Gumbel-softmax, adds a state model's reconstruction of s_{t+1}, and
+# keeps every skill in use with a bonus on the entropy of the average skill use instead
+# of the per-sample KL. The MaMuJoCo port (hissd.methods.odis_mujoco) is the authors':
+# a soft Gumbel-softmax sample, its KL to the uniform prior (uniform_prior_kl), and, in
+# the Q-learning phase, the observation skill head's cross-entropy to the encoder's
+# labels (skill_label_cross_entropy).
 def straight_through_gumbel_softmax(
     logits: jax.Array, noise: jax.Array, temperature: float
 ) -> jax.Array:
@@ -301,6 +304,33 @@ def straight_through_gumbel_softmax(
     soft = jax.nn.softmax((logits + noise) / temperature)
     hard = jax.nn.one_hot(soft.argmax(-1), logits.shape[-1])
     return soft + jax.lax.stop_gradient(hard - soft)
+
+
+def gumbel_softmax_log_sample(
+    logits: jax.Array, noise: jax.Array, temperature: float
+) -> jax.Array:
+    """``log y`` of the Gumbel-softmax sample ``y = softmax((logits + noise) / temperature)``
+    (Jang et al., 2017, Eq. 2), ``[..., Z]``, with standard Gumbel ``noise`` of the same
+    shape: the soft (``hard=False``) sample ODIS's authors feed their decoder, as its log
+    so that :func:`uniform_prior_kl` never takes the log of an underflowed 0."""
+    return jax.nn.log_softmax((logits + noise) / temperature)
+
+
+def uniform_prior_kl(log_sample: jax.Array) -> jax.Array:
+    """ODIS's prior term (the authors' ``odis_learner.py``, ``kl_seq_skill``) per sample:
+    ``mean_z y_z (log y_z - log(1 / Z))`` of a skill sample ``y`` given as its log
+    ``[..., Z] -> [...]``, the KL of ``y`` to the uniform distribution over ``Z`` skills
+    divided by ``Z`` (their ``.mean()`` runs over the skill axis too). 0 at the uniform
+    ``y``, ``log(Z) / Z`` at a one-hot one."""
+    z = log_sample.shape[-1]
+    return (jnp.exp(log_sample) * (log_sample + jnp.log(z))).mean(-1)
+
+
+def skill_label_cross_entropy(logits: jax.Array, labels: jax.Array) -> jax.Array:
+    """``-log softmax(logits)[label]`` per sample, ``[..., Z]`` logits and ``[...]`` integer
+    labels: ODIS's ``dist_loss`` (the authors' ``odis_learner.py``), the observation-based
+    skill head's cross-entropy to the state-based encoder's skills."""
+    return -jnp.take_along_axis(jax.nn.log_softmax(logits), labels[..., None], -1)[..., 0]
 
 
 def skill_usage_entropy(use: jax.Array) -> jax.Array:

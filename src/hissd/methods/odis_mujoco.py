@@ -1,83 +1,108 @@
 """ODIS on MaMuJoCo (Zhang et al., "Discovering Generalizable Multi-agent Coordination
-Skills from Multi-task Offline Data", ICLR 2023; the paper's MAMuJoCo baseline): the
-SMAX method of :mod:`hissd.methods.odis` with per-agent MLPs and a continuous
-skill-conditioned action decoder.
+Skills from Multi-task Offline Data", ICLR 2023; the paper's MAMuJoCo baseline) as its
+authors wrote it (their repository, LAMDA-RL/ODIS: ``src/learners/multi_task/
+odis_learner.py``, ``src/modules/agents/multi_task/odis_agent.py``,
+``src/controllers/multi_task/mt_odis_controller.py``, ``src/config/algs/odis.yaml``,
+``src/config/default.yaml``), with per-agent MLPs and a continuous skill-conditioned
+action decoder in place of their entity transformers and discrete action head.
 
 Two phases in one method (chosen by the update counter, inside jit):
 
-1. Skill discovery (``pretrain_updates`` steps). A skill encoder ``q(z | o_k, a_k, s)``
-   reads one agent's features, its applied action and the global state and picks one of
-   ``skills`` discrete skills with a straight-through Gumbel-softmax. Two decoders make
-   the skills meaningful: the skill-conditioned action decoder ``pi(o_k, z_k)`` (a
-   ``tanh`` MLP, used at execution) reconstructs the agent's action (squared error on the
-   action mask), and a state model ``f(s_t, z^{1:K})`` reconstructs the next global state
-   from the current one and every agent's skill, so that skills carry the team's
-   coordination. A small bonus on the entropy of the batch's average skill use keeps
-   every skill in use::
+1. Skill discovery (``pretrain_updates`` steps; the authors' ``train_vae``). A state-based
+   skill encoder ``q(z | o_k, a_k, s)`` (an MLP trunk and a linear head, the authors'
+   ``state_encoder`` and ``encoder``) gives logits over ``skills`` discrete skills; a
+   Gumbel-softmax sample ``y`` of them (soft, temperature 1: ``F.gumbel_softmax``'s
+   defaults, ``hard=False``) conditions the action decoder ``pi(o_k, y)`` (a ``tanh`` MLP,
+   used at execution), which reconstructs the agent's action::
 
-       L_discovery = E[ ||pi(o_k, z_k) - a_k||^2_mask ] + E[ ||f(s_t, z) - s_{t+1}||^2 ]
-                     - skill_entropy_bonus * H(mean skill use)
+       L_discovery = E[ ||pi(o_k, y_k) - a_k||^2_mask ]
+                     + beta E[ mean_z y_kz (log y_kz - log(1 / skills)) ]
 
-2. Skill-level conservative Q-learning. The frozen encoder labels each agent-step with its
-   skill ``z_k``; a skill-value network ``Q(o_k, .)`` (one value per skill) is mixed into
-   ``Q_tot(s, z) = mix_s(Q_1(o_1, z_1), ..., Q_K(o_K, z_K))`` by a monotonic QMIX mixer
-   conditioned on the global state (Rashid et al. 2018: hypernetwork weights made
-   non-negative), trained with double-Q TD targets and a conservative penalty::
+   the second term the authors' KL of the sample to the uniform skill prior, its mean
+   over the skill axis included (``kl_seq_skill.mean()``), ``beta = 0.001``. Their action
+   term is the discrete action's cross-entropy; here the continuous action's squared
+   error (a fixed-variance Gaussian's negative log-likelihood up to a constant). Nothing
+   else: no next-state model, no bonus on the skills' use.
 
-       y     = r + gamma (1 - terminated) Q_tot_target(s', argmax_z Q(o'_k, z))
-       L_Q   = E[(Q_tot(s, z) - y)^2] + conservative * E[C]
+2. Skill-level conservative Q-learning (the authors' ``train_policy``). The frozen encoder
+   labels each agent-step with its skill ``z_k = argmax q(z | o_k, a_k, s)``. An
+   observation trunk ``h(o_k)`` (their ``obs_encoder``) feeds two linear heads: the skill
+   values ``Q(o_k, .) = W_Q h(o_k)`` (their ``Qnet``) and the observation-based skill head,
+   which is the encoder's own head applied to ``h(o_k)`` (their ``encoder`` module is one
+   ``nn.Linear``, called on the state encoder's output in discovery and on the observation
+   encoder's here, and frozen in this phase). A monotonic QMIX mixer conditioned on the
+   global state mixes ``Q_tot(s, z) = mix_s(Q_1(o_1, z_1), ..., Q_K(o_K, z_K))``::
 
-   ``C`` (``conservative_form``) is, by default (``"mixed"``), the authors' term (their
-   learner, ``odis_learner.py``: ``Q_tot`` at every agent's greedy skill minus ``Q_tot``
-   at the data's skills, the greedy skills without gradient), CQL's penalty with a max
-   in place of the log-sum-exp on the *mixed* value; or (``"logsumexp"``) CQL(H) per
-   agent (Kumar et al. 2020, Eq. 4), ``logsumexp_z Q(o_k, z) - Q(o_k, z_k)``. Why the
-   mixed form: the TD error reaches an agent's value through the mixer, whose gain
-   ``dQ_tot / dQ_k`` is not 1, while the per-agent penalty does not; measured on the
-   HalfCheetah expert data, 1000 updates after 1000 of discovery (seed 0, the small
-   preset's sizes, one batch of 64 transitions a task), the per-agent form left the skill
-   values' greedy skill equal to the data's on 52 % of the agent-steps (rewards scaled to
-   a return range of 20), the mixed form on 63 % (range 20 or 1000 alike). The skills
-   are close to bins of the agent's action (the encoder sees it): the decoder's squared
-   error on the data's actions was 0.03 with the data's skills and 0.7 to 1.0 with the
-   greedy ones, so this agreement is what the policy's returns hang on. Those data came
-   from a centralised SAC actor, whose action depends on joints an agent does not see; on
-   the decentralised actor's data (the committed ones), seed 0 of the small preset at
-   10,000 updates (4,000 of Q-learning) picks the data's skill on 76 % of the agent-steps
-   (the decoder's squared error 0.019 with the data's skills, 0.24 with the greedy ones;
-   the middle skill, actions near -0.2, is chosen on 3 % of the agent-steps against the
-   data's 14 %), and returns 1,884 on the complete task where the centralised data gave
-   166 at the end of training.
+       y    = r + gamma (1 - terminated) Q_tot_target(s', argmax_z Q(o'_k, z))
+       L_Q  = E[(Q_tot(s, z) - y)^2] + alpha E[C] + coef_dist E[CE(head(h(o_k)), z_k)]
 
-   The action decoder is frozen (no gradient reaches it), as in the authors' learner.
+   with ``alpha = 5.0`` (``coef_conservative``) and ``coef_dist = 5.0``: the skill head's
+   cross-entropy to the encoder's labels trains the observation trunk that the skill
+   values share, so their features are those that predict the data's skills. ``C``
+   (``conservative_form``) is, by default (``"mixed"``), the authors' term: ``Q_tot`` at
+   every agent's greedy skill (without gradient through the argmax) minus ``Q_tot`` at
+   the data's skills; or (``"logsumexp"``) CQL(H) per agent (Kumar et al. 2020, Eq. 4),
+   ``logsumexp_z Q(o_k, z) - Q(o_k, z_k)``. Why the mixed form: the TD error reaches an
+   agent's value through the mixer, whose gain ``dQ_tot / dQ_k`` is not 1, while the
+   per-agent penalty does not; measured with the earlier version of this port on the
+   centralised SAC actor's HalfCheetah expert data (1000 updates after 1000 of discovery,
+   seed 0, the small preset's sizes), the per-agent form left the greedy skill equal to
+   the data's on 52 % of the agent-steps, the mixed form on 63 %.
 
-Execution: each agent picks ``z = argmax_z Q(o_k, z)`` and acts with ``pi(o_k, z)``.
+   The target network (skill values, trunk and mixer) is a hard copy of the online one,
+   made after every ``target_update_interval`` (80) Q-learning updates, and the initial
+   (untrained) network until the first copy, as in the authors' learner (``_update_
+   targets``, ``target_update_interval: 80``). The encoder, its head and the action decoder
+   get no gradient in this phase (the authors set ``requires_grad_(False)`` on them).
+
+Execution (the authors' ``ODISAgent.forward`` without a given skill): each agent picks
+``z = argmax_z Q(o_k, z)`` with the skill values, not the skill head, and acts with
+``pi(o_k, one_hot(z))``.
 
 Each expectation is the mean over tasks of each task's mean
 (:func:`hissd.methods.mujoco_common.per_task_mean`). The disabled agent (its ``action_mask``
 row is 0): its skill choice changes nothing in the environment, so it is left out of
-every skill and action term (the decoder's error, the mixer's inputs, the CQL penalty);
-the encoder still sees its applied action (0) when labelling it, and the state model
-its label.
+every skill and action term (the decoder's error, the KL, the skill head's
+cross-entropy, the mixer's inputs, the CQL penalty); the encoder still sees its applied
+action (0) when labelling the other agents.
 
-Defaults are the authors' SMAC settings (the ODIS repository's ``odis.yaml``: 3 skills,
-CQL 5.0, discovery for 30 % of the updates), with the paper's MAMuJoCo widths, gamma and
-target rate. Choices of this port (ODIS itself has no MaMuJoCo version): per-agent MLPs
-over the padded features instead of the entity transformer (every task has the same
-agents), the global state (HalfCheetah's 17 numbers) instead of state tokens, and a
-QMIX mixer instead of the multi-task attention mixer, which mixes over state tokens.
+Settings from the authors' config (``odis.yaml`` over ``default.yaml``): 3 skills
+(``skill_dim``), skills of one step (``c_step: 1``), ``beta: 0.001``, ``coef_dist: 5.0``,
+``coef_conservative: 5.0``, ``gamma: 0.99``, double Q, Adam at lr 5e-4 without weight
+decay (``optim_type: Adam``, ``lr``, ``critic_lr``), gradients clipped at a global norm of 10
+(``grad_norm_clip``), one optimiser per phase (``_reset_optimizer``), QMIX mixing width 32
+(``mixing_embed_dim``) with two-layer hypernetworks of width 64 (``hypernet_layers: 2``,
+``hypernet_embed: 64``), a target copy every 80 (``target_update_interval``), and
+discovery for 30 % of the training (``pretrain_steps: 15000`` before the SMAC ``t_max:
+35000``). The authors count both of the last two in task batches (their loop, ``src/
+mto.py``, adds 1 per task and steps the optimiser once per round of tasks), so their copy
+comes every 80 / (number of tasks) optimiser steps (16 with HalfCheetah's 5 source
+tasks); here it is every 80 updates of all tasks at once.
+
+Choices of this port (ODIS itself has no MaMuJoCo version, and its networks are built on
+SMAC's entities): per-agent MLPs over the padded features instead of the entity
+transformers (every task has the same agents); the encoder reads the agent's features,
+its own applied action and the global state (HalfCheetah's 17 numbers) where the authors'
+attends over the state's unit tokens, each with its agent's action; a QMIX mixer over the
+global state instead of the multi-task attention mixer over state tokens, its hidden
+units averaged rather than summed (:class:`MonotonicMixer`); the continuous decoder's
+squared error for the discrete action's cross-entropy; each loss the mean over tasks
+where the authors sum the tasks' gradients (Adam does not see the factor; the clipping
+norm does).
 
 Normalisation (:class:`hissd.methods.mujoco_common.Normaliser`, from the whole source data,
 kept in the state, so in the checkpoint and the policy parameters): the features and the
 global state are standardised (TD3-BC's state normalisation, Fujimoto & Gu 2021, Eq. 5),
 and the rewards scaled by ``1000 / (max return - min return)`` of the datasets' episodes
 (IQL's, Kostrikov et al. 2022, Appendix B; ODIS's SMAC rewards come normalised by SMAC,
-HalfCheetah's do not). On raw HalfCheetah states the state model's error was 44 times the
-decoder's at the end of discovery (1.64 against 0.037, the earlier small-preset run of
-``results/small-halfcheetah-expert-centralised``), so the skills were fitted to the torso's
-velocities (standard deviation 10.5) rather than to the actions; on standardised states
-the two terms are within a factor 2 (0.064 and 0.031 after 1000 discovery updates,
-seed 0), both logged (``state_error``, ``bc_loss``).
+HalfCheetah's do not).
+
+Measured (seed 0, the ``small`` preset, the decentralised SAC actor's HalfCheetah expert
+data, one run pinned to one core of a 2-core x86 CPU beside another job; the mean return
+over the 5 source tasks, 32 episodes each): see docs/mamujoco.md ("ODIS"): the earlier
+version of this port (a next-state model in discovery, a skill-use entropy bonus for the
+KL, no skill head, EMA targets at rate 0.005) and this one, and why the earlier one fell
+late in training.
 """
 
 from __future__ import annotations
@@ -94,20 +119,19 @@ from flax import struct
 
 from hissd.config import ConfigError
 from hissd.mamujoco.sampler import DataStatistics, TransitionBatch
-from hissd.methods.common import agent_q_values, momentum_update
+from hissd.methods.common import agent_q_values, flat
 from hissd.methods.losses import (
     conservative_penalty,
-    odis_discovery_loss,
-    skill_usage_entropy,
-    straight_through_gumbel_softmax,
+    gumbel_softmax_log_sample,
+    skill_label_cross_entropy,
     td_target,
+    uniform_prior_kl,
 )
 from hissd.methods.mujoco_common import (
     BENCHMARK,
     Actor,
     ContinuousConfig,
     Normaliser,
-    adam,
     check_action_dim,
     per_task_mean,
 )
@@ -116,26 +140,42 @@ from hissd.nets import MLP
 
 @dataclass(frozen=True)
 class OdisContinuousConfig(ContinuousConfig):
-    """ODIS hyper-parameters: skill discovery for ``pretrain_updates``, then conservative
-    Q-learning over the discovered skills."""
+    """ODIS hyper-parameters (the authors' ``odis.yaml`` and ``default.yaml``, module
+    docstring): skill discovery for ``pretrain_updates``, then conservative Q-learning over
+    the discovered skills."""
 
-    skills: int = 3
+    skills: int = 3  # skill_dim
     pretrain_updates: int = 300_000  # 30 % of the paper preset's 1e6 updates
-    gumbel_temperature: float = 1.0
-    skill_entropy_bonus: float = 0.01
+    gumbel_temperature: float = 1.0  # F.gumbel_softmax's default tau, soft samples
+    prior_kl: float = 0.001  # beta: the KL of the skill sample to the uniform prior
+    skill_head: float = 5.0  # coef_dist: the observation skill head's cross-entropy
     gamma: float = 0.99
-    conservative: float = 5.0
-    target_rate: float = 0.005
-    mixer_dim: int = 32  # QMIX's mixing width
-    conservative_form: str = "mixed"  # or "logsumexp" (module docstring)
+    conservative: float = 5.0  # coef_conservative
+    conservative_form: str = "mixed"  # the authors'; or "logsumexp" (module docstring)
+    # hard copy of the online network after every this many Q-learning updates (the
+    # authors' 80 is in task batches, module docstring)
+    target_update_interval: int = 80
+    mixer_dim: int = 32  # QMIX's mixing width (mixing_embed_dim)
+    hypernet_dim: int = 64  # the hypernetworks' hidden width (hypernet_embed, 2 layers)
+    max_grad_norm: float = 10.0  # grad_norm_clip: global-norm clipping before Adam
     # IQL's 1000 / (max return - min return) of the datasets' episodes; 0: raw rewards
     return_range: float = 1000.0
     normalise_observations: bool = True  # observations and states: TD3-BC's mean / std
     reward_scale: float = 1.0  # a further factor on the rewards
 
 
+def optimiser(config: OdisContinuousConfig) -> optax.GradientTransformation:
+    """The authors' optimiser: gradients clipped to a global norm of ``max_grad_norm``, then
+    Adam at ``lr`` without weight decay, over one flat vector
+    (:func:`hissd.methods.common.flat`)."""
+    return flat(optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
+                            optax.adam(config.lr)))  # fmt: skip
+
+
 class SkillEncoder(nn.Module):
-    """``q(z | o_k, a_k, s)``: skill logits ``[..., K, skills]``."""
+    """``q(z | o_k, a_k, s)``: skill logits ``[..., K, skills]``, an MLP trunk (the authors'
+    ``state_encoder``) and a linear head (their ``encoder``, shared with the observation
+    skill head: :meth:`OdisContinuous.skill_head_logits`)."""
 
     hidden: Sequence[int]
     skills: int
@@ -143,23 +183,14 @@ class SkillEncoder(nn.Module):
     @nn.compact
     def __call__(self, features: jax.Array, actions: jax.Array, state: jax.Array) -> jax.Array:
         state = jnp.broadcast_to(state[..., None, :], (*features.shape[:-1], state.shape[-1]))
-        return MLP((*self.hidden, self.skills))(jnp.concatenate([features, actions, state], -1))
-
-
-class StateModel(nn.Module):
-    """``f(s_t, z^{1:K}) -> s_{t+1}``: the next global state from the current one and every
-    agent's skill (one-hot, 0 for agents left out)."""
-
-    hidden: Sequence[int]
-
-    @nn.compact
-    def __call__(self, state: jax.Array, skills: jax.Array) -> jax.Array:
-        x = jnp.concatenate([state, skills.reshape(*skills.shape[:-2], -1)], -1)
-        return MLP((*self.hidden, state.shape[-1]))(x)
+        trunk = nn.relu(MLP(tuple(self.hidden), name="trunk")(
+            jnp.concatenate([features, actions, state], -1)))  # fmt: skip
+        return nn.Dense(self.skills, name="head")(trunk)
 
 
 class SkillDecoder(nn.Module):
-    """``pi(o_k, z_k) -> a_k`` in (-1, 1): the skill-conditioned action decoder."""
+    """``pi(o_k, z_k) -> a_k`` in (-1, 1): the skill-conditioned action decoder, ``z_k`` a
+    (soft or one-hot) skill vector."""
 
     hidden: Sequence[int]
     action_dim: int
@@ -170,52 +201,61 @@ class SkillDecoder(nn.Module):
 
 
 class SkillValue(nn.Module):
-    """``Q(o_k, .)``: one value per skill, ``[..., K, skills]``."""
+    """The observation trunk ``h(o_k)`` (the authors' ``obs_encoder``) and the skill values
+    ``Q(o_k, .) = W_Q h(o_k)`` (their ``Qnet``): ``(q [..., K, skills], h [..., K, H])``."""
 
     hidden: Sequence[int]
     skills: int
 
     @nn.compact
-    def __call__(self, features: jax.Array) -> jax.Array:
-        return MLP((*self.hidden, self.skills))(features)
+    def __call__(self, features: jax.Array) -> tuple[jax.Array, jax.Array]:
+        h = nn.relu(MLP(tuple(self.hidden), name="trunk")(features))
+        return nn.Dense(self.skills, name="q")(h), h
 
 
 class MonotonicMixer(nn.Module):
-    """QMIX's mixer (Rashid et al. 2018): ``Q_tot = mean_d w2(s)_d elu(q W1(s) + b1(s))_d
-    + V(s)`` with ``W1, w2 >= 0`` (absolute values of hypernetwork outputs), so ``Q_tot``
-    never decreases in any agent's value. ``q`` ``[..., K]``, ``state`` ``[..., S]``.
+    """QMIX's mixer (Rashid et al. 2018) with the authors' two-layer hypernetworks:
+    ``Q_tot = mean_d w2(s)_d elu(q W1(s) + b1(s))_d + V(s)`` with ``W1, w2 >= 0`` (absolute
+    values of hypernetwork outputs), so ``Q_tot`` never decreases in any agent's value.
+    ``q`` ``[..., K]``, ``state`` ``[..., S]``.
 
     A mean over the ``dim`` mixing units where QMIX sums them: summed, the randomly
     initialised mixer put out 20 to 500 on the standardised HalfCheetah states (median
     23 to 45 over a batch, before any Q update), against rewards of about 1 a step, and
-    its EMA target fed that offset back for thousands of updates: the TD loss stayed at
+    an EMA target fed that offset back for thousands of updates: the TD loss stayed at
     100-250 over the first 1000 Q updates after discovery (seed 0, the small preset's
     sizes). Averaged, it starts on the rewards' scale and the same updates' TD loss fell
     to 0.2-0.4. Monotonicity and the hypernetworks are QMIX's."""
 
     dim: int
+    hypernet_dim: int
 
     @nn.compact
     def __call__(self, q: jax.Array, state: jax.Array) -> jax.Array:
         k = q.shape[-1]
-        w1 = jnp.abs(nn.Dense(k * self.dim, name="w1")(state)).reshape(*state.shape[:-1], k,
-                                                                       self.dim)  # fmt: skip
+        hyper = lambda width, name: MLP((self.hypernet_dim, width), name=name)(state)
+        w1 = jnp.abs(hyper(k * self.dim, "w1")).reshape(*state.shape[:-1], k, self.dim)
         b1 = nn.Dense(self.dim, name="b1")(state)
         hidden = nn.elu(jnp.einsum("...k,...kd->...d", q, w1) + b1)
-        w2 = jnp.abs(nn.Dense(self.dim, name="w2")(state))
+        w2 = jnp.abs(hyper(self.dim, "w2"))
         v = MLP((self.dim, 1), name="v")(state)[..., 0]
         return (hidden * w2).mean(-1) + v
 
 
 @struct.dataclass
 class OdisContinuousState:
-    discovery: Any  # {"encoder", "decoder", "state_model"}
-    values: Any  # {"q", "mixer"}
-    target: Any  # EMA of values
+    discovery: Any  # {"encoder", "decoder"}
+    values: Any  # {"q" (trunk and skill values), "mixer"}
+    target: Any  # a copy of values, every target_update_interval Q-learning updates
     discovery_opt: Any
-    values_opt: Any  # over values (the decoder is frozen after discovery)
+    values_opt: Any  # over values (encoder and decoder are frozen after discovery)
     normaliser: Normaliser  # of the training data, fixed
     step: jax.Array
+
+
+# every metric of an update, in both phases (0 where a phase has no such term)
+METRICS = ("loss", "bc_loss", "prior_kl", "td_loss", "cql", "skill_ce", "q_total",
+           "greedy_agreement", "head_agreement", "bc_greedy")  # fmt: skip
 
 
 class OdisContinuous:
@@ -231,14 +271,16 @@ class OdisContinuous:
         hidden = tuple(c.hidden)
         self.name = "odis-mujoco"
         self.encoder = SkillEncoder(hidden, c.skills)
-        self.state_model = StateModel(hidden)
         self.decoder = SkillDecoder(hidden, c.action_dim)
         self.q = SkillValue(hidden, c.skills)
-        self.mixer = MonotonicMixer(c.mixer_dim)
+        self.mixer = MonotonicMixer(c.mixer_dim, c.hypernet_dim)
         self._policy = OdisContinuousPolicy(self)
         if c.conservative_form not in ("mixed", "logsumexp"):
             raise ConfigError(f"field 'conservative_form' is {c.conservative_form!r}, "
                               "expected 'mixed' or 'logsumexp'")  # fmt: skip
+        if c.target_update_interval < 1:
+            raise ConfigError(f"field 'target_update_interval' is {c.target_update_interval},"
+                              " expected at least 1")  # fmt: skip
 
     def init(
         self, key: jax.Array, batch: TransitionBatch, statistics: DataStatistics | None = None
@@ -251,18 +293,14 @@ class OdisContinuous:
                                                       c.return_range, c.reward_scale))
         obs, actions, state = batch.obs[0, :1], batch.actions[0, :1], batch.state[0, :1]
         skill = jnp.zeros((*obs.shape[:-1], c.skills))
-        keys = jax.random.split(key, 5)
-        discovery = {
-            "encoder": self.encoder.init(keys[0], obs, actions, state),
-            "decoder": self.decoder.init(keys[1], obs, skill),
-            "state_model": self.state_model.init(keys[2], state, skill),
-        }
-        values = {"q": self.q.init(keys[3], obs),
-                  "mixer": self.mixer.init(keys[4], jnp.zeros(obs.shape[:-1]), state)}  # fmt: skip
-        optimiser = adam(c)
+        keys = jax.random.split(key, 4)
+        discovery = {"encoder": self.encoder.init(keys[0], obs, actions, state),
+                     "decoder": self.decoder.init(keys[1], obs, skill)}  # fmt: skip
+        values = {"q": self.q.init(keys[2], obs),
+                  "mixer": self.mixer.init(keys[3], jnp.zeros(obs.shape[:-1]), state)}  # fmt: skip
         return OdisContinuousState(
             discovery=discovery, values=values, target=values,
-            discovery_opt=optimiser.init(discovery), values_opt=optimiser.init(values),
+            discovery_opt=optimiser(c).init(discovery), values_opt=optimiser(c).init(values),
             normaliser=normaliser, step=jnp.zeros((), jnp.int32),
         )  # fmt: skip
 
@@ -270,6 +308,16 @@ class OdisContinuous:
         """The encoder's skill of every agent-step, ``[N, B, K]`` (phase 2's actions)."""
         obs = batch.obs * batch.feature_mask[:, None]
         return self.encoder.apply(encoder, obs, batch.applied_actions(), batch.state).argmax(-1)
+
+    def skill_head_logits(self, encoder: Any, h: jax.Array) -> jax.Array:
+        """The observation-based skill head: the encoder's linear head on the observation
+        trunk's features ``h`` (the authors' ``forward_both``), ``[..., K, skills]``."""
+        head = {"params": encoder["params"]["head"]}
+        return nn.Dense(self.config.skills).apply(head, h)
+
+    def skill_values(self, values: Any, features: jax.Array) -> jax.Array:
+        """``Q(o_k, .)`` ``[..., K, skills]``: what each agent's skill is chosen by."""
+        return self.q.apply(values["q"], features)[0]
 
     # -- phase 1 ---------------------------------------------------------------------------
     def discovery_loss(
@@ -280,81 +328,88 @@ class OdisContinuous:
         obs = batch.obs * batch.feature_mask[:, None]
         actions, mask, acting = batch.applied_actions(), batch.action_mask[:, None], batch.acting()
         logits = self.encoder.apply(discovery["encoder"], obs, actions, batch.state)
-        skill = straight_through_gumbel_softmax(logits, jax.random.gumbel(key, logits.shape),
-                                                c.gumbel_temperature)  # fmt: skip
-        decoded = self.decoder.apply(discovery["decoder"], obs, skill)
+        log_skill = gumbel_softmax_log_sample(logits, jax.random.gumbel(key, logits.shape),
+                                              c.gumbel_temperature)  # fmt: skip
+        decoded = self.decoder.apply(discovery["decoder"], obs, jnp.exp(log_skill))
         reconstruction = per_task_mean((decoded - actions) ** 2, mask)
-        predicted = self.state_model.apply(discovery["state_model"], batch.state,
-                                           skill * acting[..., None])  # fmt: skip
-        prediction = per_task_mean(((predicted - batch.next_state) ** 2).mean(-1),
-                                   jnp.ones(batch.reward.shape))  # fmt: skip
-        # each task's average skill use over its acting agents, averaged over the tasks
-        use = jnp.stack([per_task_mean(p, acting) for p in jnp.moveaxis(jax.nn.softmax(logits),
-                                                                       -1, 0)])  # fmt: skip
-        skill_entropy = skill_usage_entropy(use)
-        loss = odis_discovery_loss(reconstruction, prediction, skill_entropy,
-                                   c.skill_entropy_bonus)  # fmt: skip
-        return loss, dict(bc_loss=reconstruction, state_error=prediction,
-                          skill_entropy=skill_entropy)  # fmt: skip
+        kl = per_task_mean(uniform_prior_kl(log_skill), acting)
+        return reconstruction + c.prior_kl * kl, dict(bc_loss=reconstruction, prior_kl=kl)
 
     def _discover(self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array):
         (loss, metrics), grads = jax.value_and_grad(self.discovery_loss, has_aux=True)(
             state.discovery, batch, key
         )
-        updates, opt = adam(self.config).update(grads, state.discovery_opt, state.discovery)
+        updates, opt = optimiser(self.config).update(grads, state.discovery_opt,
+                                                     state.discovery)  # fmt: skip
         discovery = optax.apply_updates(state.discovery, updates)
-        zero = jnp.zeros(())
-        return state.replace(discovery=discovery, discovery_opt=opt), dict(
-            loss=loss, td_loss=zero, cql=zero, q_total=zero, **metrics
+        return state.replace(discovery=discovery, discovery_opt=opt), _all_metrics(
+            loss=loss, **metrics
         )
 
     # -- phase 2 ---------------------------------------------------------------------------
     def value_loss(
         self, values: Any, target_values: Any, discovery: Any, batch: TransitionBatch
     ) -> tuple[jax.Array, dict]:
-        """``L_Q`` of the module docstring (double-Q TD of the mixed skill values plus the
-        CQL penalty over skills), and its terms."""
+        """``L_Q`` of the module docstring (double-Q TD of the mixed skill values, the CQL
+        penalty over skills and the skill head's cross-entropy to the encoder's labels),
+        and its terms. ``discovery`` (encoder and decoder) is held fixed."""
         c = self.config
+        discovery = jax.lax.stop_gradient(discovery)
         acting = batch.acting()
         obs = batch.obs * batch.feature_mask[:, None]
         next_obs = batch.next_obs * batch.feature_mask[:, None]
+        every = jnp.ones(batch.reward.shape)
         label = self.labels(discovery["encoder"], batch)
         # double Q: the online network picks the next skills, the target values them
-        best_next = jax.lax.stop_gradient(self.q.apply(values["q"], next_obs)).argmax(-1)
-        q_next = agent_q_values(self.q.apply(target_values["q"], next_obs), best_next) * acting
+        best_next = jax.lax.stop_gradient(self.skill_values(values, next_obs)).argmax(-1)
+        q_next = agent_q_values(self.skill_values(target_values, next_obs), best_next) * acting
         total_next = self.mixer.apply(target_values["mixer"], q_next, batch.next_state)
         not_done = 1.0 - batch.terminated.astype(jnp.float32)
         target = jax.lax.stop_gradient(td_target(batch.reward, not_done, total_next, c.gamma))
-        q = self.q.apply(values["q"], obs)
+        q, h = self.q.apply(values["q"], obs)
         total = self.mixer.apply(values["mixer"], agent_q_values(q, label) * acting, batch.state)
-        td = per_task_mean((total - target) ** 2, jnp.ones(batch.reward.shape))
+        td = per_task_mean((total - target) ** 2, every)
+        greedy_skill = jax.lax.stop_gradient(q).argmax(-1)
         if c.conservative_form == "mixed":
-            greedy = agent_q_values(q, jax.lax.stop_gradient(q).argmax(-1)) * acting
-            greedy_total = self.mixer.apply(values["mixer"], greedy, batch.state)
-            cql = per_task_mean(greedy_total - total, jnp.ones(batch.reward.shape))
+            greedy = agent_q_values(q, greedy_skill) * acting
+            cql = per_task_mean(self.mixer.apply(values["mixer"], greedy, batch.state) - total,
+                                every)  # fmt: skip
         else:
             every_skill = jnp.ones(q.shape, jnp.bool_)
             cql = per_task_mean(conservative_penalty(q, every_skill, label), acting)
-        q_total = per_task_mean(total, jnp.ones(batch.reward.shape))
-        return td + c.conservative * cql, dict(td_loss=td, cql=cql, q_total=q_total)
+        head = self.skill_head_logits(discovery["encoder"], h)
+        ce = per_task_mean(skill_label_cross_entropy(head, label), acting)
+        loss = td + c.conservative * cql + c.skill_head * ce
+        # diagnostics, without gradient: how often the greedy skill (what the policy plays)
+        # and the skill head pick the data's skill
+        agree = lambda z: per_task_mean((z == label).astype(jnp.float32), acting)
+        return loss, dict(td_loss=td, cql=cql, skill_ce=ce,
+                          q_total=per_task_mean(total, every),
+                          greedy_agreement=agree(greedy_skill),
+                          head_agreement=agree(jax.lax.stop_gradient(head).argmax(-1)))  # fmt: skip
 
     def _learn_values(self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array):
         c = self.config
         (loss, metrics), grads = jax.value_and_grad(self.value_loss, has_aux=True)(
             state.values, state.target, state.discovery, batch
         )
-        updates, opt = adam(c).update(grads, state.values_opt, state.values)
+        updates, opt = optimiser(c).update(grads, state.values_opt, state.values)
         values = optax.apply_updates(state.values, updates)
-        # the frozen decoder's reconstruction of the data's actions, logged
+        # the authors' hard target copy, after every target_update_interval Q updates
+        copy = (state.step - c.pretrain_updates + 1) % c.target_update_interval == 0
+        target = jax.tree.map(lambda o, t: jnp.where(copy, o, t), values, state.target)
+        # the frozen decoder's reconstruction of the data's actions with the data's skills
+        # and with the greedy ones (what the policy plays), logged
         obs = batch.obs * batch.feature_mask[:, None]
-        skill = jax.nn.one_hot(self.labels(state.discovery["encoder"], batch), c.skills)
-        decoded = self.decoder.apply(state.discovery["decoder"], obs, skill)
-        bc = per_task_mean((decoded - batch.applied_actions()) ** 2, batch.action_mask[:, None])
-        new_state = state.replace(values=values, values_opt=opt,
-                                  target=momentum_update(values, state.target, c.target_rate))
-        zero = jnp.zeros(())
-        return new_state, dict(loss=loss, bc_loss=bc, state_error=zero, skill_entropy=zero,
-                               **metrics)  # fmt: skip
+        error = lambda z: per_task_mean(
+            (self.decoder.apply(state.discovery["decoder"], obs, jax.nn.one_hot(z, c.skills))
+             - batch.applied_actions()) ** 2, batch.action_mask[:, None])  # fmt: skip
+        greedy = self.skill_values(state.values, obs).argmax(-1)
+        new_state = state.replace(values=values, values_opt=opt, target=target)
+        return new_state, _all_metrics(
+            loss=loss, bc_loss=error(self.labels(state.discovery["encoder"], batch)),
+            bc_greedy=error(greedy), **metrics,
+        )  # fmt: skip
 
     def update(
         self, state: OdisContinuousState, batch: TransitionBatch, key: jax.Array
@@ -380,10 +435,17 @@ class OdisContinuous:
                 "normaliser": state.normaliser}
 
 
+def _all_metrics(**terms: jax.Array) -> dict[str, jax.Array]:
+    """``terms`` with every other name of :data:`METRICS` at 0 (both branches of the update's
+    ``lax.cond`` return the same tree)."""
+    return {name: terms.get(name, jnp.zeros(())) for name in METRICS}
+
+
 @dataclass(frozen=True)
 class OdisContinuousPolicy:
     """A :class:`~hissd.mamujoco.policy.ContinuousPolicy`: each agent picks the skill with
-    the highest Q and acts with the skill-conditioned decoder (greedy; the key is unused)."""
+    the highest Q (the skill values, as the authors' agent) and acts with the
+    skill-conditioned decoder (greedy; the key is unused)."""
 
     method: OdisContinuous
 
@@ -394,5 +456,5 @@ class OdisContinuousPolicy:
     def act(self, params: Any, obs: jax.Array, mask: jax.Array, key: jax.Array) -> jax.Array:
         m = self.method
         features = params["normaliser"].features(obs, mask)
-        skill = m.q.apply(params["q"], features).argmax(-1)
+        skill = m.skill_values(params, features).argmax(-1)
         return m.decoder.apply(params["decoder"], features, jax.nn.one_hot(skill, m.config.skills))
