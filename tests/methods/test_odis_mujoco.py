@@ -187,3 +187,27 @@ def test_execution_chooses_skills_with_the_skill_values():
     skill_2 = jax.nn.one_hot(jnp.full(q.shape[:-1], 2), method.config.skills)
     np.testing.assert_allclose(moved, method.decoder.apply(params["decoder"], features, skill_2),
                                rtol=1e-6)  # fmt: skip
+
+
+def test_the_decoder_reads_the_soft_sample_unless_straight_through():
+    """With an encoder of zero logits the skill sample is ``softmax(g)`` of the step's
+    Gumbel noise ``g``: the decoder is fed that (the authors'), or with
+    ``straight_through`` its one-hot argmax."""
+    key = jax.random.PRNGKey(2)
+    errors = {}
+    for straight in (False, True):
+        method, batch, state = tiny(f"straight_through={straight}")
+        encoder = zeros_like(state.discovery["encoder"])
+        discovery = {**state.discovery, "encoder": encoder}
+        _, terms = method.discovery_loss(discovery, batch, key)
+        noise = jax.random.gumbel(key, (*batch.obs.shape[:-1], method.config.skills))
+        skill = jax.nn.softmax(noise)
+        if straight:
+            skill = jax.nn.one_hot(noise.argmax(-1), method.config.skills)
+        decoded = method.decoder.apply(state.discovery["decoder"], batch.obs, skill)
+        hand = per_task((np.asarray(decoded) - np.asarray(batch.applied_actions())) ** 2,
+                        np.asarray(batch.action_mask)[:, None])  # fmt: skip
+        np.testing.assert_allclose(terms["bc_loss"], hand, rtol=1e-5)
+        errors[straight] = float(terms["bc_loss"])
+    assert errors[False] != errors[True]
+    assert build("odis-mujoco", "tiny")[0].config.straight_through is False

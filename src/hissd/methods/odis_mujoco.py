@@ -124,6 +124,7 @@ from hissd.methods.losses import (
     conservative_penalty,
     gumbel_softmax_log_sample,
     skill_label_cross_entropy,
+    straight_through_gumbel_softmax,
     td_target,
     uniform_prior_kl,
 )
@@ -147,6 +148,10 @@ class OdisContinuousConfig(ContinuousConfig):
     skills: int = 3  # skill_dim
     pretrain_updates: int = 300_000  # 30 % of the paper preset's 1e6 updates
     gumbel_temperature: float = 1.0  # F.gumbel_softmax's default tau, soft samples
+    # the decoder's skill in discovery: the soft sample (False, the authors') or its
+    # one-hot argmax with the soft sample's gradient (True, the earlier port's; measured
+    # better on HalfCheetah, module docstring)
+    straight_through: bool = False
     prior_kl: float = 0.001  # beta: the KL of the skill sample to the uniform prior
     skill_head: float = 5.0  # coef_dist: the observation skill head's cross-entropy
     gamma: float = 0.99
@@ -328,9 +333,11 @@ class OdisContinuous:
         obs = batch.obs * batch.feature_mask[:, None]
         actions, mask, acting = batch.applied_actions(), batch.action_mask[:, None], batch.acting()
         logits = self.encoder.apply(discovery["encoder"], obs, actions, batch.state)
-        log_skill = gumbel_softmax_log_sample(logits, jax.random.gumbel(key, logits.shape),
-                                              c.gumbel_temperature)  # fmt: skip
-        decoded = self.decoder.apply(discovery["decoder"], obs, jnp.exp(log_skill))
+        noise = jax.random.gumbel(key, logits.shape)
+        log_skill = gumbel_softmax_log_sample(logits, noise, c.gumbel_temperature)
+        skill = (straight_through_gumbel_softmax(logits, noise, c.gumbel_temperature)
+                 if c.straight_through else jnp.exp(log_skill))  # fmt: skip
+        decoded = self.decoder.apply(discovery["decoder"], obs, skill)
         reconstruction = per_task_mean((decoded - actions) ** 2, mask)
         kl = per_task_mean(uniform_prior_kl(log_skill), acting)
         return reconstruction + c.prior_kl * kl, dict(bc_loss=reconstruction, prior_kl=kl)
