@@ -97,12 +97,20 @@ and the rewards scaled by ``1000 / (max return - min return)`` of the datasets' 
 (IQL's, Kostrikov et al. 2022, Appendix B; ODIS's SMAC rewards come normalised by SMAC,
 HalfCheetah's do not).
 
-Measured (seed 0, the ``small`` preset, the decentralised SAC actor's HalfCheetah expert
-data, one run pinned to one core of a 2-core x86 CPU beside another job; the mean return
-over the 5 source tasks, 32 episodes each): see docs/mamujoco.md ("ODIS"): the earlier
-version of this port (a next-state model in discovery, a skill-use entropy bonus for the
-KL, no skill head, EMA targets at rate 0.005) and this one, and why the earlier one fell
-late in training.
+Measured (docs/mamujoco.md, "ODIS"; seed 0, the ``small`` preset, the HalfCheetah expert
+data, each run on one core of a 2-core x86 CPU beside another job; the 5 source tasks'
+mean return, 32 episodes each, after every 1,000 of the 14,000 Q-learning updates):
+this version 500 on average (sd 487 across the 14), with ``straight_through`` 887 (593),
+the earlier port (a next-state model, a skill-use entropy bonus in place of the KL, no
+skill head, EMA targets) 1,378 (502). Every version swings from one checkpoint to the
+next (the earlier port's "late collapse", 1,572 at 15,000 updates to 528 at 20,000, is
+one swing): the decoder is frozen, so the policy changes only in the argmax over the
+skill values, and the authors' conservative term, 0 once the data's skill is the
+argmax, leaves the best and second skill within 0.07-1.4 % of the value, so 7-61 % of
+the agent-steps change skill every 1,000 updates. CQL(H) per agent
+(``conservative_form="logsumexp"``) keeps gaps of 4-35 %, swings a third as much and
+scores lower (-135 on average; 678, sd 214, with ``straight_through`` too). One seed per
+version.
 """
 
 from __future__ import annotations
