@@ -194,8 +194,9 @@ PER_DATA_FORMAT: dict[str, dict] = {
 # MaMuJoCo (continuous actions) presets: (trainer config, method config values). Batches are
 # transitions per task (TransitionSampler), read from the paper's "batch 128".
 # The paper's MAMuJoCo values (its appendix table) and where they apply here: hidden 256,
-# lr 5e-4, batch 128 and 1e6 steps to every method; gamma 0.99 and target rate 0.005 to
-# TD3-BC, IQL, ODIS and HiSSD. eps 0.9, alpha 10 (the planner's temperature, Eq. 6) and
+# lr 5e-4, batch 128 and 1e6 steps to every method; gamma 0.99 to TD3-BC, IQL, ODIS and
+# HiSSD, target rate 0.005 to TD3-BC, IQL and HiSSD (ODIS copies its target every 80
+# updates, its authors' choice). eps 0.9, alpha 10 (the planner's temperature, Eq. 6) and
 # beta 2.0 (the contrastive weight, Eq. 9) are HiSSD's alone: they are hissd-mujoco's
 # config defaults, not values here, since IQL's expectile (0.7 with inverse temperature
 # 3.0, its authors' locomotion setting) and TD3-BC's alpha (2.5) share the names.
