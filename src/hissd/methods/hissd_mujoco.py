@@ -87,12 +87,13 @@ from flax import struct
 
 from hissd.mamujoco.sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import flat, momentum_update
+from hissd.methods.hissd_nets import AgentTransformer
 from hissd.methods.losses import (
     hissd_planner_error,
     hissd_value_error,
-    multi_task_info_nce,
     positive_partners,
     squared_action_error,
+    stacked_info_nce,
     vector_prediction_error,
 )
 from hissd.methods.mujoco_common import (
@@ -103,7 +104,7 @@ from hissd.methods.mujoco_common import (
     input_normaliser,
     per_task_mean,
 )
-from hissd.nets import MLP, EntityTransformer
+from hissd.nets import MLP
 
 
 # ---------------------------------------------------------------------------------- config
@@ -141,9 +142,9 @@ class CommonSkillEncoder(nn.Module):
 
 
 class ForwardPredictor(nn.Module):
-    """``f(c_{1:K}) -> (s'_{t+1} [..., S], l^{1:K}_{t+1} [..., K, dim])``: one transformer
-    layer across the agents' skill tokens; the state from the mean of the output tokens,
-    each agent's next local information from its own token."""
+    """``f(c_{1:K}) -> (s'_{t+1} [T, S], l^{1:K}_{t+1} [T, K, dim])`` of skill tokens ``[T, K,
+    dim]``: one transformer layer across the agents' tokens; the state from the mean of the
+    output tokens, each agent's next local information from its own token."""
 
     config: HissdMujocoConfig
     state_size: int
@@ -151,8 +152,7 @@ class ForwardPredictor(nn.Module):
     @nn.compact
     def __call__(self, skills: jax.Array) -> tuple[jax.Array, jax.Array]:
         c = self.config
-        every_agent = jnp.ones(skills.shape[:-1], jnp.bool_)
-        out = EntityTransformer(c.dim, c.heads, 1, c.hidden[0])(skills, every_agent)
+        out = AgentTransformer(c.dim, c.heads, c.hidden[0], name="EntityTransformer_0")(skills)
         next_state = MLP((c.hidden[0], self.state_size), name="state")(out.mean(-2))
         next_local = MLP((c.hidden[0], c.dim), name="local_information")(out)
         return next_state, next_local
@@ -292,18 +292,26 @@ class HissdMujoco:
         )  # fmt: skip
 
     # -- losses ----------------------------------------------------------------------------
+    # The networks run on rows, agents [N * B * K, ...] and transitions [N * B, ...]: the
+    # numbers of [N, B, K, ...], fewer copies (benchmarks/results/hissd_mujoco_update.md)
+    def value(self, params: Any, batch: TransitionBatch, following: bool = False):
+        """``(e(o) [N, B, K, dim], V_tot [N, B])`` of the value net ``params`` at ``o_t, s_t``
+        (``o_{t+1}, s_{t+1}`` with ``following``)."""
+        obs, state = features(batch, following), batch.next_state if following else batch.state
+        (n, b, k, f), net = obs.shape, self.value_net(batch)
+        e = net.apply(params, obs.reshape(-1, f), method=ValueNet.embed).reshape(n * b, k, -1)
+        total = net.apply(params, e, state.reshape(n * b, -1), method=ValueNet.total)
+        return e.reshape(n, b, k, -1), total.reshape(n, b)
+
     def targets(self, value_target: Any, batch: TransitionBatch) -> tuple[jax.Array, jax.Array]:
         """``(e_bar(o_{t+1}) [N, B, K, dim], Vbar_tot(o_{t+1}) [N, B])`` of the EMA value net,
         without gradient: the targets of Eqs. 3 and 6."""
-        net = self.value_net(batch)
-        embedding = net.apply(value_target, features(batch, following=True), method=ValueNet.embed)
-        total = net.apply(value_target, embedding, batch.next_state, method=ValueNet.total)
-        return jax.lax.stop_gradient(embedding), jax.lax.stop_gradient(total)
+        return jax.lax.stop_gradient(self.value(value_target, batch, following=True))
 
     def value_loss(self, params: Any, batch: TransitionBatch, next_value: jax.Array):
         """Eq. 3: the expectile regression of ``V_tot(o_t)`` onto the EMA net's TD target."""
         c = self.config
-        v = self.value_net(batch).apply(params, features(batch), batch.state)
+        v = self.value(params, batch)[1]
         error = hissd_value_error(batch.reward, not_done(batch), next_value,
                                   v, c.gamma, c.expectile)  # fmt: skip
         return per_task_mean(error, jnp.ones_like(error)), {"value": per_task_mean(v, 1.0)}
@@ -317,15 +325,18 @@ class HissdMujoco:
         weight reads ``Vbar_tot(l_{t+1})`` of its EMA copy; ``scale`` is the state's
         ``state_scale``."""
         c = self.config
-        skills = self.skill_encoder.apply(planner["skill_encoder"], features(batch))
-        next_state, next_local = self.predictor(batch).apply(planner["predictor"], skills)
-        local_value = self.value_net(batch).apply(value_target, next_local, batch.next_state,
-                                                  method=ValueNet.total)  # fmt: skip
+        n, b, k, f = batch.obs.shape
+        skills = self.skill_encoder.apply(planner["skill_encoder"], features(batch).reshape(-1, f))
+        next_state, next_local = self.predictor(batch).apply(planner["predictor"],
+                                                             skills.reshape(n * b, k, -1))
+        local_value = self.value_net(batch).apply(
+            value_target, next_local, batch.next_state.reshape(n * b, -1), method=ValueNet.total)
         error, state_error, local_error = vector_prediction_error(
-            next_state, next_local, batch.next_state, local_target, scale)  # fmt: skip
+            next_state.reshape(n, b, -1), next_local.reshape(n, b, k, -1), batch.next_state,
+            local_target, scale)  # fmt: skip
         weighted, weight = hissd_planner_error(batch.reward, not_done(batch),
-                                               local_value, value_now, error, c.gamma, c.alpha,
-                                               c.w_max)  # fmt: skip
+                                               local_value.reshape(n, b), value_now, error,
+                                               c.gamma, c.alpha, c.w_max)  # fmt: skip
         ones = jnp.ones_like(error)
         return per_task_mean(weighted, ones), {
             "planner_weight": per_task_mean(weight, ones),
@@ -340,14 +351,15 @@ class HissdMujoco:
         (Eq. 8), for ``params = (planner, controller)``: the behaviour-cloning gradient
         reaches the common skill encoder too."""
         planner, controller = params
-        obs = features(batch)
+        n, b, k, f = batch.obs.shape
+        obs = features(batch).reshape(-1, f)
         skill = self.skill_encoder.apply(planner["skill_encoder"], obs)
         z = self.task_encoder.apply(controller["task_encoder"], obs)
-        predicted = self.decoder.apply(controller["decoder"], obs, skill, z)
+        predicted = self.decoder.apply(controller["decoder"], obs, skill, z).reshape(n, b, k, -1)
         mask = batch.action_mask[:, None]  # [N, 1, K, A]
         bc = per_task_mean(squared_action_error(predicted, batch.actions, mask), mask)
-        contrastive = self.contrastive_loss(controller["task_encoder"], task_target, z, batch,
-                                            key)  # fmt: skip
+        contrastive = self.contrastive_loss(controller["task_encoder"], task_target,
+                                            z.reshape(n, b, k, -1), batch, key)  # fmt: skip
         return bc + self.config.beta * contrastive, {
             "bc_loss": bc, "infonce": contrastive,
             "action_error": per_task_mean(jnp.abs(predicted - batch.actions), mask),
@@ -361,30 +373,28 @@ class HissdMujoco:
         query, the online projection of ``z`` (``[N, B, K, dim]``, already encoded for
         behaviour cloning) of a random agent ``k``, and its positive, the momentum
         encoder's projection of another random agent ``k' != k`` of the same transition;
-        a task's negatives are every other task's positives. With one source task there
-        are no negatives and the loss is 0."""
+        a task's negatives are every other task's positives (:func:`stacked_info_nce`). With
+        one source task there are no negatives and the loss is 0."""
         n, b, k = z.shape[:3]
         if n < 2:
             return jnp.zeros(())
-        query_key, partner_key, negative_key = jax.random.split(key, 3)
+        query_key, partner_key, _ = jax.random.split(key, 3)  # all negatives: no draw
         agent = jax.random.randint(query_key, (n, b), 0, k)
         every_agent = jnp.ones((n * b, k), jnp.bool_)
         partner = positive_partners(partner_key, every_agent, agent.reshape(-1)).reshape(n, b)
         pick = lambda x, who: jnp.take_along_axis(x, who[..., None, None], 2)[:, :, 0]
         queries = self.task_encoder.apply(task_params, pick(z, agent),
                                           method=TaskSkillEncoder.project)  # fmt: skip
-        positives = jax.lax.stop_gradient(self.task_encoder.apply(
-            task_target, pick(features(batch), partner),
-            method=TaskSkillEncoder.encode_and_project))  # fmt: skip
-        return multi_task_info_nce(negative_key, list(queries), list(positives),
-                                   self.config.temperature)  # fmt: skip
+        positives = jax.lax.stop_gradient(self.task_encoder.apply(task_target, pick(
+            features(batch), partner), method=TaskSkillEncoder.encode_and_project))  # fmt: skip
+        return stacked_info_nce(queries, positives, self.config.temperature)
 
     def losses(self, state: HissdMujocoState, batch: TransitionBatch, key: jax.Array) -> dict:
         """Every loss of one update at ``state``'s parameters, none updated (the update
         reads the planner's and controller's terms after the earlier steps)."""
         local_target, next_value = self.targets(state.value_target, batch)
         value_loss, _ = self.value_loss(state.value, batch, next_value)
-        value_now = self.value_net(batch).apply(state.value, features(batch), batch.state)
+        value_now = self.value(state.value, batch)[1]
         planner_loss, _ = self.planner_loss(state.planner, state.value_target, batch,
                                             value_now, local_target, state.state_scale)  # fmt: skip
         controller_loss, aux = self.controller_loss((state.planner, state.controller),
@@ -398,51 +408,38 @@ class HissdMujoco:
     ) -> tuple[HissdMujocoState, dict]:
         """One step on every source task: value (Eq. 3), planner (Eq. 6), controller (Eq. 9),
         in that order, each step reading the parameters the earlier ones produced."""
-        c = self.config
-        opt = self._optimizer()
+        c, opt = self.config, self._optimizer()
         batch = state.normaliser.batch(batch)  # the pipeline's features, states and rewards
         local_target, next_value = self.targets(state.value_target, batch)
 
         # 1. IQL expectile value loss (Eq. 3), Vbar the EMA target.
         (v_loss, v_aux), grads = jax.value_and_grad(self.value_loss, has_aux=True)(
-            state.value, batch, next_value
-        )
+            state.value, batch, next_value)  # fmt: skip
         updates, value_opt = opt.update(grads, state.value_opt, state.value)
         value = optax.apply_updates(state.value, updates)
 
         # 2. Planner: advantage-weighted prediction of s_{t+1} and l_{t+1} (Eq. 6).
-        value_now = jax.lax.stop_gradient(
-            self.value_net(batch).apply(value, features(batch), batch.state)
-        )
+        value_now = jax.lax.stop_gradient(self.value(value, batch)[1])
         (p_loss, p_aux), grads = jax.value_and_grad(self.planner_loss, has_aux=True)(
-            state.planner, state.value_target, batch, value_now, local_target, state.state_scale
-        )
+            state.planner, state.value_target, batch, value_now, local_target, state.state_scale)
         updates, planner_opt = opt.update(grads, state.planner_opt, state.planner)
         planner = optax.apply_updates(state.planner, updates)
 
         # 3. Controller: behaviour cloning + beta * InfoNCE, end to end through pi_h (Eq. 9).
         params = (planner, state.controller)
         (c_loss, c_aux), grads = jax.value_and_grad(self.controller_loss, has_aux=True)(
-            params, state.task_target, batch, key
-        )
+            params, state.task_target, batch, key)  # fmt: skip
         updates, controller_opt = opt.update(grads, state.controller_opt, params)
         planner, controller = optax.apply_updates(params, updates)
 
-        new_state = HissdMujocoState(
-            value=value,
-            value_target=momentum_update(value, state.value_target, c.target_rate),
-            planner=planner,
-            controller=controller,
-            task_target=momentum_update(
-                controller["task_encoder"], state.task_target, c.momentum_rate
-            ),
-            value_opt=value_opt,
-            planner_opt=planner_opt,
-            controller_opt=controller_opt,
-            state_scale=state.state_scale,
-            normaliser=state.normaliser,
+        new_state = state.replace(  # state_scale and the normaliser stay
+            value=value, value_target=momentum_update(value, state.value_target, c.target_rate),
+            planner=planner, controller=controller,
+            task_target=momentum_update(controller["task_encoder"], state.task_target,
+                                        c.momentum_rate),
+            value_opt=value_opt, planner_opt=planner_opt, controller_opt=controller_opt,
             step=state.step + 1,
-        )
+        )  # fmt: skip
         metrics = dict(loss=v_loss + p_loss + c_loss, value_loss=v_loss, planner_loss=p_loss,
                        controller_loss=c_loss, **v_aux, **p_aux, **c_aux)  # fmt: skip
         return new_state, metrics

@@ -1,7 +1,9 @@
 """HiSSD's networks on entity tokens (the SMAX method, :mod:`hissd.methods.hissd`, whose
 module docstring describes them; docs/design.md section 5): the common skill encoder
 ``pi_h``, the two-stage forward predictor ``f_phi``, the value net ``V_tot``, the
-task-specific skill encoder ``g_omega`` and the action decoder ``pi_l``."""
+task-specific skill encoder ``g_omega`` and the action decoder ``pi_l``; and the
+transformer layer over the agents' skill tokens of the MaMuJoCo variant's predictor
+(:mod:`hissd.methods.hissd_mujoco`), every agent a key."""
 
 from __future__ import annotations
 
@@ -144,3 +146,45 @@ class ActionDecoder(nn.Module):
             out, tokens.allies.shape[-2], tokens.enemies.shape[-2],
             task_skill if c.task_specific else None,
         )  # fmt: skip
+
+
+# ------------------------------------------------ the MaMuJoCo variant's predictor layer
+def agent_attention(query: jax.Array, key: jax.Array, value: jax.Array) -> jax.Array:
+    """Flax's dot-product attention with every key attended, on ``[..., K, heads, d]``
+    queries, keys and values, as products of ``[K, d]`` blocks (one per leading index and
+    head): flax's numbers with an all-true mask, without the mask's operations and with
+    fewer layout copies on the CPU."""
+    *lead, k, heads, d = query.shape
+    blocks = lambda x: jnp.swapaxes(x, -3, -2).reshape(-1, k, d)
+    query = query / jnp.sqrt(d).astype(query.dtype)
+    weights = jax.nn.softmax(jnp.einsum("bid,bjd->bij", blocks(query), blocks(key)))
+    out = jnp.einsum("bij,bjd->bid", weights, blocks(value))
+    return jnp.swapaxes(out.reshape(*lead, heads, k, d), -3, -2)
+
+
+class AgentTransformer(nn.Module):
+    """:class:`hissd.nets.EntityTransformer` of one layer with every agent's token a key
+    (its parameters, names included, and its outputs), attending by :func:`agent_attention`."""
+
+    dim: int
+    heads: int
+    mlp_dim: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        return nn.LayerNorm()(_AgentLayer(self.dim, self.heads, self.mlp_dim,
+                                          name="TransformerLayer_0")(x))  # fmt: skip
+
+
+class _AgentLayer(nn.Module):
+    """:class:`hissd.nets.TransformerLayer` without a key mask."""
+
+    dim: int
+    heads: int
+    mlp_dim: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        x = x + nn.MultiHeadDotProductAttention(num_heads=self.heads, qkv_features=self.dim,
+                                                attention_fn=agent_attention)(nn.LayerNorm()(x))
+        return x + MLP((self.mlp_dim, self.dim))(nn.LayerNorm()(x))

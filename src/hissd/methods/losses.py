@@ -278,6 +278,24 @@ def multi_task_info_nce(
     return jnp.stack(losses).mean()
 
 
+def stacked_info_nce(queries: jax.Array, positives: jax.Array, temperature: float) -> jax.Array:
+    """:func:`multi_task_info_nce` with all of every other task's positives as negatives
+    (``negative_fraction`` 1) for tasks of one size, stacked ``[N, Q, D]``: one ``[N, Q, N Q]``
+    matrix of similarities, each task's own block left out of its negatives. The same loss
+    to float rounding (the order of the terms of each ``logsumexp`` differs) in a few
+    operations instead of ``N`` of each; 0 with one task."""
+    n, q, _ = queries.shape
+    if n < 2:
+        return jnp.zeros(())
+    unit = lambda x: x / jnp.maximum(jnp.linalg.norm(x, axis=-1, keepdims=True), 1e-8)
+    positive_logit = cosine_similarity(queries, positives) / temperature  # [N, Q]
+    similarity = unit(queries) @ unit(positives).reshape(n * q, -1).T / temperature
+    own_task = (jnp.arange(n * q) // q)[None, None, :] == jnp.arange(n)[:, None, None]
+    logits = jnp.concatenate([positive_logit[..., None],
+                              jnp.where(own_task, -jnp.inf, similarity)], -1)  # fmt: skip
+    return -(positive_logit - jax.nn.logsumexp(logits, axis=-1)).mean()
+
+
 def byol_loss(prediction: jax.Array, target: jax.Array) -> jax.Array:
     """BYOL's regression loss (Grill et al., 2020, Eq. 2), the l2-loss ablation of Eq. 8:
     ``mean ||q/|q| - k/|k|||^2 = mean(2 - 2 cos(q, k))`` between the online predictor's
