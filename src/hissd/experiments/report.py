@@ -30,6 +30,17 @@ from hissd.experiments.marl_eval import to_marl_eval
 from hissd.experiments.paper import paper_averages
 from hissd.experiments.plots import learning_curves, task_curves
 from hissd.experiments.statistics import improvement_intervals, iqm_intervals, score_matrices
+from hissd.experiments.tables import (
+    BC_BEST,
+    SUMMARY_TITLE,
+    interval_cell,
+    mean_std_cell,
+    orderings,
+    orderings_line,
+    per_task_table,
+    probability_cell,
+    summary_table,
+)
 from hissd.io import atomic_write_text, provenance, write_json
 from hissd.methods import METHODS, ablation_reference, recorded_defaults, report_baseline
 from hissd.runs import RunResult, distinguish_settings, group_by_method
@@ -50,9 +61,6 @@ def paper_numbers(set_name: str, quality: str) -> dict[str, tuple[float, float]]
     except HissdError:
         return {}
     return {m: (source[m], unseen[m]) for m in source if m in unseen}
-
-
-BC_BEST = "bc-best"
 
 
 def with_bc_best(group: Sequence[RunResult], task_set: TaskSet) -> list[RunResult]:
@@ -116,87 +124,6 @@ def aggregate(
     return out
 
 
-def _cell(value: tuple[float, float, int] | None, bold: bool) -> str:
-    if value is None:
-        return "-"
-    mean, std, n = value
-    # one seed has no spread to show: "± 0.0" would read as seeds that agree
-    text = f"{mean:.1f}" if n == 1 else f"{mean:.1f} ± {std:.1f}"
-    return f"**{text}**" if bold else text
-
-
-def per_task_table(aggregated: dict[str, dict], task_set: TaskSet) -> str:
-    """Markdown: a row per task (source, then unseen) and the two averages; a column per
-    method; the best mean of each row in bold (every tie bold)."""
-    methods = sorted(aggregated)
-    header = "| task | split | " + " | ".join(methods) + " |"
-    lines = [header, "|---|---|" + "---|" * len(methods)]
-    rows = [(t, "source", lambda m, t=t: aggregated[m]["tasks"].get(t)) for t in task_set.source]
-    rows += [(t, "unseen", lambda m, t=t: aggregated[m]["tasks"].get(t)) for t in task_set.unseen]
-    rows += [(f"*{s} average*", s, lambda m, s=s: aggregated[m].get(s))
-             for s in ("source", "unseen")]  # fmt: skip
-    for name, split, get in rows:
-        values = {m: get(m) for m in methods}
-        means = [v[0] for v in values.values() if v is not None]
-        best = max(means) if means else None
-        cells = [_cell(values[m], values[m] is not None and np.isclose(values[m][0], best))
-                 for m in methods]  # fmt: skip
-        lines.append(f"| {name} | {split} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-# the summary table's column order (others follow, sorted): HiSSD, then the paper's
-# baselines in its column order, then the MaMuJoCo methods
-SUMMARY_ORDER = ("hissd", "bc-best", "bc-t", "bc-r", "odis", "updet-m", "hissd-mujoco", "bc",
-                 "td3-bc", "iql", "odis-mujoco")  # fmt: skip
-SUMMARY_TITLE = "## Summary: source / unseen averages of the final policies"
-
-
-def summary_table(cells: dict[str, dict]) -> str:
-    """Markdown: a row per (task set, quality, split) of ``cells`` (``{"SET/QUALITY":
-    {"final": aggregate(...), "paper": paper_numbers(...)}}``, the report's JSON), a
-    column per method with its average over the split's tasks, mean ± std over seeds and
-    the seed count, then the paper's HiSSD and BC-best for the same cell where the paper
-    has it. Ablation variants are left to each cell's ablation table."""
-    def ablation(name: str) -> bool:  # a variant, also when told apart: "NAME (field=value)"
-        entry = METHODS.get(name.split(" (")[0])
-        return entry is not None and entry.ablation is not None
-
-    present = {m for cell in cells.values() for m in cell["final"] if not ablation(m)}
-    methods = [m for m in SUMMARY_ORDER if m in present] + sorted(present - set(SUMMARY_ORDER))
-    paper_columns = [m for m in ("hissd", BC_BEST)
-                     if any(m in cell["paper"] for cell in cells.values())]  # fmt: skip
-    header = ("| task set | data | tasks | " + " | ".join(methods)
-              + "".join(f" | paper: {m}" for m in paper_columns) + " |")  # fmt: skip
-    lines = [header, "|---|---|---|" + "---|" * (len(methods) + len(paper_columns))]
-    for name, cell in cells.items():
-        set_name, quality = name.split("/")
-        for index, split in enumerate(("source", "unseen")):
-            values = []
-            for m in methods:
-                value = cell["final"].get(m, {}).get(split)
-                values.append("-" if value is None else
-                              f"{_cell(tuple(value), False)} ({value[2]})")  # fmt: skip
-            paper = [f"{cell['paper'][m][index]:.1f}" if m in cell["paper"] else "-"
-                     for m in paper_columns]  # fmt: skip
-            lines.append(f"| {set_name} | {quality} | {split} | " + " | ".join(values + paper)
-                         + " |")  # fmt: skip
-    return "\n".join(lines) + "\n"
-
-
-def _interval_cell(value, scale: float = 100.0) -> str:
-    if value is None:
-        return "-"
-    point, low, high = value
-    if low is None or high is None:
-        return f"{scale * point:.1f} (one seed: no interval)"
-    return f"{scale * point:.1f} [{scale * low:.1f}, {scale * high:.1f}]"
-
-
-def _probability_cell(value) -> str:
-    return "-" if value is None else f"{value[0]:.2f} [{value[1]:.2f}, {value[2]:.2f}]"
-
-
 def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -> tuple[str, dict]:
     """Markdown and JSON of the rliable aggregates of one (task set, quality) group: IQM
     with 95 % CIs, the probability of improvement over behaviour cloning, and, where HiSSD
@@ -233,52 +160,15 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
              + (" P(hissd > it) unseen |" if over else ""),
              "|---|---|---|---|---|" + ("---|" if over else "")]  # fmt: skip
     for m in methods:
-        cells = [_interval_cell(data[s]["iqm"].get(m), scale) for s in ("source", "unseen")]
+        cells = [interval_cell(data[s]["iqm"].get(m), scale) for s in ("source", "unseen")]
         for split in ("source", "unseen"):
             poi = data[split]["improvement"].get(m)
-            cells.append("(baseline)" if m == baseline else _probability_cell(poi))
+            cells.append("(baseline)" if m == baseline else probability_cell(poi))
         if over:
             cells.append("-" if m == "hissd" else
-                         _probability_cell(data["unseen"]["hissd_over"].get(m)))
+                         probability_cell(data["unseen"]["hissd_over"].get(m)))
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n", {**data, "baseline": baseline, "reps": reps}
-
-
-def orderings(statistics: dict) -> dict[str, dict[str, str]]:
-    """``{split: {method: verdict}}``: per split, whether the seeds order HiSSD and each
-    other method (P(HiSSD > it) of :func:`statistics_table`, its 95 % interval): ``"HiSSD
-    better"`` or ``"HiSSD worse"`` where the interval lies wholly above or below 0.5,
-    ``"not separated"`` where it holds 0.5, ``"fewer than 2 shared seeds"`` without one."""
-    out: dict[str, dict[str, str]] = {}
-    for split in ("source", "unseen"):
-        over = statistics.get(split, {}).get("hissd_over")
-        if not over:
-            continue
-        verdicts = {}
-        for method, value in sorted(over.items()):
-            if value is None:
-                verdicts[method] = "fewer than 2 shared seeds"
-            elif value[1] > 0.5:
-                verdicts[method] = "HiSSD better"
-            elif value[2] < 0.5:
-                verdicts[method] = "HiSSD worse"
-            else:
-                verdicts[method] = "not separated"
-        out[split] = verdicts
-    return out
-
-
-def orderings_line(verdicts: dict[str, dict[str, str]]) -> str:
-    """One Markdown line per split of :func:`orderings`' verdicts."""
-    lines = []
-    for split, by_method in verdicts.items():
-        groups: dict[str, list[str]] = {}
-        for method, verdict in by_method.items():
-            groups.setdefault(verdict, []).append(method)
-        lines.append(f"Orderings on the {split} tasks (P(HiSSD > it), 95 % interval apart "
-                     "from 0.5 or not): " + "; ".join(f"{v}: {', '.join(ms)}"
-                                                      for v, ms in groups.items()) + ".")
-    return "\n\n".join(lines)
 
 
 def ablation_table(
@@ -328,10 +218,10 @@ def ablation_table(
         elif improvement is None:
             improvement_cell = "fewer than 2 shared seeds"
         else:
-            improvement_cell = _probability_cell(improvement)
-        cells = [name, entry.removes or "-", _cell(final[m].get("source"), False),
-                 _cell(final[m].get("unseen"), False), _interval_cell(interval, scale), order,
-                 improvement_cell, f"{paper[m]:.1f}" if m in paper else "-"]  # fmt: skip
+            improvement_cell = probability_cell(improvement)
+        cells = [name, entry.removes or "-", mean_std_cell(final[m].get("source"), False),
+                 mean_std_cell(final[m].get("unseen"), False), interval_cell(interval, scale),
+                 order, improvement_cell, f"{paper[m]:.1f}" if m in paper else "-"]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
         data[m] = dict(source=final[m].get("source"), unseen=final[m].get("unseen"),
                        unseen_iqm=interval, vs_hissd=order, improvement_over_hissd=improvement,
