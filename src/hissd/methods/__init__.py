@@ -101,9 +101,9 @@ METHODS: dict[str, MethodEntry] = {
     # ODIS on MaMuJoCo ("odis" is the SMAX one's name); its two phases cost the same
     "odis-mujoco": MethodEntry(OdisContinuous, OdisContinuousConfig, relative_cost=2.8),
     # HiSSD on MaMuJoCo (hissd.methods.hissd_mujoco; "hissd" is the SMAX method's
-    # name): 26-29x this BC's update time at the small preset, measured in one process
+    # name): about 20x this BC's update time at the small preset, measured in one process
     # (benchmarks/results/hissd_mujoco_update.md)
-    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=28.0),
+    "hissd-mujoco": MethodEntry(HissdMujoco, HissdMujocoConfig, relative_cost=20.0),
 }
 
 
@@ -208,8 +208,8 @@ PER_DATA_FORMAT: dict[str, dict] = {
 MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # The paper's: BC 21 ms, TD3-BC 155 ms, IQL 296 ms, ODIS 144 ms per update, i.e. 6 h,
     # 43 h, 82 h and 40 h for the 1e6 updates (5 tasks x 128 x 6 agents = 3840 rows per
-    # MLP call); HiSSD 0.54 to 1.1 s per update (20-27x BC's in the same process), 6 to
-    # 13 days: a run of this preset wants a GPU
+    # MLP call); HiSSD 0.68 s per update (23x BC's in the same process), 8 days: a run
+    # of this preset wants a GPU
     "paper": (
         TrainConfig(task_set="halfcheetah", updates=1_000_000, batch_per_task=128,
                     eval_every=100_000, checkpoint_every=10_000, log_every=1_000),
@@ -222,9 +222,9 @@ MUJOCO_PRESETS: dict[str, tuple[TrainConfig, dict]] = {
     # 4), plus compilation and four evaluations of 7 tasks x 32 episodes x 1000 steps. A
     # whole run through `hissd sweep` on one core, expert data: BC 2.5-2.7 min, TD3-BC
     # 5.5-5.8 min, IQL 6.8-7.5 min, ODIS 9.1 min. HiSSD (the same updates, batch and
-    # width) is not in that hour: 157 ms per update, 26-29x BC's in the same process
-    # (5000 updates of `hissd train` on the expert data took 526 s, its evaluation
-    # included): 35 to 80 minutes of updates and ~30 s of compilation a run
+    # width) is not in that hour: 82 ms per update, 20.6x BC's in the same process at
+    # load 5.4 (was 94 ms, 23.5x, before its update ran on flat rows;
+    # benchmarks/results/hissd_mujoco_update.md): ~30 minutes of updates a run
     "small": (
         TrainConfig(task_set="halfcheetah", updates=20_000, batch_per_task=64,
                     eval_every=5_000, checkpoint_every=5_000, log_every=100),
