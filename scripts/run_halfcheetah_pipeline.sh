@@ -8,9 +8,10 @@
 # Finished runs' records are copied to the committed results/halfcheetah-pipeline/MODE/,
 # unfinished runs' last checkpoints to results/in-progress/halfcheetah-pipeline/MODE/; both
 # are restored at the start, so the measurement goes on across sessions. --save: only the
-# copy, while the sweeps run in another process. Then `python scripts/pipeline_table.py`
-# writes the side-by-side table. Cost on this CPU, one run per core: BC ~3 min, TD3-BC
-# ~6, IQL ~8, HiSSD (before its update was made cheaper) 35-80.
+# copy, while the sweeps run in another process. `hissd report results/halfcheetah-pipeline`
+# gives the two modes side by side (each method's runs at the two settings are rows of
+# their own, "bc (normalise=False)"). Cost on this CPU, one run per core: BC ~3 min,
+# TD3-BC ~6, IQL ~8, HiSSD ~20-30.
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
 core=${1:-both}
