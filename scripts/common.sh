@@ -60,6 +60,22 @@ save_sweep() {
   done
 }
 
+# restore_sweep SWEEP KEPT SAVED: save_sweep's counterpart at a script's start: the sweep
+# directory SWEEP made, and every run restored into it from SAVED (unfinished runs'
+# checkpoints) and KEPT (finished runs' records), so the sweep resumes the ones and skips
+# the others (restore_runs).
+restore_sweep() {
+  mkdir -p "$1"
+  restore_runs "$3" "$1"
+  restore_runs "$2" "$1"
+}
+
+# lane_options CORE: the command prefix `pin` and the sweep options `lanes` of one lane
+# pinned to CORE, or of two lanes, one per core, for `both` (the sweep pins its runs).
+lane_options() {
+  if [[ $1 == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$1") lanes=(--lanes 1); fi
+}
+
 checkpoint_consistent() {  # whether a directory's checkpoint tree is the one its record names
   python -c 'import hashlib, json, pathlib, sys
 d = pathlib.Path(sys.argv[1])

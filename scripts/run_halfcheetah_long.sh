@@ -27,10 +27,9 @@ save() { save_sweep "$sweep" "$kept" "$saved"; }
 if [[ ${3:-} == --save ]]; then save; exit 0; fi
 [ -f data/halfcheetah-complete/expert.h5 ] \
   || hissd data collect --task-set halfcheetah --quality expert --out data
-mkdir -p "$sweep" "$kept"
-restore_runs "$saved" "$sweep"
-restore_runs "$kept" "$sweep"
-if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+mkdir -p "$kept"
+restore_sweep "$sweep" "$kept" "$saved"
+lane_options "$core"
 "${pin[@]}" hissd sweep --methods "${METHODS:-$methods}" --task-sets halfcheetah \
   --qualities expert --seeds "${SEEDS:-$seeds}" --config long --results "$sweep" --data data \
   --no-collect --no-report "${lanes[@]}" "${extra[@]}" || true

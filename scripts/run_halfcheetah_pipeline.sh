@@ -26,12 +26,11 @@ save() {
 if [[ ${2:-} == --save ]]; then save; exit 0; fi
 [ -f data/halfcheetah-complete/expert.h5 ] \
   || hissd data collect --task-set halfcheetah --quality expert --out data
-if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+lane_options "$core"
 for mode in "${modes[@]}"; do
   sweep=runs/halfcheetah-pipeline/$mode
-  mkdir -p "$sweep"
-  restore_runs "results/in-progress/halfcheetah-pipeline/$mode" "$sweep"
-  restore_runs "results/halfcheetah-pipeline/$mode" "$sweep"
+  restore_sweep "$sweep" "results/halfcheetah-pipeline/$mode" \
+    "results/in-progress/halfcheetah-pipeline/$mode"
   normalise=true
   [[ $mode == raw ]] && normalise=false
   "${pin[@]}" hissd sweep --methods "${METHODS:-bc,td3-bc,iql,hissd-mujoco}" \

@@ -23,11 +23,10 @@ save() { save_sweep "$sweep" "$kept" "$saved"; }
 if [[ ${3:-} == --save ]]; then save; exit 0; fi
 [ -f "data/halfcheetah-complete/$quality.h5" ] \
   || hissd data collect --task-set halfcheetah --quality "$quality" --out data
-mkdir -p "$sweep" "$kept"
-restore_runs "$saved" "$sweep"
-restore_runs "$kept" "$sweep"
+mkdir -p "$kept"
+restore_sweep "$sweep" "$kept" "$saved"
 [[ $quality == expert ]] && restore_runs results/halfcheetah-pipeline/normalised "$sweep"
-if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+lane_options "$core"
 "${pin[@]}" hissd sweep --methods "${METHODS:-hissd-mujoco,bc,td3-bc,iql,odis-mujoco}" \
   --task-sets halfcheetah --qualities "$quality" --seeds "${SEEDS:-4}" --config small \
   --results "$sweep" --data data --no-collect --no-report "${lanes[@]}" || true

@@ -20,10 +20,9 @@ kept=results/small-marine-hard-independent
 saved=results/in-progress/independent-marine-hard
 save() { save_sweep "$sweep" "$kept" "$saved"; }
 if [[ ${2:-} == --save ]]; then save; exit 0; fi
-mkdir -p "$sweep" "$kept"
-restore_runs "$saved" "$sweep"
-restore_runs "$kept" "$sweep"
-if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+mkdir -p "$kept"
+restore_sweep "$sweep" "$kept" "$saved"
+lane_options "$core"
 "${pin[@]}" hissd sweep --family independent --methods hissd,bc-t,odis --task-sets marine-hard \
   --qualities expert,medium --seeds 3 --config small --results "$sweep" --no-report \
   "${lanes[@]}"

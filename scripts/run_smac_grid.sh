@@ -22,11 +22,10 @@ kept=results/smac-grid/$task_set
 saved=results/in-progress/smac-grid/$task_set
 save() { save_sweep "$sweep" "$kept" "$saved"; }
 if [[ ${4:-} == --save ]]; then save; exit 0; fi
-mkdir -p "$sweep" "$kept"
-restore_runs "$saved" "$sweep"
-restore_runs "$kept" "$sweep"
+mkdir -p "$kept"
+restore_sweep "$sweep" "$kept" "$saved"
 [[ $task_set == marine-hard ]] && restore_runs results/small-marine-hard-independent "$sweep"
-if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+lane_options "$core"
 "${pin[@]}" hissd sweep --family independent --methods "${METHODS:-hissd,bc-t,bc-r,odis,updet-m}" \
   --task-sets "$task_set" --qualities expert,medium,medium-expert,medium-replay \
   --seeds "$seeds" --config small --results "$sweep" --no-report "${lanes[@]}" || true

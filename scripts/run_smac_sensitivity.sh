@@ -29,13 +29,11 @@ for seed in 0 1 2; do
   [[ -f $default/seed$seed/summary.json ]] && \
     copy_run_records "$default/seed$seed" "results/smac-sensitivity/default/hissd/marine-hard/expert/seed$seed"
 done
-if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+lane_options "$core"
 for setting in $settings; do
   name=${setting/=/-}
   sweep=runs/smac-sensitivity/$name
-  mkdir -p "$sweep"
-  restore_runs "results/in-progress/smac-sensitivity/$name" "$sweep"
-  restore_runs "results/smac-sensitivity/$name" "$sweep"
+  restore_sweep "$sweep" "results/smac-sensitivity/$name" "results/in-progress/smac-sensitivity/$name"
   "${pin[@]}" hissd sweep --family independent --methods hissd --task-sets marine-hard \
     --qualities expert --seeds "${SEEDS:-3}" --config small --results "$sweep" --no-report \
     "${lanes[@]}" "$setting" || true

@@ -45,7 +45,7 @@ done
 # CORE `both`: two runs at a time, one per core (the sweep pins them). A HiSSD-family run
 # holds its data once now: on Marine-Hard expert data two side by side peaked at 9.0 and
 # 9.1 GB (10.7 GB before), 27 min (no planning) to 40 min per run
-if [[ $core == both ]]; then pin=() lanes=(--lanes 2); else pin=(taskset -c "$core") lanes=(--lanes 1); fi
+lane_options "$core"
 # one sweep of the 3 seeds: it runs seed by seed (every variant's seed 0 first), and
 # without a pause at each seed's end for the last run of the seed to finish on one lane
 # (~20 min of an idle core per seed when the script ran one sweep per seed)
