@@ -117,7 +117,7 @@ def test_the_data_normalisation_travels_with_the_checkpoint(data_dir, tmp_path):
     train(method, config, tmp_path, datasets, progress=False)
     loaded, params, _ = load_trained_policy(tmp_path, MAMUJOCO_LAYOUT)
     sampler = TransitionSampler(datasets, 8)
-    expected = Normaliser.from_statistics(sampler.statistics(sampler.data), True, 1000.0)
+    expected = Normaliser.from_statistics(sampler.statistics(sampler.data), 1000.0)
     for got, want in zip(jax.tree.leaves(params["normaliser"]), jax.tree.leaves(expected),
                          strict=True):  # fmt: skip
         np.testing.assert_allclose(got, want, rtol=1e-6)

@@ -117,7 +117,7 @@ def test_statistics_are_task_balanced_over_the_filled_steps():
     sampler = TransitionSampler([(small_spec, small), (spec, big)], 4)
     stats = jax.jit(sampler.statistics)(sampler.data)
     assert float(stats.return_min) == 2.5 and float(stats.return_max) == 20.0
-    scale = Normaliser.from_statistics(stats, True, 1000.0).reward_scale
+    scale = Normaliser.from_statistics(stats, 1000.0).reward_scale
     np.testing.assert_allclose(scale, 1000 / 17.5, rtol=1e-6)
 
     per_task = [transitions(small_spec, small)[:, :90].reshape(-1, 6, 15),

@@ -107,32 +107,24 @@ class Normaliser:
     @staticmethod
     def identity(batch: TransitionBatch, reward_scale: float = 1.0) -> Normaliser:
         """No normalisation (raw features and states), rewards times ``reward_scale``: the
-        state of a method initialised without statistics (tests, parameter templates)."""
+        pipeline switched off, or a method initialised without statistics (tests,
+        parameter templates)."""
         k, f, s = batch.obs.shape[-2], batch.obs.shape[-1], batch.state.shape[-1]
-        return Normaliser._unit(k, f, s, jnp.asarray(reward_scale, jnp.float32))
-
-    @staticmethod
-    def _unit(k: int, f: int, s: int, reward_scale: jax.Array) -> Normaliser:
-        """Features and states as they are, rewards times ``reward_scale``."""
-        return Normaliser(jnp.zeros((k, f)), jnp.ones((k, f)), jnp.zeros((s,)),
-                          jnp.ones((s,)), reward_scale)  # fmt: skip
+        return Normaliser(jnp.zeros((k, f)), jnp.ones((k, f)), jnp.zeros((s,)), jnp.ones((s,)),
+                          jnp.asarray(reward_scale, jnp.float32))  # fmt: skip
 
     @staticmethod
     def from_statistics(
-        statistics: DataStatistics, observations: bool, return_range: float,
-        reward_scale: float = 1.0,
-    ) -> Normaliser:  # fmt: skip
-        """The normalisation of ``statistics``: observations and states when
-        ``observations``; rewards times ``return_range / (max return - min return)`` when
-        ``return_range`` is not 0 (the datasets' range floored at 1e-6 against equal
-        returns), times ``reward_scale``."""
+        statistics: DataStatistics, return_range: float, reward_scale: float = 1.0
+    ) -> Normaliser:
+        """The normalisation of ``statistics``: observations and states standardised;
+        rewards times ``return_range / (max return - min return)`` when ``return_range``
+        is not 0 (the datasets' range floored at 1e-6 against equal returns), times
+        ``reward_scale``."""
         scale = jnp.asarray(reward_scale, jnp.float32)
         if return_range:
             spread = jnp.maximum(statistics.return_max - statistics.return_min, 1e-6)
             scale = scale * return_range / spread
-        if not observations:
-            return Normaliser._unit(*statistics.feature_mean.shape,
-                                    statistics.state_mean.shape[0], scale)  # fmt: skip
         return Normaliser(
             feature_mean=statistics.feature_mean,
             # the id and padding columns stay as they are
@@ -169,8 +161,7 @@ def input_normaliser(
     templates, tests), raw inputs with rewards times ``config.reward_scale``."""
     if statistics is None or not config.normalise:
         return Normaliser.identity(batch, config.reward_scale)
-    return Normaliser.from_statistics(statistics, True, config.return_range,
-                                      config.reward_scale)  # fmt: skip
+    return Normaliser.from_statistics(statistics, config.return_range, config.reward_scale)
 
 
 # -------------------------------------------------------------------------------- networks
