@@ -284,20 +284,24 @@ def cost_line(group: Sequence[RunResult]) -> str:
     return f"cost (core-hours, one core per run): {', '.join(parts)}; {total:.2f} in all"
 
 
+Figures = dict[tuple[str, str], list[tuple[str, str]]]  # (set, quality): [(caption, png)]
+
+
 def build_report(
-    runs: Sequence[RunResult], reps: int = 2_000, figures: dict[tuple[str, str], str] | None = None
+    runs: Sequence[RunResult], reps: int = 2_000, figures: Figures | None = None
 ) -> tuple[str, dict]:
     """Markdown and JSON of every (task set, quality) group of ``runs``.
 
     Args:
         reps: bootstrap replications of the rliable intervals.
-        figures: ``{(task set, quality): png file name}`` of learning curves to link.
+        figures: ``{(task set, quality): [(caption, png file name), ...]}``, the figures
+            of learning curves to link, in order.
     """
     return _report(_told_apart(runs), reps, figures)
 
 
 def _report(
-    runs: Sequence[RunResult], reps: int, figures: dict[tuple[str, str], str] | None
+    runs: Sequence[RunResult], reps: int, figures: Figures | None
 ) -> tuple[str, dict]:
     """:func:`build_report` of runs whose settings are told apart already."""
     parts = ["# Results", "",
@@ -340,11 +344,8 @@ def _report(
                       "task, averaged over tasks (seeds both have; 95 % interval): wholly "
                       "below 0.5, HiSSD is the better run by run.", "",
                       ablations[0]]  # fmt: skip
-        if figures and (set_name, quality) in figures:
-            name = figures[(set_name, quality)]
-            per_task = name.replace("curves_", "curves_tasks_", 1)
-            parts += [f"![learning curves]({name})", "",
-                      f"![learning curves of every task]({per_task})", ""]  # fmt: skip
+        for caption, png in (figures or {}).get((set_name, quality), []):
+            parts += [f"![{caption}]({png})", ""]
         parts += [f"## {set_name}, {quality}: best during training (labelled, online choice)",
                   "", per_task_table(best, task_set)]  # fmt: skip
         paper = {m: v for m, v in paper_numbers(set_name, quality).items()
@@ -402,7 +403,8 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
     runs = _told_apart(runs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    figures, paths = {}, {}
+    figures: Figures = {}
+    paths = {}
     for (set_name, quality), group in group_runs(runs).items():
         name = f"curves_{set_name}_{quality}.png"
         task_set = get_task_set(set_name)
@@ -412,7 +414,8 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
         per_task = f"curves_tasks_{set_name}_{quality}.png"
         task_curves(group, task_set, out / per_task, f"{set_name}, {quality} data: greedy "
                     f"{score_name} of every task during training")  # fmt: skip
-        figures[(set_name, quality)] = name
+        figures[(set_name, quality)] = [("learning curves", name),
+                                        ("learning curves of every task", per_task)]
         paths[f"curves {set_name}/{quality}"] = out / name
         paths[f"task curves {set_name}/{quality}"] = out / per_task
     markdown, data = _report(runs, reps, figures)  # runs told apart above, once
