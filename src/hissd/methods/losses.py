@@ -204,11 +204,14 @@ def vector_prediction_error(
 
 
 # ---------------------------------------------------------------------- HiSSD's InfoNCE
+def unit_vectors(x: jax.Array) -> jax.Array:
+    """``x / |x|`` over the last axis, the norm floored at 1e-8."""
+    return x / jnp.maximum(jnp.linalg.norm(x, axis=-1, keepdims=True), 1e-8)
+
+
 def cosine_similarity(a: jax.Array, b: jax.Array) -> jax.Array:
     """``<a, b> / (|a| |b|)`` over the last axis (norms floored at 1e-8)."""
-    a = a / jnp.maximum(jnp.linalg.norm(a, axis=-1, keepdims=True), 1e-8)
-    b = b / jnp.maximum(jnp.linalg.norm(b, axis=-1, keepdims=True), 1e-8)
-    return (a * b).sum(-1)
+    return (unit_vectors(a) * unit_vectors(b)).sum(-1)
 
 
 def info_nce(
@@ -287,9 +290,8 @@ def stacked_info_nce(queries: jax.Array, positives: jax.Array, temperature: floa
     n, q, _ = queries.shape
     if n < 2:
         return jnp.zeros(())
-    unit = lambda x: x / jnp.maximum(jnp.linalg.norm(x, axis=-1, keepdims=True), 1e-8)
     positive_logit = cosine_similarity(queries, positives) / temperature  # [N, Q]
-    similarity = unit(queries) @ unit(positives).reshape(n * q, -1).T / temperature
+    similarity = unit_vectors(queries) @ unit_vectors(positives).reshape(n * q, -1).T / temperature
     own_task = (jnp.arange(n * q) // q)[None, None, :] == jnp.arange(n)[:, None, None]
     logits = jnp.concatenate([positive_logit[..., None],
                               jnp.where(own_task, -jnp.inf, similarity)], -1)  # fmt: skip
