@@ -16,7 +16,8 @@ import pytest
 from hissd.config import ConfigError
 from hissd.mamujoco.sampler import TransitionSampler
 from hissd.methods import build
-from hissd.methods.hissd_mujoco import ValueNet, features
+from hissd.methods.hissd_mujoco import features
+from hissd.methods.hissd_mujoco_nets import ValueNet
 
 NAME = "hissd-mujoco"
 

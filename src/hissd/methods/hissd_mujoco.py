@@ -1,9 +1,9 @@
 """HiSSD for continuous actions: the paper's MAMuJoCo variant (Liu et al., ICLR 2025, section
 4, Eqs. 3, 6, 8, 9 and its appendix on MAMuJoCo), registered as ``hissd-mujoco``.
 
-Reads top to bottom: config, networks, the three losses, the update step, the policy. The
-SMAX HiSSD (:mod:`hissd.methods.hissd`) is the same algorithm on entity tokens; the two
-share their equation terms (:mod:`hissd.methods.losses`: the expectile value error, the
+Reads top to bottom: config, the three losses, the update step, the policy; the networks
+are :mod:`hissd.methods.hissd_mujoco_nets`. The SMAX HiSSD (:mod:`hissd.methods.hissd`) is
+the same algorithm on entity tokens; the two share their equation terms (:mod:`hissd.methods.losses`: the expectile value error, the
 planner's weight, InfoNCE with its positives and negatives) and differ in the networks
 and the batch (transitions, not episodes).
 
@@ -79,7 +79,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
@@ -87,7 +86,13 @@ from flax import struct
 
 from hissd.mamujoco.sampler import DataStatistics, TransitionBatch
 from hissd.methods.common import flat, momentum_update
-from hissd.methods.hissd_nets import AgentTransformer
+from hissd.methods.hissd_mujoco_nets import (
+    ActionDecoder,
+    CommonSkillEncoder,
+    ForwardPredictor,
+    TaskSkillEncoder,
+    ValueNet,
+)
 from hissd.methods.losses import (
     hissd_planner_error,
     hissd_value_error,
@@ -104,7 +109,6 @@ from hissd.methods.mujoco_common import (
     input_normaliser,
     per_task_mean,
 )
-from hissd.nets import MLP
 
 
 # ---------------------------------------------------------------------------------- config
@@ -128,95 +132,6 @@ class HissdMujocoConfig(ContinuousConfig):
     def dim(self) -> int:
         """The width of the skills ``c``, ``z`` and of the embeddings ``e(o)``, ``l``."""
         return int(self.hidden[-1])
-
-
-# -------------------------------------------------------------------------------- networks
-class CommonSkillEncoder(nn.Module):
-    """``pi_h(o_k) -> c_k``: one agent's features -> its common skill ``[..., dim]``."""
-
-    config: HissdMujocoConfig
-
-    @nn.compact
-    def __call__(self, features: jax.Array) -> jax.Array:
-        return MLP((*self.config.hidden, self.config.dim))(features)
-
-
-class ForwardPredictor(nn.Module):
-    """``f(c_{1:K}) -> (s'_{t+1} [T, S], l^{1:K}_{t+1} [T, K, dim])`` of skill tokens ``[T, K,
-    dim]``: one transformer layer across the agents' tokens; the state from the mean of the
-    output tokens, each agent's next local information from its own token."""
-
-    config: HissdMujocoConfig
-    state_size: int
-
-    @nn.compact
-    def __call__(self, skills: jax.Array) -> tuple[jax.Array, jax.Array]:
-        c = self.config
-        out = AgentTransformer(c.dim, c.heads, c.hidden[0], name="EntityTransformer_0")(skills)
-        next_state = MLP((c.hidden[0], self.state_size), name="state")(out.mean(-2))
-        next_local = MLP((c.hidden[0], c.dim), name="local_information")(out)
-        return next_state, next_local
-
-
-class ValueNet(nn.Module):
-    """``e(o_k)``, per-agent values ``v(e)`` and ``V_tot = sum_k |w_k(s)| v_k + b(s)``."""
-
-    config: HissdMujocoConfig
-    num_agents: int
-
-    def setup(self):
-        c = self.config
-        self.encoder = MLP((*c.hidden, c.dim))
-        self.head = MLP((c.hidden[0], 1))
-        self.mixer_weight = MLP((c.hidden[0], self.num_agents))
-        self.mixer_bias = MLP((c.hidden[0], 1))
-
-    def embed(self, features: jax.Array) -> jax.Array:
-        """``e(o)``: ``[..., K, F] -> [..., K, dim]``."""
-        return self.encoder(features)
-
-    def total(self, embedding: jax.Array, state: jax.Array) -> jax.Array:
-        """``V_tot`` of per-agent embeddings ``[..., K, dim]`` (``e(o)`` or a predicted ``l``)
-        and the global state ``[..., S]``: ``[...]``, monotonic in every agent's value."""
-        values = self.head(embedding)[..., 0]
-        weights = jnp.abs(self.mixer_weight(state))
-        return (weights * values).sum(-1) + self.mixer_bias(state)[..., 0]
-
-    def __call__(self, features: jax.Array, state: jax.Array) -> jax.Array:
-        return self.total(self.embed(features), state)
-
-
-class TaskSkillEncoder(nn.Module):
-    """``g(o_k) -> z_k [..., dim]`` and its contrastive projection head."""
-
-    config: HissdMujocoConfig
-
-    def setup(self):
-        self.encoder = MLP((*self.config.hidden, self.config.dim))
-        self.projection = MLP((self.config.dim, self.config.dim))
-
-    def __call__(self, features: jax.Array) -> jax.Array:
-        return self.encoder(features)
-
-    def project(self, z: jax.Array) -> jax.Array:
-        return self.projection(z)
-
-    def encode_and_project(self, features: jax.Array) -> jax.Array:
-        return self.project(self(features))
-
-
-class ActionDecoder(nn.Module):
-    """``pi_l(o_k, c_k, z_k) -> a_k`` in (-1, 1): ``h = MLP([features, c])``, then
-    ``tanh(MLP([h, z]))``."""
-
-    config: HissdMujocoConfig
-
-    @nn.compact
-    def __call__(self, features: jax.Array, skill: jax.Array, task_skill: jax.Array):
-        c = self.config
-        h = MLP((*c.hidden, c.dim), name="decoder")(jnp.concatenate([features, skill], -1))
-        head = MLP((c.hidden[-1], c.action_dim), name="action")
-        return jnp.tanh(head(jnp.concatenate([nn.relu(h), task_skill], -1)))
 
 
 # ----------------------------------------------------------------------------------- state
