@@ -136,13 +136,30 @@ def test_the_independent_data_table_of_the_results_page_is_the_committed_reports
         assert shared == f"{other['source'][0]:.1f} / {other['unseen'][0]:.1f}"
 
 
-def test_the_grid_summary_on_the_readme_and_the_results_page_is_the_committed_reports():
-    """The README's and docs/results.md's summary of the SMAC grid is, character for
-    character, the summary table that `hissd report results/smac-grid` wrote from the
-    committed run records."""
-    import json
+SUMMARY_BLOCKS = {  # scripts/fill_summaries.py's markers -> the report whose summary fills them
+    "grid summary": "results/smac-grid/report.json",
+    "halfcheetah summary": "results/halfcheetah-small/report.json",
+}
 
-    summary = json.loads((ROOT / "results/smac-grid/report.json").read_text())["summary"]
-    assert summary.count("\n") > 2
+
+def test_the_grid_summary_is_on_the_readme_and_the_results_page():
     for page in (README, RESULTS_PAGE):
-        assert summary in page.read_text(), page.name
+        assert "<!-- grid summary -->" in page.read_text(), page.name
+
+
+@pytest.mark.parametrize("name", sorted(SUMMARY_BLOCKS))
+def test_every_summary_block_is_the_committed_reports(name):
+    """Each summary table on the README and docs/results.md (between its markers, filled by
+    `python scripts/fill_summaries.py`) is, character for character, the summary that
+    `hissd report` wrote from the committed run records."""
+    import json
+    import re
+
+    pages = [page for page in (README, RESULTS_PAGE) if f"<!-- {name} -->" in page.read_text()]
+    if not pages:
+        pytest.skip(f"no page shows the {name} yet")
+    summary = json.loads((ROOT / SUMMARY_BLOCKS[name]).read_text())["summary"]
+    assert summary.count("\n") > 2
+    for page in pages:
+        shown = re.search(rf"<!-- {name} -->\n(.*?)<!-- /{name} -->", page.read_text(), re.S)
+        assert shown is not None and shown.group(1).strip() == summary.strip(), page.name

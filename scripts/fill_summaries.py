@@ -1,0 +1,64 @@
+"""Copy the summary tables that `hissd report` wrote from the committed run records into
+the README and docs/results.md, each between its markers, so that both pages show what the
+records give (tests/test_docs.py checks them character for character):
+
+- `<!-- grid summary -->`: the SMAC grid, `results/smac-grid/report.json`
+  (`hissd report results/smac-grid`);
+- `<!-- halfcheetah summary -->`: the HalfCheetah table at the small preset,
+  `results/halfcheetah-small/report.json` (`hissd report results/halfcheetah-small`).
+
+    python scripts/fill_summaries.py
+
+A block is filled where a page has its markers; a report without a page to fill is an
+error, so a table is never regenerated and then silently left out.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = (ROOT / "README.md", ROOT / "docs" / "results.md")
+# marker name -> the report whose "summary" fills it
+SUMMARIES = {
+    "grid summary": ROOT / "results" / "smac-grid" / "report.json",
+    "halfcheetah summary": ROOT / "results" / "halfcheetah-small" / "report.json",
+}
+
+
+def block(name: str) -> re.Pattern:
+    """The text between a page's ``<!-- NAME -->`` and ``<!-- /NAME -->`` lines."""
+    return re.compile(rf"(<!-- {name} -->\n).*?(<!-- /{name} -->)", re.S)
+
+
+def fill(text: str, pattern: re.Pattern, summary: str) -> str:
+    """``text`` with the block of ``pattern`` holding ``summary`` (verbatim)."""
+    return pattern.sub(lambda m: m.group(1) + "\n" + summary + "\n" + m.group(2), text)
+
+
+def main() -> int:
+    for name, report in SUMMARIES.items():
+        pattern = block(name)
+        pages = [page for page in PAGES if pattern.search(page.read_text())]
+        if not report.exists():
+            if pages:
+                print(f"{report.relative_to(ROOT)}: missing; run `hissd report "
+                      f"{report.parent.relative_to(ROOT)}` first", file=sys.stderr)  # fmt: skip
+                return 2
+            continue
+        if not pages:
+            print(f"no page has a '<!-- {name} -->' block for {report.relative_to(ROOT)}",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        summary = json.loads(report.read_text())["summary"]
+        for page in pages:
+            page.write_text(fill(page.read_text(), pattern, summary))
+            print(f"{name}: updated {page.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
