@@ -287,6 +287,11 @@ class RunResult:
     # the run's training time in seconds (updates and evaluations, over every resumed
     # segment; None where the summary lacks it): what a cell of a grid cost
     wall_s: float | None = None
+    # set by :func:`distinguish_settings` where ``method`` is a setting's label: the
+    # registered method it is a setting of, and whether that setting is the method's
+    # defaults in every field its runs differ by (the row the others are compared with)
+    variant_of: str | None = None
+    at_defaults: bool = False
 
 
 def score(record: dict) -> float:
@@ -366,7 +371,8 @@ def distinguish_settings(
     fields where that method's runs differ, so that tables, statistics and curves give
     every setting its own row instead of pooling them as seeds of one (e.g. ODIS at its
     authors' and at earlier settings in one results directory). Runs at one setting keep
-    their name.
+    their name. Each relabelled run names its method (``variant_of``) and whether its
+    setting is the method's defaults in every field told apart (``at_defaults``).
 
     ``defaults(method)`` gives the method's default ``{"method_config": ...,
     "train_config": ...}``: a field a run's record lacks (written before the field
@@ -375,7 +381,7 @@ def distinguish_settings(
     groups: dict[tuple[str, str, str], list[RunResult]] = {}
     for run in runs:
         groups.setdefault((run.method, run.task_set, run.quality), []).append(run)
-    labels: dict[str, str] = {}
+    labels: dict[str, tuple[str, str, bool]] = {}
     for (method, _, _), group in groups.items():
         flat = [_flat_settings(r.settings or {}) for r in group]
         if all(f == flat[0] for f in flat):
@@ -386,9 +392,12 @@ def distinguish_settings(
         if not fields:  # the records differed only by fields they lack at their defaults
             continue
         for run, f in zip(group, flat, strict=True):
-            labels[run.path] = f"{method} ({', '.join(f'{k}={f.get(k)}' for k in fields)})"
-    return [dataclasses.replace(r, method=labels[r.path]) if r.path in labels else r
-            for r in runs]  # fmt: skip
+            label = f"{method} ({', '.join(f'{k}={f.get(k)}' for k in fields)})"
+            defaults_kept = bool(base) and all(repr(f.get(k)) == repr(base.get(k)) for k in fields)
+            labels[run.path] = (label, method, defaults_kept)
+    return [dataclasses.replace(r, method=labels[r.path][0], variant_of=labels[r.path][1],
+                                at_defaults=labels[r.path][2])
+            if r.path in labels else r for r in runs]  # fmt: skip
 
 
 def _flat_settings(settings: dict) -> dict:

@@ -243,6 +243,43 @@ def test_runs_of_one_method_at_other_settings_get_rows_of_their_own(tmp_path):
     assert final[earlier]["tasks"]["3m"][:2] == pytest.approx((30.0, 10.0))
 
 
+def test_a_setting_is_compared_with_its_methods_defaults_run_by_run(tmp_path):
+    """HiSSD at epsilon 0.1 and 0.5 beside its default 0.9 (a sensitivity study): each
+    setting's P(> defaults) per split, hand-computed, and what the seeds support. At 0.1
+    every run loses every task to every default run: P = 0, the defaults better. At 0.5
+    a task's three runs score 0.7, 0.9, 0.8 against the defaults' 0.8: of the 9 pairs 3
+    lose, 3 win, 3 tie (one half each), P = 0.5, not separated."""
+    for seed in range(3):
+        for epsilon, rate in ((0.9, 0.8), (0.1, 0.2), (0.5, (0.7, 0.9, 0.8)[seed])):
+            write_run(tmp_path, "hissd", seed, {t: rate for t in TASK_SET.tasks},
+                      method_config={"expectile": epsilon}, where=f"eps{epsilon}/hissd")
+    write_run(tmp_path, "bc-t", 0, {"3m": 0.5})
+    markdown, data = build_report(load_runs(tmp_path), reps=200)
+    statistics = data["marine-hard/expert"]["statistics"]
+    defaults = "hissd (expectile=0.9)"
+    assert statistics["defaults_of"] == {"hissd (expectile=0.1)": defaults,
+                                         "hissd (expectile=0.5)": defaults}  # fmt: skip
+    for split in ("source", "unseen"):
+        assert statistics[split]["vs_defaults"]["hissd (expectile=0.1)"] == pytest.approx(
+            (0.0, 0.0, 0.0))
+        point, low, high = statistics[split]["vs_defaults"]["hissd (expectile=0.5)"]
+        assert point == pytest.approx(0.5) and low < 0.5 < high
+    assert ("| hissd (expectile=0.1) | hissd (expectile=0.9) | 0.00 [0.00, 0.00] | 0.00 "
+            "[0.00, 0.00] | the defaults better | the defaults better |") in markdown
+    assert "| hissd (expectile=0.5) | hissd (expectile=0.9) | 0.50 [" in markdown
+    assert markdown.count("not separated | not separated |") == 1
+
+
+def test_settings_without_a_row_at_the_defaults_get_no_comparison(tmp_path):
+    for epsilon in (0.1, 0.5):
+        for seed in range(2):
+            write_run(tmp_path, "hissd", seed, {"3m": epsilon}, method_config={
+                "expectile": epsilon}, where=f"eps{epsilon}/hissd")  # fmt: skip
+    markdown, data = build_report(load_runs(tmp_path), reps=50)
+    assert data["marine-hard/expert"]["statistics"]["defaults_of"] == {}
+    assert "settings against each method's defaults" not in markdown
+
+
 def test_the_report_says_whether_its_runs_trained_on_the_same_data(tmp_path):
     same = {"3m": "a" * 64, "5m_vs_6m": "b" * 64, "9m_vs_10m": "c" * 64}
     write_run(tmp_path, "hissd", 0, {"3m": 0.8}, datasets=same)

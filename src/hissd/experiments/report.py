@@ -39,6 +39,7 @@ from hissd.experiments.tables import (
     orderings_line,
     per_task_table,
     probability_cell,
+    settings_table,
     summary_table,
 )
 from hissd.io import atomic_write_text, provenance, write_json
@@ -124,10 +125,28 @@ def aggregate(
     return out
 
 
+def setting_pairs(group: Sequence[RunResult]) -> dict[str, list[str]]:
+    """``{label at the defaults: [labels of the same method at other settings]}`` of the
+    runs :func:`hissd.runs.distinguish_settings` told apart, for the methods with a row
+    at their defaults."""
+    by_method: dict[str, dict[str, bool]] = {}
+    for r in group:
+        if r.variant_of is not None:
+            by_method.setdefault(r.variant_of, {})[r.method] = r.at_defaults
+    out = {}
+    for labels in by_method.values():
+        defaults = [label for label, kept in labels.items() if kept]
+        if len(defaults) == 1:
+            out[defaults[0]] = sorted(label for label in labels if label != defaults[0])
+    return out
+
+
 def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -> tuple[str, dict]:
     """Markdown and JSON of the rliable aggregates of one (task set, quality) group: IQM
-    with 95 % CIs, the probability of improvement over behaviour cloning, and, where HiSSD
-    and its ablations are in the group, each ablation's over HiSSD (``vs_hissd``)."""
+    with 95 % CIs, the probability of improvement over behaviour cloning, where HiSSD
+    and its ablations are in the group, each ablation's over HiSSD (``vs_hissd``), and
+    where a method ran at several settings, each setting's over the method's defaults
+    (``vs_defaults``, :func:`setting_pairs`)."""
     methods = sorted({r.method for r in group})
     # the paper's baseline where both behaviour clonings ran (with_bc_best), else BC-t or BC-r
     baseline = BC_BEST if BC_BEST in methods else report_baseline(methods)
@@ -135,6 +154,7 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
     full = ablation_reference(methods)
     variants = [m for m in methods if m in METHODS and METHODS[m].ablation_of == full]
     compared = [full, *variants] if full and variants else []
+    settings = setting_pairs(group)
     scale, _ = score_display(task_set)
     data: dict[str, dict] = {}
     for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen)):
@@ -149,6 +169,10 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
             data[split]["hissd_over"] = {m: None if v is None else (1 - v[0], 1 - v[2],
                                                                     1 - v[1])
                                          for m, v in against.items() if m != "hissd"}
+        for default, others in settings.items():
+            pairs = {m: matrices[m] for m in (default, *others) if m in matrices}
+            data[split].setdefault("vs_defaults", {}).update(
+                improvement_intervals(pairs, default, reps))
         if compared:
             pairs = {m: matrices[m] for m in compared if m in matrices}
             # (the key keeps its name in report.json: HiSSD's is the only full method with
@@ -168,7 +192,9 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
             cells.append("-" if m == "hissd" else
                          probability_cell(data["unseen"]["hissd_over"].get(m)))
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n", {**data, "baseline": baseline, "reps": reps}
+    defaults_of = {other: default for default, others in settings.items() for other in others}
+    return "\n".join(lines) + "\n", {**data, "baseline": baseline, "reps": reps,
+                                     "defaults_of": defaults_of}  # fmt: skip
 
 
 def ablation_table(
@@ -335,6 +361,9 @@ def _report(
         stats["orderings"] = orderings(stats)
         if stats["orderings"]:
             parts += [orderings_line(stats["orderings"]), ""]
+        if stats["defaults_of"]:
+            parts += [f"### {set_name}, {quality}: settings against each method's defaults "
+                      "(final policies)", "", settings_table(stats)]  # fmt: skip
         ablations = ablation_table(final, stats, set_name, quality)
         if ablations:
             parts += [f"### {set_name}, {quality}: HiSSD's ablations (final policies)", "",

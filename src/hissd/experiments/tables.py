@@ -128,3 +128,31 @@ def orderings_line(verdicts: dict[str, dict[str, str]]) -> str:
                      "from 0.5 or not): " + "; ".join(f"{v}: {', '.join(ms)}"
                                                       for v, ms in groups.items()) + ".")
     return "\n\n".join(lines)
+
+
+def setting_verdict(value) -> str:
+    """Whether the seeds order a setting and its method's defaults: P(setting > defaults)'s
+    95 % interval wholly above 0.5, wholly below it, or holding it."""
+    if value is None:
+        return "fewer than 2 shared seeds"
+    if value[1] > 0.5:
+        return "the setting better"
+    if value[2] < 0.5:
+        return "the defaults better"
+    return "not separated"
+
+
+def settings_table(statistics: dict) -> str:
+    """Markdown: a row per method run at a setting other than its defaults (the report's
+    ``defaults_of``), with P(setting > defaults) per split and what the seeds support."""
+    lines = ["P(> defaults): the probability that a run at the setting beats a run at the "
+             "method's defaults on a task, averaged over tasks (on the seeds both have; 95 % "
+             "stratified-bootstrap interval).", "",
+             "| setting | defaults | P(> defaults) source | P(> defaults) unseen "
+             "| source | unseen |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for setting, default in sorted(statistics["defaults_of"].items()):
+        values = [statistics[s].get("vs_defaults", {}).get(setting) for s in ("source", "unseen")]
+        cells = [probability_cell(v) for v in values] + [setting_verdict(v) for v in values]
+        lines.append(f"| {setting} | {default} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -3,9 +3,10 @@
 
 Reads top to bottom: config, the three losses, the update step, the policy; the networks
 are :mod:`hissd.methods.hissd_mujoco_nets`. The SMAX HiSSD (:mod:`hissd.methods.hissd`) is
-the same algorithm on entity tokens; the two share their equation terms (:mod:`hissd.methods.losses`: the expectile value error, the
-planner's weight, InfoNCE with its positives and negatives) and differ in the networks
-and the batch (transitions, not episodes).
+the same algorithm on entity tokens; the two share their equation terms
+(:mod:`hissd.methods.losses`: the expectile value error, the planner's weight, InfoNCE
+with its positives and negatives) and differ in the networks and the batch (transitions,
+not episodes).
 
 There is no entity decomposition here: every task of a MaMuJoCo set has the same six
 agents, and an agent's whole feature vector (padded local observation + one-hot agent id,
