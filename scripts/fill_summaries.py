@@ -1,11 +1,14 @@
-"""Copy the summary tables that `hissd report` wrote from the committed run records into
-the README and docs/results.md, each between its markers, so that both pages show what the
+"""Copy the tables that `hissd report` wrote from the committed run records into the
+README and docs/results.md, each between its markers, so that both pages show what the
 records give (tests/test_docs.py checks them character for character):
 
-- `<!-- grid summary -->`: the SMAC grid, `results/smac-grid/report.json`
+- `<!-- grid summary -->`: the SMAC grid's summary, `results/smac-grid/report.json`
   (`hissd report results/smac-grid`);
 - `<!-- halfcheetah summary -->`: the HalfCheetah table at the small preset,
-  `results/halfcheetah-small/report.json` (`hissd report results/halfcheetah-small`).
+  `results/halfcheetah-small/report.json` (`hissd report results/halfcheetah-small`);
+- `<!-- halfcheetah pipeline -->` and `<!-- halfcheetah pipeline settings -->`: the
+  MaMuJoCo methods with and without the shared input pipeline, and each raw setting
+  against its normalised default, `results/halfcheetah-pipeline/report.json`.
 
     python scripts/fill_summaries.py
 
@@ -22,11 +25,22 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = (ROOT / "README.md", ROOT / "docs" / "results.md")
-# marker name -> the report whose "summary" fills it
+# marker name -> (the report, the keys of the Markdown in its JSON)
 SUMMARIES = {
-    "grid summary": ROOT / "results" / "smac-grid" / "report.json",
-    "halfcheetah summary": ROOT / "results" / "halfcheetah-small" / "report.json",
+    "grid summary": (ROOT / "results/smac-grid/report.json", ("summary",)),
+    "halfcheetah summary": (ROOT / "results/halfcheetah-small/report.json", ("summary",)),
+    "halfcheetah pipeline": (ROOT / "results/halfcheetah-pipeline/report.json", ("summary",)),
+    "halfcheetah pipeline settings": (ROOT / "results/halfcheetah-pipeline/report.json",
+                                      ("halfcheetah/expert", "settings")),
 }
+
+
+def markdown(report: Path, keys: tuple[str, ...]) -> str:
+    """The Markdown at ``keys`` of a report's JSON."""
+    value = json.loads(report.read_text())
+    for key in keys:
+        value = value[key]
+    return value
 
 
 def block(name: str) -> re.Pattern:
@@ -40,7 +54,7 @@ def fill(text: str, pattern: re.Pattern, summary: str) -> str:
 
 
 def main() -> int:
-    for name, report in SUMMARIES.items():
+    for name, (report, keys) in SUMMARIES.items():
         pattern = block(name)
         pages = [page for page in PAGES if pattern.search(page.read_text())]
         if not report.exists():
@@ -53,7 +67,7 @@ def main() -> int:
             print(f"no page has a '<!-- {name} -->' block for {report.relative_to(ROOT)}",
                   file=sys.stderr)  # fmt: skip
             return 2
-        summary = json.loads(report.read_text())["summary"]
+        summary = markdown(report, keys)
         for page in pages:
             page.write_text(fill(page.read_text(), pattern, summary))
             print(f"{name}: updated {page.relative_to(ROOT)}")

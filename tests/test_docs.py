@@ -136,9 +136,12 @@ def test_the_independent_data_table_of_the_results_page_is_the_committed_reports
         assert shared == f"{other['source'][0]:.1f} / {other['unseen'][0]:.1f}"
 
 
-SUMMARY_BLOCKS = {  # scripts/fill_summaries.py's markers -> the report whose summary fills them
-    "grid summary": "results/smac-grid/report.json",
-    "halfcheetah summary": "results/halfcheetah-small/report.json",
+SUMMARY_BLOCKS = {  # scripts/fill_summaries.py's markers -> the report and the Markdown's keys
+    "grid summary": ("results/smac-grid/report.json", ("summary",)),
+    "halfcheetah summary": ("results/halfcheetah-small/report.json", ("summary",)),
+    "halfcheetah pipeline": ("results/halfcheetah-pipeline/report.json", ("summary",)),
+    "halfcheetah pipeline settings": ("results/halfcheetah-pipeline/report.json",
+                                      ("halfcheetah/expert", "settings")),
 }
 
 
@@ -158,7 +161,10 @@ def test_every_summary_block_is_the_committed_reports(name):
     pages = [page for page in (README, RESULTS_PAGE) if f"<!-- {name} -->" in page.read_text()]
     if not pages:
         pytest.skip(f"no page shows the {name} yet")
-    summary = json.loads((ROOT / SUMMARY_BLOCKS[name]).read_text())["summary"]
+    path, keys = SUMMARY_BLOCKS[name]
+    summary = json.loads((ROOT / path).read_text())
+    for key in keys:
+        summary = summary[key]
     assert summary.count("\n") > 2
     for page in pages:
         shown = re.search(rf"<!-- {name} -->\n(.*?)<!-- /{name} -->", page.read_text(), re.S)

@@ -361,9 +361,10 @@ def _report(
         stats["orderings"] = orderings(stats)
         if stats["orderings"]:
             parts += [orderings_line(stats["orderings"]), ""]
-        if stats["defaults_of"]:
+        settings = settings_table(stats) if stats["defaults_of"] else None
+        if settings:
             parts += [f"### {set_name}, {quality}: settings against each method's defaults "
-                      "(final policies)", "", settings_table(stats)]  # fmt: skip
+                      "(final policies)", "", settings]  # fmt: skip
         ablations = ablation_table(final, stats, set_name, quality)
         if ablations:
             parts += [f"### {set_name}, {quality}: HiSSD's ablations (final policies)", "",
@@ -386,7 +387,8 @@ def _report(
                                   for m, (s, u) in paper.items()), ""]  # fmt: skip
         data[f"{set_name}/{quality}"] = dict(final=final, best=best, statistics=stats,
                                              paper=paper, datasets=versions,
-                                             ablations=ablations[1] if ablations else None)
+                                             ablations=ablations[1] if ablations else None,
+                                             settings=settings)  # fmt: skip
     data["runs"] = [{k: v for k, v in asdict(r).items() if k not in ("episodes", "settings")}
                     for r in runs]  # fmt: skip
     cells = {k: v for k, v in data.items() if k != "runs"}
