@@ -211,6 +211,14 @@ def test_mamujoco_runs_are_reported_as_average_returns(tmp_path, monkeypatch):
     final = data["halfcheetah/expert"]["final"]["bc"]
     assert final["unseen"][:2] == pytest.approx((3050.0, 50.0))  # not x100, not a percent
     assert "score: average return" in markdown and "3050.0 ± 50.0" in markdown
+    # the summary's paper columns: HiSSD and the paper's MaMuJoCo baseline, BC
+    from hissd.experiments.paper import paper_averages
+
+    header, _, *rows = data["summary"].splitlines()
+    assert header == "| task set | data | tasks | bc | paper: hissd | paper: bc |"
+    for split, row in zip(("source", "unseen"), rows, strict=True):
+        paper = paper_averages("halfcheetah", "expert", split)
+        assert row.endswith(f"| {paper['hissd']:.1f} | {paper['bc']:.1f} |")
     assert "average score over all tasks (win rate, or return on MaMuJoCo" in markdown
     from hissd.experiments import report, write_report
 

@@ -65,15 +65,17 @@ def summary_table(cells: dict[str, dict]) -> str:
     """Markdown: a row per (task set, quality, split) of ``cells`` (``{"SET/QUALITY":
     {"final": aggregate(...), "paper": paper_numbers(...)}}``, the report's JSON), a
     column per method with its average over the split's tasks, mean ± std over seeds and
-    the seed count, then the paper's HiSSD and BC-best for the same cell where the paper
-    has it. Ablation variants are left to each cell's ablation table."""
+    the seed count, then the paper's HiSSD and its baseline for the same cell where the
+    paper has them (BC-best on the SMAC task sets, BC on MaMuJoCo). Ablation variants are
+    left to each cell's ablation table."""
     def ablation(name: str) -> bool:  # a variant, also when told apart: "NAME (field=value)"
         entry = METHODS.get(name.split(" (")[0])
         return entry is not None and entry.ablation is not None
 
     present = {m for cell in cells.values() for m in cell["final"] if not ablation(m)}
     methods = [m for m in SUMMARY_ORDER if m in present] + sorted(present - set(SUMMARY_ORDER))
-    paper_columns = [m for m in ("hissd", BC_BEST)
+    # the paper's HiSSD and its baseline: BC-best on SMAC, BC on MaMuJoCo
+    paper_columns = [m for m in ("hissd", BC_BEST, "bc")
                      if any(m in cell["paper"] for cell in cells.values())]  # fmt: skip
     header = ("| task set | data | tasks | " + " | ".join(methods)
               + "".join(f" | paper: {m}" for m in paper_columns) + " |")  # fmt: skip
