@@ -44,13 +44,13 @@ def markdown(report: Path, keys: tuple[str, ...]) -> str:
 
 
 def block(name: str) -> re.Pattern:
-    """The text between a page's ``<!-- NAME -->`` and ``<!-- /NAME -->`` lines."""
-    return re.compile(rf"(<!-- {name} -->\n).*?(<!-- /{name} -->)", re.S)
+    """A page's ``<!-- NAME -->`` line, the text after it (group 2) and ``<!-- /NAME -->``."""
+    return re.compile(rf"(<!-- {name} -->\n)(.*?)(<!-- /{name} -->)", re.S)
 
 
 def fill(text: str, pattern: re.Pattern, summary: str) -> str:
     """``text`` with the block of ``pattern`` holding ``summary`` (verbatim)."""
-    return pattern.sub(lambda m: m.group(1) + "\n" + summary + "\n" + m.group(2), text)
+    return pattern.sub(lambda m: m.group(1) + "\n" + summary + "\n" + m.group(3), text)
 
 
 def main() -> int:

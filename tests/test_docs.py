@@ -11,18 +11,20 @@ AGREEMENTS = sorted((ROOT / "results" / "behavior-agreement").glob("*/*/agreemen
 CARDS = sorted((ROOT / "results" / "datasets-independent").glob("*.md"))
 
 
-def _generator():
-    """``scripts/write_behavior_docs.py``, which writes the page's generated sections; its
-    readers of the records (``matrix_rows``, ``card_field``) serve the checks here too."""
-    spec = importlib.util.spec_from_file_location(
-        "write_behavior_docs", ROOT / "scripts" / "write_behavior_docs.py")
+def _script(name: str):
+    """``scripts/NAME.py`` as a module: the scripts that write the pages' generated parts,
+    whose readers of the records serve the checks here too."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
-GENERATOR = _generator()
+# scripts/write_behavior_docs.py writes the behaviour page's generated sections
+GENERATOR = _script("write_behavior_docs")
 matrix_rows, card_field = GENERATOR.matrix_rows, GENERATOR.card_field
+# scripts/fill_summaries.py fills the report-made tables of the README and results page
+SUMMARIES = _script("fill_summaries")
 
 
 def test_the_behaviour_page_is_what_its_generator_writes_from_the_records():
@@ -136,36 +138,22 @@ def test_the_independent_data_table_of_the_results_page_is_the_committed_reports
         assert shared == f"{other['source'][0]:.1f} / {other['unseen'][0]:.1f}"
 
 
-SUMMARY_BLOCKS = {  # scripts/fill_summaries.py's markers -> the report and the Markdown's keys
-    "grid summary": ("results/smac-grid/report.json", ("summary",)),
-    "halfcheetah summary": ("results/halfcheetah-small/report.json", ("summary",)),
-    "halfcheetah pipeline": ("results/halfcheetah-pipeline/report.json", ("summary",)),
-    "halfcheetah pipeline settings": ("results/halfcheetah-pipeline/report.json",
-                                      ("halfcheetah/expert", "settings")),
-}
-
-
 def test_the_grid_summary_is_on_the_readme_and_the_results_page():
     for page in (README, RESULTS_PAGE):
         assert "<!-- grid summary -->" in page.read_text(), page.name
 
 
-@pytest.mark.parametrize("name", sorted(SUMMARY_BLOCKS))
+@pytest.mark.parametrize("name", sorted(SUMMARIES.SUMMARIES))
 def test_every_summary_block_is_the_committed_reports(name):
     """Each summary table on the README and docs/results.md (between its markers, filled by
     `python scripts/fill_summaries.py`) is, character for character, the summary that
     `hissd report` wrote from the committed run records."""
-    import json
-    import re
-
-    pages = [page for page in (README, RESULTS_PAGE) if f"<!-- {name} -->" in page.read_text()]
+    pattern = SUMMARIES.block(name)
+    pages = [page for page in (README, RESULTS_PAGE) if pattern.search(page.read_text())]
     if not pages:
         pytest.skip(f"no page shows the {name} yet")
-    path, keys = SUMMARY_BLOCKS[name]
-    summary = json.loads((ROOT / path).read_text())
-    for key in keys:
-        summary = summary[key]
+    summary = SUMMARIES.markdown(*SUMMARIES.SUMMARIES[name])
     assert summary.count("\n") > 2
     for page in pages:
-        shown = re.search(rf"<!-- {name} -->\n(.*?)<!-- /{name} -->", page.read_text(), re.S)
-        assert shown is not None and shown.group(1).strip() == summary.strip(), page.name
+        shown = pattern.search(page.read_text())
+        assert shown is not None and shown.group(2).strip() == summary.strip(), page.name
