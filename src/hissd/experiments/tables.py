@@ -95,6 +95,19 @@ def summary_table(cells: dict[str, dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def interval_verdict(value, above: str, below: str) -> str:
+    """What the seeds support of a probability of improvement ``(point, low, high)``:
+    ``above`` where its 95 % interval lies wholly above 0.5, ``below`` wholly below it,
+    ``"not separated"`` where it holds 0.5, ``"fewer than 2 shared seeds"`` without one."""
+    if value is None:
+        return "fewer than 2 shared seeds"
+    if value[1] > 0.5:
+        return above
+    if value[2] < 0.5:
+        return below
+    return "not separated"
+
+
 def orderings(statistics: dict) -> dict[str, dict[str, str]]:
     """``{split: {method: verdict}}``: per split, whether the seeds order HiSSD and each
     other method (P(HiSSD > it) of :func:`statistics_table`, its 95 % interval): ``"HiSSD
@@ -105,17 +118,8 @@ def orderings(statistics: dict) -> dict[str, dict[str, str]]:
         over = statistics.get(split, {}).get("hissd_over")
         if not over:
             continue
-        verdicts = {}
-        for method, value in sorted(over.items()):
-            if value is None:
-                verdicts[method] = "fewer than 2 shared seeds"
-            elif value[1] > 0.5:
-                verdicts[method] = "HiSSD better"
-            elif value[2] < 0.5:
-                verdicts[method] = "HiSSD worse"
-            else:
-                verdicts[method] = "not separated"
-        out[split] = verdicts
+        out[split] = {method: interval_verdict(value, "HiSSD better", "HiSSD worse")
+                      for method, value in sorted(over.items())}  # fmt: skip
     return out
 
 
@@ -132,18 +136,6 @@ def orderings_line(verdicts: dict[str, dict[str, str]]) -> str:
     return "\n\n".join(lines)
 
 
-def setting_verdict(value) -> str:
-    """Whether the seeds order a setting and its method's defaults: P(setting > defaults)'s
-    95 % interval wholly above 0.5, wholly below it, or holding it."""
-    if value is None:
-        return "fewer than 2 shared seeds"
-    if value[1] > 0.5:
-        return "the setting better"
-    if value[2] < 0.5:
-        return "the defaults better"
-    return "not separated"
-
-
 def settings_table(statistics: dict) -> str:
     """Markdown: a row per method run at a setting other than its defaults (the report's
     ``defaults_of``), with P(setting > defaults) per split and what the seeds support."""
@@ -155,6 +147,7 @@ def settings_table(statistics: dict) -> str:
              "|---|---|---|---|---|---|"]  # fmt: skip
     for setting, default in sorted(statistics["defaults_of"].items()):
         values = [statistics[s].get("vs_defaults", {}).get(setting) for s in ("source", "unseen")]
-        cells = [probability_cell(v) for v in values] + [setting_verdict(v) for v in values]
+        cells = [probability_cell(v) for v in values] + [
+            interval_verdict(v, "the setting better", "the defaults better") for v in values]
         lines.append(f"| {setting} | {default} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
