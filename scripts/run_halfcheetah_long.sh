@@ -9,15 +9,20 @@
 # results/halfcheetah-long[-wide]/, unfinished runs' last checkpoints (every 10,000
 # updates) to results/in-progress/...; both are restored at the start, so a run goes on
 # across sessions from its last checkpoint. --save: only the copy, while the sweep runs in
-# another process. Cost on this CPU, one run per core: BC ~25 min, TD3-BC ~1.5 h, IQL ~2 h
-# (width 256: ~1.2 h, ~9 h, ~16 h), HiSSD 10x its small run.
+# another process. The report compares each method's runs with its runs at the smaller
+# budget (narrow: results/halfcheetah-small) or width (wide: results/halfcheetah-long):
+# P(longer > small), P(wide > narrow), per split. Cost on this CPU, one run per core: BC
+# ~25 min, TD3-BC ~1.5 h, IQL ~2 h (width 256: ~1.2 h, ~9 h, ~16 h), HiSSD 10x its small
+# run.
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
 width=${1:-narrow}
 core=${2:-both}
 case $width in
-  narrow) name=halfcheetah-long methods=bc,td3-bc,iql,hissd-mujoco seeds=2 extra=() ;;
-  wide) name=halfcheetah-long-wide methods=bc,td3-bc,iql seeds=1 extra=("hidden=[256,256]") ;;
+  narrow) name=halfcheetah-long methods=bc,td3-bc,iql,hissd-mujoco seeds=2 extra=()
+    against=results/halfcheetah-small ;;
+  wide) name=halfcheetah-long-wide methods=bc,td3-bc,iql seeds=1 extra=("hidden=[256,256]")
+    against=results/halfcheetah-long ;;
   *) echo "$0: expected narrow or wide, got '$width'" >&2; exit 2 ;;
 esac
 sweep=runs/$name
@@ -34,4 +39,4 @@ lane_options "$core"
   --qualities expert --seeds "${SEEDS:-$seeds}" --config long --results "$sweep" --data data \
   --no-collect --no-report "${lanes[@]}" "${extra[@]}" || true
 save
-hissd report "$kept"
+hissd report "$kept" --against "$against"

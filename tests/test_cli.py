@@ -76,3 +76,16 @@ def test_behavior_train_of_an_unknown_task_is_a_one_line_error(capsys, tmp_path)
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "7x_vs_2q" in err
     assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_report_against_a_directory_without_runs_is_one_line(tmp_path, capsys):
+    run = tmp_path / "long" / "bc-t" / "seed0"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps({
+        "method": "bc-t", "updates": 10, "final": {"3m": {"win_rate": 0.5}},
+        "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": 0}}))
+    (tmp_path / "small").mkdir()
+    code = main(["report", str(tmp_path / "long"), "--against", str(tmp_path / "small")])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "small: no finished runs (no summary.json) under it" in err

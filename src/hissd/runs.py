@@ -383,10 +383,10 @@ def distinguish_settings(
         groups.setdefault((run.method, run.task_set, run.quality), []).append(run)
     labels: dict[str, tuple[str, str, bool]] = {}
     for (method, _, _), group in groups.items():
-        flat = [_flat_settings(r.settings or {}) for r in group]
+        flat = [flat_settings(r.settings or {}) for r in group]
         if all(f == flat[0] for f in flat):
             continue
-        base = _flat_settings(defaults(method)) if defaults is not None else {}
+        base = flat_settings(defaults(method)) if defaults is not None else {}
         flat = [{**base, **f} for f in flat]
         fields = sorted(k for k in set().union(*flat) if len({repr(f.get(k)) for f in flat}) > 1)
         if not fields:  # the records differed only by fields they lack at their defaults
@@ -400,9 +400,9 @@ def distinguish_settings(
             if r.path in labels else r for r in runs]  # fmt: skip
 
 
-def _flat_settings(settings: dict) -> dict:
-    """One dict of a run's method and trainer fields (the trainer's prefixed where a name
-    is in both), less :data:`NOT_SETTINGS`."""
+def flat_settings(settings: dict) -> dict:
+    """What a run learns under: one dict of its method and trainer fields (the trainer's
+    prefixed where a name is in both), less :data:`NOT_SETTINGS`."""
     method = settings.get("method_config") or {}
     train = {k: v for k, v in (settings.get("train_config") or {}).items()
              if k not in NOT_SETTINGS}  # fmt: skip

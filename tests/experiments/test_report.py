@@ -13,13 +13,14 @@ TASK_SET = get_task_set("marine-hard")
 
 
 def write_run(root, method, seed, rates, evaluations=(), method_config=None, where=None,
-              datasets=None, wall_s=None):
+              datasets=None, wall_s=None, train=None):
     run = root / (where or method) / f"seed{seed}"
     run.mkdir(parents=True)
     final = {t: {"task": t, "win_rate": rates.get(t, 0.0)} for t in TASK_SET.tasks}
     (run / "summary.json").write_text(json.dumps({
         "method": method, "updates": 10, "final": final,
-        "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": seed},
+        "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": seed,
+                         **(train or {})},
         **({"method_config": method_config} if method_config is not None else {}),
         **({"datasets": datasets} if datasets is not None else {}),
         **({"wall_s": wall_s} if wall_s is not None else {}),
@@ -286,6 +287,57 @@ def test_settings_without_a_row_at_the_defaults_get_no_comparison(tmp_path):
     markdown, data = build_report(load_runs(tmp_path), reps=50)
     assert data["marine-hard/expert"]["statistics"]["defaults_of"] == {}
     assert "settings against each method's defaults" not in markdown
+
+
+def test_a_reference_directory_stands_in_for_each_methods_defaults(tmp_path):
+    """``hissd report LONG --against SMALL``: every method's runs at 200 updates against
+    its runs at 20 in the other directory, run by run. HiSSD's long runs win every task of
+    every pair (P = 1); BC-t's tie every task (P = 0.5). ODIS ran only in the reference:
+    no row. Neither directory's runs are at the trainer's default budget (30000)."""
+    from hissd.experiments.report import Reference
+
+    long, small = tmp_path / "long", tmp_path / "small"
+    for seed in (0, 1):
+        write_run(long, "hissd", seed, {t: 0.8 for t in TASK_SET.tasks}, train={"updates": 200})
+        write_run(small, "hissd", seed, {t: 0.2 for t in TASK_SET.tasks}, train={"updates": 20})
+        for root, updates in ((long, 200), (small, 20)):
+            write_run(root, "bc-t", seed, {t: 0.5 for t in TASK_SET.tasks},
+                      train={"updates": updates})  # fmt: skip
+        write_run(small, "odis", seed, {"3m": 0.1}, train={"updates": 20})
+    against = Reference("results/small", tuple(load_runs(small)))
+    markdown, data = build_report(load_runs(long), reps=200, against=against)
+    statistics = data["marine-hard/expert"]["statistics"]
+    assert statistics["defaults_of"] == {"bc-t (updates=200)": "bc-t (updates=20)",
+                                         "hissd (updates=200)": "hissd (updates=20)"}
+    assert set(data["marine-hard/expert"]["final"]) == {
+        "bc-t (updates=200)", "bc-t (updates=20)", "hissd (updates=200)", "hissd (updates=20)"}
+    for split in ("source", "unseen"):
+        vs = statistics[split]["vs_defaults"]
+        assert vs["hissd (updates=200)"] == pytest.approx((1.0, 1.0, 1.0))
+        assert vs["bc-t (updates=200)"] == pytest.approx((0.5, 0.5, 0.5))
+    assert "### marine-hard, expert: settings against its runs in results/small" in markdown
+    assert ("| hissd (updates=200) | hissd (updates=20) | 1.00 [1.00, 1.00] | 1.00 [1.00, "
+            "1.00] | the setting better | the setting better |") in markdown
+    assert "| P(> reference) source |" in markdown and data["against"] == "results/small"
+    assert "regenerate with `hissd report RESULTS --against results/small`" in markdown
+    # without the reference, the same runs have nothing to be compared with
+    _, alone = build_report(load_runs(long), reps=50)
+    assert alone["marine-hard/expert"]["statistics"]["defaults_of"] == {}
+
+
+def test_a_reference_must_hold_one_setting_per_method_other_than_the_runs(tmp_path):
+    from hissd.experiments.report import Reference
+
+    here, there = tmp_path / "here", tmp_path / "there"
+    write_run(here, "hissd", 0, {"3m": 0.8}, train={"updates": 200})
+    write_run(there, "hissd", 0, {"3m": 0.8}, train={"updates": 200})
+    same = Reference("there", tuple(load_runs(there)))
+    with pytest.raises(HissdError, match="at the setting of hissd's runs in there; nothing"):
+        build_report(load_runs(here), reps=50, against=same)
+    write_run(there, "hissd", 1, {"3m": 0.8}, train={"updates": 20})
+    mixed = Reference("there", tuple(load_runs(there)))
+    with pytest.raises(HissdError, match="there: its runs of hissd are at more than one"):
+        build_report(load_runs(here), reps=50, against=mixed)
 
 
 def test_the_report_says_whether_its_runs_trained_on_the_same_data(tmp_path):

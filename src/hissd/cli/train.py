@@ -56,13 +56,20 @@ def _results_from_summary(summary: dict, task_set) -> None:
 
 def cmd_report(args: argparse.Namespace) -> None:
     from hissd.experiments import load_runs, write_report
+    from hissd.experiments.report import Reference
     from hissd.runs import stopped_runs
 
     runs = load_runs(args.results)
     if not runs:
         raise UserError(f"{args.results}: no finished runs (no summary.json) under it")
+    against = None
+    if args.against:
+        reference = load_runs(args.against)
+        if not reference:
+            raise UserError(f"{args.against}: no finished runs (no summary.json) under it")
+        against = Reference(args.against, tuple(reference))
     paths = write_report(runs, args.out or args.results, reps=args.reps,
-                         stopped=stopped_runs(args.results))  # fmt: skip
+                         stopped=stopped_runs(args.results), against=against)  # fmt: skip
     print(paths["markdown"].read_text())
     print(f"wrote {', '.join(str(p) for p in paths.values())} ({len(runs)} runs)")
 
@@ -140,6 +147,9 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("report", help="paper-style tables (mean ± std over seeds) of finished runs")
     p.add_argument("results", help="directory holding run directories (with summary.json)")
     p.add_argument("--out", help="where the report files go (default: RESULTS)")
+    p.add_argument("--against", metavar="DIR",
+                   help="another results directory: each method's runs here are compared "
+                   "with its runs there (e.g. a longer budget with the small preset's)")
     p.add_argument("--reps", type=int, default=2_000,
                    help="bootstrap replications of the confidence intervals")  # fmt: skip
     p.set_defaults(func=cmd_report)

@@ -29,6 +29,7 @@ from hissd.errors import HissdError
 from hissd.experiments.marl_eval import to_marl_eval
 from hissd.experiments.paper import paper_averages
 from hissd.experiments.plots import learning_curves, task_curves
+from hissd.experiments.settings import Reference, setting_pairs, told_apart
 from hissd.experiments.statistics import improvement_intervals, iqm_intervals, score_matrices
 from hissd.experiments.tables import (
     BC_BEST,
@@ -43,8 +44,8 @@ from hissd.experiments.tables import (
     summary_table,
 )
 from hissd.io import atomic_write_text, provenance, write_json
-from hissd.methods import METHODS, ablation_reference, recorded_defaults, report_baseline
-from hissd.runs import RunResult, distinguish_settings, group_by_method
+from hissd.methods import METHODS, ablation_reference, report_baseline
+from hissd.runs import RunResult, group_by_method
 
 # the paper's main-table methods, in its column order (its ablation variants are shown in
 # the ablation table)
@@ -122,22 +123,6 @@ def aggregate(
             if per_seed:
                 entry[split] = (*_mean_std(per_seed), len(per_seed))
         out[method] = entry
-    return out
-
-
-def setting_pairs(group: Sequence[RunResult]) -> dict[str, list[str]]:
-    """``{label at the defaults: [labels of the same method at other settings]}`` of the
-    runs :func:`hissd.runs.distinguish_settings` told apart, for the methods with a row
-    at their defaults."""
-    by_method: dict[str, dict[str, bool]] = {}
-    for r in group:
-        if r.variant_of is not None:
-            by_method.setdefault(r.variant_of, {})[r.method] = r.at_defaults
-    out = {}
-    for labels in by_method.values():
-        defaults = [label for label, kept in labels.items() if kept]
-        if len(defaults) == 1:
-            out[defaults[0]] = sorted(label for label in labels if label != defaults[0])
     return out
 
 
@@ -314,22 +299,27 @@ Figures = dict[tuple[str, str], list[tuple[str, str]]]  # (set, quality): [(capt
 
 
 def build_report(
-    runs: Sequence[RunResult], reps: int = 2_000, figures: Figures | None = None
-) -> tuple[str, dict]:
+    runs: Sequence[RunResult], reps: int = 2_000, figures: Figures | None = None,
+    against: Reference | None = None,
+) -> tuple[str, dict]:  # fmt: skip
     """Markdown and JSON of every (task set, quality) group of ``runs``.
 
     Args:
         reps: bootstrap replications of the rliable intervals.
         figures: ``{(task set, quality): [(caption, png file name), ...]}``, the figures
             of learning curves to link, in order.
+        against: runs to compare each method's runs with (:class:`Reference`), in place
+            of the method's defaults; its runs become rows of the tables too.
     """
-    return _report(_told_apart(runs), reps, figures)
+    return _report(told_apart(runs, against), reps, figures, against)
 
 
 def _report(
-    runs: Sequence[RunResult], reps: int, figures: Figures | None
-) -> tuple[str, dict]:
-    """:func:`build_report` of runs whose settings are told apart already."""
+    runs: Sequence[RunResult], reps: int, figures: Figures | None,
+    against: Reference | None = None,
+) -> tuple[str, dict]:  # fmt: skip
+    """:func:`build_report` of runs whose settings are told apart already (the
+    reference's among them)."""
     parts = ["# Results", "",
              "Win rate in percent (SMAX task sets) or average return (MaMuJoCo), mean ± std "
              "over seeds (ddof = 0; a method with one seed: its value alone), 32 greedy "
@@ -361,9 +351,11 @@ def _report(
         stats["orderings"] = orderings(stats)
         if stats["orderings"]:
             parts += [orderings_line(stats["orderings"]), ""]
-        settings = settings_table(stats) if stats["defaults_of"] else None
+        settings = (settings_table(stats, against.name if against else None)
+                    if stats["defaults_of"] else None)  # fmt: skip
         if settings:
-            parts += [f"### {set_name}, {quality}: settings against each method's defaults "
+            reference = f"its runs in {against.name}" if against else "each method's defaults"
+            parts += [f"### {set_name}, {quality}: settings against {reference} "
                       "(final policies)", "", settings]  # fmt: skip
         ablations = ablation_table(final, stats, set_name, quality)
         if ablations:
@@ -391,7 +383,13 @@ def _report(
                                              settings=settings)  # fmt: skip
     data["runs"] = [{k: v for k, v in asdict(r).items() if k not in ("episodes", "settings")}
                     for r in runs]  # fmt: skip
-    cells = {k: v for k, v in data.items() if k != "runs"}
+    if against is not None:
+        data["against"] = against.name
+        parts[intro:intro] = [f"Every method's runs here are compared with its runs in "
+                              f"`{against.name}` (rows of the tables too; regenerate with "
+                              f"`hissd report RESULTS --against {against.name}`).", ""]
+        intro += 2
+    cells = {k: v for k, v in data.items() if k not in ("runs", "against")}
     if cells:
         summary = summary_table(cells)
         data["summary"] = summary
@@ -399,17 +397,6 @@ def _report(
                               "brackets); every cell's per-task table, seeds, data and cost "
                               "are in its section below.", "", summary]  # fmt: skip
     return "\n".join(parts), data
-
-
-def _told_apart(runs: Sequence[RunResult]) -> list[RunResult]:
-    """Runs of one method at different settings as rows of their own
-    (:func:`hissd.runs.distinguish_settings`; the methods, and with them JAX, are imported
-    only where a method's runs differ)."""
-
-    def defaults(method: str) -> dict:
-        return recorded_defaults(method)
-
-    return distinguish_settings(runs, defaults)
 
 
 def stopped_section(stopped: Sequence[dict]) -> str:
@@ -426,12 +413,14 @@ def stopped_section(stopped: Sequence[dict]) -> str:
 
 
 def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
-                 stopped: Sequence[dict] = ()) -> dict[str, Path]:  # fmt: skip
+                 stopped: Sequence[dict] = (), against: Reference | None = None,
+                 ) -> dict[str, Path]:  # fmt: skip
     """Write ``report.md``, ``report.json``, ``marl_eval.json`` and two learning-curve PNGs per
     (task set, quality) into ``out`` (the split averages, and every task); return the
     paths by kind. ``stopped``: the records of runs that stopped at a non-finite value
-    (:func:`hissd.runs.stopped_runs`), listed under the tables, never averaged."""
-    runs = _told_apart(runs)
+    (:func:`hissd.runs.stopped_runs`), listed under the tables, never averaged.
+    ``against``: runs each method's are compared with (:class:`Reference`)."""
+    runs = told_apart(runs, against)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figures: Figures = {}
@@ -449,7 +438,7 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
                                         ("learning curves of every task", per_task)]
         paths[f"curves {set_name}/{quality}"] = out / name
         paths[f"task curves {set_name}/{quality}"] = out / per_task
-    markdown, data = _report(runs, reps, figures)  # runs told apart above, once
+    markdown, data = _report(runs, reps, figures, against)  # runs told apart above, once
     if stopped:
         markdown += stopped_section(stopped)
         data = {**data, "stopped": list(stopped)}

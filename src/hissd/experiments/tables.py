@@ -136,18 +136,23 @@ def orderings_line(verdicts: dict[str, dict[str, str]]) -> str:
     return "\n\n".join(lines)
 
 
-def settings_table(statistics: dict) -> str:
+def settings_table(statistics: dict, against: str | None = None) -> str:
     """Markdown: a row per method run at a setting other than its defaults (the report's
-    ``defaults_of``), with P(setting > defaults) per split and what the seeds support."""
-    lines = ["P(> defaults): the probability that a run at the setting beats a run at the "
-             "method's defaults on a task, averaged over tasks (on the seeds both have; 95 % "
-             "stratified-bootstrap interval).", "",
-             "| setting | defaults | P(> defaults) source | P(> defaults) unseen "
-             "| source | unseen |",
+    ``defaults_of``), with P(setting > defaults) per split and what the seeds support;
+    with ``against`` (a reference directory's name), the method's runs there stand in for
+    its defaults."""
+    if against is None:
+        ref, explained = "defaults", "a run at the method's defaults"
+    else:
+        ref, explained = "reference", f"the method's run in `{against}`"
+    lines = [f"P(> {ref}): the probability that a run at the setting beats {explained} on "
+             "a task, averaged over tasks (on the seeds both have; 95 % stratified-bootstrap "
+             "interval).", "",
+             f"| setting | {ref} | P(> {ref}) source | P(> {ref}) unseen | source | unseen |",
              "|---|---|---|---|---|---|"]  # fmt: skip
     for setting, default in sorted(statistics["defaults_of"].items()):
         values = [statistics[s].get("vs_defaults", {}).get(setting) for s in ("source", "unseen")]
         cells = [probability_cell(v) for v in values] + [
-            interval_verdict(v, "the setting better", "the defaults better") for v in values]
+            interval_verdict(v, "the setting better", f"the {ref} better") for v in values]
         lines.append(f"| {setting} | {default} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
