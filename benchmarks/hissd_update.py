@@ -3,6 +3,8 @@
     python benchmarks/hissd_update.py                    # reference shapes, see below
     python benchmarks/hissd_update.py --episodes 8 --preset paper microbatches=4
     python benchmarks/hissd_update.py --method bc-t --preset small --data data --episodes 8
+    python benchmarks/hissd_update.py --preset small --data data/independent \
+        --task-set stalker-zealot --episodes 8 microbatches=4
 
 Reference shapes (the authors' code on this 2-core machine: 65 s and 18 GB per update at
 32 episodes per task, 13.4 s and 4.2 GB at 8): paper widths, Marine-Hard source tasks,
@@ -77,21 +79,24 @@ def time_updates(step, state, data, key, updates: int) -> tuple[float, float]:
 
 
 def run_one(method_name: str, preset: str, episodes: int, updates: int, overrides: list[str],
-            data_dir: str | None, quality: str) -> dict:  # fmt: skip
+            data_dir: str | None, quality: str, task_set: str = "marine-hard") -> dict:  # fmt: skip
     import jax
 
     from hissd.data.sampler import MultiTaskSampler
-    from hissd.envs import get_map
+    from hissd.envs import get_map, get_task_set
     from hissd.io import peak_memory_gb
     from hissd.methods import build
     from hissd.training import compiled_programs
 
     method, _ = build(method_name, preset, overrides)
-    if data_dir:  # the collected Marine-Hard source datasets
+    if data_dir:  # the collected datasets of the task set's source tasks
         from hissd.data import dataset_path, read_dataset
 
         datasets = [(get_map(m), read_dataset(dataset_path(data_dir, m, quality), get_map(m))[0])
-                    for m in SOURCE]  # fmt: skip
+                    for m in get_task_set(task_set).source]  # fmt: skip
+    elif task_set != "marine-hard":
+        raise SystemExit(f"--task-set {task_set}: synthetic episodes are Marine-Hard's "
+                         "reference shapes; give --data for another task set")
     else:
         datasets = [(get_map(m), synthetic(get_map(m), episodes, t, i))
                     for i, (m, t) in enumerate(SOURCE.items())]  # fmt: skip
@@ -103,7 +108,7 @@ def run_one(method_name: str, preset: str, episodes: int, updates: int, override
         compiled_programs(method, sampler)[1], state, sampler.data, key, updates
     )
     return dict(
-        method=method_name, preset=preset, episodes_per_task=episodes,
+        method=method_name, preset=preset, episodes_per_task=episodes, task_set=task_set,
         overrides=" ".join(overrides), data=f"{data_dir}/{quality}" if data_dir else "synthetic",
         horizon="/".join(map(str, sampler.horizons)),
         compile_s=compile_s, seconds_per_update=seconds_per_update,
@@ -117,6 +122,8 @@ def main() -> None:
     parser.add_argument("--preset", default="paper")
     parser.add_argument("--data", help="dataset directory (default: synthetic episodes)")
     parser.add_argument("--quality", default="expert")
+    parser.add_argument("--task-set", default="marine-hard",
+                        help="the task set whose source tasks are trained (with --data)")
     parser.add_argument("--episodes", default="32,8", help="episodes per task, comma-separated")
     parser.add_argument("--updates", type=int, default=3)
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
@@ -124,7 +131,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.one:
         print(json.dumps(run_one(args.method, args.preset, int(args.episodes), args.updates,
-                                 args.overrides, args.data, args.quality)))  # fmt: skip
+                                 args.overrides, args.data, args.quality,
+                                 args.task_set)))  # fmt: skip
         return
     import jax
 
@@ -136,11 +144,13 @@ def main() -> None:
         out = subprocess.run(
             [sys.executable, __file__, "--one", "--method", args.method, "--preset", args.preset,
              "--episodes", episodes, "--updates", str(args.updates), "--quality", args.quality,
+             "--task-set", args.task_set,
              *(["--data", args.data] if args.data else []), *args.overrides],
             capture_output=True, text=True, check=True,
         )  # fmt: skip
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"| {r['method']} | {r['preset']} | {r['overrides'] or '-'} | {r['data']} "
+        data = r["data"] if r["task_set"] == "marine-hard" else f"{r['task_set']}: {r['data']}"
+        print(f"| {r['method']} | {r['preset']} | {r['overrides'] or '-'} | {data} "
               f"| {r['episodes_per_task']} | "
               f"{r['horizon']} | "
               f"{r['compile_s']:.0f} | {r['seconds_per_update']:.1f} | "

@@ -348,6 +348,10 @@ def load_runs(root: str | Path) -> list[RunResult]:
 # learns: runs differing only in these are one setting
 NOT_SETTINGS = ("seed", "task_set", "quality", "data_dir", "checkpoint_every", "log_every",
                 "eval_every", "compile")  # fmt: skip
+# method fields that say how an update is computed, not what it computes: HiSSD's gradient
+# accumulated over micro-batches equals the whole batch's, a rematerialised scan's its
+# stored one (to float precision, tests/methods/test_hissd_padding.py), as with `compile`
+COMPUTE_ONLY = ("microbatches", "remat")
 
 
 def stopped_runs(root: str | Path) -> list[dict]:
@@ -402,8 +406,9 @@ def distinguish_settings(
 
 def flat_settings(settings: dict) -> dict:
     """What a run learns under: one dict of its method and trainer fields (the trainer's
-    prefixed where a name is in both), less :data:`NOT_SETTINGS`."""
-    method = settings.get("method_config") or {}
+    prefixed where a name is in both), less :data:`NOT_SETTINGS` and :data:`COMPUTE_ONLY`."""
+    method = {k: v for k, v in (settings.get("method_config") or {}).items()
+              if k not in COMPUTE_ONLY}  # fmt: skip
     train = {k: v for k, v in (settings.get("train_config") or {}).items()
              if k not in NOT_SETTINGS}  # fmt: skip
     return {**method, **{(f"train.{k}" if k in method else k): v for k, v in train.items()}}

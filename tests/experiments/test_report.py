@@ -252,6 +252,17 @@ def test_runs_of_one_method_at_other_settings_get_rows_of_their_own(tmp_path):
     assert final[earlier]["tasks"]["3m"][:2] == pytest.approx((30.0, 10.0))
 
 
+def test_how_an_update_is_computed_does_not_split_a_setting(tmp_path):
+    """Micro-batches and rematerialisation change the cost of HiSSD's update, not its
+    gradient: runs differing only in them are seeds of one row."""
+    write_run(tmp_path, "hissd", 0, {"3m": 0.8}, method_config={"microbatches": 1})
+    write_run(tmp_path, "hissd", 1, {"3m": 0.6},
+              method_config={"microbatches": 4, "remat": False})  # fmt: skip
+    _, data = build_report(load_runs(tmp_path), reps=50)
+    final = data["marine-hard/expert"]["final"]
+    assert set(final) == {"hissd"} and final["hissd"]["seeds"] == [0, 1]
+
+
 def test_a_setting_is_compared_with_its_methods_defaults_run_by_run(tmp_path):
     """HiSSD at epsilon 0.1 and 0.5 beside its default 0.9 (a sensitivity study): each
     setting's P(> defaults) per split, hand-computed, and what the seeds support. At 0.1
