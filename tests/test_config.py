@@ -67,3 +67,15 @@ def test_paper_preset_uses_the_papers_weight_decay_per_task_set(name):
     assert method.config.weight_decay == 0.01  # an explicit override wins
     method, _ = build(name, "small", task_set="stalker-zealot")  # the paper preset only
     assert method.config.weight_decay == 1e-4
+
+
+def test_small_hissd_on_stalker_zealot_accumulates_its_gradient_over_micro_batches():
+    """Its 101-step horizons: the same gradient (tests/methods/test_hissd_padding.py) in
+    4 slices of the 8 episodes per task, about 1.3x faster; the other task sets and the
+    methods without the field are unchanged."""
+    method, train = build("hissd", "small", task_set="stalker-zealot")
+    assert method.config.microbatches == 4 and train.batch_per_task % 4 == 0
+    variant, _ = build("hissd-no-planning", "small", task_set="stalker-zealot")
+    assert variant.config.microbatches == 4
+    assert build("hissd", "small", task_set="marine-hard")[0].config.microbatches == 1
+    assert not hasattr(build("bc-t", "small", task_set="stalker-zealot")[0].config, "microbatches")

@@ -212,6 +212,7 @@ def test_mamujoco_runs_are_reported_as_average_returns(tmp_path, monkeypatch):
     final = data["halfcheetah/expert"]["final"]["bc"]
     assert final["unseen"][:2] == pytest.approx((3050.0, 50.0))  # not x100, not a percent
     assert "score: average return" in markdown and "3050.0 ± 50.0" in markdown
+    assert "Paper (its tables, `hissd.experiments.paper`), average return: bc source" in markdown
     # the summary's paper columns: HiSSD and the paper's MaMuJoCo baseline, BC
     from hissd.experiments.paper import paper_averages
 

@@ -373,8 +373,9 @@ def _report(
         paper = {m: v for m, v in paper_numbers(set_name, quality).items()
                  if m in PAPER_METHODS}  # fmt: skip
         if paper:
-            score = benchmark_of(task_set).score.label
-            parts += [f"Paper (its tables, `hissd.experiments.paper`), average {score}: "
+            score = benchmark_of(task_set).score.label  # "win rate", "average return"
+            score = score if score.startswith("average") else f"average {score}"
+            parts += [f"Paper (its tables, `hissd.experiments.paper`), {score}: "
                       + "; ".join(f"{m} source {s:.1f}, unseen {u:.1f}"
                                   for m, (s, u) in paper.items()), ""]  # fmt: skip
         data[f"{set_name}/{quality}"] = dict(final=final, best=best, statistics=stats,
