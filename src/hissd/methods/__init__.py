@@ -180,7 +180,7 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
 # appendix uses weight decay 1e-3 on stalker-zealot, 1e-4 (the default) elsewhere. At the
 # small preset HiSSD's gradient is accumulated over 4 micro-batches on stalker-zealot (the
 # same gradient, so the same setting in reports, hissd.runs.COMPUTE_ONLY): its horizons are
-# 101 steps, and on one core beside another run an update took 4.9-5.6 s against 7.3-9.1
+# 101 steps, and on one core beside another run an update took 4.9-5.6 s against 7.3-11.0
 # s in one piece, peak RSS 10.8 GB against 12.3 (benchmarks/results/hissd_update.md)
 PER_TASK_SET: dict[tuple[str, str], dict] = {
     ("paper", "stalker-zealot"): {"weight_decay": 1e-3},
