@@ -8,7 +8,10 @@ records give (tests/test_docs.py checks them character for character):
   `results/halfcheetah-small/report.json` (`hissd report results/halfcheetah-small`);
 - `<!-- halfcheetah pipeline -->` and `<!-- halfcheetah pipeline settings -->`: the
   MaMuJoCo methods with and without the shared input pipeline, and each raw setting
-  against its normalised default, `results/halfcheetah-pipeline/report.json`.
+  against its normalised default, `results/halfcheetah-pipeline/report.json`;
+- `<!-- halfcheetah long -->`: the longer budget's runs beside the small preset's,
+  `results/halfcheetah-long/report.json` (`hissd report results/halfcheetah-long
+  --against results/halfcheetah-small`).
 
     python scripts/fill_summaries.py
 
@@ -32,6 +35,7 @@ SUMMARIES = {
     "halfcheetah pipeline": (ROOT / "results/halfcheetah-pipeline/report.json", ("summary",)),
     "halfcheetah pipeline settings": (ROOT / "results/halfcheetah-pipeline/report.json",
                                       ("halfcheetah/expert", "settings")),
+    "halfcheetah long": (ROOT / "results/halfcheetah-long/report.json", ("summary",)),
 }
 
 
