@@ -59,15 +59,14 @@ def cmd_report(args: argparse.Namespace) -> None:
     from hissd.experiments.report import Reference
     from hissd.runs import stopped_runs
 
-    runs = load_runs(args.results)
-    if not runs:
-        raise UserError(f"{args.results}: no finished runs (no summary.json) under it")
-    against = None
-    if args.against:
-        reference = load_runs(args.against)
-        if not reference:
-            raise UserError(f"{args.against}: no finished runs (no summary.json) under it")
-        against = Reference(args.against, tuple(reference))
+    def finished(results: str) -> list:
+        runs = load_runs(results)
+        if not runs:
+            raise UserError(f"{results}: no finished runs (no summary.json) under it")
+        return runs
+
+    runs = finished(args.results)
+    against = Reference(args.against, tuple(finished(args.against))) if args.against else None
     paths = write_report(runs, args.out or args.results, reps=args.reps,
                          stopped=stopped_runs(args.results), against=against)  # fmt: skip
     print(paths["markdown"].read_text())
