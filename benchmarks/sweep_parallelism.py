@@ -3,6 +3,7 @@ process per core. Throughput is seed-updates per second at the same preset.
 
     python benchmarks/sweep_parallelism.py                  # HiSSD, small preset
     python benchmarks/sweep_parallelism.py --method bc-t --seeds 2
+    taskset -c 1 python benchmarks/sweep_parallelism.py --seeds 3 --horizon 25  # one core
 
 Modes, each in fresh processes (so compilation and memory are their own):
 - ``alone``: one process, one seed, all cores (what a single ``hissd train`` gets);
@@ -11,8 +12,10 @@ Modes, each in fresh processes (so compilation and memory are their own):
   ``hissd sweep`` does). Needs at least S cores.
 
 Data: synthetic episodes at the SMAX shapes of Marine-Hard's source tasks (T = 101 for
-3m, 5m_vs_6m and 9m_vs_10m, the padded length of the collected datasets), as many
-episodes per task as the preset draws.
+3m, 5m_vs_6m and 9m_vs_10m by default, the padded length of the collected datasets;
+``--horizon`` sets it, e.g. 25, about the expert data's bucketed length), as many episodes
+per task as the preset draws. Started under ``taskset``, every process inherits its cores
+(``pinned`` is skipped when they are fewer than the seeds).
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ TASKS = ("3m", "5m_vs_6m", "9m_vs_10m")
 HORIZON = 101
 
 
-def run_one(method_name: str, preset: str, seeds: int, updates: int) -> dict:
+def run_one(method_name: str, preset: str, seeds: int, updates: int,
+            horizon: int = HORIZON) -> dict:
     import jax
 
     from hissd.methods import build
@@ -38,7 +42,7 @@ def run_one(method_name: str, preset: str, seeds: int, updates: int) -> dict:
     from hissd_update import synthetic_sampler, time_updates
 
     method, config = build(method_name, preset)
-    sampler = synthetic_sampler(TASKS, config.batch_per_task, HORIZON)
+    sampler = synthetic_sampler(TASKS, config.batch_per_task, horizon)
     step = sample_and_update(method, sampler)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     example = sampler.sample_tasks(sampler.data, keys[0])
@@ -53,7 +57,8 @@ def run_one(method_name: str, preset: str, seeds: int, updates: int) -> dict:
 
 def _spawn(args, seeds: int, core: int | None) -> subprocess.Popen:
     argv = [sys.executable, __file__, "--one", "--method", args.method, "--preset", args.preset,
-            "--seeds", str(seeds), "--updates", str(args.updates)]  # fmt: skip
+            "--seeds", str(seeds), "--updates", str(args.updates),
+            "--horizon", str(args.horizon)]  # fmt: skip
     process = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     if core is not None:
         os.sched_setaffinity(process.pid, {core})
@@ -73,17 +78,19 @@ def main() -> None:
     parser.add_argument("--preset", default="small")
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--updates", type=int, default=5)
+    parser.add_argument("--horizon", type=int, default=HORIZON,
+                        help="steps per synthetic episode, every task (default: %(default)s)")
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(run_one(args.method, args.preset, args.seeds, args.updates)))
+        print(json.dumps(run_one(args.method, args.preset, args.seeds, args.updates, args.horizon)))
         return
     import jax
 
     cores = sorted(os.sched_getaffinity(0))
     print(f"machine: {platform.machine()}, {len(cores)} cores, "
           f"jax {jax.__version__} on {jax.default_backend()}; {args.method}, preset "
-          f"{args.preset}, {args.seeds} seeds")  # fmt: skip
+          f"{args.preset}, {args.seeds} seeds, T = {args.horizon}")  # fmt: skip
     rows = [("alone", 1, _result(_spawn(args, 1, None)))]
     rows.append(("vmapped", args.seeds, _result(_spawn(args, args.seeds, None))))
     if len(cores) >= args.seeds:
