@@ -11,9 +11,9 @@
 # across sessions from its last checkpoint. --save: only the copy, while the sweep runs in
 # another process. The report compares each method's runs with its runs at the smaller
 # budget (narrow: results/halfcheetah-small) or width (wide: results/halfcheetah-long):
-# P(longer > small), P(wide > narrow), per split. Cost on this CPU, one run per core: BC
-# ~25 min, TD3-BC ~1.5 h, IQL ~2 h (width 256: ~1.2 h, ~9 h, ~16 h), HiSSD 10x its small
-# run.
+# P(longer > small), P(wide > narrow), per split. Cost on this CPU, one run per core
+# (measured): BC 11 min, TD3-BC 40 min, IQL 79 min, HiSSD ~2 h; width 256 3.2x, 3.0x and
+# 5.1x those (benchmarks/results/mamujoco_update_long_wide.md): ~35 min, ~2 h, ~6.7 h.
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
 width=${1:-narrow}
