@@ -14,6 +14,7 @@ from pathlib import Path
 import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import EngFormatter
 
 from hissd.benchmarks import score_display
 from hissd.envs.task_sets import TaskSet
@@ -32,6 +33,26 @@ def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
     fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
     pyplot().close(fig)
     return atomic_write_bytes(path, buffer.getvalue())
+
+
+# a method's settings told apart by the report ("bc (updates=200000)") share its colour
+# and differ in dash, so a comparison of settings reads method by method
+DASHES = ("-", "--", ":", "-.")
+
+
+def line_styles(labels: Sequence[str]) -> dict[str, tuple[str, str]]:
+    """``{label: (colour, linestyle)}`` for the report's method labels: one colour per
+    method (the label before any `` (setting)``), one dash per setting of it, in order."""
+    methods: dict[str, list[str]] = {}
+    for label in labels:
+        methods.setdefault(label.split(" (", 1)[0], []).append(label)
+    return {label: (f"C{i % 10}", DASHES[j % len(DASHES)])
+            for i, group in enumerate(methods.values()) for j, label in enumerate(group)}
+
+
+def compact_updates(ax) -> None:
+    """Update counts as 50k, 200k, 1M on the x axis: full numbers collide at 4 panels."""
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))
 
 
 def curve_points(
@@ -57,18 +78,22 @@ def learning_curves(
     scale, name = score_display(task_set)
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
-    by_method = group_by_method(runs)
+    by_method = sorted(group_by_method(runs).items())
+    styles = line_styles([m for m, _ in by_method])
     for ax, (split, tasks) in zip(axes, (("source", task_set.source), ("unseen", task_set.unseen)),
                                   strict=True):  # fmt: skip
-        for method, method_runs in sorted(by_method.items()):
+        for method, method_runs in by_method:
             steps, mean, std = curve_points(method_runs, tasks, scale)
             if len(steps) == 0:
                 continue
             seeds = f"{len(method_runs)} seed{'s' if len(method_runs) > 1 else ''}"
-            line = ax.plot(steps, mean, marker="o", label=f"{method} ({seeds})")
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line[0].get_color())
+            colour, dash = styles[method]
+            ax.plot(steps, mean, marker="o", color=colour, linestyle=dash,
+                    label=f"{method} ({seeds})")  # fmt: skip
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour)
         ax.set_title(f"{split} tasks ({len(tasks)})")
         ax.set_xlabel("updates")
+        compact_updates(ax)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel(f"average {name}" if scale == 100.0 else name)
     if scale == 100.0:
@@ -83,7 +108,7 @@ def task_curves(
 ) -> Path:
     """One panel per task (source tasks first, each titled with its split): the task's
     score against updates, mean over seeds with a +-1 std band, one line per method in
-    the same colour in every panel."""
+    the same style in every panel (:func:`line_styles`)."""
     scale, name = score_display(task_set)
     plt = pyplot()
     tasks = [(t, "source") for t in task_set.source] + [(t, "unseen") for t in task_set.unseen]
@@ -92,15 +117,17 @@ def task_curves(
     fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 2.6 * rows), sharex=True,
                              squeeze=False)  # fmt: skip
     by_method = sorted(group_by_method(runs).items())
-    colours = {m: f"C{i % 10}" for i, (m, _) in enumerate(by_method)}
+    styles = line_styles([m for m, _ in by_method])
     for ax, (task, split) in zip(axes.flat, tasks, strict=False):
         for method, method_runs in by_method:
             steps, mean, std = curve_points(method_runs, [task], scale)
             if len(steps) == 0:
                 continue
-            ax.plot(steps, mean, marker=".", color=colours[method], label=method)
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colours[method])
+            colour, dash = styles[method]
+            ax.plot(steps, mean, marker=".", color=colour, linestyle=dash, label=method)
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour)
         ax.set_title(f"{task} ({split})", fontsize="small")
+        compact_updates(ax)
         ax.grid(alpha=0.3)
         if scale == 100.0:
             ax.set_ylim(-2, 102)
