@@ -1,6 +1,7 @@
 """The docs pages' numbers against the committed records they quote."""
 
 import importlib.util
+import re
 from pathlib import Path
 
 import pytest
@@ -157,3 +158,18 @@ def test_every_summary_block_is_the_committed_reports(name):
     for page in pages:
         shown = pattern.search(page.read_text())
         assert shown is not None and shown.group(2).strip() == summary.strip(), page.name
+
+
+PERFORMANCE_PAGE = ROOT / "docs" / "performance.md"
+
+
+def test_the_benchmark_table_names_every_script_and_recorded_file_and_no_other():
+    """docs/performance.md's table of benchmarks is the benchmarks/ directory: every
+    script and every recorded result is in it, and every file it names exists."""
+    table = PERFORMANCE_PAGE.read_text().split("## The benchmarks", 1)[1].split("\n## ", 1)[0]
+    named = set(re.findall(r"`([\w.]+\.(?:py|md))`", table))
+    scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
+    recorded = {p.name for p in (ROOT / "benchmarks" / "results").glob("*.md")}
+    assert scripts - named == set(), "benchmark scripts missing from the table"
+    assert recorded - named == set(), "recorded results missing from the table"
+    assert {n for n in named if n not in scripts | recorded} == set(), "named but absent"
