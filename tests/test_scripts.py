@@ -98,3 +98,30 @@ def test_saved_ablations_keep_finished_records_and_unfinished_checkpoints(tmp_pa
     (tmp_path / "fresh" / unfinished / "checkpoint.json").write_text('{"step": 400}\n')
     subprocess.run(restore, cwd=tmp_path, env=env, check=True, capture_output=True, timeout=60)
     assert (tmp_path / "fresh" / unfinished / "checkpoint.json").read_text() == '{"step": 400}\n'
+
+
+def test_the_plan_runs_its_steps_in_order_on_its_core(tmp_path: Path) -> None:
+    env = _script_tree(tmp_path, "run_plan.sh")
+    log = tmp_path / "steps.log"
+    for name in ("run_smac_grid.sh", "run_smac_sensitivity.sh", "run_halfcheetah_long.sh"):
+        stub = tmp_path / "scripts" / name
+        stub.write_text(f'#!/usr/bin/env bash\necho "{name} $* ${{METHODS:-}}" >> {log}\n')
+        stub.chmod(0o755)
+
+    def plan(*args: str) -> list[str]:
+        log.write_text("")
+        subprocess.run(["bash", "scripts/run_plan.sh", *args], cwd=tmp_path, env=env,
+                       check=True, capture_output=True, timeout=60)
+        return [line.rstrip() for line in log.read_text().splitlines()]
+
+    ablations = ("hissd-no-planning,hissd-no-prediction,hissd-half-negative,"
+                 "hissd-l2-loss,hissd-no-specific")
+    assert plan("smac", "0") == [
+        "run_smac_grid.sh marine-easy 3 0", "run_smac_grid.sh stalker-zealot 3 0",
+        f"run_smac_grid.sh marine-hard 3 0 {ablations}", "run_smac_sensitivity.sh 0"]
+    assert plan("halfcheetah", "1", "--save") == [
+        "run_halfcheetah_long.sh narrow 1 --save", "run_halfcheetah_long.sh wide 1 --save"]
+    for bad in (("mujoco", "1"), ("smac", "0", "--sav")):
+        result = subprocess.run(["bash", "scripts/run_plan.sh", *bad], cwd=tmp_path, env=env,
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
