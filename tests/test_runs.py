@@ -94,3 +94,22 @@ def test_an_unreadable_checkpoint_record_is_refused_by_name(tmp_path):
                  lambda: load_checkpoint(tmp_path, state, {"method": "bc-t"})):  # fmt: skip
         with pytest.raises(HissdError, match=r"checkpoint\.json: cannot read the checkpoint"):
             read()
+
+
+def test_runs_at_two_settings_get_labels_that_name_their_method():
+    """The report tells a method's settings apart by label; the plots and the summary
+    table read the method back from it (one colour per method, ablations left out)."""
+    from hissd.runs import RunResult, distinguish_settings, method_of
+
+    def run(path, updates):
+        return RunResult(path, "bc-t", "marine-hard", "expert", 0, {}, {}, None, updates,
+                         settings={"method_config": {"lr": 1e-3},
+                                   "train_config": {"updates": updates}})
+
+    told = distinguish_settings([run("a", 20), run("b", 200), run("c", 200)])
+    assert [r.method for r in told] == ["bc-t (updates=20)", "bc-t (updates=200)",
+                                        "bc-t (updates=200)"]
+    assert {method_of(r.method) for r in told} == {"bc-t"} == {r.variant_of for r in told}
+    assert method_of("hissd-no-planning") == "hissd-no-planning"
+    # one setting: the runs keep their name
+    assert [r.method for r in distinguish_settings([run("a", 20), run("b", 20)])] == ["bc-t"] * 2

@@ -396,12 +396,24 @@ def distinguish_settings(
         if not fields:  # the records differed only by fields they lack at their defaults
             continue
         for run, f in zip(group, flat, strict=True):
-            label = f"{method} ({', '.join(f'{k}={f.get(k)}' for k in fields)})"
+            label = setting_label(method, {k: f.get(k) for k in fields})
             defaults_kept = bool(base) and all(repr(f.get(k)) == repr(base.get(k)) for k in fields)
             labels[run.path] = (label, method, defaults_kept)
     return [dataclasses.replace(r, method=labels[r.path][0], variant_of=labels[r.path][1],
                                 at_defaults=labels[r.path][2])
             if r.path in labels else r for r in runs]  # fmt: skip
+
+
+def setting_label(method: str, fields: dict[str, Any]) -> str:
+    """The report's name for a method's runs at one setting: ``"bc (updates=200000)"``,
+    the fields where the method's runs differ; :func:`method_of` reads the method back."""
+    return f"{method} ({', '.join(f'{k}={v}' for k, v in fields.items())})"
+
+
+def method_of(label: str) -> str:
+    """The method a report label names: ``"bc (updates=200000)"`` and ``"bc"`` give
+    ``"bc"`` (:func:`setting_label`; no method's name holds ``" ("``)."""
+    return label.split(" (", 1)[0]
 
 
 def flat_settings(settings: dict) -> dict:

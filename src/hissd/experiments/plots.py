@@ -19,7 +19,7 @@ from matplotlib.ticker import EngFormatter
 from hissd.benchmarks import score_display
 from hissd.envs.task_sets import TaskSet
 from hissd.io import atomic_write_bytes
-from hissd.runs import RunResult, group_by_method
+from hissd.runs import RunResult, group_by_method, method_of
 
 
 def pyplot():
@@ -45,7 +45,7 @@ def line_styles(labels: Sequence[str]) -> dict[str, tuple[str, str]]:
     method (the label before any `` (setting)``), one dash per setting of it, in order."""
     methods: dict[str, list[str]] = {}
     for label in labels:
-        methods.setdefault(label.split(" (", 1)[0], []).append(label)
+        methods.setdefault(method_of(label), []).append(label)
     return {label: (f"C{i % 10}", DASHES[j % len(DASHES)])
             for i, group in enumerate(methods.values()) for j, label in enumerate(group)}
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from hissd.envs.task_sets import TaskSet
 from hissd.methods import METHODS
+from hissd.runs import method_of
 
 BC_BEST = "bc-best"  # the paper's baseline: per task the better of BC-t and BC-r
 
@@ -69,7 +70,7 @@ def summary_table(cells: dict[str, dict]) -> str:
     paper has them (BC-best on the SMAC task sets, BC on MaMuJoCo). Ablation variants are
     left to each cell's ablation table."""
     def ablation(name: str) -> bool:  # a variant, also when told apart: "NAME (field=value)"
-        entry = METHODS.get(name.split(" (")[0])
+        entry = METHODS.get(method_of(name))
         return entry is not None and entry.ablation is not None
 
     present = {m for cell in cells.values() for m in cell["final"] if not ablation(m)}
