@@ -39,4 +39,4 @@ lane_options "$core"
   --qualities expert --seeds "${SEEDS:-$seeds}" --config long --results "$sweep" --data data \
   --no-collect --no-report "${lanes[@]}" "${extra[@]}" || true
 save
-hissd report "$kept" --against "$against"
+hissd report "$kept" --against "$against" --data-cards results/halfcheetah-datasets

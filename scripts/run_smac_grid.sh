@@ -30,4 +30,4 @@ lane_options "$core"
   --task-sets "$task_set" --qualities expert,medium,medium-expert,medium-replay \
   --seeds "$seeds" --config small --results "$sweep" --no-report "${lanes[@]}" || true
 save
-"${pin[@]}" hissd report "$kept"
+"${pin[@]}" hissd report "$kept" --data-cards results/datasets-independent

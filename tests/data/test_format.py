@@ -27,7 +27,15 @@ from hissd.data import (
     read_pymarl_dir,
     write_dataset,
 )
-from hissd.data.cards import card_path, dataset_card, write_card
+from hissd.data.cards import (
+    CardError,
+    card_level,
+    card_path,
+    data_levels,
+    dataset_card,
+    write_card,
+)
+from hissd.data.episodes import DatasetSummary
 from hissd.envs.maps import MapSpec, get_map
 from hissd.layouts import PYMARL_LAYOUT, SMAX_LAYOUT
 
@@ -165,6 +173,37 @@ def test_card(written, tmp_path):
     assert card == card_path(path) == tmp_path / "3m_expert.md"
     assert card.read_text() == text
     assert sorted(p.name for p in tmp_path.iterdir()) == ["3m_expert.h5", "3m_expert.md"]
+
+
+def test_a_card_reads_back_as_the_level_of_its_data(written, tmp_path):
+    """The report sets a policy beside its data's own score: read from the card, it is
+    the arrays' statistics under the checksum the runs record."""
+    path, data, info = written
+    level = card_level(write_card(data, info, path))
+    summary = DatasetSummary.of(data, info.win_known)
+    assert (level.task, level.quality, level.sha256) == ("3m", "expert", info.checksum)
+    assert level.mean_return == pytest.approx(summary.return_mean, abs=5e-4)
+    assert level.win_rate == pytest.approx(summary.win_rate, abs=5e-4) == 0.5
+    (tmp_path / "notes.md").write_text("# Notes\n\nnot a card\n")  # skipped, not refused
+    assert data_levels([tmp_path]) == {info.checksum: level}
+
+
+def test_a_damaged_card_is_refused_by_file_and_field(written, tmp_path):
+    path, data, info = written
+    card = write_card(data, info, path)
+    text = card.read_text()
+    card.write_text(text.replace("| Average return | ", "| Average return | about "))
+    with pytest.raises(CardError, match=r"3m_expert\.md: field 'Average return': expected a "
+                       r"number, got 'about"):  # fmt: skip
+        card_level(card)
+    card.write_text("\n".join(line for line in text.splitlines() if "Checksum" not in line))
+    with pytest.raises(CardError, match=r"3m_expert\.md: field 'Checksum \(sha256\)': missing"):
+        card_level(card)
+    with pytest.raises(CardError, match=r"nowhere: not a directory of dataset cards"):
+        data_levels([tmp_path / "nowhere"])
+    card.unlink()
+    with pytest.raises(CardError, match="holds no dataset card"):
+        data_levels([tmp_path])
 
 
 # --------------------------------------------------------------------------- damaged files

@@ -373,6 +373,40 @@ def test_the_report_says_whether_its_runs_trained_on_the_same_data(tmp_path):
     assert set(data["marine-hard/expert"]["datasets"]["5m_vs_6m"]) == {"b" * 64, "d" * 64}
 
 
+def test_each_source_task_is_set_beside_its_training_datas_own_score(tmp_path):
+    """The cards of the data the runs recorded give the tables a *data* column (percent,
+    as the methods' win rates) and its source average; a task whose runs trained on two
+    versions of its data, or whose card is absent, has none."""
+    from hissd.data.cards import DataLevel
+
+    same = {"3m": "a" * 64, "5m_vs_6m": "b" * 64, "9m_vs_10m": "c" * 64}
+    write_run(tmp_path, "hissd", 0, {"3m": 0.8}, datasets=same)
+    write_run(tmp_path, "bc-t", 0, {"3m": 0.5}, datasets=same)
+    levels = {c: DataLevel(t, "expert", c, 1.0, w)
+              for t, c, w in (("3m", "a" * 64, 0.9), ("5m_vs_6m", "b" * 64, 0.3),
+                              ("9m_vs_10m", "c" * 64, 0.6))}  # fmt: skip
+    markdown, data = build_report(load_runs(tmp_path), reps=50, levels=levels)
+    assert data["marine-hard/expert"]["data_scores"] == pytest.approx(
+        {"3m": 90.0, "5m_vs_6m": 30.0, "9m_vs_10m": 60.0})
+    rows = {line.split(" | ")[0].strip("| "): line for line in markdown.splitlines()
+            if line.startswith("| ") and line.count("|") == 6}  # fmt: skip
+    assert rows["3m"].endswith("| **80.0** | 90.0 |")  # the data is not bolded against
+    assert rows["*source average*"].endswith("| 60.0 |")
+    assert rows["4m"].endswith("| - |")  # an unseen task has no data
+    assert "from their dataset cards (matched by sha256)" in markdown
+
+    write_run(tmp_path, "hissd", 1, {"3m": 0.6}, datasets={**same, "3m": "d" * 64})
+    del levels["c" * 64]
+    markdown, data = build_report(load_runs(tmp_path), reps=50, levels=levels)
+    assert data["marine-hard/expert"]["data_scores"] == pytest.approx({"5m_vs_6m": 30.0})
+    assert "none for 3m, 9m_vs_10m (no card among those given, or the runs" in markdown
+    # a card of another task under the recorded sha256 is refused, not drawn
+    levels["b" * 64] = DataLevel("3m", "expert", "b" * 64, 1.0, 0.3)
+    with pytest.raises(HissdError, match="sha256 bbbbbbbbbbbb is 3m's, the runs trained on "
+                       "it as 5m_vs_6m's"):  # fmt: skip
+        build_report(load_runs(tmp_path), reps=50, levels=levels)
+
+
 def test_runs_without_a_data_record_say_so(results):
     markdown, _ = build_report(load_runs(results), reps=50)
     assert "data: not recorded (runs written before runs named their data's sha256)" in markdown

@@ -55,6 +55,7 @@ def _results_from_summary(summary: dict, task_set) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> None:
+    from hissd.data.cards import data_levels
     from hissd.experiments import load_runs, write_report
     from hissd.experiments.report import Reference
     from hissd.runs import stopped_runs
@@ -67,8 +68,10 @@ def cmd_report(args: argparse.Namespace) -> None:
 
     runs = finished(args.results)
     against = Reference(args.against, tuple(finished(args.against))) if args.against else None
+    levels = data_levels(args.data_cards) if args.data_cards else None
     paths = write_report(runs, args.out or args.results, reps=args.reps,
-                         stopped=stopped_runs(args.results), against=against)  # fmt: skip
+                         stopped=stopped_runs(args.results), against=against,
+                         levels=levels)  # fmt: skip
     print(paths["markdown"].read_text())
     print(f"wrote {', '.join(str(p) for p in paths.values())} ({len(runs)} runs)")
 
@@ -149,6 +152,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--against", metavar="DIR",
                    help="another results directory: each method's runs here are compared "
                    "with its runs there (e.g. a longer budget with the small preset's)")
+    p.add_argument("--data-cards", metavar="DIR", action="append", default=[],
+                   help="a directory of dataset cards (repeatable): the training data's own "
+                   "score per task, matched by the runs' recorded sha256, becomes a column "
+                   "of the tables and a line in the curves")
     p.add_argument("--reps", type=int, default=2_000,
                    help="bootstrap replications of the confidence intervals")  # fmt: skip
     p.set_defaults(func=cmd_report)

@@ -10,9 +10,13 @@ read it (the observation layout) and how to check it (the checksum).
 from __future__ import annotations
 
 import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from hissd.data.episodes import DatasetSummary, EpisodeData, compute_checksum, field_checksums
+from hissd.data.errors import DatasetError
 from hissd.data.info import DatasetInfo
 from hissd.data.outcomes import won_label_agreement
 from hissd.envs.maps import UnknownMapError, get_map
@@ -136,3 +140,98 @@ def write_card(data: EpisodeData, info: DatasetInfo, path: str | os.PathLike[str
     with temporary_sibling(target) as temporary:
         temporary.write_text(text, encoding="utf-8")
     return target
+
+
+CARD_TITLE = "# Dataset card: "
+
+
+class CardError(DatasetError):
+    """A card that cannot be read: no card title, no field table, or a field it lacks or
+    cannot parse."""
+
+
+@dataclass(frozen=True)
+class DataLevel:
+    """What a dataset's own episodes score, from its card: the level a policy trained on
+    them is compared with ("does offline RL pass its data")."""
+
+    task: str
+    quality: str
+    sha256: str
+    mean_return: float
+    win_rate: float | None  # None where episodes are not won (MaMuJoCo) or unknown
+
+
+def read_card(path: str | os.PathLike[str]) -> dict[str, str]:
+    """The ``| Field | Value |`` table of the card at ``path`` (:func:`dataset_card`),
+    cells unescaped, checksum without its backticks.
+
+    Raises:
+        CardError: the file is not a dataset card.
+    """
+    path = Path(path)
+    lines = path.read_text(encoding="utf-8").splitlines()
+    if not lines or not lines[0].startswith(CARD_TITLE):
+        raise CardError(path, None, f"not a dataset card (expected a first line "
+                        f"'{CARD_TITLE}TASK / QUALITY')")  # fmt: skip
+    fields: dict[str, str] = {}
+    for line in lines[1:]:
+        if line.startswith("## "):  # the notes follow the table
+            break
+        cells = re.split(r"(?<!\\)\|", line.strip())[1:-1]
+        if len(cells) != 2 or cells[0].strip() in ("Field", "---"):
+            continue
+        name, value = (c.strip().replace("\\|", "|") for c in cells)
+        fields[name] = value.strip("`") if name == "Checksum (sha256)" else value
+    if not fields:
+        raise CardError(path, None, "no '| Field | Value |' table")
+    return fields
+
+
+def card_level(path: str | os.PathLike[str]) -> DataLevel:
+    """The :class:`DataLevel` of the card at ``path``.
+
+    Raises:
+        CardError: not a card, or its task, quality, checksum, average return or win
+            rate is missing or not a number.
+    """
+    fields = read_card(path)
+
+    def field(name: str) -> str:
+        if name not in fields:
+            raise CardError(path, name, "missing from the card's table")
+        return fields[name]
+
+    def number(name: str, text: str) -> float:
+        try:
+            return float(text)
+        except ValueError:
+            raise CardError(path, name, f"expected a number, got {text!r}") from None
+
+    mean_return = number("Average return", field("Average return").split(" ± ")[0])
+    win = field("Win rate")
+    win_rate = None if win.startswith(("none", "unknown")) else number("Win rate", win)
+    return DataLevel(field("Task"), field("Quality"), field("Checksum (sha256)"),
+                     mean_return, win_rate)  # fmt: skip
+
+
+def data_levels(directories: Sequence[str | os.PathLike[str]]) -> dict[str, DataLevel]:
+    """``{sha256: DataLevel}`` of every dataset card (a ``.md`` file whose first line is a
+    card's title) in ``directories``: a run's recorded data sha256s find their levels.
+
+    Raises:
+        CardError: a directory that does not exist or holds no card, or an unreadable card.
+    """
+    levels: dict[str, DataLevel] = {}
+    for directory in map(Path, directories):
+        if not directory.is_dir():
+            raise CardError(directory, None, "not a directory of dataset cards")
+        cards = [p for p in sorted(directory.glob("*.md"))
+                 if p.read_text(encoding="utf-8").startswith(CARD_TITLE)]  # fmt: skip
+        if not cards:
+            raise CardError(directory, None, f"holds no dataset card (a .md file starting "
+                            f"'{CARD_TITLE}')")  # fmt: skip
+        for card in cards:
+            level = card_level(card)
+            levels[level.sha256] = level
+    return levels

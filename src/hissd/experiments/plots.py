@@ -50,6 +50,17 @@ def line_styles(labels: Sequence[str]) -> dict[str, tuple[str, str]]:
             for i, group in enumerate(methods.values()) for j, label in enumerate(group)}
 
 
+# the training data's own score: a thin dotted grey line under the methods' curves
+DATA_STYLE = dict(color="0.35", linestyle=":", linewidth=1.2, zorder=1)
+
+
+def data_line(ax, level: float | None, label: str | None = "data") -> None:
+    """The score of the episodes the runs trained on (``None``: nothing drawn): a
+    policy above it passed its data."""
+    if level is not None:
+        ax.axhline(level, label=label, **DATA_STYLE)
+
+
 def compact_updates(ax) -> None:
     """Update counts as 50k, 200k, 1M on the x axis: full numbers collide at 4 panels."""
     ax.xaxis.set_major_formatter(EngFormatter(sep=""))
@@ -71,10 +82,14 @@ def curve_points(
 
 
 def learning_curves(
-    runs: Sequence[RunResult], task_set: TaskSet, path: str | Path, title: str
-) -> Path:
+    runs: Sequence[RunResult], task_set: TaskSet, path: str | Path, title: str,
+    data: dict[str, float] | None = None,
+) -> Path:  # fmt: skip
     """Source and unseen average score (win rate in percent, or average return on
-    MaMuJoCo) against updates, mean over seeds with a +-1 std band, one line per method."""
+    MaMuJoCo) against updates, mean over seeds with a +-1 std band, one line per method.
+    ``data``: each task's training data's score; its source average is drawn where every
+    source task has one."""
+    data = data or {}
     scale, name = score_display(task_set)
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
@@ -91,6 +106,8 @@ def learning_curves(
             ax.plot(steps, mean, marker="o", color=colour, linestyle=dash,
                     label=f"{method} ({seeds})")  # fmt: skip
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour)
+        if tasks and all(t in data for t in tasks):
+            data_line(ax, float(np.mean([data[t] for t in tasks])), "data (its average)")
         ax.set_title(f"{split} tasks ({len(tasks)})")
         ax.set_xlabel("updates")
         compact_updates(ax)
@@ -98,17 +115,23 @@ def learning_curves(
     axes[0].set_ylabel(f"average {name}" if scale == 100.0 else name)
     if scale == 100.0:
         axes[0].set_ylim(-2, 102)
-    axes[1].legend(loc="best", fontsize="small")
+    # one legend of both panels' lines: the data's line is on the source panel only
+    named = dict(zip(*reversed(axes[0].get_legend_handles_labels()), strict=True))
+    named.update(zip(*reversed(axes[1].get_legend_handles_labels()), strict=True))
+    axes[1].legend(list(named.values()), list(named), loc="best", fontsize="small")
     fig.suptitle(title)
     return save_figure(fig, path)
 
 
 def task_curves(
-    runs: Sequence[RunResult], task_set: TaskSet, path: str | Path, title: str
-) -> Path:
+    runs: Sequence[RunResult], task_set: TaskSet, path: str | Path, title: str,
+    data: dict[str, float] | None = None,
+) -> Path:  # fmt: skip
     """One panel per task (source tasks first, each titled with its split): the task's
     score against updates, mean over seeds with a +-1 std band, one line per method in
-    the same style in every panel (:func:`line_styles`)."""
+    the same style in every panel (:func:`line_styles`); ``data``: the score of each
+    task's training data, a dotted line in its panel."""
+    data = data or {}
     scale, name = score_display(task_set)
     plt = pyplot()
     tasks = [(t, "source") for t in task_set.source] + [(t, "unseen") for t in task_set.unseen]
@@ -126,6 +149,7 @@ def task_curves(
             colour, dash = styles[method]
             ax.plot(steps, mean, marker=".", color=colour, linestyle=dash, label=method)
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour)
+        data_line(ax, data.get(task))
         ax.set_title(f"{task} ({split})", fontsize="small")
         compact_updates(ax)
         ax.grid(alpha=0.3)
@@ -137,6 +161,7 @@ def task_curves(
         ax.set_xlabel("updates")
     for ax in axes[:, 0]:
         ax.set_ylabel(f"{name}" if scale != 100.0 else f"{name} (%)")
+    # the first panel is a source task's: it holds every method's line, and the data's
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(6, max(1, len(labels))),
                fontsize="small", bbox_to_anchor=(0.5, -0.02))  # fmt: skip

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from hissd.benchmarks import benchmark_of, score_display
+from hissd.data.cards import DataLevel
 from hissd.envs.task_sets import TaskSet, get_task_set
 from hissd.errors import HissdError
 from hissd.experiments.marl_eval import to_marl_eval
@@ -280,6 +281,42 @@ def data_line(group: Sequence[RunResult], versions: dict[str, dict[str, list[str
             "of the same name; report.json lists which run trained on which")
 
 
+DataLevels = dict[str, DataLevel]  # sha256: the card of the dataset (hissd.data.cards)
+
+
+def data_scores(versions: dict[str, dict[str, list[str]]], levels: DataLevels | None,
+                task_set: TaskSet) -> dict[str, float]:  # fmt: skip
+    """``{task: score of its training episodes}`` in the table's units (win rate in
+    percent where episodes are won, else the average return), from the cards in
+    ``levels`` whose sha256 is the data the runs recorded (:func:`data_versions`). A
+    task whose runs trained on more than one version of its data, or whose card is not
+    among ``levels``, has none: a level is only drawn for the episodes every run saw."""
+    if not levels:
+        return {}
+    score = benchmark_of(task_set).score
+    scores = {}
+    for task, sums in versions.items():
+        level = levels.get(next(iter(sums))) if len(sums) == 1 else None
+        if level is None:
+            continue
+        if level.task != task:
+            raise HissdError(f"the dataset card of sha256 {level.sha256[:12]} is {level.task}'s, "
+                             f"the runs trained on it as {task}'s")  # fmt: skip
+        value = level.win_rate if score.has_win else level.mean_return
+        if value is not None:
+            scores[task] = score.scale * value
+    return scores
+
+
+def data_scores_line(scores: dict[str, float], task_set: TaskSet) -> str:
+    """What the table's *data* column is, and where it is missing."""
+    missing = [t for t in task_set.source if t not in scores]
+    gap = (f"; none for {', '.join(missing)} (no card among those given, or the runs trained "
+           "on more than one version of the data)" if missing else "")  # fmt: skip
+    return ("data: the training episodes' own score per source task, from their dataset "
+            f"cards (matched by sha256){gap}; a policy above it passed its data")
+
+
 def cost_line(group: Sequence[RunResult]) -> str:
     """What a table's runs cost: core-hours per method (each run on one core) and in all,
     from the runs' recorded training time (BC-best has none of its own)."""
@@ -300,7 +337,7 @@ Figures = dict[tuple[str, str], list[tuple[str, str]]]  # (set, quality): [(capt
 
 def build_report(
     runs: Sequence[RunResult], reps: int = 2_000, figures: Figures | None = None,
-    against: Reference | None = None,
+    against: Reference | None = None, levels: DataLevels | None = None,
 ) -> tuple[str, dict]:  # fmt: skip
     """Markdown and JSON of every (task set, quality) group of ``runs``.
 
@@ -310,13 +347,15 @@ def build_report(
             of learning curves to link, in order.
         against: runs to compare each method's runs with (:class:`Reference`), in place
             of the method's defaults; its runs become rows of the tables too.
+        levels: dataset cards by sha256 (:func:`hissd.data.cards.data_levels`): each
+            source task's training data's own score becomes a column of the tables.
     """
-    return _report(told_apart(runs, against), reps, figures, against)
+    return _report(told_apart(runs, against), reps, figures, against, levels)
 
 
 def _report(
     runs: Sequence[RunResult], reps: int, figures: Figures | None,
-    against: Reference | None = None,
+    against: Reference | None = None, levels: DataLevels | None = None,
 ) -> tuple[str, dict]:  # fmt: skip
     """:func:`build_report` of runs whose settings are told apart already (the
     reference's among them)."""
@@ -338,11 +377,13 @@ def _report(
         seeds = {m: v["seeds"] for m, v in final.items()}
         stats_md, stats = statistics_table(group, task_set, reps)
         versions = data_versions(group)
+        scores = data_scores(versions, levels, task_set)
         parts += [f"## {set_name}, {quality}: final policy", "",
                   f"score: {score_display(task_set)[1]}", "", data_line(group, versions), "",
                   cost_line(group), "",
                   "seeds: " + ", ".join(f"{m} {s}" for m, s in sorted(seeds.items())), "",
-                  per_task_table(final, task_set),
+                  *([data_scores_line(scores, task_set), ""] if levels else []),
+                  per_task_table(final, task_set, scores),
                   f"Aggregates of the final policies over runs x tasks (rliable): interquartile "
                   f"mean with 95 % stratified-bootstrap intervals ({reps} replications), and the "
                   "probability that a run of the method beats a run of the baseline on a task, "
@@ -369,7 +410,7 @@ def _report(
         for caption, png in (figures or {}).get((set_name, quality), []):
             parts += [f"![{caption}]({png})", ""]
         parts += [f"## {set_name}, {quality}: best during training (labelled, online choice)",
-                  "", per_task_table(best, task_set)]  # fmt: skip
+                  "", per_task_table(best, task_set, scores)]  # fmt: skip
         paper = {m: v for m, v in paper_numbers(set_name, quality).items()
                  if m in PAPER_METHODS}  # fmt: skip
         if paper:
@@ -379,7 +420,7 @@ def _report(
                       + "; ".join(f"{m} source {s:.1f}, unseen {u:.1f}"
                                   for m, (s, u) in paper.items()), ""]  # fmt: skip
         data[f"{set_name}/{quality}"] = dict(final=final, best=best, statistics=stats,
-                                             paper=paper, datasets=versions,
+                                             paper=paper, datasets=versions, data_scores=scores,
                                              ablations=ablations[1] if ablations else None,
                                              settings=settings)  # fmt: skip
     data["runs"] = [{k: v for k, v in asdict(r).items() if k not in ("episodes", "settings")}
@@ -415,12 +456,13 @@ def stopped_section(stopped: Sequence[dict]) -> str:
 
 def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
                  stopped: Sequence[dict] = (), against: Reference | None = None,
-                 ) -> dict[str, Path]:  # fmt: skip
+                 levels: DataLevels | None = None) -> dict[str, Path]:  # fmt: skip
     """Write ``report.md``, ``report.json``, ``marl_eval.json`` and two learning-curve PNGs per
     (task set, quality) into ``out`` (the split averages, and every task); return the
     paths by kind. ``stopped``: the records of runs that stopped at a non-finite value
     (:func:`hissd.runs.stopped_runs`), listed under the tables, never averaged.
-    ``against``: runs each method's are compared with (:class:`Reference`)."""
+    ``against``: runs each method's are compared with (:class:`Reference`); ``levels``:
+    dataset cards by sha256, whose scores the tables and curves set beside the methods'."""
     runs = told_apart(runs, against)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -431,15 +473,16 @@ def write_report(runs: Sequence[RunResult], out: str | Path, reps: int = 2_000,
         task_set = get_task_set(set_name)
         score_name = benchmark_of(task_set).score.name
         title = f"{set_name}, {quality} data: greedy {score_name} during training"
-        learning_curves(group, task_set, out / name, title)
+        scores = data_scores(data_versions(group), levels, task_set)
+        learning_curves(group, task_set, out / name, title, scores)
         per_task = f"curves_tasks_{set_name}_{quality}.png"
         task_curves(group, task_set, out / per_task, f"{set_name}, {quality} data: greedy "
-                    f"{score_name} of every task during training")  # fmt: skip
+                    f"{score_name} of every task during training", scores)  # fmt: skip
         figures[(set_name, quality)] = [("learning curves", name),
                                         ("learning curves of every task", per_task)]
         paths[f"curves {set_name}/{quality}"] = out / name
         paths[f"task curves {set_name}/{quality}"] = out / per_task
-    markdown, data = _report(runs, reps, figures, against)  # runs told apart above, once
+    markdown, data = _report(runs, reps, figures, against, levels)  # told apart above, once
     if stopped:
         markdown += stopped_section(stopped)
         data = {**data, "stopped": list(stopped)}

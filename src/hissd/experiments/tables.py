@@ -22,12 +22,21 @@ def mean_std_cell(value: tuple[float, float, int] | None, bold: bool) -> str:
     return f"**{text}**" if bold else text
 
 
-def per_task_table(aggregated: dict[str, dict], task_set: TaskSet) -> str:
+def per_task_table(aggregated: dict[str, dict], task_set: TaskSet,
+                   data: dict[str, float] | None = None) -> str:
     """Markdown: a row per task (source, then unseen) and the two averages; a column per
-    method; the best mean of each row in bold (every tie bold)."""
+    method; the best mean of each row in bold (every tie bold). ``data``: the score of
+    each task's training episodes (:func:`hissd.experiments.report.data_scores`), a last
+    column that no method's bold is measured against (a split's average where every task
+    of the split has one)."""
     methods = sorted(aggregated)
-    header = "| task | split | " + " | ".join(methods) + " |"
-    lines = [header, "|---|---|" + "---|" * len(methods)]
+    data = data or {}
+    # a split's data average where every task of it has data (the unseen tasks have none)
+    averages = {split: float(np.mean([data[t] for t in tasks]))
+                for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen))
+                if tasks and all(t in data for t in tasks)}  # fmt: skip
+    header = "| task | split | " + " | ".join(methods) + (" | data |" if data else " |")
+    lines = [header, "|---|---|" + "---|" * (len(methods) + bool(data))]
     rows = [(t, "source", lambda m, t=t: aggregated[m]["tasks"].get(t)) for t in task_set.source]
     rows += [(t, "unseen", lambda m, t=t: aggregated[m]["tasks"].get(t)) for t in task_set.unseen]
     rows += [(f"*{s} average*", s, lambda m, s=s: aggregated[m].get(s))
@@ -38,6 +47,10 @@ def per_task_table(aggregated: dict[str, dict], task_set: TaskSet) -> str:
         best = max(means) if means else None
         cells = [mean_std_cell(values[m], values[m] is not None and np.isclose(values[m][0], best))
                  for m in methods]  # fmt: skip
+        if data:
+            level = (data.get(name) if not name.startswith("*") else
+                     averages.get(split))  # fmt: skip
+            cells.append("-" if level is None else f"{level:.1f}")
         lines.append(f"| {name} | {split} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
