@@ -173,3 +173,27 @@ def test_the_benchmark_table_names_every_script_and_recorded_file_and_no_other()
     assert scripts - named == set(), "benchmark scripts missing from the table"
     assert recorded - named == set(), "recorded results missing from the table"
     assert {n for n in named if n not in scripts | recorded} == set(), "named but absent"
+
+
+# reports whose data has committed cards: the pages read "did it pass its data" off them
+DATA_CARDED = {"smac-grid": "datasets-independent", "halfcheetah-small": "halfcheetah-datasets",
+               "halfcheetah-long": "halfcheetah-datasets"}
+
+
+@pytest.mark.parametrize("name", sorted(DATA_CARDED))
+def test_committed_reports_set_every_source_task_beside_its_data(name):
+    """The results page quotes the data's own score beside the methods': the committed
+    report was written with `--data-cards results/<cards>`, and every cell's source tasks
+    found their cards."""
+    import json
+
+    from hissd.envs import get_task_set
+
+    report = json.loads((ROOT / "results" / name / "report.json").read_text())
+    cells = {k: v for k, v in report.items() if "/" in k}
+    assert cells
+    for cell, entry in cells.items():
+        source = get_task_set(cell.split("/")[0]).source
+        assert set(entry.get("data_scores") or {}) == set(source), (
+            f"results/{name}: {cell} lacks its data's scores; regenerate with `hissd report "
+            f"results/{name} ... --data-cards results/{DATA_CARDED[name]}`")
