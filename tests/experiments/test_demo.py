@@ -19,7 +19,9 @@ def test_tiny_demo_trains_both_methods_and_reports_all_12_tasks(tmp_path, capsys
     assert len(tasks) == 12
     for task in tasks:
         assert f"| {task} | " in report and f"| {task} | " in out
-    assert "| task | split | bc-t | hissd |" in report
+    # each source task beside its collected data's own win rate, from the data's cards
+    assert "| task | split | bc-t | hissd | data |" in report
+    assert "| task | split | bc-t | hissd | data |" in out
     assert (tmp_path / "curves_marine-hard_expert.png").stat().st_size > 0
     manifest = json.loads((tmp_path / "runs" / "manifest.json").read_text())
     assert manifest["counts"] == {"finished": 2}

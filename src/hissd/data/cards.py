@@ -217,7 +217,8 @@ def card_level(path: str | os.PathLike[str]) -> DataLevel:
 
 def data_levels(directories: Sequence[str | os.PathLike[str]]) -> dict[str, DataLevel]:
     """``{sha256: DataLevel}`` of every dataset card (a ``.md`` file whose first line is a
-    card's title) in ``directories``: a run's recorded data sha256s find their levels.
+    card's title) in ``directories`` and below them (a data directory keeps each card
+    beside its file, ``TASK/QUALITY.md``): a run's recorded data sha256s find their levels.
 
     Raises:
         CardError: a directory that does not exist or holds no card, or an unreadable card.
@@ -226,7 +227,7 @@ def data_levels(directories: Sequence[str | os.PathLike[str]]) -> dict[str, Data
     for directory in map(Path, directories):
         if not directory.is_dir():
             raise CardError(directory, None, "not a directory of dataset cards")
-        cards = [p for p in sorted(directory.glob("*.md"))
+        cards = [p for p in sorted(directory.rglob("*.md"))
                  if p.read_text(encoding="utf-8").startswith(CARD_TITLE)]  # fmt: skip
         if not cards:
             raise CardError(directory, None, f"holds no dataset card (a .md file starting "

@@ -18,9 +18,16 @@ from pathlib import Path
 from rich.console import Console
 
 from hissd.behavior.families import DEFAULT_FAMILY
+from hissd.data.cards import data_levels
 from hissd.envs.task_sets import get_task_set
 from hissd.experiments.grid import make_grid
-from hissd.experiments.report import aggregate, per_task_table, write_report
+from hissd.experiments.report import (
+    aggregate,
+    data_scores,
+    data_versions,
+    per_task_table,
+    write_report,
+)
 from hissd.experiments.sweep import ensure_datasets, run_sweep
 from hissd.runs import load_runs
 
@@ -69,8 +76,11 @@ def run_demo(out: str | Path, tiny: bool = False, console=None,
               sweep_info={"demo": "tiny" if tiny else "demo", "family": family})
     console.print(f"3/3 writing the report {elapsed()}")
     runs = [r for r in load_runs(results) if r.method in settings.methods]
-    paths = write_report(runs, out, reps=settings.reps)
-    table = per_task_table(aggregate(runs, task_set, "final"), task_set)
+    # the collected data's cards: the report sets each source task beside its data
+    levels = data_levels([data_dir])
+    paths = write_report(runs, out, reps=settings.reps, levels=levels)
+    scores = data_scores(data_versions(runs), levels, task_set)
+    table = per_task_table(aggregate(runs, task_set, "final"), task_set, scores)
     print(f"\nFinal greedy win rate (%), {settings.task_set} {settings.quality}, "
           f"seed {settings.seed}, {len(task_set.tasks)} tasks:\n\n{table}")  # fmt: skip
     console.print(f"report: {paths['markdown']} (with curves and marl_eval.json beside it) "
