@@ -89,3 +89,18 @@ def test_report_against_a_directory_without_runs_is_one_line(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "small: no finished runs (no summary.json) under it" in err
+
+
+def test_report_with_a_directory_without_dataset_cards_is_one_line(tmp_path, capsys):
+    run = tmp_path / "runs" / "bc-t" / "seed0"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps({
+        "method": "bc-t", "updates": 10, "final": {"3m": {"win_rate": 0.5}},
+        "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": 0}}))
+    (tmp_path / "cards").mkdir()
+    (tmp_path / "cards" / "notes.md").write_text("# Notes\n")
+    code = main(["report", str(tmp_path / "runs"), "--data-cards", str(tmp_path / "cards")])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "cards: holds no dataset card" in err
+    assert not (tmp_path / "runs" / "report.md").exists()  # refused before anything is written
