@@ -195,5 +195,5 @@ def test_committed_reports_set_every_source_task_beside_its_data(name):
     for cell, entry in cells.items():
         source = get_task_set(cell.split("/")[0]).source
         assert set(entry.get("data_scores") or {}) == set(source), (
-            f"results/{name}: {cell} lacks its data's scores; regenerate with `hissd report "
-            f"results/{name} ... --data-cards results/{DATA_CARDED[name]}`")
+            f"results/{name}: {cell} lacks its data's scores; run scripts/write_reports.sh "
+            f"(its `hissd report` passes --data-cards results/{DATA_CARDED[name]})")
