@@ -54,7 +54,7 @@ def line_styles(labels: Sequence[str]) -> dict[str, tuple[str, str]]:
 DATA_STYLE = dict(color="0.35", linestyle=":", linewidth=1.2, zorder=1)
 
 
-def data_line(ax, level: float | None, label: str | None = "data") -> None:
+def draw_data_level(ax, level: float | None, label: str | None = "data") -> None:
     """The score of the episodes the runs trained on (``None``: nothing drawn): a
     policy above it passed its data."""
     if level is not None:
@@ -107,7 +107,7 @@ def learning_curves(
                     label=f"{method} ({seeds})")  # fmt: skip
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour)
         if tasks and all(t in data for t in tasks):
-            data_line(ax, float(np.mean([data[t] for t in tasks])), "data (its average)")
+            draw_data_level(ax, float(np.mean([data[t] for t in tasks])), "data (its average)")
         ax.set_title(f"{split} tasks ({len(tasks)})")
         ax.set_xlabel("updates")
         compact_updates(ax)
@@ -149,7 +149,7 @@ def task_curves(
             colour, dash = styles[method]
             ax.plot(steps, mean, marker=".", color=colour, linestyle=dash, label=method)
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour)
-        data_line(ax, data.get(task))
+        draw_data_level(ax, data.get(task))
         ax.set_title(f"{task} ({split})", fontsize="small")
         compact_updates(ax)
         ax.grid(alpha=0.3)
