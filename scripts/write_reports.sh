@@ -4,9 +4,10 @@
 # after a lane's `--save` (scripts/run_plan.sh LANE CORE --save), before committing.
 #   scripts/write_reports.sh
 # The SMAC grid: one report per task set and one of the whole grid; the sensitivity
-# studies; HalfCheetah at the small preset, the longer budget against it and the width-256
-# runs against the longer budget. Every one sets each source task beside its data's own
-# score (the cards in results/datasets-independent and results/halfcheetah-datasets).
+# studies; HalfCheetah at the small preset, with and without the input pipeline, the
+# longer budget against the small preset and the width-256 runs against the longer
+# budget. Every one sets each source task beside its data's own score (the cards in
+# results/datasets-independent and results/halfcheetah-datasets).
 # Directories not started yet are skipped. The earlier small-* directories are records
 # of their time and stay as they were written.
 set -euo pipefail
@@ -19,6 +20,7 @@ for dir in results/smac-grid/*/; do report "${dir%/}" "${smac[@]}"; done
 report results/smac-grid "${smac[@]}"
 report results/smac-sensitivity "${smac[@]}"
 report results/halfcheetah-small "${cheetah[@]}"
+report results/halfcheetah-pipeline "${cheetah[@]}"
 report results/halfcheetah-long --against results/halfcheetah-small "${cheetah[@]}"
 report results/halfcheetah-long-wide --against results/halfcheetah-long "${cheetah[@]}"
 python scripts/fill_summaries.py

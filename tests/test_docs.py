@@ -177,7 +177,8 @@ def test_the_benchmark_table_names_every_script_and_recorded_file_and_no_other()
 
 # reports whose data has committed cards: the pages read "did it pass its data" off them
 DATA_CARDED = {"smac-grid": "datasets-independent", "halfcheetah-small": "halfcheetah-datasets",
-               "halfcheetah-long": "halfcheetah-datasets"}
+               "halfcheetah-long": "halfcheetah-datasets",
+               "halfcheetah-pipeline": "halfcheetah-datasets"}
 
 
 @pytest.mark.parametrize("name", sorted(DATA_CARDED))

@@ -394,6 +394,12 @@ def test_each_source_task_is_set_beside_its_training_datas_own_score(tmp_path):
     assert rows["*source average*"].endswith("| 60.0 |")
     assert rows["4m"].endswith("| - |")  # an unseen task has no data
     assert "from their dataset cards (matched by sha256)" in markdown
+    # the summary: the data's source average ((90 + 30 + 60) / 3) beside the methods'
+    # (HiSSD 80 / 3, BC-t 50 / 3), before the paper's columns; none for the unseen tasks
+    assert "| bc-t | the data itself | paper: hissd | paper: bc-best |" in data["summary"]
+    rows = ("| marine-hard | expert | source | 26.7 (1) | 16.7 (1) | 60.0 | 84.5 | 81.1 |\n"
+            "| marine-hard | expert | unseen | 0.0 (1) | 0.0 (1) | - | 61.2 | 46.8 |")
+    assert rows in data["summary"]
 
     write_run(tmp_path, "hissd", 1, {"3m": 0.6}, datasets={**same, "3m": "d" * 64})
     del levels["c" * 64]

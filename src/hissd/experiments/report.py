@@ -435,9 +435,11 @@ def _report(
     if cells:
         summary = summary_table(cells)
         data["summary"] = summary
+        itself = (" *The data itself*: the source average of the training episodes' own "
+                  "score, from their dataset cards." if levels else "")  # fmt: skip
         parts[intro:intro] = [SUMMARY_TITLE, "", "Mean ± std over seeds (the seed count in "
                               "brackets); every cell's per-task table, seeds, data and cost "
-                              "are in its section below.", "", summary]  # fmt: skip
+                              f"are in its section below.{itself}", "", summary]  # fmt: skip
     return "\n".join(parts), data
 
 

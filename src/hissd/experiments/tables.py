@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hissd.envs.task_sets import TaskSet
+from hissd.envs.task_sets import TaskSet, get_task_set
 from hissd.methods import METHODS
 from hissd.runs import method_of
 
@@ -79,9 +79,11 @@ def summary_table(cells: dict[str, dict]) -> str:
     """Markdown: a row per (task set, quality, split) of ``cells`` (``{"SET/QUALITY":
     {"final": aggregate(...), "paper": paper_numbers(...)}}``, the report's JSON), a
     column per method with its average over the split's tasks, mean ± std over seeds and
-    the seed count, then the paper's HiSSD and its baseline for the same cell where the
-    paper has them (BC-best on the SMAC task sets, BC on MaMuJoCo). Ablation variants are
-    left to each cell's ablation table."""
+    the seed count, then the training data's own source average where the report had the
+    cards of every source task's data (``"data_scores"``; the unseen tasks have no data),
+    then the paper's HiSSD and its baseline for the same cell where the paper has them
+    (BC-best on the SMAC task sets, BC on MaMuJoCo). Ablation variants are left to each
+    cell's ablation table."""
     def ablation(name: str) -> bool:  # a variant, also when told apart: "NAME (field=value)"
         entry = METHODS.get(method_of(name))
         return entry is not None and entry.ablation is not None
@@ -91,9 +93,17 @@ def summary_table(cells: dict[str, dict]) -> str:
     # the paper's HiSSD and its baseline: BC-best on SMAC, BC on MaMuJoCo
     paper_columns = [m for m in ("hissd", BC_BEST, "bc")
                      if any(m in cell["paper"] for cell in cells.values())]  # fmt: skip
+    def data_average(name: str, cell: dict) -> float | None:
+        scores, source = cell.get("data_scores") or {}, get_task_set(name.split("/")[0]).source
+        return float(np.mean([scores[t] for t in source])) if all(t in scores for t in source) \
+            else None  # fmt: skip
+
+    data = {name: data_average(name, cell) for name, cell in cells.items()}
+    data_column = any(v is not None for v in data.values())
     header = ("| task set | data | tasks | " + " | ".join(methods)
+              + (" | the data itself" if data_column else "")
               + "".join(f" | paper: {m}" for m in paper_columns) + " |")  # fmt: skip
-    lines = [header, "|---|---|---|" + "---|" * (len(methods) + len(paper_columns))]
+    lines = [header, "|---|---|---|" + "---|" * (len(methods) + data_column + len(paper_columns))]
     for name, cell in cells.items():
         set_name, quality = name.split("/")
         for index, split in enumerate(("source", "unseen")):
@@ -102,6 +112,9 @@ def summary_table(cells: dict[str, dict]) -> str:
                 value = cell["final"].get(m, {}).get(split)
                 values.append("-" if value is None else
                               f"{mean_std_cell(tuple(value), False)} ({value[2]})")  # fmt: skip
+            if data_column:
+                level = data[name] if split == "source" else None
+                values.append("-" if level is None else f"{level:.1f}")
             paper = [f"{cell['paper'][m][index]:.1f}" if m in cell["paper"] else "-"
                      for m in paper_columns]  # fmt: skip
             lines.append(f"| {set_name} | {quality} | {split} | " + " | ".join(values + paper)
