@@ -303,8 +303,8 @@ def data_scores(versions: dict[str, dict[str, list[str]]], levels: DataLevels | 
             raise HissdError(f"the dataset card of sha256 {level.sha256[:12]} is {level.task}'s, "
                              f"the runs trained on it as {task}'s")  # fmt: skip
         value = level.win_rate if score.has_win else level.mean_return
-        if value is not None:
-            scores[task] = score.scale * value
+        if value is not None:  # the card's digits, without the scaling's float noise
+            scores[task] = round(score.scale * value, 6)
     return scores
 
 
