@@ -32,6 +32,7 @@ from hissd.data.cards import (
     card_level,
     card_path,
     data_levels,
+    data_levels_or_none,
     dataset_card,
     write_card,
 )
@@ -204,6 +205,11 @@ def test_a_damaged_card_is_refused_by_file_and_field(written, tmp_path):
     card.unlink()
     with pytest.raises(CardError, match="holds no dataset card"):
         data_levels([tmp_path])
+    # at the end of a sweep or the demo the report goes on without them, and says why
+    said = []
+    assert data_levels_or_none([tmp_path], said.append) is None
+    assert said == [f"report without the data's own scores: {tmp_path}: holds no dataset "
+                    "card (a .md file starting '# Dataset card: ')"]  # fmt: skip
 
 
 # --------------------------------------------------------------------------- damaged files

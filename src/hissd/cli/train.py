@@ -79,6 +79,7 @@ def cmd_report(args: argparse.Namespace) -> None:
 def cmd_sweep(args: argparse.Namespace) -> None:
     from hissd.benchmarks import benchmark_of
     from hissd.data import QUALITIES
+    from hissd.data.cards import data_levels_or_none
     from hissd.experiments import load_runs, write_report
     from hissd.experiments.grid import make_grid
     from hissd.experiments.sweep import RunsFailedError, ensure_datasets, run_sweep
@@ -107,7 +108,9 @@ def cmd_sweep(args: argparse.Namespace) -> None:
         failure = error
     runs = load_runs(results)
     if not args.no_report and runs:
-        paths = write_report(runs, results, stopped=stopped_runs(results))
+        # the cards beside the data set each source task beside its data's own score
+        levels = data_levels_or_none([directory], screen.print)
+        paths = write_report(runs, results, stopped=stopped_runs(results), levels=levels)
         screen.print(f"report: {paths['markdown']}")
     if failure is not None:
         raise failure

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -236,3 +236,16 @@ def data_levels(directories: Sequence[str | os.PathLike[str]]) -> dict[str, Data
             level = card_level(card)
             levels[level.sha256] = level
     return levels
+
+
+def data_levels_or_none(
+    directories: Sequence[str | os.PathLike[str]], say: Callable[[str], object] = print
+) -> dict[str, DataLevel] | None:
+    """:func:`data_levels`, or ``None`` where a directory holds no card or an unreadable
+    one (``say`` is given the one-line reason): the report at the end of a sweep or the
+    demo goes on without its data column rather than fail after the training."""
+    try:
+        return data_levels(directories)
+    except CardError as why:
+        say(f"report without the data's own scores: {why}")
+        return None

@@ -18,7 +18,7 @@ from pathlib import Path
 from rich.console import Console
 
 from hissd.behavior.families import DEFAULT_FAMILY
-from hissd.data.cards import CardError, data_levels
+from hissd.data.cards import data_levels_or_none
 from hissd.envs.task_sets import get_task_set
 from hissd.experiments.grid import make_grid
 from hissd.experiments.report import (
@@ -77,11 +77,7 @@ def run_demo(out: str | Path, tiny: bool = False, console=None,
     console.print(f"3/3 writing the report {elapsed()}")
     runs = [r for r in load_runs(results) if r.method in settings.methods]
     # the collected data's cards: the report sets each source task beside its data
-    try:
-        levels = data_levels([data_dir])
-    except CardError as missing:  # cards deleted by hand: the report goes on without them
-        console.print(f"no data column: {missing}")
-        levels = None
+    levels = data_levels_or_none([data_dir], console.print)
     paths = write_report(runs, out, reps=settings.reps, levels=levels)
     scores = data_scores(data_versions(runs), levels, task_set)
     table = per_task_table(aggregate(runs, task_set, "final"), task_set, scores)
