@@ -18,6 +18,7 @@ from matplotlib.ticker import EngFormatter
 
 from hissd.benchmarks import score_display
 from hissd.envs.task_sets import TaskSet
+from hissd.experiments.tables import data_average
 from hissd.io import atomic_write_bytes
 from hissd.runs import RunResult, group_by_method, method_of
 
@@ -106,8 +107,7 @@ def learning_curves(
             ax.plot(steps, mean, marker="o", color=colour, linestyle=dash,
                     label=f"{method} ({seeds})")  # fmt: skip
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour)
-        if tasks and all(t in data for t in tasks):
-            draw_data_level(ax, float(np.mean([data[t] for t in tasks])), "data (its average)")
+        draw_data_level(ax, data_average(data, tasks), "data (its average)")
         ax.set_title(f"{split} tasks ({len(tasks)})")
         ax.set_xlabel("updates")
         compact_updates(ax)

@@ -4,6 +4,8 @@ orderings the seeds support. Pure formatting of numbers the report computed."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from hissd.envs.task_sets import TaskSet, get_task_set
@@ -22,6 +24,14 @@ def mean_std_cell(value: tuple[float, float, int] | None, bold: bool) -> str:
     return f"**{text}**" if bold else text
 
 
+def data_average(scores: dict[str, float], tasks: Sequence[str]) -> float | None:
+    """The training data's average score over ``tasks`` (a split), where every one of them
+    has one (:func:`hissd.experiments.report.data_scores`; the unseen tasks have none)."""
+    if not tasks or not all(t in scores for t in tasks):
+        return None
+    return float(np.mean([scores[t] for t in tasks]))
+
+
 def per_task_table(aggregated: dict[str, dict], task_set: TaskSet,
                    data: dict[str, float] | None = None) -> str:
     """Markdown: a row per task (source, then unseen) and the two averages; a column per
@@ -31,10 +41,8 @@ def per_task_table(aggregated: dict[str, dict], task_set: TaskSet,
     of the split has one)."""
     methods = sorted(aggregated)
     data = data or {}
-    # a split's data average where every task of it has data (the unseen tasks have none)
-    averages = {split: float(np.mean([data[t] for t in tasks]))
-                for split, tasks in (("source", task_set.source), ("unseen", task_set.unseen))
-                if tasks and all(t in data for t in tasks)}  # fmt: skip
+    averages = {"source": data_average(data, task_set.source),
+                "unseen": data_average(data, task_set.unseen)}
     header = "| task | split | " + " | ".join(methods) + (" | data |" if data else " |")
     lines = [header, "|---|---|" + "---|" * (len(methods) + bool(data))]
     rows = [(t, "source", lambda m, t=t: aggregated[m]["tasks"].get(t)) for t in task_set.source]
@@ -93,12 +101,9 @@ def summary_table(cells: dict[str, dict]) -> str:
     # the paper's HiSSD and its baseline: BC-best on SMAC, BC on MaMuJoCo
     paper_columns = [m for m in ("hissd", BC_BEST, "bc")
                      if any(m in cell["paper"] for cell in cells.values())]  # fmt: skip
-    def data_average(name: str, cell: dict) -> float | None:
-        scores, source = cell.get("data_scores") or {}, get_task_set(name.split("/")[0]).source
-        return float(np.mean([scores[t] for t in source])) if all(t in scores for t in source) \
-            else None  # fmt: skip
-
-    data = {name: data_average(name, cell) for name, cell in cells.items()}
+    data = {name: data_average(cell.get("data_scores") or {},
+                               get_task_set(name.split("/")[0]).source)
+            for name, cell in cells.items()}  # fmt: skip
     data_column = any(v is not None for v in data.values())
     header = ("| task set | data | tasks | " + " | ".join(methods)
               + (" | the data itself" if data_column else "")
