@@ -186,6 +186,7 @@ def test_a_card_reads_back_as_the_level_of_its_data(written, tmp_path):
     assert level.mean_return == pytest.approx(summary.return_mean, abs=5e-4)
     assert level.win_rate == pytest.approx(summary.win_rate, abs=5e-4) == 0.5
     (tmp_path / "notes.md").write_text("# Notes\n\nnot a card\n")  # skipped, not refused
+    (tmp_path / "latin-1.md").write_bytes("# Caf\xe9\n".encode("latin-1"))  # not UTF-8
     assert data_levels([tmp_path]) == {info.checksum: level}
 
 

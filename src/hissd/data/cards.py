@@ -188,6 +188,13 @@ def read_card(path: str | os.PathLike[str]) -> dict[str, str]:
     return fields
 
 
+def _starts_as_card(path: Path) -> bool:
+    # only the title is read: a data directory may hold other Markdown, in any encoding
+    title = CARD_TITLE.encode()
+    with path.open("rb") as file:
+        return file.read(len(title)) == title
+
+
 def card_level(path: str | os.PathLike[str]) -> DataLevel:
     """The :class:`DataLevel` of the card at ``path``.
 
@@ -227,8 +234,7 @@ def data_levels(directories: Sequence[str | os.PathLike[str]]) -> dict[str, Data
     for directory in map(Path, directories):
         if not directory.is_dir():
             raise CardError(directory, None, "not a directory of dataset cards")
-        cards = [p for p in sorted(directory.rglob("*.md"))
-                 if p.read_text(encoding="utf-8").startswith(CARD_TITLE)]  # fmt: skip
+        cards = [p for p in sorted(directory.rglob("*.md")) if _starts_as_card(p)]
         if not cards:
             raise CardError(directory, None, f"holds no dataset card (a .md file starting "
                             f"'{CARD_TITLE}')")  # fmt: skip
