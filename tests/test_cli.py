@@ -78,12 +78,17 @@ def test_behavior_train_of_an_unknown_task_is_a_one_line_error(capsys, tmp_path)
     assert not any(tmp_path.iterdir())  # nothing written
 
 
-def test_report_against_a_directory_without_runs_is_one_line(tmp_path, capsys):
-    run = tmp_path / "long" / "bc-t" / "seed0"
+def _one_finished_run(results):
+    """A results directory holding one finished BC-t run's summary (all a report reads)."""
+    run = results / "bc-t" / "seed0"
     run.mkdir(parents=True)
     (run / "summary.json").write_text(json.dumps({
         "method": "bc-t", "updates": 10, "final": {"3m": {"win_rate": 0.5}},
         "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": 0}}))
+
+
+def test_report_against_a_directory_without_runs_is_one_line(tmp_path, capsys):
+    _one_finished_run(tmp_path / "long")
     (tmp_path / "small").mkdir()
     code = main(["report", str(tmp_path / "long"), "--against", str(tmp_path / "small")])
     assert code == 2
@@ -92,11 +97,7 @@ def test_report_against_a_directory_without_runs_is_one_line(tmp_path, capsys):
 
 
 def test_report_with_a_directory_without_dataset_cards_is_one_line(tmp_path, capsys):
-    run = tmp_path / "runs" / "bc-t" / "seed0"
-    run.mkdir(parents=True)
-    (run / "summary.json").write_text(json.dumps({
-        "method": "bc-t", "updates": 10, "final": {"3m": {"win_rate": 0.5}},
-        "train_config": {"task_set": "marine-hard", "quality": "expert", "seed": 0}}))
+    _one_finished_run(tmp_path / "runs")
     (tmp_path / "cards").mkdir()
     (tmp_path / "cards" / "notes.md").write_text("# Notes\n")
     code = main(["report", str(tmp_path / "runs"), "--data-cards", str(tmp_path / "cards")])
