@@ -57,6 +57,11 @@ def test_hissd_train_on_halfcheetah_writes_a_run_the_report_reads(data_dir, tmp_
                  "--episodes", "2", "--episode-limit", "5", "--out", str(tmp_path / "ev")]) == 0
     record = json.loads((tmp_path / "ev" / "evaluation.json").read_text())
     assert record["tasks"]["halfcheetah-front-foot"]["metric"] == "return"
+    capsys.readouterr()
+    assert main(["evaluate", "--checkpoint", str(run), "--maps", "halfcheetah-front-foot",
+                 "--sample"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("hissd: error: evaluate --sample") and "deterministically" in err
 
 
 class Interrupted(Exception):

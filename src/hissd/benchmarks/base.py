@@ -159,10 +159,13 @@ class Benchmark(ABC):
     @abstractmethod
     def evaluate(
         self, policy: Any, params: Any, tasks: Sequence[str], episodes: int, seed: int,
-        episode_limit: int | None = None,
+        episode_limit: int | None = None, greedy: bool = True, progress: bool = True,
     ) -> dict[str, EvalResult]:  # fmt: skip
         """Episodes of a trained ``policy`` with ``params`` on every task, with a progress
-        bar (greedy where the policy has a greedy mode)."""
+        bar unless ``progress`` is false (a caller with a bar of its own): greedy (the
+        paper's protocol) where the policy has a greedy mode, or with each action sampled
+        from the policy (``greedy=False``, as behaviour data are played); a benchmark whose
+        policies have no sampling mode refuses that in one line."""
 
     @abstractmethod
     def evaluate_reference(

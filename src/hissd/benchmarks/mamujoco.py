@@ -135,10 +135,13 @@ class MujocoBenchmark(Benchmark):
 
     def evaluate(
         self, policy: Any, params: Any, tasks: Sequence[str], episodes: int, seed: int,
-        episode_limit: int | None = None,
+        episode_limit: int | None = None, greedy: bool = True, progress: bool = True,
     ) -> dict[str, EvalResult]:  # fmt: skip
+        if not greedy:
+            raise HissdError("evaluate --sample: a MaMuJoCo policy acts deterministically (its "
+                             "act has no sampling mode); evaluate it without --sample")  # fmt: skip
         return evaluate_mujoco_tasks(policy, params, tasks, episodes, seed,
-                                     episode_limit=episode_limit)  # fmt: skip
+                                     episode_limit=episode_limit, progress=progress)  # fmt: skip
 
     def evaluate_reference(
         self, name: str, tasks: Sequence[str], episodes: int, seed: int,

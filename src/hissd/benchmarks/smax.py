@@ -136,11 +136,12 @@ class SmaxBenchmark(Benchmark):
 
     def evaluate(
         self, policy: Any, params: Any, tasks: Sequence[str], episodes: int, seed: int,
-        episode_limit: int | None = None,
+        episode_limit: int | None = None, greedy: bool = True, progress: bool = True,
     ) -> dict[str, EvalResult]:  # fmt: skip
         for name in tasks:
             get_map(name)  # fail on an unknown name before compiling anything
-        return evaluate_tasks(policy, params, tasks, episodes, seed)
+        return evaluate_tasks(policy, params, tasks, episodes, seed, greedy=greedy,
+                              progress=progress)  # fmt: skip
 
     def evaluate_reference(
         self, name: str, tasks: Sequence[str], episodes: int, seed: int,

@@ -74,6 +74,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         return _evaluate_sc2(args)
     if args.checkpoint:
         return _evaluate_checkpoint(args)
+    if args.sample:
+        raise UserError("evaluate --sample: only a trained run's policy has a sampling "
+                        "mode (give --checkpoint RUN); reference policies act as they are")
     from hissd.benchmarks import SMAX, benchmark_of, benchmark_of_task
     from hissd.envs.task_sets import get_task_set
     from hissd.evaluation import summarise
@@ -127,11 +130,14 @@ def _evaluate_checkpoint(args: argparse.Namespace) -> None:
     task_set = get_task_set(record["train_config"]["task_set"])
     tasks = names(args.maps) if args.maps else list(task_set.tasks)
     results = benchmark.evaluate(method.policy, params, tasks, args.episodes, args.seed,
-                                 args.episode_limit)  # fmt: skip
-    title = f"{record['method']} checkpoint {run}, {args.episodes} episodes per task"
+                                 args.episode_limit, greedy=not args.sample)  # fmt: skip
+    actions = "sampled" if args.sample else "greedy"
+    title = (f"{record['method']} checkpoint {run}, {args.episodes} episodes per task, "
+             f"{actions} actions, seed {args.seed}")  # fmt: skip
     console().print(results_table(title, results, task_set))
-    _write(args, title, {"checkpoint": str(run), **summarise(task_set, results)},
-           benchmark.score.has_win)  # fmt: skip
+    _write(args, title, {"checkpoint": str(run), "greedy": not args.sample,
+                         "episodes": args.episodes, "seed": args.seed,
+                         **summarise(task_set, results)}, benchmark.score.has_win)  # fmt: skip
 
 
 def _evaluate_sc2(args: argparse.Namespace) -> None:
@@ -180,6 +186,10 @@ def add_parsers(sub) -> None:
                    "20m_vs_22m)")  # fmt: skip
     p.add_argument("--episodes", type=int, default=32, help="parallel episodes per task")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sample", action="store_true",
+                   help="--checkpoint: sample each action from the policy, as the behaviour "
+                   "policies played their data, instead of taking the most likely one (the "
+                   "paper's protocol and the trainer's evaluations are greedy; SMAX only)")
     p.add_argument("--out", help="directory for evaluation.json and evaluation.md")
     p.add_argument("--env", choices=("smax", "smac"), default="smax",
                    help="smax (default); smac: a SMAC-trained --checkpoint on StarCraft II "
