@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from hissd.benchmarks import benchmark_of
+from hissd.compilation import use_persistent_cache
 from hissd.data.cards import DataLevel, data_levels
 from hissd.envs import get_task_set
 from hissd.errors import HissdError
@@ -237,6 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--report-only", action="store_true",
                         help="write the report from the records without playing")  # fmt: skip
     args = parser.parse_args(argv)
+    use_persistent_cache()  # as the hissd command: a method's evaluators compile once
     out = Path(args.out)
     try:
         if not args.report_only:
