@@ -84,7 +84,9 @@ def test_the_experiment_plays_each_run_once_and_reports_it_beside_its_data(
     write_card(data, info, cards / "3m" / "expert.h5")
     written = sampled.write_report(out, [str(cards)])
     assert [p.name for p in written] == ["report.json", "report.md", "sampled.png"]
-    [row] = json.loads((out / "report.json").read_text())["rows"]
+    report = json.loads((out / "report.json").read_text())
+    [row] = report["rows"]
+    assert report["table"] in (out / "report.md").read_text()
     assert row["seeds"] == [3] and row["data"] == pytest.approx(100 * float(data.won.mean()))
     assert row["greedy"][0] == pytest.approx(100 * record["greedy"]["3m"]["win_rate"])
     assert row["sampled"][0] == pytest.approx(100 * record["sampled"]["3m"]["win_rate"])

@@ -166,16 +166,23 @@ def source_data_average(group: Sequence[dict], levels: dict[str, DataLevel] | No
     return data_average(scores, list(group[0]["datasets"]))
 
 
+EXPLAINED = (
+    "Source tasks, final policies, win rate in %: each run's recorded (greedy) final "
+    "evaluation and the same policy played again with each action sampled from it, at the "
+    "run's evaluation seed and episode count; mean ± std over the seeds. *sampled - "
+    "greedy*: the per-run difference, mean [min, max]; *runs higher*: the runs whose "
+    "sampled play won more; *the data itself*: the training episodes' own source average "
+    "(played by the behaviour policies with sampled actions), from the dataset cards."
+)
+
+
 def markdown(rows: Sequence[dict], title: str) -> str:
-    lines = [f"# {title}", "",
-             "Source tasks, final policies, win rate in %: each run's recorded (greedy) "
-             "final evaluation and the same policy played again with each action sampled "
-             "from it, at the run's evaluation seed and episode count; mean ± std over the "
-             "seeds. *sampled - greedy*: the per-run difference, mean [min, max]; *runs "
-             "higher*: the runs whose sampled play won more; *the data itself*: the "
-             "training episodes' own source average (played by the behaviour policies "
-             "with sampled actions), from the dataset cards.", "",
-             "| task set | data | method | seeds | greedy | sampled | sampled - greedy | "
+    return f"# {title}\n\n{EXPLAINED}\n\n{table(rows)}"
+
+
+def table(rows: Sequence[dict]) -> str:
+    """The Markdown table of :func:`summarise`'s rows (the pages quote it as it is)."""
+    lines = ["| task set | data | method | seeds | greedy | sampled | sampled - greedy | "
              "runs higher | the data itself |", "|---" * 9 + "|"]  # fmt: skip
     for r in rows:
         d = r["difference"]
@@ -218,12 +225,11 @@ def write_report(out: Path, data_cards: Sequence[str] = ()) -> list[Path]:
     """``report.json``, ``report.md`` and ``sampled.png`` in ``out`` from its records."""
     rows = summarise(read_records(out), data_levels(data_cards) if data_cards else None)
     title = "Greedy against sampled play, beside the data"
-    return [
-        write_json(out / "report.json", {"rows": rows, "data_cards": list(data_cards),
-                                         "provenance": provenance()}),
-        atomic_write_text(out / "report.md", markdown(rows, title)),
-        plot(rows, out / "sampled.png"),
-    ]  # fmt: skip
+    record = {"rows": rows, "table": table(rows), "data_cards": list(data_cards),
+              "provenance": provenance()}  # fmt: skip
+    return [write_json(out / "report.json", record),
+            atomic_write_text(out / "report.md", markdown(rows, title)),
+            plot(rows, out / "sampled.png")]  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> int:
