@@ -11,7 +11,10 @@ records give (tests/test_docs.py checks them character for character):
   against its normalised default, `results/halfcheetah-pipeline/report.json`;
 - `<!-- halfcheetah long -->`: the longer budget's runs beside the small preset's,
   `results/halfcheetah-long/report.json` (`hissd report results/halfcheetah-long
-  --against results/halfcheetah-small`).
+  --against results/halfcheetah-small`);
+- `<!-- sampled play TASK_SET -->`: the grid's runs played greedy and with sampled
+  actions beside their data, `results/sampled-play/TASK_SET/report.json` (`python -m
+  hissd.experiments.sampled --out results/sampled-play/TASK_SET --report-only`).
 
     python scripts/fill_summaries.py
 
@@ -36,6 +39,10 @@ SUMMARIES = {
     "halfcheetah pipeline settings": (ROOT / "results/halfcheetah-pipeline/report.json",
                                       ("halfcheetah/expert", "settings")),
     "halfcheetah long": (ROOT / "results/halfcheetah-long/report.json", ("summary",)),
+    "sampled play marine-easy": (ROOT / "results/sampled-play/marine-easy/report.json",
+                                 ("table",)),
+    "sampled play marine-hard": (ROOT / "results/sampled-play/marine-hard/report.json",
+                                 ("table",)),
 }
 
 

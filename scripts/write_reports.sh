@@ -6,7 +6,8 @@
 # The SMAC grid: one report per task set and one of the whole grid; the sensitivity
 # studies; HalfCheetah at the small preset, with and without the input pipeline, the
 # longer budget against the small preset and the width-256 runs against the longer
-# budget. Every one sets each source task beside its data's own score (the cards in
+# budget; the grid's runs played greedy and sampled (results/sampled-play/). Every one
+# sets each source task beside its data's own score (the cards in
 # results/datasets-independent and results/halfcheetah-datasets).
 # Directories not started yet are skipped. The earlier small-* directories are records
 # of their time and stay as they were written.
@@ -23,4 +24,9 @@ report results/halfcheetah-small "${cheetah[@]}"
 report results/halfcheetah-pipeline "${cheetah[@]}"
 report results/halfcheetah-long --against results/halfcheetah-small "${cheetah[@]}"
 report results/halfcheetah-long-wide --against results/halfcheetah-long "${cheetah[@]}"
+# greedy against sampled play of the grid's runs, from its committed records
+for dir in results/sampled-play/*/; do
+  [[ -d ${dir}runs ]] && python -m hissd.experiments.sampled --out "${dir%/}" --report-only \
+    "${smac[@]}" | tail -n 1
+done
 python scripts/fill_summaries.py

@@ -15,7 +15,8 @@ committed ``results/`` keep the records only; a run in several of them is played
 the one with its checkpoint). Each run's result is written to
 ``DIR/runs/METHOD/TASK_SET/QUALITY/seedN.json`` as it is measured, so an interrupted
 pass goes on where it stopped; ``DIR/report.{json,md}`` and ``DIR/sampled.png`` are
-written from those records at the end (``--report-only``: from the records alone).
+written from those records at the end (``--report-only``, with no ``RUNS``: from the
+committed records alone).
 """
 
 from __future__ import annotations
@@ -235,7 +236,7 @@ def write_report(out: Path, data_cards: Sequence[str] = ()) -> list[Path]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hissd.experiments.sampled",
                                      description=__doc__.split("\n\n")[0])  # fmt: skip
-    parser.add_argument("runs", nargs="+",
+    parser.add_argument("runs", nargs="*",
                         help="directories of finished runs with their checkpoints")  # fmt: skip
     parser.add_argument("--out", required=True, help="where the records and report go")
     parser.add_argument("--methods", help="comma-separated methods (default: every one)")
@@ -244,6 +245,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--report-only", action="store_true",
                         help="write the report from the records without playing")  # fmt: skip
     args = parser.parse_args(argv)
+    if not args.runs and not args.report_only:
+        parser.error("give the directories of runs to play (or --report-only)")
     use_persistent_cache()  # as the hissd command: a method's evaluators compile once
     out = Path(args.out)
     try:
