@@ -43,6 +43,8 @@ SUMMARIES = {
                                  ("table",)),
     "sampled play marine-hard": (ROOT / "results/sampled-play/marine-hard/report.json",
                                  ("table",)),
+    "sampled play stalker-zealot": (ROOT / "results/sampled-play/stalker-zealot/report.json",
+                                    ("table",)),
 }
 
 
