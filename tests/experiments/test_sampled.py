@@ -50,7 +50,9 @@ def test_a_checkpoint_plays_greedy_as_its_run_did_and_sampled_on_request(run, tm
     assert drawn["greedy"] is False and drawn["tasks"]["3m"]["episodes"] == 16
     played = lambda r: (r["mean_return"], r["mean_length"])
     assert played(drawn["tasks"]["3m"]) != played(final)
-    assert "sampled actions" in capsys.readouterr().out
+    # the title says how it played (the file's: the terminal's table wraps long paths)
+    assert "sampled actions" in (tmp_path / "ev---sample" / "evaluation.md").read_text()
+    capsys.readouterr()
     # a reference policy has no sampling mode to switch to
     assert main(["evaluate", "--maps", "3m", "--sample"]) == 2
     err = capsys.readouterr().err.strip()
