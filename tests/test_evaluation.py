@@ -88,4 +88,3 @@ def test_evaluation_and_collection_play_the_same_episodes(heuristic_3m):
         chosen = np.take_along_axis(played["avail_actions"], played["actions"][..., None],
                                     axis=-1)[..., 0]  # fmt: skip
         assert chosen[steps].all()  # every recorded action was available
-
