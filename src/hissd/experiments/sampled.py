@@ -210,9 +210,9 @@ def plot(rows: Sequence[dict], path: Path) -> Path:
         for offset, key, marker in ((-0.12, "greedy", "o"), (0.12, "sampled", "s")):
             ax.errorbar(x + offset, [r[key][0] for r in here], [r[key][1] for r in here],
                         fmt=marker, capsize=3, label=key)  # fmt: skip
-        data = here[0]["data"]
-        if data is not None:
-            ax.axhline(data, linestyle=":", color="black", label="the data itself")
+        levels = {r["data"] for r in here}  # one line only where every method saw it
+        if len(levels) == 1 and None not in levels:
+            ax.axhline(levels.pop(), linestyle=":", color="black", label="the data itself")
         ax.set_xticks(x, [r["method"] for r in here], rotation=45, ha="right")
         ax.set_title(f"{cell[0]}, {cell[1]}", fontsize="medium")
         ax.set_ylim(0, 100)
