@@ -9,7 +9,8 @@
 # results/in-progress/smac-grid/TASK_SET/; both are restored on a fresh clone, so the grid
 # goes on across sessions. Marine-Hard's seeds 0-2 of HiSSD, BC-t and ODIS at expert and
 # medium are results/small-marine-hard-independent/ (issue 34: same preset, data and
-# seeds): restored as finished, never trained again. --save: only the copy, while the
+# seeds): restored as finished, never trained again. At the end the main methods' runs
+# are played sampled too (results/sampled-play/TASK_SET/). --save: only the copy, while the
 # sweep runs in another process. Cost on this CPU (Marine-Hard, one run per core): HiSSD
 # 10-19 min, ODIS 5-8, UPDeT-m and BC-r/BC-t 3-8 per run.
 set -euo pipefail
@@ -31,3 +32,8 @@ lane_options "$core"
   --seeds "$seeds" --config small --results "$sweep" --no-report "${lanes[@]}" || true
 save
 "${pin[@]}" hissd report "$kept" --data-cards results/datasets-independent
+# the main methods' finished runs played again with sampled actions, beside their data
+# (results/sampled-play/TASK_SET/; only runs not yet played)
+[[ -z ${METHODS:-} ]] && "${pin[@]}" python -m hissd.experiments.sampled "$sweep" \
+  --out "results/sampled-play/$task_set" --data-cards results/datasets-independent
+true
