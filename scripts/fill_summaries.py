@@ -14,7 +14,9 @@ records give (tests/test_docs.py checks them character for character):
   --against results/halfcheetah-small`);
 - `<!-- sampled play TASK_SET -->`: the grid's runs played greedy and with sampled
   actions beside their data, `results/sampled-play/TASK_SET/report.json` (`python -m
-  hissd.experiments.sampled --out results/sampled-play/TASK_SET --report-only`).
+  hissd.experiments.sampled --out results/sampled-play/TASK_SET --report-only`);
+- `<!-- sampled statistics TASK_SET -->`: the same runs' IQMs and P(HiSSD > it), greedy
+  and sampled, from the same report.
 
     python scripts/fill_summaries.py
 
@@ -45,6 +47,9 @@ SUMMARIES = {
                                  ("table",)),
     "sampled play stalker-zealot": (ROOT / "results/sampled-play/stalker-zealot/report.json",
                                     ("table",)),
+    **{f"sampled statistics {name}": (ROOT / f"results/sampled-play/{name}/report.json",
+                                      ("statistics_table",))
+       for name in ("marine-easy", "marine-hard", "stalker-zealot")},
 }
 
 

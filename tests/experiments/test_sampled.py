@@ -133,3 +133,84 @@ def test_a_run_is_played_from_the_copy_that_keeps_its_checkpoint(run, tmp_path):
     assert [r.path for r in playable] == [str(run)] and missing == []
     playable, missing = sampled.playable_runs([tmp_path / "copy"])
     assert playable == [] and [r.path for r in missing] == [str(copy)]
+
+
+def _cell(rng: np.random.Generator) -> tuple[list, list[dict]]:
+    """Marine-Easy medium runs of HiSSD, BC-t and BC-r (3 seeds): their greedy final win
+    rates as runs and, beside them, the records of their sampled play (other rates)."""
+    from hissd.envs import get_task_set
+    from hissd.runs import RunResult
+
+    source = get_task_set("marine-easy").source
+    runs, records = [], []
+    for method in ("hissd", "bc-t", "bc-r"):
+        for seed in range(3):
+            greedy, drawn = (rng.integers(0, 33, len(source)) / 32 for _ in range(2))
+            runs.append(RunResult(path=f"{method}{seed}", method=method,
+                                  task_set="marine-easy", quality="medium", seed=seed,
+                                  final=dict(zip(source, greedy, strict=True)), best={},
+                                  best_step=None, updates=600))  # fmt: skip
+            rates = lambda xs: {t: {"win_rate": float(x)} for t, x in zip(source, xs,
+                                                                          strict=True)}
+            records.append({"run": f"{method}{seed}", "method": method,
+                            "task_set": "marine-easy", "quality": "medium", "seed": seed,
+                            "updates": 600, "greedy": rates(greedy), "sampled": rates(drawn)})
+    return runs, records
+
+
+def test_the_greedy_statistics_are_the_grid_reports_and_the_sampled_ones_its_method():
+    """On the same runs, the greedy IQMs and P(HiSSD > BC-best) are exactly the grid
+    report's source numbers (one bootstrap); the sampled ones are the same statistics of
+    the sampled rates: P(HiSSD > BC-t) by hand over every pair of runs, and BC-best chosen
+    per task by the sampled means."""
+    from hissd.envs import get_task_set
+    from hissd.experiments.report import statistics_table, with_bc_best
+
+    runs, records = _cell(np.random.default_rng(0))
+    task_set = get_task_set("marine-easy")
+    _, report = statistics_table(with_bc_best(runs, task_set), task_set, reps=200)
+    rows = {r["method"]: r for r in sampled.statistics(records, reps=200)}
+    assert sorted(rows) == ["bc-best", "bc-r", "bc-t", "hissd"]
+    for method, row in rows.items():
+        assert row["greedy_iqm"] == pytest.approx(report["source"]["iqm"][method])
+        assert row["seeds"] == 3
+    assert rows["bc-best"]["greedy_hissd_over"] == pytest.approx(
+        report["source"]["improvement"]["hissd"])
+    assert "greedy_hissd_over" not in rows["hissd"]
+
+    source = task_set.source
+    drawn = {m: np.array([[r["sampled"][t]["win_rate"] for t in source] for r in records
+                          if r["method"] == m]) for m in ("hissd", "bc-t", "bc-r")}  # fmt: skip
+    x, y = drawn["hissd"][:, None, :], drawn["bc-t"][None, :, :]
+    by_hand = float(np.mean((x > y).mean((0, 1)) + 0.5 * (x == y).mean((0, 1))))
+    point, low, high = rows["bc-t"]["sampled_hissd_over"]
+    assert point == pytest.approx(by_hand) and low <= point <= high
+    r_better = drawn["bc-r"].mean(0) > drawn["bc-t"].mean(0)  # per task, over the seeds
+    assert 0 < r_better.sum() < len(source)  # (this draw mixes the two)
+    best = np.where(r_better[None, :], drawn["bc-r"], drawn["bc-t"])
+    x, y = drawn["hissd"][:, None, :], best[None, :, :]
+    by_hand = float(np.mean((x > y).mean((0, 1)) + 0.5 * (x == y).mean((0, 1))))
+    assert rows["bc-best"]["sampled_hissd_over"][0] == pytest.approx(by_hand)
+    verdicts = {"HiSSD better", "HiSSD worse", "not separated"}
+    assert {rows[m]["sampled_verdict"] for m in ("bc-t", "bc-r", "bc-best")} <= verdicts
+
+
+def test_the_report_holds_both_tables_and_one_seed_claims_no_interval(tmp_path):
+    """``report.md`` quotes the statistics table as ``report.json`` holds it; a method
+    with one seed shows its IQM without an interval and no probability of improvement."""
+    _, records = _cell(np.random.default_rng(1))
+    records = [r for r in records if r["method"] != "bc-r" or r["seed"] == 0]
+    out = tmp_path / "sampled"
+    for r in records:
+        path = out / "runs" / r["method"] / r["task_set"] / r["quality"] / f"seed{r['seed']}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({**r, "datasets": {}}))
+    sampled.write_report(out, reps=50)
+    report = json.loads((out / "report.json").read_text())
+    assert report["statistics_table"] in (out / "report.md").read_text()
+    rows = {r["method"]: r for r in report["statistics"]}
+    assert rows["bc-r"]["seeds"] == 1 and rows["bc-r"]["sampled_iqm"][1] is None
+    assert "one seed: no interval" in report["statistics_table"]
+    # BC-best needs both behaviour clonings on a seed: it exists on seed 0 alone
+    assert rows["bc-best"]["seeds"] == 1 and rows["bc-best"]["sampled_hissd_over"] is None
+    assert rows["bc-t"]["sampled_verdict"] in {"HiSSD better", "HiSSD worse", "not separated"}

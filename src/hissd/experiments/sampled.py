@@ -17,6 +17,12 @@ the one with its checkpoint). Each run's result is written to
 pass goes on where it stopped; ``DIR/report.{json,md}`` and ``DIR/sampled.png`` are
 written from those records at the end (``--report-only``, with no ``RUNS``: from the
 committed records alone).
+
+The report also asks whether the two ways of playing order the methods alike: per (task
+set, quality), rliable's IQM of the per-run, per-task source win rates with 95 %
+stratified-bootstrap intervals, and the probability that a HiSSD run beats a run of each
+other method (BC-best as the paper defines it among them), both greedy and sampled, on
+the same runs (:mod:`hissd.experiments.statistics`).
 """
 
 from __future__ import annotations
@@ -35,8 +41,18 @@ from hissd.data.cards import DataLevel, data_levels
 from hissd.envs import get_task_set
 from hissd.errors import HissdError
 from hissd.experiments.plots import pyplot, save_figure
-from hissd.experiments.report import data_scores
-from hissd.experiments.tables import data_average
+from hissd.experiments.report import data_scores, with_bc_best
+from hissd.experiments.statistics import (
+    improvement_intervals,
+    iqm_intervals,
+    score_matrices,
+)
+from hissd.experiments.tables import (
+    data_average,
+    interval_cell,
+    interval_verdict,
+    probability_cell,
+)
 from hissd.io import atomic_write_text, provenance, write_json
 from hissd.progress import progress_bar
 from hissd.runs import CHECKPOINT, SUMMARY, RunResult, load_runs, read_json
@@ -167,6 +183,80 @@ def source_data_average(group: Sequence[dict], levels: dict[str, DataLevel] | No
     return data_average(scores, list(group[0]["datasets"]))
 
 
+PLAYS = ("greedy", "sampled")
+
+
+def as_runs(records: Sequence[dict], play: str) -> list[RunResult]:
+    """The records of one (task set, quality) as runs whose final scores are the source
+    tasks' win rates under ``play`` (``"greedy"``: the run's own final evaluation), so
+    that the reports' statistics and BC-best apply to them unchanged."""
+    return [RunResult(path=r["run"], method=r["method"], task_set=r["task_set"],
+                      quality=r["quality"], seed=int(r["seed"]),
+                      final={t: float(v["win_rate"]) for t, v in r[play].items()},
+                      best={}, best_step=None, updates=int(r.get("updates", 0)))
+            for r in records]  # fmt: skip
+
+
+def statistics(records: Sequence[dict], reps: int = 2_000) -> list[dict]:
+    """Per (task set, quality): each method's IQM of the per-run, per-task source win rates
+    (95 % stratified-bootstrap CI) and P(HiSSD > it) (95 % CI, on the seeds both have),
+    greedy and sampled, with BC-best (:func:`with_bc_best`, chosen per task under each
+    play) where BC-t and BC-r both ran. ``verdict``: what the seeds support of HiSSD's
+    place beside the method under each play (:func:`interval_verdict`)."""
+    cells: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        cells.setdefault((r["task_set"], r["quality"]), []).append(r)
+    out = []
+    for (set_name, quality), group in sorted(cells.items()):
+        task_set = get_task_set(set_name)
+        tasks = [t for t in task_set.source if all(t in r["sampled"] for r in group)]
+        per_play = {}
+        for play in PLAYS:
+            runs = with_bc_best(as_runs(group, play), task_set)
+            matrices = score_matrices(runs, tasks)
+            # P(HiSSD > m) with m as the baseline, as the grid report computes P(hissd >
+            # bc-best): the same bootstrap, so the greedy column is the report's number
+            hissd = {"hissd": matrices["hissd"]} if "hissd" in matrices else {}
+            over = {m: improvement_intervals({**hissd, m: x}, m, reps)["hissd"]
+                    for m, x in matrices.items() if hissd and m != "hissd"}  # fmt: skip
+            per_play[play] = (iqm_intervals(matrices, reps), over,
+                              {m: len(x.seeds) for m, x in matrices.items()})  # fmt: skip
+        for method in sorted(per_play["sampled"][0]):
+            row = {"task_set": set_name, "quality": quality, "method": method,
+                   "seeds": per_play["sampled"][2][method]}  # fmt: skip
+            for play in PLAYS:
+                iqm, over, _ = per_play[play]
+                row[f"{play}_iqm"] = iqm.get(method)
+                if method != "hissd" and "hissd" in iqm:
+                    row[f"{play}_hissd_over"] = over.get(method)
+                    row[f"{play}_verdict"] = interval_verdict(
+                        over.get(method), "HiSSD better", "HiSSD worse")
+            out.append(row)
+    return out
+
+
+def statistics_table(rows: Sequence[dict]) -> str:
+    """The Markdown table of :func:`statistics`' rows (the pages quote it as it is)."""
+    lines = ["| task set | data | method | seeds | greedy IQM [95% CI] | sampled IQM [95% CI] "
+             "| P(hissd > it) greedy | P(hissd > it) sampled |", "|---" * 8 + "|"]  # fmt: skip
+    for r in rows:
+        odds = ["-" if f"{p}_hissd_over" not in r else probability_cell(r[f"{p}_hissd_over"])
+                for p in PLAYS]  # fmt: skip
+        lines.append(f"| {r['task_set']} | {r['quality']} | {r['method']} | {r['seeds']} | "
+                     f"{interval_cell(r['greedy_iqm'])} | {interval_cell(r['sampled_iqm'])} | "
+                     f"{odds[0]} | {odds[1]} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+EXPLAINED_STATISTICS = (
+    "Source tasks, final policies, the same runs played both ways (rliable): the "
+    "interquartile mean of the per-run, per-task win rates in % with 95 % stratified-"
+    "bootstrap intervals (2000 replications), and the probability that a HiSSD run beats "
+    "a run of the method on a task, averaged over the source tasks, on the seeds both have "
+    "(its interval apart from 0.5 or not: what the seeds support). *bc-best*: per task the "
+    "better of BC-t and BC-r by its mean over the seeds, chosen under each way of playing."
+)
+
 EXPLAINED = (
     "Source tasks, final policies, win rate in %: each run's recorded (greedy) final "
     "evaluation and the same policy played again with each action sampled from it, at the "
@@ -177,8 +267,12 @@ EXPLAINED = (
 )
 
 
-def markdown(rows: Sequence[dict], title: str) -> str:
-    return f"# {title}\n\n{EXPLAINED}\n\n{table(rows)}"
+def markdown(rows: Sequence[dict], title: str, stats: Sequence[dict] = ()) -> str:
+    text = f"# {title}\n\n{EXPLAINED}\n\n{table(rows)}"
+    if stats:
+        text += (f"\n## Do both ways of playing order the methods alike?\n\n"
+                 f"{EXPLAINED_STATISTICS}\n\n{statistics_table(stats)}")  # fmt: skip
+    return text
 
 
 def table(rows: Sequence[dict]) -> str:
@@ -222,14 +316,17 @@ def plot(rows: Sequence[dict], path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def write_report(out: Path, data_cards: Sequence[str] = ()) -> list[Path]:
+def write_report(out: Path, data_cards: Sequence[str] = (), reps: int = 2_000) -> list[Path]:
     """``report.json``, ``report.md`` and ``sampled.png`` in ``out`` from its records."""
-    rows = summarise(read_records(out), data_levels(data_cards) if data_cards else None)
+    records = read_records(out)
+    rows = summarise(records, data_levels(data_cards) if data_cards else None)
+    stats = statistics(records, reps)
     title = "Greedy against sampled play, beside the data"
-    record = {"rows": rows, "table": table(rows), "data_cards": list(data_cards),
-              "provenance": provenance()}  # fmt: skip
+    record = {"rows": rows, "table": table(rows), "statistics": stats,
+              "statistics_table": statistics_table(stats), "reps": reps,
+              "data_cards": list(data_cards), "provenance": provenance()}  # fmt: skip
     return [write_json(out / "report.json", record),
-            atomic_write_text(out / "report.md", markdown(rows, title)),
+            atomic_write_text(out / "report.md", markdown(rows, title, stats)),
             plot(rows, out / "sampled.png")]  # fmt: skip
 
 
