@@ -10,7 +10,8 @@
 # goes on across sessions. Marine-Hard's seeds 0-2 of HiSSD, BC-t and ODIS at expert and
 # medium are results/small-marine-hard-independent/ (issue 34: same preset, data and
 # seeds): restored as finished, never trained again. At the end the main methods' runs
-# are played sampled too (results/sampled-play/TASK_SET/). --save: only the copy, while the
+# are played sampled too (results/sampled-play/TASK_SET/). --save: only the copy and the
+# sampled play of the runs finished since (pinned to CORE), while the
 # sweep runs in another process. Cost on this CPU (Marine-Hard, one run per core): HiSSD
 # 10-19 min, ODIS 5-8, UPDeT-m and BC-r/BC-t 3-8 per run.
 set -euo pipefail
@@ -22,18 +23,23 @@ sweep=runs/smac-grid/$task_set
 kept=results/smac-grid/$task_set
 saved=results/in-progress/smac-grid/$task_set
 save() { save_sweep "$sweep" "$kept" "$saved"; }
-if [[ ${4:-} == --save ]]; then save; exit 0; fi
+# the main methods' finished runs played again with sampled actions, beside their data
+# (results/sampled-play/TASK_SET/; only runs not yet played). Checkpoints stay in runs/,
+# on the machine that trained them, so a run is played in the session it finishes in:
+# at the end of the task set, and by every --save.
+play() {
+  [[ -n ${METHODS:-} ]] && return 0
+  "${pin[@]}" python -m hissd.experiments.sampled "$sweep" \
+    --out "results/sampled-play/$task_set" --data-cards results/datasets-independent || true
+}
+lane_options "$core"
+if [[ ${4:-} == --save ]]; then save; play; exit 0; fi
 mkdir -p "$kept"
 restore_sweep "$sweep" "$kept" "$saved"
 [[ $task_set == marine-hard ]] && restore_runs results/small-marine-hard-independent "$sweep"
-lane_options "$core"
 "${pin[@]}" hissd sweep --family independent --methods "${METHODS:-hissd,bc-t,bc-r,odis,updet-m}" \
   --task-sets "$task_set" --qualities expert,medium,medium-expert,medium-replay \
   --seeds "$seeds" --config small --results "$sweep" --no-report "${lanes[@]}" || true
 save
 "${pin[@]}" hissd report "$kept" --data-cards results/datasets-independent
-# the main methods' finished runs played again with sampled actions, beside their data
-# (results/sampled-play/TASK_SET/; only runs not yet played)
-[[ -z ${METHODS:-} ]] && "${pin[@]}" python -m hissd.experiments.sampled "$sweep" \
-  --out "results/sampled-play/$task_set" --data-cards results/datasets-independent
-true
+play

@@ -214,3 +214,21 @@ def test_the_report_holds_both_tables_and_one_seed_claims_no_interval(tmp_path):
     # BC-best needs both behaviour clonings on a seed: it exists on seed 0 alone
     assert rows["bc-best"]["seeds"] == 1 and rows["bc-best"]["sampled_hissd_over"] is None
     assert rows["bc-t"]["sampled_verdict"] in {"HiSSD better", "HiSSD worse", "not separated"}
+
+
+def test_a_pass_with_nothing_new_names_no_played_run_and_keeps_the_report(run, tmp_path,
+                                                                           capsys):  # fmt: skip
+    """Once a run is played, a later pass over a copy of it without its checkpoint (a
+    fresh clone's restored records) neither calls it missing nor rewrites the report."""
+    out = tmp_path / "sampled"
+    argv = ["--out", str(out)]
+    assert sampled.main([str(run.parents[3]), *argv]) == 0
+    report = (out / "report.json").read_bytes()
+    copy = tmp_path / "copy" / "bc-t" / "marine-hard" / "expert" / "seed3"
+    shutil.copytree(run, copy)
+    (copy / CHECKPOINT).unlink()
+    capsys.readouterr()
+    assert sampled.main([str(tmp_path / "copy"), *argv]) == 0
+    printed = capsys.readouterr()
+    assert "no checkpoint" not in printed.err and "no run left to play" in printed.out
+    assert (out / "report.json").read_bytes() == report

@@ -112,9 +112,11 @@ def playable_runs(runs_dirs: Sequence[Path], methods: Sequence[str] | None = Non
 def measure(runs_dirs: Sequence[Path], out: Path, methods: Sequence[str] | None = None,
             progress: bool = True) -> list[Path]:  # fmt: skip
     """Play every finished run under ``runs_dirs`` (:func:`playable_runs`) that has no
-    record in ``out`` yet; returns the records written. Runs without a checkpoint are
-    named in one line and left out (their seeds are missing from the report's rows)."""
+    record in ``out`` yet; returns the records written. Runs without a checkpoint and
+    without a record are named in one line and left out (their seeds are missing from the
+    report's rows): a run must be played where and while its checkpoint is kept."""
     runs, missing = playable_runs(runs_dirs, methods)
+    missing = [r for r in missing if not record_path(out, r).exists()]  # (played before)
     if missing:
         print(f"{len(missing)} runs have no checkpoint to play, left out: "
               + ", ".join(r.path for r in missing), file=sys.stderr)  # fmt: skip
@@ -349,7 +351,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if not args.report_only:
             methods = args.methods.split(",") if args.methods else None
-            measure([Path(r) for r in args.runs], out, methods)
+            played = measure([Path(r) for r in args.runs], out, methods)
+            if not played and (out / "report.json").exists():
+                print(f"{out}: no run left to play; its report stands")
+                return 0
         for path in write_report(out, args.data_cards):
             print(f"wrote {path}")
     except HissdError as why:
