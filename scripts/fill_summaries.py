@@ -35,7 +35,45 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = (ROOT / "README.md", ROOT / "docs" / "results.md")
-# marker name -> (the report, the keys of the Markdown in its JSON)
+# the order the MaMuJoCo pages name the methods in, and their names there
+METHOD_NAMES = {"bc": "BC", "td3-bc": "TD3-BC", "iql": "IQL", "hissd-mujoco": "HiSSD"}
+
+
+def own_controls(results: Path) -> str:
+    """Each finished run of ``results`` (``METHOD/TASK_SET/QUALITY/seedN``) as its own
+    control: its source / unseen average at its first evaluation (a long run's first is
+    at the small preset's last update, where it equals the small run's final one) and at
+    its last, and the range of its source average over every evaluation between, from its
+    ``evaluations.jsonl``."""
+    from hissd.envs import get_task_set
+    from hissd.runs import score
+
+    def average(evaluation: dict, tasks: tuple[str, ...]) -> float:
+        return sum(score(evaluation["tasks"][t]) for t in tasks) / len(tasks)
+
+    lines, steps = [], set()
+    for method, name in METHOD_NAMES.items():
+        for summary in sorted(results.glob(f"{method}/*/*/seed*/summary.json")):
+            run = summary.parent
+            task_set = get_task_set(json.loads(summary.read_text())["train_config"]["task_set"])
+            evaluations = [json.loads(line) for line in
+                           (run / "evaluations.jsonl").read_text().splitlines() if line]
+            both = [f"{average(e, task_set.source):,.0f} / {average(e, task_set.unseen):,.0f}"
+                    for e in (evaluations[0], evaluations[-1])]  # fmt: skip
+            source = [average(e, task_set.source) for e in evaluations]
+            steps.add((evaluations[0]["step"], evaluations[-1]["step"]))
+            lines.append(f"| {name}, {run.name.replace('seed', 'seed ')} | "
+                         f"{both[0]} | {both[1]} | "
+                         f"{min(source):,.0f}-{max(source):,.0f} |")  # fmt: skip
+    if len(steps) != 1:  # one header for all: the runs must share their first and last
+        raise ValueError(f"{results}: runs evaluated first and last at {sorted(steps)}")
+    first, last = (f"{step:,} updates" for step in steps.pop())
+    return "\n".join([f"| run | {first} | {last} | along the way (source) |",
+                      "|---|---|---|---|", *lines]) + "\n"  # fmt: skip
+
+
+# marker name -> (the report, the keys of the Markdown in its JSON, or a function
+# of the path that makes it)
 SUMMARIES = {
     "grid summary": (ROOT / "results/smac-grid/report.json", ("summary",)),
     "halfcheetah summary": (ROOT / "results/halfcheetah-small/report.json", ("summary",)),
@@ -53,43 +91,8 @@ SUMMARIES = {
                                       ("statistics_table",))
        for name in ("marine-easy", "marine-hard", "stalker-zealot")},
     # (a function of the directory, not a key of a report: made from the runs' own logs)
-    "halfcheetah long runs": (ROOT / "results/halfcheetah-long", lambda d: own_controls(d)),
+    "halfcheetah long runs": (ROOT / "results/halfcheetah-long", own_controls),
 }
-
-# the order the MaMuJoCo pages name the methods in, and their names there
-METHOD_NAMES = {"bc": "BC", "td3-bc": "TD3-BC", "iql": "IQL", "hissd-mujoco": "HiSSD"}
-
-
-def own_controls(results: Path) -> str:
-    """Each finished run of ``results`` (``METHOD/TASK_SET/QUALITY/seedN``) as its own
-    control: its source / unseen average at its first evaluation (a long run's first is
-    at the small preset's last update, where it equals the small run's final one) and at
-    its last, and the range of its source average over every evaluation between, from its
-    ``evaluations.jsonl``."""
-    from hissd.envs import get_task_set
-    from hissd.runs import score
-
-    lines, steps = [], set()
-    for method, name in METHOD_NAMES.items():
-        for summary in sorted(results.glob(f"{method}/*/*/seed*/summary.json")):
-            run = summary.parent
-            task_set = get_task_set(json.loads(summary.read_text())["train_config"]["task_set"])
-            evaluations = [json.loads(line) for line in
-                           (run / "evaluations.jsonl").read_text().splitlines() if line]
-            average = lambda e, tasks: sum(score(e["tasks"][t]) for t in tasks) / len(tasks)
-            both = [f"{average(e, task_set.source):,.0f} / {average(e, task_set.unseen):,.0f}"
-                    for e in (evaluations[0], evaluations[-1])]  # fmt: skip
-            source = [average(e, task_set.source) for e in evaluations]
-            steps.add((evaluations[0]["step"], evaluations[-1]["step"]))
-            lines.append(f"| {name}, {run.name.replace('seed', 'seed ')} | "
-                         f"{both[0]} | {both[1]} | "
-                         f"{min(source):,.0f}-{max(source):,.0f} |")  # fmt: skip
-    if len(steps) != 1:  # one header for all: the runs must share their first and last
-        raise ValueError(f"{results}: runs evaluated first and last at {sorted(steps)}")
-    first, last = (f"{step:,} updates" for step in steps.pop())
-    return "\n".join([f"| run | {first} | {last} | along the way (source) |",
-                      "|---|---|---|---|", *lines]) + "\n"  # fmt: skip
-
 
 def markdown(report: Path, keys) -> str:
     """The Markdown at ``keys`` of a report's JSON (or ``keys(report)``, a function)."""
