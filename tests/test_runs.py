@@ -6,7 +6,15 @@ import pytest
 
 from hissd.data import DatasetNotFoundError, dataset_path, load_source_datasets
 from hissd.errors import HissdError
-from hissd.runs import append_jsonl, read_jsonl, truncate_logs
+from hissd.runs import (
+    CHECKPOINT,
+    append_jsonl,
+    checkpoint_record_path,
+    last_step,
+    read_jsonl,
+    resume_step,
+    truncate_logs,
+)
 
 
 def test_a_log_cut_mid_line_reads_up_to_the_cut(tmp_path):
@@ -33,6 +41,20 @@ def test_truncate_keeps_the_lines_up_to_the_checkpoint(tmp_path):
     lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(line)["update"] for line in lines] == [1, 2, 3]
     assert read_jsonl(tmp_path / "evaluations.jsonl")[-1] == {"update": 3}
+
+
+def test_a_killed_run_resumes_from_its_checkpoint_not_its_last_log_line(tmp_path):
+    """A sweep's progress bar starts a resumed run at its checkpoint (60,000), not at the
+    updates the killed run logged after it (61,500), which the resume redoes."""
+    assert resume_step(tmp_path) == 0
+    for step in range(59_000, 62_000, 500):
+        append_jsonl(tmp_path / "metrics.jsonl", {"step": step})
+    assert resume_step(tmp_path) == 0  # logs alone: nothing to resume from
+    (tmp_path / CHECKPOINT).write_bytes(b"")
+    checkpoint_record_path(tmp_path).write_text(json.dumps({"step": 60_000}))
+    assert (last_step(tmp_path), resume_step(tmp_path)) == (61_500, 60_000)
+    checkpoint_record_path(tmp_path).write_text('{"step": ')  # cut while written
+    assert resume_step(tmp_path) == 0
 
 
 def test_a_missing_source_dataset_names_the_file_and_the_command(tmp_path):

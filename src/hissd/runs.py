@@ -249,6 +249,19 @@ def run_status(run_dir: Path) -> str:
     return "pending"
 
 
+def resume_step(run_dir: Path) -> int:
+    """The update a run goes on from: its checkpoint's step (0 without a checkpoint, or
+    with an unreadable record). Its logs may run past it (the updates a killed run made
+    after its last checkpoint), and are cut back to it when it resumes."""
+    run_dir = Path(run_dir)
+    if not (run_dir / CHECKPOINT).exists():
+        return 0
+    try:
+        return int(read_checkpoint_record(run_dir)["step"])
+    except (HissdError, KeyError, TypeError, ValueError):
+        return 0
+
+
 def last_step(run_dir: Path) -> int:
     """The last logged update of a run (0 before its first log line)."""
     try:

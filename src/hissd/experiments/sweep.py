@@ -48,6 +48,7 @@ from hissd.runs import (
     last_step,
     read_checkpoint_record,
     read_json,
+    resume_step,
     run_status,
 )
 from hissd.training import config_defaults
@@ -317,7 +318,8 @@ def run_sweep(
                 if status == "running" and spec.name not in run_bars:
                     run_bars[spec.name] = bar.add_task(
                         f"  {spec.name}", total=updates[spec.name],
-                        completed=last_step(results / spec.name), unit="updates",
+                        # where it resumes: logs past its checkpoint are about to be cut
+                        completed=resume_step(results / spec.name), unit="updates",
                     )  # fmt: skip
                 if status in ("finished", "failed"):
                     if spec.name in run_bars:
