@@ -11,7 +11,7 @@ import pytest
 from hissd.behavior.agents import MatAgent
 from hissd.behavior.ppo import train
 from hissd.behavior.ppo_config import PPOConfig, agent_for
-from hissd.behavior.ppo_update import gae, init_state, make_train
+from hissd.behavior.ppo_update import _fresh_state, gae, init_state, make_train
 from hissd.envs import SmaxTask, observation_tokens, state_tokens
 from hissd.envs.tokens import pad_avail_actions
 from hissd.errors import HissdError
@@ -52,6 +52,22 @@ def test_environments_restart_inside_a_chunk():
     assert int(metrics["episodes"][0]) > config.num_envs
     assert not bool(state.transition.done.any())
     assert int(state.env_steps) == config.num_envs * 64
+
+
+def test_the_first_state_compiled_in_one_program_equals_the_op_by_op_one():
+    """init_state compiles the fresh state as one program (kept by the compilation cache,
+    so a restarted run does not compile ~200 small ones again); the state, every
+    parameter, optimiser moment and reset environment, is the op-by-op one bit for bit."""
+    config = PPOConfig(map="3m", agent="mappo", seed=3, **TINY)
+    task = SmaxTask("3m")
+    agent = agent_for(config)
+    compiled = init_state(config, task, agent)
+    op_by_op = _fresh_state(config, task, agent, jax.random.PRNGKey(3))
+    leaves = jax.tree.leaves(compiled)
+    assert jax.tree.structure(compiled) == jax.tree.structure(op_by_op)
+    for a, b in zip(leaves, jax.tree.leaves(op_by_op), strict=True):
+        assert (a.dtype, a.weak_type) == (b.dtype, b.weak_type)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def _signature(tree):

@@ -53,8 +53,24 @@ def _where_done(done: jax.Array, new: Any, old: Any) -> Any:
 
 
 def init_state(config: PPOConfig, task: SmaxTask, agent: ActorCritic) -> LearnerState:
-    """Fresh parameters (or ``init_from``'s), optimiser and ``N`` reset environments."""
-    key = jax.random.PRNGKey(config.seed)
+    """Fresh parameters (or ``init_from``'s), optimiser and ``N`` reset environments.
+
+    The fresh state is one compiled program, which the persistent compilation cache keeps
+    between processes. Run op by op, SMAX's reset and the initialisers were ~200 small
+    programs, each too brief for the cache, compiled again at every start of a run (9 s of
+    a tiny run's 22 s, and of each restart of a killed one); the state is the same bit for
+    bit (tests/behavior/test_ppo.py)."""
+    state = jax.jit(lambda key: _fresh_state(config, task, agent, key))(
+        jax.random.PRNGKey(config.seed))
+    if config.init_from:
+        params = load_params(config.init_from, state.params)
+        opt_state = jax.jit(_optimizer(config).init)(params)
+        state = state.replace(params=params, opt_state=opt_state)
+    return state
+
+
+def _fresh_state(config: PPOConfig, task: SmaxTask, agent: ActorCritic,
+                 key: jax.Array) -> LearnerState:  # fmt: skip
     key, init_key, reset_key = jax.random.split(key, 3)
     layout = task.layout()
     env_state, transition = jax.vmap(task.reset)(jax.random.split(reset_key, config.num_envs))
@@ -65,8 +81,6 @@ def init_state(config: PPOConfig, task: SmaxTask, agent: ActorCritic) -> Learner
     tokens = observation_tokens(layout, transition.obs[0], jnp.full((k,), -1))
     states = state_tokens(layout, transition.world_state[0])
     params = agent.init(init_key, tokens, states)
-    if config.init_from:
-        params = load_params(config.init_from, params)
     return LearnerState(
         params=params,
         opt_state=_optimizer(config).init(params),
