@@ -23,6 +23,7 @@ from hissd.mamujoco.sac_config import SACConfig, config_from_record
 from hissd.mamujoco.sac_networks import policy_for, squashed_sample
 from hissd.mamujoco.sac_update import (
     TaskGeometry,
+    _fresh_networks,
     actor_loss,
     critic_loss,
     init_state,
@@ -65,6 +66,24 @@ def test_joint_log_density_sums_the_enabled_agents_only():
     # whatever the disabled agent's Gaussian, the joint density does not move
     _, other = squashed_sample(mean.at[0, 1].set(-3.0), log_std.at[0, 1].set(-4.0), key, active)
     assert float(other[0]) == float(log_prob[0])
+
+
+def test_the_first_networks_compiled_in_one_program_equal_the_op_by_op_ones():
+    """init_state initialises the networks in one compiled program (kept by the
+    compilation cache between a killed run and its restart); they are the op-by-op ones
+    bit for bit, and the target critic is a copy in buffers of its own (the update call
+    donates the state)."""
+    spec = get_mujoco_task(TINY.task)
+    config = dataclasses.replace(TINY, seed=5)
+    state = init_state(config, TaskGeometry.of(spec))
+    key, actor, critic = _fresh_networks(config, spec, jax.random.PRNGKey(5))
+    for compiled, op_by_op in ((state.key, key), (state.actor, actor), (state.critic, critic),
+                               (state.target_critic, critic)):  # fmt: skip
+        for a, b in zip(jax.tree.leaves(compiled), jax.tree.leaves(op_by_op), strict=True):
+            assert (a.dtype, a.weak_type) == (b.dtype, b.weak_type)
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    pointers = lambda tree: {x.unsafe_buffer_pointer() for x in jax.tree.leaves(tree)}
+    assert not pointers(state.critic) & pointers(state.target_critic)
 
 
 @pytest.mark.parametrize("actor", ["decentralised", "centralised"])

@@ -83,13 +83,14 @@ def _optimizer(config: SACConfig) -> optax.GradientTransformation:
 
 
 def init_state(config: SACConfig, geometry: TaskGeometry) -> LearnerState:
+    """Fresh networks (or ``init_from``'s), optimisers and an empty replay buffer. The
+    networks are initialised in one compiled program, which the compilation cache keeps
+    between processes (op by op they were ~70 programs too brief for the cache, 2.7 s of
+    every start), the same bit for bit (tests/behavior/test_sac.py)."""
     spec = geometry.spec
-    key = jax.random.PRNGKey(config.seed)
-    key, actor_key, critic_key = jax.random.split(key, 3)
-    features = jnp.zeros((1, spec.num_agents * spec.feature_size))
+    key, actor, critic = jax.jit(lambda k: _fresh_networks(config, spec, k))(
+        jax.random.PRNGKey(config.seed))
     actions = jnp.zeros((1, spec.num_agents * spec.action_dim))
-    actor = actor_for(config, spec).init(actor_key, features)
-    critic = TwinCritic(config.hidden).init(critic_key, features, actions)
     if config.init_from:
         actor, critic = load_actor_critic(config.init_from, actor, critic)
     log_alpha = jnp.log(jnp.float32(config.initial_alpha))
@@ -101,6 +102,16 @@ def init_state(config: SACConfig, geometry: TaskGeometry) -> LearnerState:
     target = jax.tree.map(jnp.copy, critic)
     return LearnerState(actor, critic, target, log_alpha, opt.init(actor), opt.init(critic),
                         opt.init(log_alpha), replay, key, jnp.int32(0), jnp.int32(0))  # fmt: skip
+
+
+def _fresh_networks(config: SACConfig, spec: MujocoTaskSpec, key: jax.Array) -> tuple:
+    """``(key, actor, critic)``: the learner's key and the networks' first parameters."""
+    key, actor_key, critic_key = jax.random.split(key, 3)
+    features = jnp.zeros((1, spec.num_agents * spec.feature_size))
+    actions = jnp.zeros((1, spec.num_agents * spec.action_dim))
+    actor = actor_for(config, spec).init(actor_key, features)
+    critic = TwinCritic(config.hidden).init(critic_key, features, actions)
+    return key, actor, critic
 
 
 # ---------------------------------------------------------------------------------- losses
