@@ -19,6 +19,8 @@ records give (tests/test_docs.py checks them character for character):
   and sampled, from the same report;
 - `<!-- halfcheetah long runs -->`: each long run as its own control (its first and last
   evaluation), from the runs' `evaluations.jsonl` in `results/halfcheetah-long/`.
+- `<!-- halfcheetah width so far -->`: each width-256 run at its last evaluation (finished
+  or under way) beside the width-128 runs at the same update and at their end.
 
     python scripts/fill_summaries.py
 
@@ -72,6 +74,50 @@ def own_controls(results: Path) -> str:
                       "|---|---|---|---|", *lines]) + "\n"  # fmt: skip
 
 
+def width_so_far(results: Path) -> str:
+    """Each width-256 run of ``results/halfcheetah-long-wide`` (finished) or of
+    ``results/in-progress/halfcheetah-long-wide`` (under way, its logs so far) at its last
+    evaluation, beside every width-128 run of the same method in
+    ``results/halfcheetah-long`` at the same update and at its own last: source / unseen
+    averages from the runs' ``evaluations.jsonl``."""
+    from hissd.envs import get_task_set
+    from hissd.runs import score
+
+    def evaluations(run: Path) -> dict[int, dict]:
+        lines = (run / "evaluations.jsonl").read_text().splitlines()
+        return {e["step"]: e for e in map(json.loads, filter(None, lines))}
+
+    def both(evaluation: dict, task_set) -> str:
+        return " / ".join(
+            f"{sum(score(evaluation['tasks'][t]) for t in tasks) / len(tasks):,.0f}"
+            for tasks in (task_set.source, task_set.unseen))
+
+    wide = {}  # a finished run's records win over its in-progress copy
+    for root in (results / "in-progress/halfcheetah-long-wide", results / "halfcheetah-long-wide"):
+        for log in root.glob("*/*/*/seed*/evaluations.jsonl"):
+            wide[log.parent.relative_to(root)] = log.parent
+    lines = []
+    for method, name in METHOD_NAMES.items():
+        for key in sorted(k for k in wide if k.parts[0] == method):
+            run = wide[key]
+            task_set = get_task_set(json.loads((run / "config.json").read_text())
+                                    ["train_config"]["task_set"])  # fmt: skip
+            curve = evaluations(run)
+            step = max(curve)
+            narrow = [evaluations(r) for r in
+                      sorted((results / "halfcheetah-long" / key).parent.glob("seed*"))]
+            at_step = "; ".join(both(c[step], task_set) for c in narrow if step in c)
+            at_end = "; ".join(f"{both(c[max(c)], task_set)} ({max(c):,})" for c in narrow)
+            state = "finished" if (run / "summary.json").exists() else "under way"
+            lines.append(f"| {name}, {key.name.replace('seed', 'seed ')} ({state}) | "
+                         f"{step:,} | {both(curve[step], task_set)} | {at_step or '-'} | "
+                         f"{at_end or '-'} |")  # fmt: skip
+    return "\n".join([
+        "| width-256 run | its last evaluation (updates) | width 256, source / unseen | width 128, each "
+        "seed, at the same update | width 128, each seed, at its end (updates) |",
+        "|---|---|---|---|---|", *lines]) + "\n"  # fmt: skip
+
+
 # marker name -> (the report, the keys of the Markdown in its JSON, or a function
 # of the path that makes it)
 SUMMARIES = {
@@ -92,6 +138,7 @@ SUMMARIES = {
        for name in ("marine-easy", "marine-hard", "stalker-zealot")},
     # (a function of the directory, not a key of a report: made from the runs' own logs)
     "halfcheetah long runs": (ROOT / "results/halfcheetah-long", own_controls),
+    "halfcheetah width so far": (ROOT / "results", width_so_far),
 }
 
 def markdown(report: Path, keys) -> str:
