@@ -54,11 +54,13 @@ def test_environments_restart_inside_a_chunk():
     assert int(state.env_steps) == config.num_envs * 64
 
 
-def test_the_first_state_compiled_in_one_program_equals_the_op_by_op_one():
+@pytest.mark.parametrize("agent", ["mappo", "mat"])
+def test_the_first_state_compiled_in_one_program_equals_the_op_by_op_one(agent):
     """init_state compiles the fresh state as one program (kept by the compilation cache,
     so a restarted run does not compile ~200 small ones again); the state, every
-    parameter, optimiser moment and reset environment, is the op-by-op one bit for bit."""
-    config = PPOConfig(map="3m", agent="mappo", seed=3, **TINY)
+    parameter, optimiser moment and reset environment, is the op-by-op one bit for bit
+    (MAT's start token too, whose draw XLA would otherwise fold into its scale)."""
+    config = PPOConfig(map="3m", agent=agent, seed=3, **TINY)
     task = SmaxTask("3m")
     agent = agent_for(config)
     compiled = init_state(config, task, agent)

@@ -23,6 +23,7 @@ works for any number of enemies. Nothing here steps an environment or learns.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import flax.linen as nn
@@ -201,6 +202,18 @@ class _Block(nn.Module):
         return x + nn.Dense(self.hidden)(h)
 
 
+def _normal_apart(stddev: float) -> Callable:
+    """``nn.initializers.normal(stddev)`` whose draw is kept apart from the scaling: in one
+    compiled program XLA would fold the draw's own constant into ``stddev`` (one rounding
+    fewer), so a state initialised in one program (``ppo_update.init_state``) would differ
+    in the last bit from the op-by-op one every earlier policy started from."""
+
+    def init(key: jax.Array, shape: tuple[int, ...], dtype: Any = jnp.float32) -> jax.Array:
+        return jax.lax.optimization_barrier(jax.random.normal(key, shape, dtype)) * stddev
+
+    return init
+
+
 class MatNetwork(nn.Module):
     """MAT over entity tokens: ``encode`` (values) and ``decode`` (logits given actions)."""
 
@@ -214,7 +227,7 @@ class MatNetwork(nn.Module):
         self.encoder = [_Block(self.hidden, self.heads) for _ in range(self.blocks)]
         self.value_head = nn.Sequential([nn.LayerNorm(), nn.Dense(self.hidden), nn.relu,
                                          nn.Dense(1)])  # fmt: skip
-        self.start = self.param("start", nn.initializers.normal(0.02), (self.hidden,))
+        self.start = self.param("start", _normal_apart(0.02), (self.hidden,))
         self.action_kind = nn.Dense(self.hidden)
         self.action_target = nn.Dense(self.hidden, use_bias=False)
         self.self_attention = [_Block(self.hidden, self.heads) for _ in range(self.blocks)]
