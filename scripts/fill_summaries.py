@@ -113,8 +113,9 @@ def width_so_far(results: Path) -> str:
                          f"{step:,} | {both(curve[step], task_set)} | {at_step or '-'} | "
                          f"{at_end or '-'} |")  # fmt: skip
     return "\n".join([
-        "| width-256 run | its last evaluation (updates) | width 256, source / unseen | width 128, each "
-        "seed, at the same update | width 128, each seed, at its end (updates) |",
+        "| width-256 run | its last evaluation (updates) | width 256, source / unseen "
+        "| width 128, each seed, at the same update "
+        "| width 128, each seed, at its end (updates) |",
         "|---|---|---|---|---|", *lines]) + "\n"  # fmt: skip
 
 

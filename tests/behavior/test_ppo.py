@@ -54,13 +54,13 @@ def test_environments_restart_inside_a_chunk():
     assert int(state.env_steps) == config.num_envs * 64
 
 
-@pytest.mark.parametrize("agent", ["mappo", "mat"])
-def test_the_first_state_compiled_in_one_program_equals_the_op_by_op_one(agent):
+@pytest.mark.parametrize("agent_name", ["mappo", "mat"])
+def test_the_first_state_compiled_in_one_program_equals_the_op_by_op_one(agent_name):
     """init_state compiles the fresh state as one program (kept by the compilation cache,
     so a restarted run does not compile ~200 small ones again); the state, every
     parameter, optimiser moment and reset environment, is the op-by-op one bit for bit
     (MAT's start token too, whose draw XLA would otherwise fold into its scale)."""
-    config = PPOConfig(map="3m", agent=agent, seed=3, **TINY)
+    config = PPOConfig(map="3m", agent=agent_name, seed=3, **TINY)
     task = SmaxTask("3m")
     agent = agent_for(config)
     compiled = init_state(config, task, agent)
