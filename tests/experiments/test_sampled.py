@@ -211,6 +211,9 @@ def test_the_report_holds_both_tables_and_one_seed_claims_no_interval(tmp_path):
     rows = {r["method"]: r for r in report["statistics"]}
     assert rows["bc-r"]["seeds"] == 1 and rows["bc-r"]["sampled_iqm"][1] is None
     assert "one seed: no interval" in report["statistics_table"]
+    # the per-run table: a row of one seed shows its value, no spread of zero
+    row = next(line for line in report["table"].splitlines() if "| bc-r | 1 |" in line)
+    assert "±" not in row and "[" not in row
     # BC-best needs both behaviour clonings on a seed: it exists on seed 0 alone
     assert rows["bc-best"]["seeds"] == 1 and rows["bc-best"]["sampled_hissd_over"] is None
     assert rows["bc-t"]["sampled_verdict"] in {"HiSSD better", "HiSSD worse", "not separated"}

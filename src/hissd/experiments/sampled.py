@@ -262,10 +262,11 @@ EXPLAINED_STATISTICS = (
 EXPLAINED = (
     "Source tasks, final policies, win rate in %: each run's recorded (greedy) final "
     "evaluation and the same policy played again with each action sampled from it, at the "
-    "run's evaluation seed and episode count; mean ± std over the seeds. *sampled - "
-    "greedy*: the per-run difference, mean [min, max]; *runs higher*: the runs whose "
-    "sampled play won more; *the data itself*: the training episodes' own source average "
-    "(played by the behaviour policies with sampled actions), from the dataset cards."
+    "run's evaluation seed and episode count; mean ± std over the seeds (a row of one "
+    "seed: its value). *sampled - greedy*: the per-run difference, mean [min, max]; *runs "
+    "higher*: the runs whose sampled play won more; *the data itself*: the training "
+    "episodes' own source average (played by the behaviour policies with sampled actions), "
+    "from the dataset cards."
 )
 
 
@@ -281,15 +282,17 @@ def table(rows: Sequence[dict]) -> str:
     """The Markdown table of :func:`summarise`'s rows (the pages quote it as it is)."""
     lines = ["| task set | data | method | seeds | greedy | sampled | sampled - greedy | "
              "runs higher | the data itself |", "|---" * 9 + "|"]  # fmt: skip
+    def spread(mean: float, std: float, one: bool) -> str:
+        return f"{mean:.1f}" if one else f"{mean:.1f} ± {std:.1f}"
+
     for r in rows:
-        d = r["difference"]
+        d, one = r["difference"], len(r["seeds"]) == 1  # one seed: no spread to show
         data = "-" if r["data"] is None else f"{r['data']:.1f}"
         lines.append(
             f"| {r['task_set']} | {r['quality']} | {r['method']} | {len(r['seeds'])} | "
-            f"{r['greedy'][0]:.1f} ± {r['greedy'][1]:.1f} | "
-            f"{r['sampled'][0]:.1f} ± {r['sampled'][1]:.1f} | "
-            f"{d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] | "
-            f"{r['sampled_higher']} of {len(r['seeds'])} | {data} |")  # fmt: skip
+            f"{spread(*r['greedy'], one)} | {spread(*r['sampled'], one)} | "
+            + (f"{d[0]:+.1f} | " if one else f"{d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] | ")
+            + f"{r['sampled_higher']} of {len(r['seeds'])} | {data} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
