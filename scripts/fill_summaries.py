@@ -41,6 +41,27 @@ PAGES = (ROOT / "README.md", ROOT / "docs" / "results.md")
 METHOD_NAMES = {"bc": "BC", "td3-bc": "TD3-BC", "iql": "IQL", "hissd-mujoco": "HiSSD"}
 
 
+def _average(evaluation: dict, tasks: tuple[str, ...]) -> float:
+    """A logged evaluation's mean score (win rate or return) over ``tasks``."""
+    from hissd.runs import score
+
+    return sum(score(evaluation["tasks"][t]) for t in tasks) / len(tasks)
+
+
+def _source_unseen(evaluation: dict, task_set) -> str:
+    """``"SOURCE / UNSEEN"``: an evaluation's averages over the task set's two splits."""
+    return " / ".join(f"{_average(evaluation, tasks):,.0f}"
+                      for tasks in (task_set.source, task_set.unseen))  # fmt: skip
+
+
+def _evaluations(run: Path) -> list[dict]:
+    """A run's logged evaluations (``hissd.runs.read_jsonl``: an in-progress copy's last
+    line may have been cut while it was written)."""
+    from hissd.runs import EVALUATIONS, read_jsonl
+
+    return read_jsonl(run / EVALUATIONS)
+
+
 def own_controls(results: Path) -> str:
     """Each finished run of ``results`` (``METHOD/TASK_SET/QUALITY/seedN``) as its own
     control: its source / unseen average at its first evaluation (a long run's first is
@@ -48,21 +69,15 @@ def own_controls(results: Path) -> str:
     its last, and the range of its source average over every evaluation between, from its
     ``evaluations.jsonl``."""
     from hissd.envs import get_task_set
-    from hissd.runs import score
-
-    def average(evaluation: dict, tasks: tuple[str, ...]) -> float:
-        return sum(score(evaluation["tasks"][t]) for t in tasks) / len(tasks)
 
     lines, steps = [], set()
     for method, name in METHOD_NAMES.items():
         for summary in sorted(results.glob(f"{method}/*/*/seed*/summary.json")):
             run = summary.parent
             task_set = get_task_set(json.loads(summary.read_text())["train_config"]["task_set"])
-            evaluations = [json.loads(line) for line in
-                           (run / "evaluations.jsonl").read_text().splitlines() if line]
-            both = [f"{average(e, task_set.source):,.0f} / {average(e, task_set.unseen):,.0f}"
-                    for e in (evaluations[0], evaluations[-1])]  # fmt: skip
-            source = [average(e, task_set.source) for e in evaluations]
+            evaluations = _evaluations(run)
+            both = [_source_unseen(e, task_set) for e in (evaluations[0], evaluations[-1])]
+            source = [_average(e, task_set.source) for e in evaluations]
             steps.add((evaluations[0]["step"], evaluations[-1]["step"]))
             lines.append(f"| {name}, {run.name.replace('seed', 'seed ')} | "
                          f"{both[0]} | {both[1]} | "
@@ -81,16 +96,9 @@ def width_so_far(results: Path) -> str:
     ``results/halfcheetah-long`` at the same update and at its own last: source / unseen
     averages from the runs' ``evaluations.jsonl``."""
     from hissd.envs import get_task_set
-    from hissd.runs import score
 
     def evaluations(run: Path) -> dict[int, dict]:
-        lines = (run / "evaluations.jsonl").read_text().splitlines()
-        return {e["step"]: e for e in map(json.loads, filter(None, lines))}
-
-    def both(evaluation: dict, task_set) -> str:
-        return " / ".join(
-            f"{sum(score(evaluation['tasks'][t]) for t in tasks) / len(tasks):,.0f}"
-            for tasks in (task_set.source, task_set.unseen))
+        return {e["step"]: e for e in _evaluations(run)}
 
     wide = {}  # a finished run's records win over its in-progress copy
     for root in (results / "in-progress/halfcheetah-long-wide", results / "halfcheetah-long-wide"):
@@ -106,12 +114,13 @@ def width_so_far(results: Path) -> str:
             step = max(curve)
             narrow = [evaluations(r) for r in
                       sorted((results / "halfcheetah-long" / key).parent.glob("seed*"))]
-            at_step = "; ".join(both(c[step], task_set) for c in narrow if step in c)
-            at_end = "; ".join(f"{both(c[max(c)], task_set)} ({max(c):,})" for c in narrow)
+            at_step = "; ".join(_source_unseen(c[step], task_set) for c in narrow if step in c)
+            at_end = "; ".join(f"{_source_unseen(c[max(c)], task_set)} ({max(c):,})"
+                               for c in narrow)  # fmt: skip
             state = "finished" if (run / "summary.json").exists() else "under way"
             lines.append(f"| {name}, {key.name.replace('seed', 'seed ')} ({state}) | "
-                         f"{step:,} | {both(curve[step], task_set)} | {at_step or '-'} | "
-                         f"{at_end or '-'} |")  # fmt: skip
+                         f"{step:,} | {_source_unseen(curve[step], task_set)} | "
+                         f"{at_step or '-'} | {at_end or '-'} |")  # fmt: skip
     return "\n".join([
         "| width-256 run | its last evaluation (updates) | width 256, source / unseen "
         "| width 128, each seed, at the same update "
