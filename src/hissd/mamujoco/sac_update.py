@@ -90,12 +90,11 @@ def init_state(config: SACConfig, geometry: TaskGeometry) -> LearnerState:
     spec = geometry.spec
     key, actor, critic = jax.jit(lambda k: _fresh_networks(config, spec, k))(
         jax.random.PRNGKey(config.seed))
-    actions = jnp.zeros((1, spec.num_agents * spec.action_dim))
     if config.init_from:
         actor, critic = load_actor_critic(config.init_from, actor, critic)
     log_alpha = jnp.log(jnp.float32(config.initial_alpha))
     opt = _optimizer(config)
-    c, s, a = config.buffer_size, spec.state_size, actions.shape[-1]
+    c, s, a = config.buffer_size, spec.state_size, spec.num_agents * spec.action_dim
     replay = Replay(jnp.zeros((c, s)), jnp.zeros((c, a)), jnp.zeros(c), jnp.zeros((c, s)),
                     jnp.zeros(c), jnp.int32(0), jnp.int32(0))  # fmt: skip
     # the target starts as a copy (its own buffers: the update call donates the state)
