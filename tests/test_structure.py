@@ -37,6 +37,8 @@ LAZY_IMPORTS = {
     "sc2.py": "the optional [smac] extra (StarCraft II)",
     "experiments/lanes.py": "the optional Ray cluster",
     "io.py": "resource is POSIX-only",
+    "behavior/summary.py": "pyplot takes 0.5 s to import and every `hissd train` start loads "
+                           "this module (the MaMuJoCo benchmark's behaviour export)",
     "mamujoco/env.py": "gymnasium-robotics prints a notice when imported; MuJoCo loads "
                         "with the first environment",
 }

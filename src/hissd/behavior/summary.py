@@ -6,8 +6,6 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-import matplotlib
-import matplotlib.pyplot as plt
 import numpy as np
 
 from hissd.behavior.families import FAMILIES, initialisation_of, is_from_scratch
@@ -26,7 +24,13 @@ def _sparkline(curve: list[dict], points: int = 8) -> str:
 
 def plot_curve(meta: dict, path: Path) -> None:
     """``curve.png``: sampled (and greedy) win rate against environment steps."""
+    # imported here: this module is on the path of every `hissd train` start (through the
+    # MaMuJoCo benchmark's export), which plots nothing, and pyplot costs ~0.6 s to import
+    import matplotlib
+
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     curve = meta["curve"]
     returns = meta.get("metric") == "return"  # a MaMuJoCo run (hissd.mamujoco.export)
     metric = "return" if returns else "win_rate"
