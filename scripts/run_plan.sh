@@ -7,7 +7,13 @@
 #   nohup scripts/run_plan.sh halfcheetah 1 >> runs/plan_halfcheetah.log 2>&1 &
 # smac: Marine-Easy (3 seeds), Stalker-Zealot (3 seeds), HiSSD's five ablations at every
 # Marine-Hard quality (3 seeds), the sensitivity studies. halfcheetah: the 200,000-update
-# runs (2 seeds), then the width-256 baselines (1 seed).
+# runs (2 seeds), then the width-256 baselines (1 seed), then the sensitivity studies
+# beside the smac lane's later steps. Both lanes may reach the sensitivity studies: each
+# of its settings is one sweep, whose directory lock refuses the second lane, which goes
+# on to the next setting (and restores no checkpoint older than a running one's), so
+# every setting is trained once, by whichever lane reaches it first. Two HiSSD runs fit
+# side by side in 24 GB: the grid's recorded peaks are 4.5-11.4 GB a run (Marine-Hard
+# medium-expert the largest; its expert data, the sensitivity studies', 5.8-8.5).
 #   scripts/run_plan.sh LANE CORE --save
 # copies every step's finished records into results/ and its unfinished runs' last
 # checkpoints into results/in-progress/ while the lane runs (then commit them).
@@ -30,6 +36,7 @@ case $lane in
     step scripts/run_smac_sensitivity.sh ;;
   halfcheetah)
     step scripts/run_halfcheetah_long.sh narrow
-    step scripts/run_halfcheetah_long.sh wide ;;
+    step scripts/run_halfcheetah_long.sh wide
+    step scripts/run_smac_sensitivity.sh ;;
   *) echo "$0: expected smac or halfcheetah, got '$lane'" >&2; exit 2 ;;
 esac
