@@ -1,8 +1,9 @@
 """Structural checks of ``src/hissd`` that anyone can run: no import circle (counting the
 imports inside functions, which hide one), imports at the top of modules (except where a
 written reason says otherwise), no source file over 500 lines (a shrinking list of known
-exceptions, each no longer than it was), and no test of which benchmark a task set belongs
-to outside the benchmark packages."""
+exceptions, each no longer than it was), no test of which benchmark a task set belongs
+to outside the benchmark packages, and no plotting or statistics package loaded by a
+training process."""
 
 from __future__ import annotations
 
@@ -186,3 +187,55 @@ def test_the_branch_pattern_catches_the_usual_spellings():
         assert BRANCH.search(line), line
     assert not BRANCH.search('benchmark = "smax"')
     assert not BRANCH.search("return src.kind in accepts[dst.kind]")  # numpy's dtype kinds
+
+
+def _loaded_at_import(roots: list[str]) -> set[str]:
+    """Every module that importing ``roots`` (package modules) runs, by the imports at
+    module level (not inside functions, not under ``if TYPE_CHECKING:``), with the
+    packages each dotted name lies in; third-party ones by their top-level name."""
+    modules = _sources()
+    loaded: set[str] = set()
+    pending = list(roots)
+
+    def names_in(tree: ast.AST):
+        for node in ast.iter_child_nodes(tree):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda):
+                continue
+            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+                yield from (n for part in node.orelse for n in names_in(part))
+                continue
+            if isinstance(node, ast.Import):
+                yield from (alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                yield node.module
+                yield from (f"{node.module}.{alias.name}" for alias in node.names)
+            yield from names_in(node)
+
+    while pending:
+        name = pending.pop()
+        if name in loaded:
+            continue
+        loaded.add(name)
+        if name not in modules:
+            continue
+        for imported in names_in(ast.parse(modules[name].read_text())):
+            parts = imported.split(".")
+            if parts[0] != "hissd":
+                pending.append(parts[0])
+                continue
+            pending += [".".join(parts[:k]) for k in range(1, len(parts) + 1)
+                        if ".".join(parts[:k]) in modules]  # fmt: skip
+    return loaded
+
+
+def test_a_training_process_imports_no_plotting_or_statistics_package():
+    """``hissd train`` (the process a sweep starts per run, and the suite's kill storms
+    dozens of times) loads what ``cmd_train`` imports; pyplot (0.5 s), rliable and
+    scikit-learn are for reports and plots, which it never makes."""
+    loaded = _loaded_at_import(["hissd.cli.train", "hissd.benchmarks", "hissd.data.catalog",
+                                "hissd.envs.task_sets", "hissd.methods", "hissd.training",
+                                "hissd.cli.evaluate"])  # fmt: skip
+    assert "hissd.training" in loaded and "jax" in loaded and "flax" in loaded
+    assert loaded & {"matplotlib", "rliable", "sklearn", "seaborn"} == set()
+    # and the report, which plots, does load them: the walk sees third-party imports
+    assert "matplotlib" in _loaded_at_import(["hissd.experiments.report"])
