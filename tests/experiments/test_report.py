@@ -445,6 +445,10 @@ def test_bc_best_is_the_better_behaviour_cloning_per_task_and_the_baseline(tmp_p
     over = stats["unseen"]["hissd_over"]
     assert set(over) == {"bc-best", "bc-r", "bc-t"}
     assert over["bc-t"][0] == pytest.approx(5 / 9) and over["bc-best"][0] == pytest.approx(0.5)
+    # one probability, one number: the P(hissd > it) column's BC-best row is the P(>
+    # bc-best) column's HiSSD row, interval included, on both splits
+    for split in ("source", "unseen"):
+        assert stats[split]["hissd_over"]["bc-best"] == stats[split]["improvement"]["hissd"]
     # which orderings the seeds support: on the source tasks HiSSD's 0.8 beats bc-r's 0.2
     # on 3m in every pair (two ties elsewhere): P = (1 + 2 / 2) / 3 in every resample, its
     # interval above 0.5; against bc-best on the unseen ones P is 0.5 itself

@@ -176,6 +176,8 @@ def test_the_greedy_statistics_are_the_grid_reports_and_the_sampled_ones_its_met
         assert row["seeds"] == 3
     assert rows["bc-best"]["greedy_hissd_over"] == pytest.approx(
         report["source"]["improvement"]["hissd"])
+    for method in ("bc-best", "bc-r", "bc-t"):  # the report's own column, interval included
+        assert rows[method]["greedy_hissd_over"] == report["source"]["hissd_over"][method]
     assert "greedy_hissd_over" not in rows["hissd"]
 
     source = task_set.source

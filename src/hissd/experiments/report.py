@@ -31,7 +31,12 @@ from hissd.experiments.marl_eval import to_marl_eval
 from hissd.experiments.paper import paper_averages
 from hissd.experiments.plots import learning_curves, task_curves
 from hissd.experiments.settings import Reference, setting_pairs, told_apart
-from hissd.experiments.statistics import improvement_intervals, iqm_intervals, score_matrices
+from hissd.experiments.statistics import (
+    hissd_over_intervals,
+    improvement_intervals,
+    iqm_intervals,
+    score_matrices,
+)
 from hissd.experiments.tables import (
     BC_BEST,
     SUMMARY_TITLE,
@@ -150,11 +155,7 @@ def statistics_table(group: Sequence[RunResult], task_set: TaskSet, reps: int) -
             "improvement": improvement_intervals(matrices, baseline, reps) if baseline else {},
         }
         if "hissd" in matrices and len(matrices) > 1:
-            # P(HiSSD > m): one minus P(m > HiSSD) (ties count one half both ways)
-            against = improvement_intervals(matrices, "hissd", reps)
-            data[split]["hissd_over"] = {m: None if v is None else (1 - v[0], 1 - v[2],
-                                                                    1 - v[1])
-                                         for m, v in against.items() if m != "hissd"}
+            data[split]["hissd_over"] = hissd_over_intervals(matrices, reps)
         for default, others in settings.items():
             pairs = {m: matrices[m] for m in (default, *others) if m in matrices}
             data[split].setdefault("vs_defaults", {}).update(

@@ -43,7 +43,7 @@ from hissd.errors import HissdError
 from hissd.experiments.plots import pyplot, save_figure
 from hissd.experiments.report import data_scores, with_bc_best
 from hissd.experiments.statistics import (
-    improvement_intervals,
+    hissd_over_intervals,
     iqm_intervals,
     score_matrices,
 )
@@ -216,11 +216,8 @@ def statistics(records: Sequence[dict], reps: int = 2_000) -> list[dict]:
         for play in PLAYS:
             runs = with_bc_best(as_runs(group, play), task_set)
             matrices = score_matrices(runs, tasks)
-            # P(HiSSD > m) with m as the baseline, as the grid report computes P(hissd >
-            # bc-best): the same bootstrap, so the greedy column is the report's number
-            hissd = {"hissd": matrices["hissd"]} if "hissd" in matrices else {}
-            over = {m: improvement_intervals({**hissd, m: x}, m, reps)["hissd"]
-                    for m, x in matrices.items() if hissd and m != "hissd"}  # fmt: skip
+            # the grid report's function: the greedy column is the report's number
+            over = hissd_over_intervals(matrices, reps)
             per_play[play] = (iqm_intervals(matrices, reps), over,
                               {m: len(x.seeds) for m, x in matrices.items()})  # fmt: skip
         for method in sorted(per_play["sampled"][0]):

@@ -99,6 +99,19 @@ def iqm_intervals(
     return {m: out[m] for m in matrices}
 
 
+def hissd_over_intervals(
+    matrices: dict[str, ScoreMatrix], reps: int = 2_000, seed: int = 0, method: str = "hissd"
+) -> dict[str, Interval | None]:
+    """P(``method`` > m) for every other method m, with m as the baseline of
+    :func:`improvement_intervals`: the pair in the order that P(HiSSD > BC-best) is
+    bootstrapped in the probability-of-improvement column (the order fixes the
+    resamples), so one probability has one number wherever a report prints it."""
+    if method not in matrices:
+        return {}
+    return {m: improvement_intervals({method: matrices[method], m: x}, m, reps, seed)[method]
+            for m, x in matrices.items() if m != method}  # fmt: skip
+
+
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
     """P(X > Y) averaged over tasks for ``[runs, tasks]`` score matrices: rliable's
     ``metrics.probability_of_improvement`` (Agarwal et al. 2021, Eq. 4: per task the
