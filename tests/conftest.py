@@ -49,7 +49,17 @@ LONGEST_FILES = ("test_continuous_methods.py", "test_hissd_continuous.py", "test
                  "test_training.py", "test_ppo.py", "test_collect.py")  # fmt: skip
 
 
+# How many tests the whole suite holds, where this run collected it (the README's command
+# names no paths; -k, -m and --deselect come later, so they do not change the count); None
+# otherwise. Every xdist worker collects every test, so each sees the suite's count.
+WHOLE_SUITE: dict[str, int | None] = {"tests": None}
+
+
+@pytest.hookimpl(tryfirst=True)  # before the deselecting plugins' own hooks
 def pytest_collection_modifyitems(config, items):
+    whole = config.args_source == pytest.Config.ArgsSource.TESTPATHS
+    WHOLE_SUITE["tests"] = len(items) if whole else None
+
     def rank(item) -> int:
         marker = item.get_closest_marker("xdist_group")
         group = marker and (marker.args[0] if marker.args else marker.kwargs.get("name"))

@@ -139,6 +139,17 @@ def test_the_independent_data_table_of_the_results_page_is_the_committed_reports
         assert shared == f"{other['source'][0]:.1f} / {other['unseen'][0]:.1f}"
 
 
+def test_the_readme_states_how_many_tests_the_suite_holds():
+    """The README's "N tests" is the number the README's own command collects."""
+    from conftest import WHOLE_SUITE
+
+    if WHOLE_SUITE["tests"] is None:
+        pytest.skip("only a run of the whole suite knows its size")
+    stated = re.search(r"\(`\.ci/run`\): (\d+) tests", README.read_text())
+    assert stated, "README: no '(`.ci/run`): N tests' sentence"
+    assert int(stated.group(1)) == WHOLE_SUITE["tests"]
+
+
 def test_the_grid_summary_is_on_the_readme_and_the_results_page():
     for page in (README, RESULTS_PAGE):
         assert "<!-- grid summary -->" in page.read_text(), page.name
