@@ -168,7 +168,7 @@ PRESETS: dict[str, tuple[TrainConfig, dict]] = {
          "lr": 1e-3},
     ),
     # For tests and smoke runs: compile-bound, so compiled fast (hissd.compilation); about
-    # 0.4 s per update at test shapes.
+    # 0.2 s per update at test shapes (HiSSD, 3m and 4m, 30 steps, one core; ~21 s to compile).
     "tiny": (
         TrainConfig(updates=20, batch_per_task=2, eval_every=0, checkpoint_every=10,
                     eval_episodes=8, compile="fast"),
