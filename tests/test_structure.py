@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ast
 import re
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -72,22 +73,29 @@ def _imports(path: Path, modules: set[str], importer: str) -> set[str]:
             if not f"{importer}.".startswith(f"{package}."):
                 found.add(package)
 
-    def visit(node: ast.AST) -> None:
-        for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
-                for part in child.orelse:
-                    visit(part)
-                continue
-            if isinstance(child, ast.Import):
-                for alias in child.names:
-                    add(alias.name)
-            elif isinstance(child, ast.ImportFrom) and child.module and child.level == 0:
-                for name in (child.module, *(f"{child.module}.{a.name}" for a in child.names)):
-                    add(name)
-            visit(child)
-
-    visit(ast.parse(path.read_text()))
+    for name in _imported_names(ast.parse(path.read_text())):
+        add(name)
     return found
+
+
+def _imported_names(tree: ast.AST, into_functions: bool = True) -> Iterator[str]:
+    """The dotted names ``tree``'s absolute imports name (``from a import b``: ``a`` and
+    ``a.b``), none under ``if TYPE_CHECKING:`` (never executed; its ``else`` is), and none
+    inside functions unless ``into_functions``."""
+    for node in ast.iter_child_nodes(tree):
+        if not into_functions and isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef
+                                                   | ast.Lambda):  # fmt: skip
+            continue
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            yield from _imported_names(ast.Module(body=node.orelse, type_ignores=[]),
+                                       into_functions)  # fmt: skip
+            continue
+        if isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            yield node.module
+            yield from (f"{node.module}.{alias.name}" for alias in node.names)
+        yield from _imported_names(node, into_functions)
 
 
 def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -196,21 +204,6 @@ def _loaded_at_import(roots: list[str]) -> set[str]:
     modules = _sources()
     loaded: set[str] = set()
     pending = list(roots)
-
-    def names_in(tree: ast.AST):
-        for node in ast.iter_child_nodes(tree):
-            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda):
-                continue
-            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-                yield from (n for part in node.orelse for n in names_in(part))
-                continue
-            if isinstance(node, ast.Import):
-                yield from (alias.name for alias in node.names)
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                yield node.module
-                yield from (f"{node.module}.{alias.name}" for alias in node.names)
-            yield from names_in(node)
-
     while pending:
         name = pending.pop()
         if name in loaded:
@@ -218,7 +211,8 @@ def _loaded_at_import(roots: list[str]) -> set[str]:
         loaded.add(name)
         if name not in modules:
             continue
-        for imported in names_in(ast.parse(modules[name].read_text())):
+        tree = ast.parse(modules[name].read_text())
+        for imported in _imported_names(tree, into_functions=False):
             parts = imported.split(".")
             if parts[0] != "hissd":
                 pending.append(parts[0])

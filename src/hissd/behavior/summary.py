@@ -25,7 +25,7 @@ def _sparkline(curve: list[dict], points: int = 8) -> str:
 def plot_curve(meta: dict, path: Path) -> None:
     """``curve.png``: sampled (and greedy) win rate against environment steps."""
     # imported here: this module is on the path of every `hissd train` start (through the
-    # MaMuJoCo benchmark's export), which plots nothing, and pyplot costs ~0.6 s to import
+    # MaMuJoCo benchmark's export), which plots nothing, and pyplot costs ~0.5 s to import
     import matplotlib
 
     matplotlib.use("Agg")

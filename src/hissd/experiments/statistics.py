@@ -100,16 +100,17 @@ def iqm_intervals(
 
 
 def hissd_over_intervals(
-    matrices: dict[str, ScoreMatrix], reps: int = 2_000, seed: int = 0, method: str = "hissd"
+    matrices: dict[str, ScoreMatrix], reps: int = 2_000, seed: int = 0
 ) -> dict[str, Interval | None]:
-    """P(``method`` > m) for every other method m, with m as the baseline of
+    """P(HiSSD > m) for every other method m, with m as the baseline of
     :func:`improvement_intervals`: the pair in the order that P(HiSSD > BC-best) is
     bootstrapped in the probability-of-improvement column (the order fixes the
     resamples), so one probability has one number wherever a report prints it."""
-    if method not in matrices:
+    if "hissd" not in matrices:
         return {}
-    return {m: improvement_intervals({method: matrices[method], m: x}, m, reps, seed)[method]
-            for m, x in matrices.items() if m != method}  # fmt: skip
+    hissd = matrices["hissd"]
+    return {m: improvement_intervals({"hissd": hissd, m: x}, m, reps, seed)["hissd"]
+            for m, x in matrices.items() if m != "hissd"}  # fmt: skip
 
 
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
