@@ -120,7 +120,8 @@ def test_the_plan_runs_its_steps_in_order_on_its_core(tmp_path: Path) -> None:
         "run_smac_grid.sh marine-easy 3 0", "run_smac_grid.sh stalker-zealot 3 0",
         f"run_smac_grid.sh marine-hard 3 0 {ablations}", "run_smac_sensitivity.sh 0"]
     assert plan("halfcheetah", "1", "--save") == [
-        "run_halfcheetah_long.sh narrow 1 --save", "run_halfcheetah_long.sh wide 1 --save"]
+        "run_halfcheetah_long.sh narrow 1 --save", "run_halfcheetah_long.sh wide 1 --save",
+        "run_smac_sensitivity.sh 1 --save"]
     for bad in (("mujoco", "1"), ("smac", "0", "--sav")):
         result = subprocess.run(["bash", "scripts/run_plan.sh", *bad], cwd=tmp_path, env=env,
                                 capture_output=True, text=True, timeout=60)
