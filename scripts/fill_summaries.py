@@ -93,8 +93,10 @@ def width_so_far(results: Path) -> str:
     """Each width-256 run of ``results/halfcheetah-long-wide`` (finished) or of
     ``results/in-progress/halfcheetah-long-wide`` (under way, its logs so far) at its last
     evaluation, beside every width-128 run of the same method in
-    ``results/halfcheetah-long`` at the same update and at its own last: source / unseen
-    averages from the runs' ``evaluations.jsonl``."""
+    ``results/halfcheetah-long`` at the same update and at its own last, and the mean of
+    the wide run's last five evaluations beside each narrow run's mean at the same five
+    updates (one evaluation of one seed swings by hundreds; five in a row swing less):
+    source / unseen averages from the runs' ``evaluations.jsonl``."""
     from hissd.envs import get_task_set
 
     def evaluations(run: Path) -> dict[int, dict]:
@@ -117,15 +119,31 @@ def width_so_far(results: Path) -> str:
             at_step = "; ".join(_source_unseen(c[step], task_set) for c in narrow if step in c)
             at_end = "; ".join(f"{_source_unseen(c[max(c)], task_set)} ({max(c):,})"
                                for c in narrow)  # fmt: skip
+            last_five = sorted(curve)[-5:]
+            late = [_late_mean(curve, last_five, task_set)]
+            late += [_late_mean(c, last_five, task_set) for c in narrow
+                     if all(s in c for s in last_five)]  # fmt: skip
             state = "finished" if (run / "summary.json").exists() else "under way"
             lines.append(f"| {name}, {key.name.replace('seed', 'seed ')} ({state}) | "
                          f"{step:,} | {_source_unseen(curve[step], task_set)} | "
-                         f"{at_step or '-'} | {at_end or '-'} |")  # fmt: skip
+                         f"{at_step or '-'} | {at_end or '-'} | "
+                         f"{late[0]} ({last_five[0]:,}-{last_five[-1]:,}) | "
+                         f"{'; '.join(late[1:]) or '-'} |")  # fmt: skip
     return "\n".join([
         "| width-256 run | its last evaluation (updates) | width 256, source / unseen "
         "| width 128, each seed, at the same update "
-        "| width 128, each seed, at its end (updates) |",
-        "|---|---|---|---|---|", *lines]) + "\n"  # fmt: skip
+        "| width 128, each seed, at its end (updates) "
+        "| width 256, mean of its last five evaluations (updates) "
+        "| width 128, each seed, mean at the same five |",
+        "|---|---|---|---|---|---|---|", *lines]) + "\n"  # fmt: skip
+
+
+def _late_mean(curve: dict[int, dict], steps: list[int], task_set) -> str:
+    """``"SOURCE / UNSEEN"``: a run's split averages, each the mean over its evaluations
+    at ``steps``."""
+    return " / ".join(
+        f"{sum(_average(curve[s], tasks) for s in steps) / len(steps):,.0f}"
+        for tasks in (task_set.source, task_set.unseen))
 
 
 # marker name -> (the report, the keys of the Markdown in its JSON, or a function
