@@ -182,3 +182,34 @@ def paper_averages(task_set: str, quality: str, split: str) -> dict[str, float]:
         for name, values in means.items():
             out.setdefault(name, fmean(values))
     return out
+
+
+# The appendix's sensitivity tables (HiSSD, Marine-Hard expert), by the paper's name of the
+# parameter each varies.
+SENSITIVITY_TABLES = {
+    "epsilon": "tab:epsilon_sensitity",
+    "alpha": "tab:alpha_sensitity",
+    "beta": "tab:model_sensitity",
+}
+
+
+def paper_sensitivity(parameter: str) -> dict[float, dict[str, Any]]:
+    """``{value: {"source": average, "unseen": average, "default": bool}}``: HiSSD's
+    averages over each split's tasks at every value of ``parameter`` (``epsilon``,
+    ``alpha`` or ``beta``) in the paper's sensitivity table of it, on Marine-Hard expert
+    data. The paper prints no averages there: each is the plain, unrounded mean of the
+    table's per-task means (e.g. epsilon 0.1: source 90.47, unseen 59.41).
+
+    Raises:
+        HissdError: for an unknown parameter.
+    """
+    _known("sensitivity parameter", parameter, SENSITIVITY_TABLES)
+    means: dict[float, dict[str, list[float]]] = {}
+    defaults: dict[float, bool] = {}
+    for cell in _document()["tables"][SENSITIVITY_TABLES[parameter]]["cells"]:
+        value = float(cell["value"])
+        means.setdefault(value, {}).setdefault(cell["split"], []).append(cell["mean"])
+        defaults[value] = bool(cell["default"])
+    return {value: {**{split: fmean(v) for split, v in splits.items()},
+                    "default": defaults[value]}
+            for value, splits in sorted(means.items())}  # fmt: skip

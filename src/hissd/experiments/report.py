@@ -30,6 +30,7 @@ from hissd.errors import HissdError
 from hissd.experiments.marl_eval import to_marl_eval
 from hissd.experiments.paper import paper_averages
 from hissd.experiments.plots import learning_curves, task_curves
+from hissd.experiments.sensitivity import sensitivity_section
 from hissd.experiments.settings import Reference, setting_pairs, told_apart
 from hissd.experiments.statistics import (
     hissd_over_intervals,
@@ -408,6 +409,8 @@ def _report(
                       "task, averaged over tasks (seeds both have; 95 % interval): wholly "
                       "below 0.5, HiSSD is the better run by run.", "",
                       ablations[0]]  # fmt: skip
+        sensitivity, sensitivity_data = sensitivity_section(group, final, stats, set_name, quality)
+        parts += sensitivity
         for caption, png in (figures or {}).get((set_name, quality), []):
             parts += [f"![{caption}]({png})", ""]
         parts += [f"## {set_name}, {quality}: best during training (labelled, online choice)",
@@ -423,6 +426,7 @@ def _report(
         data[f"{set_name}/{quality}"] = dict(final=final, best=best, statistics=stats,
                                              paper=paper, datasets=versions, data_scores=scores,
                                              ablations=ablations[1] if ablations else None,
+                                             sensitivity=sensitivity_data,
                                              settings=settings)  # fmt: skip
     data["runs"] = [{k: v for k, v in asdict(r).items() if k not in ("episodes", "settings")}
                     for r in runs]  # fmt: skip
