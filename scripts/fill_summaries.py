@@ -48,10 +48,12 @@ def _average(evaluation: dict, tasks: tuple[str, ...]) -> float:
     return sum(score(evaluation["tasks"][t]) for t in tasks) / len(tasks)
 
 
-def _source_unseen(evaluation: dict, task_set) -> str:
-    """``"SOURCE / UNSEEN"``: an evaluation's averages over the task set's two splits."""
-    return " / ".join(f"{_average(evaluation, tasks):,.0f}"
-                      for tasks in (task_set.source, task_set.unseen))  # fmt: skip
+def _source_unseen(evaluations: list[dict], task_set) -> str:
+    """``"SOURCE / UNSEEN"``: the mean over logged evaluations (often one) of their
+    averages over each of the task set's two splits."""
+    return " / ".join(
+        f"{sum(_average(e, tasks) for e in evaluations) / len(evaluations):,.0f}"
+        for tasks in (task_set.source, task_set.unseen))
 
 
 def _evaluations(run: Path) -> list[dict]:
@@ -76,7 +78,7 @@ def own_controls(results: Path) -> str:
             run = summary.parent
             task_set = get_task_set(json.loads(summary.read_text())["train_config"]["task_set"])
             evaluations = _evaluations(run)
-            both = [_source_unseen(e, task_set) for e in (evaluations[0], evaluations[-1])]
+            both = [_source_unseen([e], task_set) for e in (evaluations[0], evaluations[-1])]
             source = [_average(e, task_set.source) for e in evaluations]
             steps.add((evaluations[0]["step"], evaluations[-1]["step"]))
             lines.append(f"| {name}, {run.name.replace('seed', 'seed ')} | "
@@ -116,16 +118,15 @@ def width_so_far(results: Path) -> str:
             step = max(curve)
             narrow = [evaluations(r) for r in
                       sorted((results / "halfcheetah-long" / key).parent.glob("seed*"))]
-            at_step = "; ".join(_source_unseen(c[step], task_set) for c in narrow if step in c)
-            at_end = "; ".join(f"{_source_unseen(c[max(c)], task_set)} ({max(c):,})"
+            at_step = "; ".join(_source_unseen([c[step]], task_set) for c in narrow if step in c)
+            at_end = "; ".join(f"{_source_unseen([c[max(c)]], task_set)} ({max(c):,})"
                                for c in narrow)  # fmt: skip
             last_five = sorted(curve)[-5:]
-            late = [_late_mean(curve, last_five, task_set)]
-            late += [_late_mean(c, last_five, task_set) for c in narrow
-                     if all(s in c for s in last_five)]  # fmt: skip
+            late = [_source_unseen([c[s] for s in last_five], task_set) for c in (curve, *narrow)
+                    if all(s in c for s in last_five)]  # fmt: skip
             state = "finished" if (run / "summary.json").exists() else "under way"
             lines.append(f"| {name}, {key.name.replace('seed', 'seed ')} ({state}) | "
-                         f"{step:,} | {_source_unseen(curve[step], task_set)} | "
+                         f"{step:,} | {_source_unseen([curve[step]], task_set)} | "
                          f"{at_step or '-'} | {at_end or '-'} | "
                          f"{late[0]} ({last_five[0]:,}-{last_five[-1]:,}) | "
                          f"{'; '.join(late[1:]) or '-'} |")  # fmt: skip
@@ -137,13 +138,6 @@ def width_so_far(results: Path) -> str:
         "| width 128, each seed, mean at the same five |",
         "|---|---|---|---|---|---|---|", *lines]) + "\n"  # fmt: skip
 
-
-def _late_mean(curve: dict[int, dict], steps: list[int], task_set) -> str:
-    """``"SOURCE / UNSEEN"``: a run's split averages, each the mean over its evaluations
-    at ``steps``."""
-    return " / ".join(
-        f"{sum(_average(curve[s], tasks) for s in steps) / len(steps):,.0f}"
-        for tasks in (task_set.source, task_set.unseen))
 
 
 # marker name -> (the report, the keys of the Markdown in its JSON, or a function

@@ -405,7 +405,7 @@ def distinguish_settings(
             continue
         base = flat_settings(defaults(method)) if defaults is not None else {}
         flat = [{**base, **f} for f in flat]
-        fields = sorted(k for k in set().union(*flat) if len({repr(f.get(k)) for f in flat}) > 1)
+        fields = differing_fields(flat)
         if not fields:  # the records differed only by fields they lack at their defaults
             continue
         for run, f in zip(group, flat, strict=True):
@@ -415,6 +415,12 @@ def distinguish_settings(
     return [dataclasses.replace(r, method=labels[r.path][0], variant_of=labels[r.path][1],
                                 at_defaults=labels[r.path][2])
             if r.path in labels else r for r in runs]  # fmt: skip
+
+
+def differing_fields(flat: Sequence[dict]) -> list[str]:
+    """The fields, sorted, whose values differ between the flat settings ``flat``
+    (:func:`flat_settings`; a field one of them lacks differs from one that has it)."""
+    return sorted(k for k in set().union(*flat) if len({repr(f.get(k)) for f in flat}) > 1)
 
 
 def setting_label(method: str, fields: dict[str, Any]) -> str:

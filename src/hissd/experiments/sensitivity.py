@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from hissd.experiments.paper import paper_sensitivity
 from hissd.experiments.tables import mean_std_cell, probability_cell
 from hissd.methods import recorded_defaults
-from hissd.runs import RunResult, flat_settings, method_of
+from hissd.runs import RunResult, differing_fields, flat_settings, method_of
 
 METHOD = "hissd"
 # the paper's name of each parameter -> HiSSD's config field
@@ -32,8 +32,9 @@ SENSITIVITY_NOTE = (
 def _setting(flat: dict, defaults: dict, varying: set[str]) -> tuple[str, float] | None:
     """``(parameter, value)`` of a HiSSD run whose flat settings differ from ``defaults``
     in one sensitivity field alone among the fields where the group's HiSSD runs differ
-    (``varying``, the fields :func:`hissd.runs.distinguish_settings` tells them apart
-    by); ``("", 0.0)`` at the defaults; None where it differs in another field too."""
+    (``varying``, :func:`hissd.runs.differing_fields`, as
+    :func:`hissd.runs.distinguish_settings` tells them apart); ``("", 0.0)`` at the
+    defaults; None where it differs in another field too."""
     changed = {k for k in varying if repr(flat.get(k)) != repr(defaults.get(k))}
     if not changed:
         return "", 0.0
@@ -68,7 +69,7 @@ def sensitivity_table(
     runs = [r for r in group if method_of(r.method) == METHOD]
     # a field a record lacks is at its default, as when a run resumes
     flats = [{**defaults, **flat_settings(r.settings or {})} for r in runs]
-    varying = {k for k in set().union(*flats) if len({repr(f.get(k)) for f in flats}) > 1}
+    varying = set(differing_fields(flats))
     rows: dict[tuple[str, float], str] = {}
     for run, flat in zip(runs, flats, strict=True):
         setting = _setting(flat, defaults, varying)
