@@ -37,6 +37,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from hissd.allocator import allocator_in_use
 from hissd.errors import writing
 
 RECORDED_PACKAGES = ("hissd", "jax", "jaxlib", "flax", "optax", "jaxmarl", "numpy", "h5py")
@@ -227,4 +228,5 @@ def provenance() -> dict[str, Any]:
         "python": platform.python_version(),
         "machine": f"{platform.machine()}, {os.cpu_count()} cpus, jax {jax.default_backend()}",
         "cpu": cpu_model(),
+        "allocator": allocator_in_use(),
     }

@@ -30,6 +30,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from hissd.allocator import run_environment
 from hissd.cores import available_cores
 from hissd.errors import HissdError
 from hissd.experiments.grid import RunSpec, SweepError
@@ -47,7 +48,7 @@ def _run_command(
     log.parent.mkdir(parents=True, exist_ok=True)
     # the run dies with this process (hissd.locks.die_with_parent): a sweep killed and
     # started again finds none of its runs still training
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
+    env = run_environment({**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())})
     started = time.perf_counter()
     with open(log, "ab") as out:
         out.write(f"$ {' '.join(argv)}\n".encode())
