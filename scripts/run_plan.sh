@@ -6,12 +6,13 @@
 #   nohup scripts/run_plan.sh smac 0 >> runs/plan_smac.log 2>&1 &
 #   nohup scripts/run_plan.sh halfcheetah 1 >> runs/plan_halfcheetah.log 2>&1 &
 # smac: Marine-Easy (3 seeds), Stalker-Zealot (3 seeds), HiSSD's five ablations at every
-# Marine-Hard quality (3 seeds), the sensitivity studies. halfcheetah: the 200,000-update
-# runs (2 seeds), then the width-256 baselines (1 seed), then the sensitivity studies
-# beside the smac lane's later steps. Both lanes may reach the sensitivity studies: each
-# of its settings is one sweep, whose directory lock refuses the second lane, which goes
-# on to the next setting (and restores no checkpoint older than a running one's), so
-# every setting is trained once, by whichever lane reaches it first. Two HiSSD runs fit
+# Marine-Hard quality (3 seeds, expert first), the sensitivity studies. halfcheetah: the
+# 200,000-update runs (2 seeds), then the width-256 baselines (1 seed), then the
+# sensitivity studies, then the ablations from the other end (medium-replay first). Both
+# lanes may reach the sensitivity studies and the ablations: each setting and each
+# ablation quality is one sweep, whose directory lock refuses the second lane, which goes
+# on to the next (and restores no checkpoint older than a running one's), so every
+# setting and quality is trained once, by whichever lane reaches it first. Two HiSSD runs fit
 # side by side in 24 GB: the grid's recorded peaks are 4.5-11.4 GB a run (Marine-Hard
 # medium-expert the largest; its expert data, the sensitivity studies', 5.8-8.5).
 #   scripts/run_plan.sh LANE CORE --save
@@ -31,12 +32,12 @@ case $lane in
   smac)
     step scripts/run_smac_grid.sh marine-easy 3
     step scripts/run_smac_grid.sh stalker-zealot 3
-    METHODS=hissd-no-planning,hissd-no-prediction,hissd-half-negative,hissd-l2-loss,hissd-no-specific \
-      step scripts/run_smac_grid.sh marine-hard 3
+    step scripts/run_smac_ablations.sh
     step scripts/run_smac_sensitivity.sh ;;
   halfcheetah)
     step scripts/run_halfcheetah_long.sh narrow
     step scripts/run_halfcheetah_long.sh wide
-    step scripts/run_smac_sensitivity.sh ;;
+    step scripts/run_smac_sensitivity.sh
+    QUALITIES="medium-replay medium-expert medium expert" step scripts/run_smac_ablations.sh ;;
   *) echo "$0: expected smac or halfcheetah, got '$lane'" >&2; exit 2 ;;
 esac

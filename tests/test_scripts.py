@@ -100,12 +100,60 @@ def test_saved_ablations_keep_finished_records_and_unfinished_checkpoints(tmp_pa
     assert (tmp_path / "fresh" / unfinished / "checkpoint.json").read_text() == '{"step": 400}\n'
 
 
+def test_the_ablations_run_one_sweep_per_quality_and_keep_records_beside_the_grid(
+    tmp_path: Path,
+) -> None:
+    """Each quality is its own sweep (so two lanes share them), restored from its own
+    variants' records only, and its finished runs land beside the grid's HiSSD runs."""
+    env = _script_tree(tmp_path, "run_smac_ablations.sh")
+    calls = tmp_path / "calls.log"
+    # a hissd whose sweep finishes one variant's seed 0 and checkpoints another's
+    (tmp_path / "bin" / "hissd").write_text(f"""#!/usr/bin/env bash
+echo "$*" >> {calls}
+[[ $1 == sweep ]] || exit 0
+while [[ $# -gt 0 ]]; do
+  case $1 in --results) results=$2 ;; --qualities) quality=$2 ;; esac; shift
+done
+d=$results/hissd-no-planning/marine-hard/$quality/seed0; mkdir -p $d
+for f in config.json metrics.jsonl evaluations.jsonl summary.json; do echo '{{}}' > $d/$f; done
+d=$results/hissd-l2-loss/marine-hard/$quality/seed0; mkdir -p $d
+for f in config.json metrics.jsonl evaluations.jsonl; do echo '{{}}' > $d/$f; done
+echo '{{"step": 200}}' > $d/checkpoint.json; printf x > $d/checkpoint.msgpack
+""")
+    kept = tmp_path / "results" / "smac-grid" / "marine-hard"
+    _fake_run(kept / "hissd/marine-hard/medium/seed0", finished=True)  # the grid's own
+    _fake_run(kept / "hissd-no-prediction/marine-hard/medium/seed1", finished=True)
+    _fake_run(kept / "hissd-no-prediction/marine-hard/expert/seed1", finished=True)
+    subprocess.run(["bash", "scripts/run_smac_ablations.sh", "0"], cwd=tmp_path,
+                   env={**env, "QUALITIES": "medium medium-replay"}, check=True,
+                   capture_output=True, timeout=60)  # fmt: skip
+
+    sweeps = [line.split() for line in calls.read_text().splitlines() if line.startswith("sweep")]
+    assert [(c[c.index("--qualities") + 1], c[c.index("--results") + 1]) for c in sweeps] == [
+        ("medium", "runs/smac-ablations/marine-hard-medium"),
+        ("medium-replay", "runs/smac-ablations/marine-hard-medium-replay")]
+    assert all(c[c.index("--methods") + 1] == "hissd-no-planning,hissd-no-prediction,"
+               "hissd-half-negative,hissd-l2-loss,hissd-no-specific" for c in sweeps)
+    medium = tmp_path / "runs" / "smac-ablations" / "marine-hard-medium"
+    assert (medium / "hissd-no-prediction/marine-hard/medium/seed1/summary.json").exists()
+    assert not (medium / "hissd").exists()  # the grid's runs are not the sweep's
+    assert not (medium / "hissd-no-prediction/marine-hard/expert").exists()
+    for quality in ("medium", "medium-replay"):
+        assert (kept / f"hissd-no-planning/marine-hard/{quality}/seed0/summary.json").exists()
+        saved = (tmp_path / "results/in-progress/smac-ablations" / f"marine-hard-{quality}"
+                 / f"hissd-l2-loss/marine-hard/{quality}/seed0")  # fmt: skip
+        assert (saved / "checkpoint.msgpack").read_bytes() == b"x"
+        assert not (kept / f"hissd-l2-loss/marine-hard/{quality}").exists()
+    assert calls.read_text().splitlines()[-1].startswith("report results/smac-grid/marine-hard")
+
+
 def test_the_plan_runs_its_steps_in_order_on_its_core(tmp_path: Path) -> None:
     env = _script_tree(tmp_path, "run_plan.sh")
     log = tmp_path / "steps.log"
-    for name in ("run_smac_grid.sh", "run_smac_sensitivity.sh", "run_halfcheetah_long.sh"):
+    for name in ("run_smac_grid.sh", "run_smac_sensitivity.sh", "run_halfcheetah_long.sh",
+                 "run_smac_ablations.sh"):
         stub = tmp_path / "scripts" / name
-        stub.write_text(f'#!/usr/bin/env bash\necho "{name} $* ${{METHODS:-}}" >> {log}\n')
+        stub.write_text(f'#!/usr/bin/env bash\necho "{name} $* ${{QUALITIES:-}}" >> {log}\n')
         stub.chmod(0o755)
 
     def plan(*args: str) -> list[str]:
@@ -114,14 +162,14 @@ def test_the_plan_runs_its_steps_in_order_on_its_core(tmp_path: Path) -> None:
                        check=True, capture_output=True, timeout=60)
         return [line.rstrip() for line in log.read_text().splitlines()]
 
-    ablations = ("hissd-no-planning,hissd-no-prediction,hissd-half-negative,"
-                 "hissd-l2-loss,hissd-no-specific")
     assert plan("smac", "0") == [
         "run_smac_grid.sh marine-easy 3 0", "run_smac_grid.sh stalker-zealot 3 0",
-        f"run_smac_grid.sh marine-hard 3 0 {ablations}", "run_smac_sensitivity.sh 0"]
+        "run_smac_ablations.sh 0", "run_smac_sensitivity.sh 0"]
+    # the second lane takes the ablations from the other end
     assert plan("halfcheetah", "1", "--save") == [
         "run_halfcheetah_long.sh narrow 1 --save", "run_halfcheetah_long.sh wide 1 --save",
-        "run_smac_sensitivity.sh 1 --save"]
+        "run_smac_sensitivity.sh 1 --save",
+        "run_smac_ablations.sh 1 --save medium-replay medium-expert medium expert"]
     for bad in (("mujoco", "1"), ("smac", "0", "--sav")):
         result = subprocess.run(["bash", "scripts/run_plan.sh", *bad], cwd=tmp_path, env=env,
                                 capture_output=True, text=True, timeout=60)
