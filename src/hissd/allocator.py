@@ -3,14 +3,15 @@
 Why it matters to speed, not to results: XLA's CPU client takes each step's temporary
 buffers from the C allocator and hands them back when the step ends. glibc serves a block
 above its mmap threshold (32 MB at most) with a fresh ``mmap`` and returns it with
-``munmap``, so every step faults its large buffers in again, page by page: a HiSSD run at
-the small preset spent about a quarter of its CPU time in the kernel, at about 10^5 minor
-page faults a second. jemalloc with purging turned off (``MALLOC_CONF`` below) keeps the
-freed pages for the next step, and the same run spends no time there
-(``benchmarks/allocator.py``, ``benchmarks/results/allocator.md``). jemalloc's default
-(purging after 10 s) does not help: it hands the pages back with ``madvise`` instead. The
-allocator changes no number: the benchmark checks that the runs' checkpoints are byte for
-byte the same.
+``munmap``, so every step faults its large buffers in again, page by page: a Marine-Hard
+HiSSD run at the small preset spent about a quarter of its CPU time in the kernel, at
+about 10^5 minor page faults a second. jemalloc with purging turned off (``MALLOC_CONF``
+below) keeps the freed pages for the next step: the same run spends no time there and
+updates 1.58x as fast (``benchmarks/allocator.py``, ``benchmarks/results/allocator.md``;
+about 1.05x on Stalker-Zealot, whose update runs in micro-batches of smaller buffers).
+jemalloc's default (purging after 10 s) does not help: it hands the pages back with
+``madvise`` instead. The allocator changes no number: the benchmark checks that the runs'
+checkpoints are byte for byte the same.
 
 A sweep starts each run with :func:`run_environment`, which reads ``HISSD_ALLOCATOR``:
 ``auto`` (the default: jemalloc where the shared library is found, else the system's),
