@@ -3,6 +3,7 @@ child process gets, and a bad value stops with one line."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -83,3 +84,39 @@ def test_jemalloc_changes_no_number():
 
     outputs = [output("system"), output("jemalloc")]
     assert outputs[0] == outputs[1] and len(outputs[0]) > 1000
+
+
+def _command_allocator(tmp_path: Path, command: list[str], env: dict[str, str]) -> list[str]:
+    """The allocator lines of ``hissd COMMAND`` run as a program (``main()`` reading
+    ``sys.argv``): each process that reaches its exit prints the one it ran under."""
+    program = ("import atexit, sys; from hissd.allocator import allocator_in_use; "
+               "atexit.register(lambda: print('allocator:', allocator_in_use())); "
+               f"sys.argv = ['hissd', *{command!r}]; "
+               "from hissd.cli import main; sys.exit(main())")  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", program], env=env, cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    return [line for line in run.stdout.splitlines() if line.startswith("allocator:")]
+
+
+@needs_jemalloc
+def test_a_command_started_by_hand_restarts_once_under_jemalloc(tmp_path: Path):
+    """The whole command runs in the restarted process (the first one exits through
+    ``execve``, never reaching its exit), under jemalloc keeping its pages; ``system`` and
+    the quick commands do not restart."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("LD_PRELOAD", "MALLOC_CONF", "HISSD_ALLOCATOR")}  # fmt: skip
+    listing = ["data", "list", str(tmp_path)]
+    assert _command_allocator(tmp_path, listing, env) == [f"allocator: jemalloc ({KEEP_PAGES})"]
+    assert _command_allocator(tmp_path, listing, {**env, "HISSD_ALLOCATOR": "system"}) == [
+        "allocator: system"]  # fmt: skip
+    assert _command_allocator(tmp_path, ["tasks"], env) == ["allocator: system"]
+
+
+def test_without_jemalloc_a_command_runs_as_it_is(tmp_path: Path):
+    """Where no library is found (CI), nothing restarts and nothing changes."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("LD_PRELOAD", "MALLOC_CONF", "HISSD_ALLOCATOR")}  # fmt: skip
+    env["HISSD_ALLOCATOR"] = "system" if find_jemalloc() else "auto"
+    assert _command_allocator(tmp_path, ["data", "list", str(tmp_path)], env) == [
+        "allocator: system"]  # fmt: skip

@@ -13,7 +13,8 @@ jemalloc's default (purging after 10 s) does not help: it hands the pages back w
 ``madvise`` instead. The allocator changes no number: the benchmark checks that the runs'
 checkpoints are byte for byte the same.
 
-A sweep starts each run with :func:`run_environment`, which reads ``HISSD_ALLOCATOR``:
+A sweep starts each run with :func:`run_environment`, and a ``hissd`` command started by
+hand restarts itself under it (:func:`restart_with_jemalloc`); both read ``HISSD_ALLOCATOR``:
 ``auto`` (the default: jemalloc where the shared library is found, else the system's),
 ``jemalloc`` (an error if it is not found) or ``system`` (the environment as it is).
 On Debian and Ubuntu, ``apt install libjemalloc2`` installs it. A process that keeps its
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import ctypes.util
 import os
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -81,3 +83,25 @@ def allocator_in_use() -> str:
     if "jemalloc" not in maps:
         return "system"
     return f"jemalloc ({os.environ.get('MALLOC_CONF', 'its defaults')})"
+
+
+RESTARTED_ENV = "HISSD_ALLOCATOR_RESTARTED"
+
+
+def restart_with_jemalloc() -> None:
+    """Start this program again with its own command line (``sys.orig_argv``, interpreter
+    options included) under jemalloc keeping its pages (``os.execve``: the same process
+    id, cores, open files and working directory), where :func:`run_environment` would
+    preload it and this process has no jemalloc yet; otherwise return. The dynamic loader
+    reads ``LD_PRELOAD`` only when a program starts, so this is the one way a command
+    started by hand gets what a sweep's runs get. Tried once: the restarted process
+    carries ``HISSD_ALLOCATOR_RESTARTED``."""
+    if os.environ.get(RESTARTED_ENV) or allocator_in_use() != "system":
+        return
+    env = run_environment(os.environ)
+    if env.get("LD_PRELOAD") == os.environ.get("LD_PRELOAD"):  # nothing to preload
+        return
+    env[RESTARTED_ENV] = "1"
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, sys.orig_argv, env)

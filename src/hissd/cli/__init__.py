@@ -15,11 +15,14 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from hissd.allocator import restart_with_jemalloc
 from hissd.cli import behavior, data, evaluate, figures, train
 from hissd.cli.common import UserError
 from hissd.errors import HissdError
 
 GROUPS = (evaluate, train, figures, behavior, data)  # in the order `hissd --help` lists them
+# commands that run no XLA program worth an allocator's restart
+QUICK_COMMANDS = ("tasks", "report")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,6 +43,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     die_with_parent()  # a run a sweep started ends with it
     args = build_parser().parse_args(argv)
+    if argv is None and args.command not in QUICK_COMMANDS:  # a program, not a call
+        restart_with_jemalloc()  # XLA's buffers kept between steps (hissd.allocator)
     use_persistent_cache()  # a command after the first at the same shapes compiles less
     try:
         args.func(args)
