@@ -64,13 +64,15 @@ def run_one(setting: str, library: str, args: argparse.Namespace, out: Path) -> 
                "eval_episodes=1", "eval_tasks=source", "log_every=10"]  # fmt: skip
     if args.data:
         command.append(f"data_dir={args.data}")
+    log = out.with_suffix(".log")  # a file, not a pipe: the progress bar never blocks
     started = time.perf_counter()
-    process = subprocess.Popen(command, env=environment(setting, library),
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
-    _, status, usage = os.wait4(process.pid, 0)
+    with open(log, "wb") as output:
+        process = subprocess.Popen(command, env=environment(setting, library),
+                                   stdout=output, stderr=subprocess.STDOUT)  # fmt: skip
+        _, status, usage = os.wait4(process.pid, 0)
     wall = time.perf_counter() - started
     if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"{setting}: hissd train failed: {process.stderr.read().decode()[-2000:]}")
+        raise SystemExit(f"{setting}: hissd train failed: {log.read_text()[-2000:]}")
     intervals = interval_seconds(out / "metrics.jsonl")
     checkpoint = hashlib.sha256((out / "checkpoint.msgpack").read_bytes()).hexdigest()
     return dict(
