@@ -167,6 +167,8 @@ def test_ablation_table_says_which_orderings_the_intervals_support(tmp_path):
     assert rows["hissd-no-planning"]["paper_unseen"] == 45.8
     assert rows["hissd"]["paper_unseen"] == 61.2
     assert "| w/o planning (`hissd-no-planning`) | the planner's objective" in markdown
+    assert rows["hissd-no-planning"]["seeds"] == rows["hissd"]["seeds"] == [0, 1, 2]
+    assert "| variant | removes | seeds | source |" in markdown
 
 
 def test_a_method_with_one_seed_gets_no_interval_and_no_ordering(tmp_path):
@@ -182,6 +184,9 @@ def test_a_method_with_one_seed_gets_no_interval_and_no_ordering(tmp_path):
     assert group["ablations"]["hissd-no-planning"]["vs_hissd"] == "one seed: not compared"
     assert group["ablations"]["hissd-no-planning"]["improvement_over_hissd"] is None
     assert "| one seed: not compared | fewer than 2 shared seeds | 45.8 |" in markdown
+    # each row says its seeds: one for the variant beside HiSSD's three
+    assert group["ablations"]["hissd-no-planning"]["seeds"] == [0]
+    assert group["ablations"]["hissd"]["seeds"] == [0, 1, 2]
     row = "| hissd-no-planning | 0.0 (one seed: no interval) | 10.0 (one seed: no interval) |"
     assert row in markdown
     # and its means without a spread of "± 0.0", which would read as seeds that agree

@@ -189,15 +189,15 @@ def ablation_table(
     final: dict[str, dict], statistics: dict, set_name: str, quality: str
 ) -> tuple[str, dict] | None:
     """Markdown and JSON of HiSSD beside its ablations in one (task set, quality) group,
-    or ``None`` when the group lacks HiSSD or every ablation: the source and unseen
-    averages (mean ± std over seeds), the unseen IQM with its 95 % interval, whether that
-    interval lies apart from HiSSD's (an ordering the seeds support) or overlaps it, the
-    probability that a run of the variant beats a HiSSD run on an unseen task (rliable's,
-    on the seeds both have, with its 95 % interval: wholly below 0.5, HiSSD is the better
-    on these seeds run by run, a finer test than two IQM intervals), and the paper's
-    number where it has one (:func:`paper_numbers`; Marine-Hard only: its "w/o specific"
-    column repeats "w/o prediction" number for number, most likely a copy error, shown,
-    not a target)."""
+    or ``None`` when the group lacks HiSSD or every ablation: each row's seeds, the
+    source and unseen averages (mean ± std over seeds), the unseen IQM with its 95 %
+    interval, whether that interval lies apart from HiSSD's (an ordering the seeds
+    support) or overlaps it, the probability that a run of the variant beats a HiSSD run
+    on an unseen task (rliable's, on the seeds both have, with its 95 % interval: wholly
+    below 0.5, HiSSD is the better on these seeds run by run, a finer test than two IQM
+    intervals), and the paper's number where it has one (:func:`paper_numbers`;
+    Marine-Hard only: its "w/o specific" column repeats "w/o prediction" number for
+    number, most likely a copy error, shown, not a target)."""
     reference = ablation_reference(final)
     variants = [m for m in METHODS if m in final and METHODS[m].ablation_of == reference]
     scale, _ = score_display(get_task_set(set_name))
@@ -208,9 +208,10 @@ def ablation_table(
     vs_hissd = statistics["unseen"].get("vs_hissd", {})
     full = iqm.get(reference)
     title = METHODS[reference].title or reference
-    lines = [f"| variant | removes | source | unseen | unseen IQM [95% CI] | vs {title} (unseen "
-             f"IQM) | P(> {title}) unseen | paper unseen |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    # the seeds per row: the variants may have fewer than the HiSSD runs they sit beside
+    lines = [f"| variant | removes | seeds | source | unseen | unseen IQM [95% CI] | vs {title} "
+             f"(unseen IQM) | P(> {title}) unseen | paper unseen |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     data = {}
     for m in [reference, *variants]:
         entry = METHODS[m]
@@ -233,13 +234,15 @@ def ablation_table(
             improvement_cell = "fewer than 2 shared seeds"
         else:
             improvement_cell = probability_cell(improvement)
-        cells = [name, entry.removes or "-", mean_std_cell(final[m].get("source"), False),
+        seeds = final[m]["seeds"]
+        cells = [name, entry.removes or "-", ", ".join(map(str, seeds)),
+                 mean_std_cell(final[m].get("source"), False),
                  mean_std_cell(final[m].get("unseen"), False), interval_cell(interval, scale),
                  order, improvement_cell, f"{paper[m]:.1f}" if m in paper else "-"]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
-        data[m] = dict(source=final[m].get("source"), unseen=final[m].get("unseen"),
-                       unseen_iqm=interval, vs_hissd=order, improvement_over_hissd=improvement,
-                       paper_unseen=paper.get(m))
+        data[m] = dict(seeds=seeds, source=final[m].get("source"),
+                       unseen=final[m].get("unseen"), unseen_iqm=interval, vs_hissd=order,
+                       improvement_over_hissd=improvement, paper_unseen=paper.get(m))
     return "\n".join(lines) + "\n", data
 
 
