@@ -208,7 +208,6 @@ def ablation_table(
     vs_hissd = statistics["unseen"].get("vs_hissd", {})
     full = iqm.get(reference)
     title = METHODS[reference].title or reference
-    # the seeds per row: the variants may have fewer than the HiSSD runs they sit beside
     lines = [f"| variant | removes | seeds | source | unseen | unseen IQM [95% CI] | vs {title} "
              f"(unseen IQM) | P(> {title}) unseen | paper unseen |",
              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -234,13 +233,12 @@ def ablation_table(
             improvement_cell = "fewer than 2 shared seeds"
         else:
             improvement_cell = probability_cell(improvement)
-        seeds = final[m]["seeds"]
-        cells = [name, entry.removes or "-", ", ".join(map(str, seeds)),
+        cells = [name, entry.removes or "-", ", ".join(map(str, final[m]["seeds"])),
                  mean_std_cell(final[m].get("source"), False),
                  mean_std_cell(final[m].get("unseen"), False), interval_cell(interval, scale),
                  order, improvement_cell, f"{paper[m]:.1f}" if m in paper else "-"]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
-        data[m] = dict(seeds=seeds, source=final[m].get("source"),
+        data[m] = dict(seeds=final[m]["seeds"], source=final[m].get("source"),
                        unseen=final[m].get("unseen"), unseen_iqm=interval, vs_hissd=order,
                        improvement_over_hissd=improvement, paper_unseen=paper.get(m))
     return "\n".join(lines) + "\n", data
